@@ -88,10 +88,11 @@ class Fmus:
     platforms: dict[str, Path]
 
 
-def build_variants(folder: Path, options: dict[str, BuildOptions] | None = None
-                   ) -> dict[str, Fmus]:
+def build_variants(folder: Path, options: dict[str, BuildOptions] | None = None,
+                   today: bool = True) -> dict[str, Fmus]:
     """``{"today": ..., "new": ...}`` built into ``folder`` (plus one variant per entry of
-    ``options``: the new models with those build options)."""
+    ``options``: the new models with those build options; ``today=False``: without the
+    "today" variant)."""
     lib = _today_library(folder)
     out: dict[str, Fmus] = {}
 
@@ -102,7 +103,8 @@ def build_variants(folder: Path, options: dict[str, BuildOptions] | None = None
                     {k: build_fmu(m if "." in m else f"MCAPlatforms.{m}", lib, d, options=opts)
                      for k, m in models.items()})
 
-    out["today"] = build("today", LEGACY_BUILD, 1)
+    if today:
+        out["today"] = build("today", LEGACY_BUILD, 1)
     out["new"] = build("new", DEFAULT_BUILD, 0)
     for tag, opts in (options or {}).items():
         out[tag] = build(tag, opts, 0)
