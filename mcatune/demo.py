@@ -51,7 +51,8 @@ def run_demo(config: Path = DEMO_CONFIG, reports_dir: Path | None = None,
     """Build the FMUs if needed, tune ``config`` as a fresh run, write its report.
 
     Returns the report directory (``<run>/report/`` unless ``reports_dir`` is given,
-    holding ``report.html`` and ``report.pdf``)."""
+    holding ``report.html`` and ``report.pdf``), resolved: the paths printed are absolute
+    and normalised (no ``configs/../runs``), so they can be pasted into a browser."""
     from mcatune.runs import Run
 
     t0 = time.perf_counter()
@@ -70,11 +71,11 @@ def run_demo(config: Path = DEMO_CONFIG, reports_dir: Path | None = None,
     t2 = time.perf_counter()
     _log(f"best fitness {result.best_fitness:.5g} ({result.best_optimizer}) in {t2 - t1:.1f} s;"
          " writing the report ...")
-    out = Path(reports_dir) if reports_dir is not None else run.report_dir
+    out = (Path(reports_dir) if reports_dir is not None else run.report_dir).resolve()
     html, pdf = run.report(out)
     t3 = time.perf_counter()
     print(f"run:    {run.directory.resolve()}")
-    print(f"report: {html}")
-    print(f"        {pdf}")
+    print(f"report: {Path(html).resolve()}")
+    print(f"        {Path(pdf).resolve()}")
     print(f"time:   {t3 - t0:.1f} s (tuning {t2 - t1:.1f} s, report {t3 - t2:.1f} s)")
     return out

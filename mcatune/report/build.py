@@ -20,7 +20,15 @@ from mcatune.conventions import MOTION, POSE, ROTATIONS
 from mcatune.indicators import METRICS
 from mcatune.report import plots
 from mcatune.report.data import ReportData, collect, sha256_of
-from mcatune.report.verdict import BOUND_TOLERANCE, RED, Verdict, fitness_text, verdict
+from mcatune.report.verdict import (
+    BOUND_TOLERANCE,
+    RED,
+    Verdict,
+    cue_thresholds,
+    false_cue_samples,
+    fitness_text,
+    verdict,
+)
 from mcatune.vestibular import VESTIBULAR_MODEL
 from mcatune.workspace import WORKSPACE_CONSTRAINT_OFFSET
 
@@ -115,6 +123,12 @@ def _settings(d: ReportData) -> list[tuple[str, str]]:
     rows.append(("report built", f"{d.created} with " + ", ".join(
         f"{k} {v}" for k, v in d.environment.items())))
     return rows
+
+
+CUE_CAPTION = (" Shaded red: the false cues of the verdict (roll and pitch rate felt above "
+               "the rotation threshold while the vehicle's stays below it; sway and surge "
+               "force felt above the force threshold against the vehicle's or without one); "
+               "dotted: those thresholds.")
 
 
 PERCEIVED_LABELS = ("perceived vehicle", "perceived seat")
@@ -477,14 +491,21 @@ def make_report(d: ReportData) -> Report:
     first = (f"Trace {d.per_trace[0].label} ({d.per_trace[0].role}; the other traces "
              "follow in the per-trace section). " if d.multi else "")
     perceived = getattr(d.config.fitness, "compare", "felt") == "perceived"
+    th = d.config.fitness.thresholds
+    cue_th = cue_thresholds(th)
+
+    def cues(t: Any) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        return false_cue_samples(t.before, th), false_cue_samples(t.after, th)
+
     figs.append(("signals", first + "Vehicle (black) against felt motion at the head, per "
                  "DoF: defaults (left, orange) and tuned (right, blue). Angular velocity in "
                  "deg/s." + (" The indicators compared the perceived versions of these "
-                             "signals (next figure)." if perceived else ""),
+                             "signals (next figure)." if perceived else "") + CUE_CAPTION,
                  plots.signals_figure(d.before.time_s, d.before.vehicle, d.before.felt,
                                       d.after.felt,
                                       fidelity=None if perceived
-                                      else (d.before.fidelity, d.after.fidelity))))
+                                      else (d.before.fidelity, d.after.fidelity),
+                                      cues=cues(d), thresholds=cue_th)))
     comparison = _comparison(d.config.fitness)
     if comparison["perceived"] and d.before.perceived_felt is not None \
             and d.after.perceived_felt is not None:
@@ -538,10 +559,11 @@ def make_report(d: ReportData) -> Report:
     for t in d.per_trace[1:] if d.multi else []:
         key = f"trace:{t.role}:{t.label}"
         figs.append((f"{key}:signals", f"Trace {t.label} ({t.role}): vehicle (black) against "
-                     "felt motion, defaults (left) and tuned (right).",
+                     "felt motion, defaults (left) and tuned (right)." + CUE_CAPTION,
                      plots.signals_figure(t.before.time_s, t.before.vehicle, t.before.felt,
                                           t.after.felt,
-                                          fidelity=(t.before.fidelity, t.after.fidelity))))
+                                          fidelity=(t.before.fidelity, t.after.fidelity),
+                                          cues=cues(t), thresholds=cue_th)))
         per_trace_keys.append(f"{key}:signals")
         if ws["have_actuators"]:
             figs.append((f"{key}:actuators", f"Trace {t.label} ({t.role}): actuator lengths, "

@@ -11,7 +11,7 @@ import io
 import math
 import re
 import textwrap
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import matplotlib
 import numpy as np
@@ -52,6 +52,8 @@ MIN_SPAN = {"f": 0.5, "w": 2.0}
 three times the perception thresholds (0.17 m/s^2, ~1 deg/s), so a flat channel looks flat."""
 
 COLORS = {"vehicle": "black", "before": "tab:orange", "after": "tab:blue"}
+CUE_COLOR = "tab:red"
+"""Shading of the samples the verdict counts as false cues."""
 OPTIMIZER_COLORS = ("tab:blue", "tab:green", "tab:purple", "tab:red", "tab:brown", "tab:cyan")
 
 RC = {
@@ -152,11 +154,16 @@ def parameters_figure(names: Sequence[str], lower: np.ndarray, upper: np.ndarray
 def signals_figure(time_s: np.ndarray, vehicle: np.ndarray, felt_before: np.ndarray,
                    felt_after: np.ndarray, dofs: Sequence[str] = MOTION,
                    fidelity: tuple[float, float] | None = None,
-                   labels: tuple[str, str] = ("vehicle", "felt")) -> Figure:
+                   labels: tuple[str, str] = ("vehicle", "felt"),
+                   cues: tuple[Mapping[str, np.ndarray], Mapping[str, np.ndarray]] | None = None,
+                   thresholds: Mapping[str, float] | None = None) -> Figure:
     """Per DoF: vehicle and felt signal with the defaults (left) and tuned (right);
     ``fidelity``: (defaults, tuned), shown in the column titles; ``labels``: what the two
     signals are called in the legend (the perceived signals of ``compare = "perceived"``:
-    ``("perceived vehicle", "perceived seat")``)."""
+    ``("perceived vehicle", "perceived seat")``); ``cues``: (defaults, tuned) boolean
+    samples per DoF shaded red (the verdict's false cues,
+    :func:`mcatune.report.verdict.false_cue_samples`), with ``thresholds`` (SI) drawn as
+    dotted lines on those DoFs."""
     with matplotlib.rc_context(RC):
         fig = new_figure(1.45 * len(dofs) + 0.4)
         axes = fig.subplots(len(dofs), 2, sharex=True, squeeze=False)
@@ -179,6 +186,14 @@ def signals_figure(time_s: np.ndarray, vehicle: np.ndarray, felt_before: np.ndar
                         lw=0.7, label=labels[1])
                 ax.set_ylim(lo - pad, hi + pad)
                 ax.grid(True, lw=0.3)
+                if cues is not None and dof in cues[c]:
+                    tb, mb = _binned_any(time_s, np.asarray(cues[c][dof], dtype=bool))
+                    ax.fill_between(tb, 0, 1, where=mb, step="post", color=CUE_COLOR,
+                                    alpha=0.22, lw=0, transform=ax.get_xaxis_transform())
+                    if thresholds and dof in thresholds:
+                        th = display_value(dof, thresholds[dof])
+                        for y in (th, -th):
+                            ax.axhline(y, color="0.45", lw=0.6, ls=":")
                 if c == 0:
                     ax.set_ylabel(f"{DOF_LABELS[dof]}\n[{DOF_UNITS[dof]}]")
                 if r == 0:
@@ -188,9 +203,11 @@ def signals_figure(time_s: np.ndarray, vehicle: np.ndarray, felt_before: np.ndar
                 if r == len(dofs) - 1:
                     ax.set_xlabel("time [s]")
         handles = [Line2D([], [], color=COLORS[k], lw=1.2) for k in ("vehicle", "before", "after")]
-        fig.legend(handles, [labels[0], f"{labels[1]} with the defaults",
-                             f"{labels[1]} with the tuned set"],
-                   loc="outside upper center", ncol=3, frameon=False)
+        names = [labels[0], f"{labels[1]} with the defaults", f"{labels[1]} with the tuned set"]
+        if cues is not None:
+            handles.append(Patch(color=CUE_COLOR, alpha=0.22, lw=0))
+            names.append("false cue")
+        fig.legend(handles, names, loc="outside upper center", ncol=len(names), frameon=False)
     return fig
 
 

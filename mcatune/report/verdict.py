@@ -30,6 +30,18 @@ tolerances are this project's choices, not published figures):
   when the tuned set is not better, or when one indicator cell carries most of the gain
   (more than half, and at least twice its equal share), named, with whether the vehicle's
   signal on that channel is above the perception threshold;
+- **false rotation cues** (tilt coordination): the felt roll rate (w_y) / pitch rate (w_x)
+  above the rotation perception threshold while the vehicle's own rate on that axis stays
+  at or below it (the tilt felt as a rotation); **false force cues**: the felt f_x / f_y
+  above the force threshold against the vehicle's force (opposite sign, the tilt return
+  or the high-pass overshoot) or without one (the vehicle's below the threshold). The
+  thresholds are the run's perception thresholds, else the defaults of
+  :data:`mcatune.indicators.PERCEPTION_THRESHOLDS` (3 deg/s, 0.17 m/s^2). Per axis and
+  trace: green up to :data:`FALSE_CUE_AMBER_S` (0.5 s) in total, red when longer than
+  :data:`FALSE_CUE_RED_SHARE` (25 %) of the trace with a peak above
+  :data:`FALSE_CUE_RED_PEAK` (2) thresholds, amber between; each line gives the time, the
+  share, the peak (and the tilt coordination's rate there) of the worst trace per axis,
+  and the defaults' figures (``docs/report.md``);
 - **reproduced**: amber when re-evaluating the recorded best set does not reproduce its
   recorded fitness (the FMUs or the trace changed), or when the run is not finished;
 - **records** (only when something is wrong): amber when a record has damaged rows (a
@@ -433,6 +445,229 @@ def reproduced_check(finished: bool, recorded: float, re_evaluated: float,
                  f"{fitness_text(recorded, 6)}")
 
 
+# ------------------------------------------------------------------------------ false cues
+
+ROTATION_CUES: dict[str, tuple[str, int]] = {"w_y": ("roll", 3), "w_x": ("pitch", 4)}
+"""The rotation channels the tilt coordination drives: MOTION channel -> (its name, the
+washout output column of its tilt angle in :data:`mcatune.evaluate.WASHOUT_EXTRA`:
+``tilt_roll`` for the roll rate w_y, ``tilt_pitch`` for the pitch rate w_x)."""
+
+FORCE_CUES: dict[str, str] = {"f_x": "sway", "f_y": "surge"}
+"""The specific-force channels a tilt renders (and whose tilt returns after the vehicle's
+force ends): f_x (sway, rendered by roll), f_y (surge, rendered by pitch)."""
+
+FALSE_CUE_AMBER_S = 0.5
+"""A false cue lasting more than this in total on one axis of one trace is amber. A
+tolerance of this project against flagging isolated samples, NOT a perceptual figure:
+short motions are felt at or below the thresholds used here (Benson, Spencer & Stott 1986,
+Aviat. Space Environ. Med. 57: 1088-1096, found the fore-aft detection threshold rising
+with stimulus duration from 0.98 to 6.96 s; Soyka et al. 2012, Exp. Brain Res. 220: 89-99,
+yaw thresholds falling from about 2 deg/s for 6.7 s motions to 0.8 deg/s for 0.3 s ones)."""
+
+FALSE_CUE_RTOL = 0.01
+"""A felt signal counts as above a threshold from ``threshold x (1 + FALSE_CUE_RTOL)``: the
+classical washout's default tilt-rate limit equals the rotation threshold (3 deg/s), and a
+tilt running at that limit reads up to 0.03 % above it in the felt rate (measured on the
+bundled lap), which is a tilt at the threshold, not above it."""
+
+FALSE_CUE_RED_SHARE = 0.25
+"""A false cue is red when it lasts more than this share of the trace ..."""
+
+FALSE_CUE_RED_PEAK = 2.0
+"""... and peaks above this many perception thresholds (where the indicators'
+perceptibility, :func:`mcatune.indicators.perceptibility`, counts a signal in full). Both
+are this project's choices: a quarter of the ride felt wrong, and clearly felt."""
+
+
+@dataclass(frozen=True)
+class FalseCue:
+    """A false cue on one channel of one evaluation (SI units).
+
+    Rotation (w_x, w_y): the felt rate above the threshold (by more than
+    :data:`FALSE_CUE_RTOL`) while the vehicle's rate on that
+    axis is at or below it. Specific force (f_x, f_y): the felt force above the threshold
+    and either against the vehicle's (opposite sign, the vehicle's above the threshold too:
+    ``against_s``) or without one (the vehicle's at or below the threshold: ``without_s``).
+    ``duration_s`` = samples flagged x the sample interval; ``peak`` the largest felt
+    |value| among them; ``tilt_rate_peak`` (rotation) the tilt coordination's largest
+    |rate| among them (NaN: the washout gives no tilt angle)."""
+
+    dof: str
+    threshold: float
+    trace_s: float
+    duration_s: float
+    peak: float
+    longest_s: float
+    against_s: float = 0.0
+    without_s: float = 0.0
+    tilt_rate_peak: float = math.nan
+
+    @property
+    def share(self) -> float:
+        """The flagged time as a share of the trace."""
+        return self.duration_s / self.trace_s if self.trace_s > 0 else math.nan
+
+    @property
+    def level(self) -> str:
+        """Green up to :data:`FALSE_CUE_AMBER_S`; red beyond :data:`FALSE_CUE_RED_SHARE`
+        of the trace with a peak above :data:`FALSE_CUE_RED_PEAK` thresholds; else amber."""
+        if self.duration_s <= FALSE_CUE_AMBER_S:
+            return GREEN
+        if self.share > FALSE_CUE_RED_SHARE and self.peak > FALSE_CUE_RED_PEAK * self.threshold:
+            return RED
+        return AMBER
+
+
+def cue_thresholds(thresholds: Mapping[str, float] | None = None) -> dict[str, float]:
+    """The perception threshold of each false-cue channel: the run's (``[fitness]
+    thresholds``) where positive, else the default of
+    :data:`mcatune.indicators.PERCEPTION_THRESHOLDS` (a fitness without thresholds does
+    not make a false cue imperceptible)."""
+    from mcatune.indicators import PERCEPTION_THRESHOLDS
+
+    given = thresholds or {}
+    return {dof: float(given[dof]) if float(given.get(dof, 0.0)) > 0
+            else float(PERCEPTION_THRESHOLDS[dof]) for dof in (*ROTATION_CUES, *FORCE_CUES)}
+
+
+def false_cue_masks(vehicle: np.ndarray, felt: np.ndarray, dof: str, threshold: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """(flagged samples, of which against the vehicle's) of one channel (1-D signals,
+    SI): the rules of :class:`FalseCue`."""
+    v, f = np.asarray(vehicle, dtype=float), np.asarray(felt, dtype=float)
+    felt_above = np.abs(f) > threshold * (1.0 + FALSE_CUE_RTOL)
+    quiet = np.abs(v) <= threshold
+    if dof in ROTATION_CUES:
+        return felt_above & quiet, np.zeros(f.shape, dtype=bool)
+    against = felt_above & ~quiet & (np.sign(f) != np.sign(v))
+    return (felt_above & quiet) | against, against
+
+
+def _longest(mask: np.ndarray) -> int:
+    """The longest run of True samples."""
+    if not mask.any():
+        return 0
+    edges = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
+    return int(np.max(np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)))
+
+
+def false_cue(time_s: np.ndarray, vehicle: np.ndarray, felt: np.ndarray, dof: str,
+              threshold: float, tilt_rad: np.ndarray | None = None) -> FalseCue:
+    """The :class:`FalseCue` of one channel: ``vehicle``/``felt`` its 1-D signals (SI),
+    ``tilt_rad`` the tilt coordination's angle on that axis (rotation channels)."""
+    t = np.asarray(time_s, dtype=float)
+    trace_s = float(t[-1] - t[0]) if t.size > 1 else 0.0
+    dt = trace_s / (t.size - 1) if t.size > 1 else 0.0
+    mask, against = false_cue_masks(vehicle, felt, dof, threshold)
+    f = np.abs(np.asarray(felt, dtype=float))
+    tilt_peak = math.nan
+    if tilt_rad is not None and t.size > 1 and np.isfinite(tilt_rad).all():
+        rate = np.abs(np.gradient(np.asarray(tilt_rad, dtype=float), t))
+        tilt_peak = float(rate[mask].max()) if mask.any() else 0.0
+    n, n_against = int(mask.sum()), int(against.sum())
+    return FalseCue(dof, float(threshold), trace_s, n * dt,
+                    float(f[mask].max()) if n else 0.0, _longest(mask) * dt,
+                    n_against * dt, (n - n_against) * dt, tilt_peak)
+
+
+def false_cues(result: Any, thresholds: Mapping[str, float] | None = None
+               ) -> dict[str, FalseCue]:
+    """The false cues of one evaluation (an :class:`~mcatune.evaluate.EvaluationResult`:
+    its vehicle and felt motion and the washout's tilt angles), per channel of
+    :data:`ROTATION_CUES` and :data:`FORCE_CUES`; ``thresholds``: :func:`cue_thresholds`'s
+    input."""
+    th = cue_thresholds(thresholds)
+    extra = getattr(result, "washout_extra", None)
+    out = {}
+    for dof in (*ROTATION_CUES, *FORCE_CUES):
+        j = MOTION.index(dof)
+        tilt = None
+        if dof in ROTATION_CUES and extra is not None and np.ndim(extra) == 2:
+            tilt = np.asarray(extra)[:, ROTATION_CUES[dof][1]]
+        out[dof] = false_cue(result.time_s, result.vehicle[:, j], result.felt[:, j], dof,
+                             th[dof], tilt)
+    return out
+
+
+def false_cue_samples(result: Any, thresholds: Mapping[str, float] | None = None
+                      ) -> dict[str, np.ndarray]:
+    """The samples of one evaluation flagged as a false cue, per channel of
+    :data:`ROTATION_CUES` and :data:`FORCE_CUES` (the report shades them in its signal
+    figure); the same rules as :func:`false_cues`."""
+    th = cue_thresholds(thresholds)
+    return {dof: false_cue_masks(result.vehicle[:, MOTION.index(dof)],
+                                 result.felt[:, MOTION.index(dof)], dof, th[dof])[0]
+            for dof in (*ROTATION_CUES, *FORCE_CUES)}
+
+
+CueRow = tuple[str, Mapping[str, FalseCue], Mapping[str, FalseCue]]
+"""One trace's false cues: (its name, "" for a run's only trace; the defaults'; the tuned
+set's), per channel."""
+
+
+def _cue_text(c: FalseCue) -> str:
+    """One axis's figures: time, share, peak (force: against / without; rotation: the tilt
+    coordination's rate)."""
+    text = f"{_s(c.duration_s)} of {c.trace_s:.1f} s ({_pct(c.share)}"
+    if c.duration_s > 0 and c.dof in FORCE_CUES:
+        text += f"; {_s(c.against_s)} against, {_s(c.without_s)} without"
+    text += ")"
+    if c.duration_s > 0:
+        text += f", peak {_motion(c.dof, c.peak)}"
+        if math.isfinite(c.tilt_rate_peak):
+            text += (f", tilt coordination rotating at up to "
+                     f"{_motion(c.dof, c.tilt_rate_peak)} there")
+    return text
+
+
+def _false_cue_check(key: str, title: str, names: Mapping[str, str], rows: Sequence[CueRow],
+                     what: str) -> Check:
+    """The worst trace per axis (by level, then time), with the defaults' figures."""
+    level = GREEN
+    parts = []
+    for dof, name in names.items():
+        cues = [(label, after[dof], before[dof]) for label, before, after in rows]
+        label, worst, base = max(cues, key=lambda c: (_RANK[c[1].level], c[1].duration_s))
+        level = max(level, worst.level, key=_RANK.__getitem__)
+        part = f"{name} ({dof})" + (f" on {label}" if len(rows) > 1 else "")
+        part += f" {_cue_text(worst)}"
+        if len(rows) > 1:
+            part += f", {_s(sum(c[1].duration_s for c in cues))} over all {len(rows)} traces"
+        part += f" (defaults {_s(base.duration_s)}"
+        part += f", peak {_motion(dof, base.peak)})" if base.duration_s > 0 else ")"
+        parts.append(part)
+    th = sorted({_motion(dof, rows[0][2][dof].threshold) for dof in names})
+    return Check(key, title, level, f"tuned set felt above {' / '.join(th)} {what}: "
+                 + "; ".join(parts))
+
+
+def false_rotation_check(rows: Sequence[CueRow]) -> Check:
+    """False rotation cues of tilt coordination: the felt roll / pitch rate above the
+    rotation threshold while the vehicle's own rate on that axis is below it, on each
+    trace of ``rows``; the worst trace per axis is named. Levels: :attr:`FalseCue.level`."""
+    return _false_cue_check("false_rotation", "false rotation cues",
+                            {dof: name for dof, (name, _) in ROTATION_CUES.items()}, rows,
+                            "while the vehicle's rate on that axis stays below it")
+
+
+def false_force_check(rows: Sequence[CueRow]) -> Check:
+    """False specific-force cues (the tilt return and the washout's overshoot): the felt
+    f_x / f_y above the force threshold against the vehicle's force or without one, on
+    each trace of ``rows``. Levels: :attr:`FalseCue.level`."""
+    return _false_cue_check("false_force", "false force cues", FORCE_CUES, rows,
+                            "against the vehicle's force or without one")
+
+
+def false_cue_rows(d: Any) -> list[CueRow]:
+    """Every trace's false cues of a collected run (tuning, then validation traces)."""
+    th = d.config.fitness.thresholds
+    rows = getattr(d, "per_trace", [])
+    if len(rows) > 1:
+        return [(f"{t.label} ({t.role})", false_cues(t.before, th), false_cues(t.after, th))
+                for t in rows]
+    return [("", false_cues(d.before, th), false_cues(d.after, th))]
+
+
 # ------------------------------------------------------------------------------ a report
 
 
@@ -493,6 +728,9 @@ def verdict(d) -> Verdict:
                              before.fidelity, after.fidelity, peaks("before", "vehicle"),
                              spec.thresholds, peaks("before", "felt"),
                              limit_b if d.before.workspace_use.measured else 0.0))
+    cue_rows = false_cue_rows(d)
+    checks.append(false_rotation_check(cue_rows))
+    checks.append(false_force_check(cue_rows))
     changed = [f"{f.role} FMU" for f in d.fmus if f.changed_since_run]
     checks.append(reproduced_check(d.finished, d.recorded_best_fitness, after.fitness,
                                    changed))
