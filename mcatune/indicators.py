@@ -35,6 +35,7 @@ equally weighted additive combination of NPC, NAAD and AAS: :class:`FitnessSpec`
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -295,52 +296,91 @@ def _channel(
     rest: float,
 ) -> list[float]:
     """The chosen indicators of one channel, perceived with threshold th (0: plain)."""
+    values = _channels(x[None, :], y[None, :], metrics, dt_s, window_s,
+                       np.array([th]), np.array([rest]))
+    return [float(v) for v in values[0]]
+
+
+def _channels(
+    X: np.ndarray,
+    Y: np.ndarray,
+    metrics: tuple[str, ...],
+    dt_s: float,
+    window_s: float,
+    th: np.ndarray,
+    rest: np.ndarray,
+) -> np.ndarray:
+    """The chosen indicators (k, len(metrics)) of k channels at once: X, Y (k, n), one
+    channel per row (contiguous rows are fastest), th and rest (k,).
+
+    Every statistic is one numpy reduction over all k rows (along the rows, as the same
+    reduction of each 1-D channel: the same numbers), with two (k, n) work arrays reused
+    for |x|, |x - y| and the centred signals; the per-channel logic below is scalar."""
     if "ED" in metrics and not (dt_s > 0 and window_s >= 0):
         raise ValueError(f"need dt_s > 0 and window_s >= 0, got {dt_s}, {window_s}")
-    if not _finite(x, y):
-        return [math.nan] * len(metrics)
-    ax, ay = np.abs(x), np.abs(y)
-    peak_x, peak_y = float(ax.max()), float(ay.max())
-    if th > 0:
-        if rest == 0.0:
-            s = _s(peak_x, peak_y, th)
-        else:
-            s = _s(float(np.max(np.abs(x - rest))), float(np.max(np.abs(y - rest))), th)
-        if s == 0.0:
-            return [1.0] * len(metrics)
-    else:
-        s = 1.0
-    ptp_x = ptp_y = w11 = w00 = math.nan
-    dx = dy = x
-    if "NPC" in metrics or "ED" in metrics:
-        # Correlation and delay compare the excursions about the means: read where both
-        # excursions are perceptible (weight w11); both steady reads as alike (w00: PC 1,
-        # ED 1), one steady and one varying as uncorrelated (the rest: PC 0, ED 1 + window).
-        dx, dy = x - x.mean(), y - y.mean()
-        hi_x, lo_x, hi_y, lo_y = float(dx.max()), float(dx.min()), float(dy.max()), float(dy.min())
-        ptp_x, ptp_y = hi_x - lo_x, hi_y - lo_y
-        r_x, r_y = _ramp(max(hi_x, -lo_x), th), _ramp(max(hi_y, -lo_y), th)
-        w11, w00 = min(r_x, r_y), 1.0 - max(r_x, r_y)
-    out = []
-    for m in metrics:
-        if m == "NAAD":
-            if th > 0:
-                v = 1.0 + float(np.mean(np.abs(x - y))) / max(peak_x, th)
-            elif peak_x <= ZERO_ATOL:
-                v = 1.0 if peak_y <= ZERO_ATOL else 1.0 + float(ay.mean()) / peak_y
+    k = X.shape[0]
+    out = np.full((k, len(metrics)), math.nan)
+    correlate = "NPC" in metrics or "ED" in metrics
+    with np.errstate(invalid="ignore", over="ignore"):
+        A, B = np.abs(X), np.abs(Y)
+        peak_x, peak_y = A.max(axis=1), B.max(axis=1)
+        # a max is finite exactly when every sample is (NaN propagates, inf stays inf)
+        finite = np.isfinite(peak_x) & np.isfinite(peak_y)
+        if "AAS" in metrics or "NAAD" in metrics:
+            mean_ax, mean_ay = A.mean(axis=1), B.mean(axis=1)
+        if "NAAD" in metrics:
+            np.subtract(X, Y, out=A)
+            np.abs(A, out=A)
+            mean_diff = A.mean(axis=1)
+        if correlate:
+            mean_x, mean_y = X.mean(axis=1), Y.mean(axis=1)
+            DX = np.subtract(X, mean_x[:, None], out=A)
+            DY = np.subtract(Y, mean_y[:, None], out=B)
+            hi_x, lo_x = DX.max(axis=1), DX.min(axis=1)
+            hi_y, lo_y = DY.max(axis=1), DY.min(axis=1)
+    for i in range(k):
+        if not finite[i]:
+            continue
+        t, px, py = float(th[i]), float(peak_x[i]), float(peak_y[i])
+        if t > 0:
+            r = float(rest[i])
+            if r == 0.0:
+                s = _s(px, py, t)
             else:
-                v = 1.0 + float(np.mean(np.abs(x - y))) / peak_x
-        elif m == "AAS":
-            floor = th if th > 0 else ZERO_ATOL
-            c = max(float(ax.mean()), floor) / max(float(ay.mean()), floor)
-            v = min(max(c, 1.0 / c), AAS_CAP)
-        elif m == "NPC":
-            pc = _pearson_centred(dx, dy, ptp_x, ptp_y) if w11 > 0 else 0.0
-            v = npc_from_pc(w11 * pc + w00)
-        else:  # ED
-            e = _ed_value(x, y, dt_s, window_s, ptp_x, ptp_y) if w11 > 0 else 0.0
-            v = w11 * e + w00 + (1.0 - w11 - w00) * (1.0 + float(window_s))
-        out.append(1.0 + s * (v - 1.0))
+                s = _s(float(np.max(np.abs(X[i] - r))), float(np.max(np.abs(Y[i] - r))), t)
+            if s == 0.0:
+                out[i] = 1.0
+                continue
+        else:
+            s = 1.0
+        ptp_x = ptp_y = w11 = w00 = math.nan
+        if correlate:
+            # Correlation and delay compare the excursions about the means: read where both
+            # excursions are perceptible (weight w11); both steady reads as alike (w00: PC 1,
+            # ED 1), one steady and one varying as uncorrelated (the rest: PC 0, ED 1 + window).
+            hx, lx, hy, ly = float(hi_x[i]), float(lo_x[i]), float(hi_y[i]), float(lo_y[i])
+            ptp_x, ptp_y = hx - lx, hy - ly
+            r_x, r_y = _ramp(max(hx, -lx), t), _ramp(max(hy, -ly), t)
+            w11, w00 = min(r_x, r_y), 1.0 - max(r_x, r_y)
+        for j, m in enumerate(metrics):
+            if m == "NAAD":
+                if t > 0:
+                    v = 1.0 + float(mean_diff[i]) / max(px, t)
+                elif px <= ZERO_ATOL:
+                    v = 1.0 if py <= ZERO_ATOL else 1.0 + float(mean_ay[i]) / py
+                else:
+                    v = 1.0 + float(mean_diff[i]) / px
+            elif m == "AAS":
+                floor = t if t > 0 else ZERO_ATOL
+                c = max(float(mean_ax[i]), floor) / max(float(mean_ay[i]), floor)
+                v = min(max(c, 1.0 / c), AAS_CAP)
+            elif m == "NPC":
+                pc = _pearson_centred(DX[i], DY[i], ptp_x, ptp_y) if w11 > 0 else 0.0
+                v = npc_from_pc(w11 * pc + w00)
+            else:  # ED
+                e = _ed_value(X[i], Y[i], dt_s, window_s, ptp_x, ptp_y) if w11 > 0 else 0.0
+                v = w11 * e + w00 + (1.0 - w11 - w00) * (1.0 + float(window_s))
+            out[i, j] = 1.0 + s * (v - 1.0)
     return out
 
 
@@ -483,7 +523,16 @@ def indicator_table(
     metrics = _check_names(metrics, METRICS, "metric")
     th, rest = _threshold_arrays(thresholds, dofs)
     values = _indicator_array(vehicle, felt, dt_s, dofs, metrics, ed_window_s, th, rest)
-    return pd.DataFrame(values, index=pd.Index(dofs, name="dof"), columns=list(metrics))
+    index, columns = _labels(dofs, metrics)
+    # copies of the kept labels: a table's index is its own (renaming it touches no other)
+    return pd.DataFrame(values, index=index.copy(), columns=columns.copy())
+
+
+@functools.lru_cache(maxsize=64)
+def _labels(dofs: tuple[str, ...], metrics: tuple[str, ...]) -> tuple[pd.Index, pd.Index]:
+    """The row and column labels of a table, built once per selection (building a pandas
+    Index costs ~20 us, copying one ~3)."""
+    return pd.Index(dofs, name="dof"), pd.Index(metrics)
 
 
 def delay_table(
@@ -529,12 +578,16 @@ def _indicator_array(
     vehicle, felt = _motion_pair(vehicle, felt)
     if vehicle.shape[0] < 2:
         raise ValueError(f"need at least 2 samples, got {vehicle.shape[0]}")
-    out = np.empty((len(dofs), len(metrics)))
-    for i, d in enumerate(dofs):
-        j = MOTION.index(d)
-        x, y = vehicle[:, j], felt[:, j]
-        out[i] = _channel(x, y, metrics, dt_s, ed_window_s, float(thresholds[i]), float(rests[i]))
-    return out
+    cols = [MOTION.index(d) for d in dofs]
+    return _channels(_rows(vehicle, cols), _rows(felt, cols), metrics, dt_s, ed_window_s,
+                     np.asarray(thresholds, dtype=float), np.asarray(rests, dtype=float))
+
+
+def _rows(signals: np.ndarray, cols: list[int]) -> np.ndarray:
+    """Columns ``cols`` of (n, 6) signals as contiguous rows (k, n): a view of a
+    column-major array with all six (the felt motion), else one copy."""
+    t = signals.T
+    return np.ascontiguousarray(t if cols == list(range(t.shape[0])) else t[cols])
 
 
 def _combine_array(values: np.ndarray, w: np.ndarray, mode: str) -> float:
@@ -567,7 +620,10 @@ def combine(
     ]
     if missing:
         raise ConfigError(f"indicator table lacks {', '.join(missing)}")
-    values = table.loc[list(dofs), list(metrics)].to_numpy(dtype=float)
+    if table.index.tolist() == list(dofs) and table.columns.tolist() == list(metrics):
+        values = table.to_numpy(dtype=float)  # the table as selected (no .loc: ~0.3 ms)
+    else:
+        values = table.loc[list(dofs), list(metrics)].to_numpy(dtype=float)
     return _combine_array(values, _weight_grid(weights, dofs, metrics), mode)
 
 
@@ -690,13 +746,19 @@ class FitnessSpec:
         return cls(**config)  # type: ignore[arg-type]
 
     def table(self, vehicle: ArrayLike, felt: ArrayLike, dt_s: float) -> pd.DataFrame:
-        """The indicator table of the selected DoFs and metrics."""
-        return indicator_table(
-            vehicle, felt, dt_s, self.dofs, self.metrics, self.ed_window_s, self.thresholds
-        )
+        """The indicator table of the selected DoFs and metrics (:func:`indicator_table`
+        with this spec's names and thresholds, checked once when the spec was made)."""
+        values = _indicator_array(vehicle, felt, dt_s, self.dofs, self.metrics,
+                                  self.ed_window_s, self._thresholds, self._rests)
+        index, columns = _labels(self.dofs, self.metrics)
+        return pd.DataFrame(values, index=index.copy(), columns=columns.copy())
 
     def combine(self, table: pd.DataFrame) -> float:
-        """Combine a table as this spec says."""
+        """Combine a table as this spec says (:func:`combine`; a table of exactly this
+        spec's DoFs and metrics, in order, directly with the spec's weight grid)."""
+        if table.index.tolist() == list(self.dofs) \
+                and table.columns.tolist() == list(self.metrics):
+            return _combine_array(table.to_numpy(dtype=float), self._weight_grid, self.mode)
         return combine(table, self.metrics, self.dofs, self.weights, self.mode)
 
     def fitness(self, vehicle: ArrayLike, felt: ArrayLike, dt_s: float) -> float:

@@ -260,11 +260,23 @@ def _nanmax(values: np.ndarray) -> float:
     return float(np.max(finite)) if finite.size else math.nan
 
 
-def _time_at(status: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
-    """Trapezoidal integral over time of a 0/1 status (rows = time points), per column."""
-    s = status.astype(float)
-    mid = 0.5 * (s[:-1] + s[1:])
-    return np.sum(dt_s.reshape((-1,) + (1,) * (mid.ndim - 1)) * mid, axis=0)
+def _trapezoid_weights(time_s: np.ndarray) -> np.ndarray:
+    """Weights w (n,) with ``w @ s`` the trapezoidal integral over time of a signal s at
+    the time points: half a step at each end, the mean of the two adjacent steps inside."""
+    dt = np.diff(time_s)
+    w = np.empty(len(time_s))
+    w[0], w[-1] = 0.5 * dt[0], 0.5 * dt[-1]
+    np.add(dt[:-1], dt[1:], out=w[1:-1])
+    w[1:-1] *= 0.5
+    return w
+
+
+def _rows(signals: np.ndarray | None, n: int) -> np.ndarray | None:
+    """Recorded signals (n, k) as contiguous rows (k, n), one per signal (every figure
+    below is a reduction along a row: one contiguous pass each)."""
+    if signals is None:
+        return None
+    return np.ascontiguousarray(np.asarray(signals, dtype=float).reshape(n, -1).T)
 
 
 def measure(
@@ -284,51 +296,55 @@ def measure(
     t = np.asarray(time_s, dtype=float)
     dt = np.diff(t)
     n = len(t)
+    w = _trapezoid_weights(t)
     n_act = 0
     for arr in (length_m, velocity_m_s, reported_limit_time_s):
         if arr is not None and np.ndim(arr) == 2:
             n_act = max(n_act, np.shape(arr)[1])
     at_limit = np.zeros(n, dtype=bool)
-    step_floor = np.zeros(n - 1)  # fallback status per step, from reported limit times
+    step_floor = None  # fallback status per step, from reported limit times
     measured = False
 
     stroke = np.full(n_act, math.nan)
     per_actuator = np.full(n_act, math.nan)
     have_length = np.zeros(n_act, dtype=bool)
     if length_m is not None and n_act and limits.actuator_range_m is not None:
-        L = np.asarray(length_m, dtype=float).reshape(n, -1)
-        have_length = np.all(np.isfinite(L), axis=0)
+        L = _rows(length_m, n)
+        lo, hi = limits.actuator_range_m
+        mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        with np.errstate(invalid="ignore"):
+            dev = np.abs(L - mid).max(axis=1)
+        have_length = np.isfinite(dev)  # a max is finite exactly when every sample is
         if have_length.any():
-            lo, hi = limits.actuator_range_m
-            mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-            Lk = L[:, have_length]
-            stroke[have_length] = np.max(np.abs(Lk - mid), axis=0) / half
-            m = (Lk >= hi - limits.limit_margin_m) | (Lk <= lo + limits.limit_margin_m)
-            per_actuator[have_length] = _time_at(m, dt)
-            at_limit |= m.any(axis=1)
+            Lk = L if have_length.all() else L[have_length]
+            stroke[have_length] = dev[have_length] / half
+            m = Lk >= hi - limits.limit_margin_m
+            m |= Lk <= lo + limits.limit_margin_m
+            per_actuator[have_length] = m @ w
+            at_limit |= m.any(axis=0)
             measured = True
-    if reported_limit_time_s is not None and n_act:
-        R = np.asarray(reported_limit_time_s, dtype=float).reshape(n, -1)
-        use = ~have_length & np.all(np.isfinite(R), axis=0)
+    if reported_limit_time_s is not None and n_act and not have_length.all():
+        R = _rows(reported_limit_time_s, n)
+        use = ~have_length & np.isfinite(np.abs(R).max(axis=1))
         if use.any():  # actuators without lengths or a range: their own reported times
-            Rk = R[:, use]
-            per_actuator[use] = Rk[-1] - Rk[0]
-            step_floor = np.clip(np.max(np.diff(Rk, axis=0), axis=1) / dt, 0.0, 1.0)
+            Rk = R[use]
+            per_actuator[use] = Rk[:, -1] - Rk[:, 0]
+            step_floor = np.clip(np.max(np.diff(Rk, axis=1), axis=0) / dt, 0.0, 1.0)
             measured = True
 
     velocity = np.full(n_act, math.nan)
     vmax = limits.actuator_velocity_limit_m_s
     if velocity_m_s is not None and n_act and vmax:
-        V = np.asarray(velocity_m_s, dtype=float).reshape(n, -1)
-        ok = np.all(np.isfinite(V), axis=0)
-        velocity[ok] = np.max(np.abs(V[:, ok]), axis=0) / vmax
+        peak = np.abs(_rows(velocity_m_s, n)).max(axis=1)
+        ok = np.isfinite(peak)
+        velocity[ok] = peak[ok] / vmax
         measured = measured or bool(ok.any())
 
     pose_fraction: dict[str, float] = {}
     if pose is not None and limits.pose_limits:
-        q = np.asarray(pose, dtype=float).reshape(n, len(POSE))
+        q = _rows(pose, n)
         for dof, (lo, hi) in limits.pose_limits:
-            frac = np.maximum(q[:, POSE.index(dof)] / hi, q[:, POSE.index(dof)] / lo)
+            frac = np.maximum(q[POSE.index(dof)] / hi, q[POSE.index(dof)] / lo)
             pose_fraction[dof] = float(np.max(frac))
             at_limit |= frac >= 1.0 - POSE_LIMIT_TOLERANCE
         measured = True
@@ -336,13 +352,16 @@ def measure(
     flag_time = math.nan
     if limit_flag is not None:
         f = np.asarray(limit_flag, dtype=float).reshape(n) > FLAG_THRESHOLD
-        flag_time = float(_time_at(f, dt))
+        flag_time = float(f @ w)
         at_limit |= f
         measured = True
 
-    s = at_limit.astype(float)
-    union = np.maximum(0.5 * (s[:-1] + s[1:]), step_floor)
-    limit_time = float(np.sum(dt * union))
+    if step_floor is None:
+        limit_time = float(at_limit @ w)
+    else:
+        s = at_limit.astype(float)
+        union = np.maximum(0.5 * (s[:-1] + s[1:]), step_floor)
+        limit_time = float(np.sum(dt * union))
 
     def excess(values: np.ndarray, allowed: float) -> float:
         v = values[np.isfinite(values)]

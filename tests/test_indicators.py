@@ -537,3 +537,75 @@ def test_unknown_names_in_functions():
         combine(_table(), dofs=("f_q",))
     with pytest.raises(ValueError, match="threshold"):
         naad(X, X, threshold=-1.0)
+
+
+def _reference_channel(x, y, th, rest):
+    """NPC, NAAD, AAS of one channel written out from the module docstring, one numpy call
+    at a time (the per-channel reference of the vectorised table)."""
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        return [math.nan] * 3
+    ramp = (lambda v: 1.0) if th == 0 else (lambda v: min(max(v / th - 1.0, 0.0), 1.0))
+    s = ramp(max(np.max(np.abs(x - rest)), np.max(np.abs(y - rest))))
+    if s == 0:
+        return [1.0, 1.0, 1.0]
+    dx, dy = x - np.mean(x), y - np.mean(y)
+    rx, ry = ramp(np.max(np.abs(dx))), ramp(np.max(np.abs(dy)))
+    w11, w00 = min(rx, ry), 1.0 - max(rx, ry)
+    pc = 0.0
+    if w11 > 0:
+        pc = 0.0 if min(np.ptp(dx), np.ptp(dy)) <= ZERO_ATOL else \
+            np.sum(dx * dy) / math.sqrt(np.sum(dx * dx) * np.sum(dy * dy))
+    v_npc = npc_from_pc(w11 * pc + w00)
+    floor = th if th > 0 else ZERO_ATOL
+    v_naad = 1.0 + np.mean(np.abs(x - y)) / max(np.max(np.abs(x)), floor)
+    c = max(np.mean(np.abs(x)), floor) / max(np.mean(np.abs(y)), floor)
+    v_aas = min(max(c, 1.0 / c), AAS_CAP)
+    return [1.0 + s * (v - 1.0) for v in (v_npc, v_naad, v_aas)]
+
+
+@pytest.mark.parametrize("felt_order", ["C", "F"])
+def test_the_six_channels_at_once_equal_the_per_channel_reference(felt_order):
+    """All channels in one pass of each reduction (rows of the signals) give what the
+    formulas give channel by channel, within 1e-12: a strong channel, one below threshold,
+    one half perceptible, one steady, f_z about G, one NaN; either memory order."""
+    n = 3000
+    t = np.arange(n) * DT
+    vehicle = np.column_stack([
+        2.0 * np.sin(1.3 * t), 0.05 * np.sin(0.7 * t), 0.3 * np.sin(0.5 * t) + 0.01,
+        np.full(n, 0.02), 0.4 * np.cos(2.0 * t), 0.08 * np.sin(3.0 * t)])
+    vehicle[:, 2] += G
+    felt = vehicle * 0.6 + 0.02 * RNG.standard_normal(vehicle.shape)
+    felt[:, 3] = 0.01 * np.sin(t)
+    felt[:, 5] = np.roll(felt[:, 5], 40)
+    felt = np.asarray(felt, order=felt_order)
+    spec = FitnessSpec()
+    table = spec.table(vehicle, felt, DT)
+    for i, dof in enumerate(MOTION):
+        th, rest = PERCEPTION_THRESHOLDS[dof], G if dof == "f_z" else 0.0
+        expected = _reference_channel(vehicle[:, i], felt[:, i], th, rest)
+        np.testing.assert_allclose(table.loc[dof, ["NPC", "NAAD", "AAS"]], expected,
+                                   rtol=1e-12, atol=0)
+    plain = FitnessSpec(thresholds="off").table(vehicle, felt, DT)
+    for i, dof in enumerate(MOTION):
+        np.testing.assert_allclose(plain.loc[dof, ["NPC", "NAAD", "AAS"]],
+                                   _reference_channel(vehicle[:, i], felt[:, i], 0.0, 0.0),
+                                   rtol=1e-12, atol=0)
+    broken = felt.copy()
+    broken[17, 4] = np.nan
+    row = spec.table(vehicle, broken, DT).loc["w_y"]
+    assert row.isna().all() and spec.table(vehicle, broken, DT).drop("w_y").notna().all().all()
+
+
+def test_the_spec_combines_its_own_table_directly_and_any_other_by_label():
+    """FitnessSpec.combine of its own table (the fast path) equals the hot-path fitness
+    bit for bit, and equals combine() of the same table with rows and columns reordered
+    (the labelled path)."""
+    vehicle = RNG.standard_normal((500, 6))
+    felt = 0.7 * vehicle + 0.1 * RNG.standard_normal((500, 6))
+    spec = FitnessSpec(weights={"f_x": 2.0, "NPC": 0.5, "w_z.AAS": 3.0})
+    table = spec.table(vehicle, felt, DT)
+    assert spec.combine(table) == spec.fitness(vehicle, felt, DT)
+    shuffled = table.loc[list(reversed(MOTION)), ["AAS", "NPC", "NAAD"]]
+    assert spec.combine(shuffled) == pytest.approx(spec.combine(table), rel=1e-15)
+    table.index.name = "renamed"  # a table's labels are its own
+    assert spec.table(vehicle, felt, DT).index.name == "dof"

@@ -233,6 +233,40 @@ def test_reported_limit_times_are_the_fallback_without_lengths():
     assert not silent.measured and silent.feasible and silent.limit_time_s == 0.0
 
 
+def test_figures_on_an_uneven_grid_with_unknown_and_infinite_columns():
+    """Lengths of four actuators on an uneven time grid, one column NaN (not reported) and
+    one with an infinite sample: the others' stroke fractions, their times at a stroke end
+    (trapezoid over the uneven steps, np.trapezoid of the 0/1 status), the union, the
+    velocity fractions (NaN where a sample is not finite), per column as docs/workspace.md
+    defines them."""
+    rng = np.random.default_rng(3)
+    n = 400
+    t = np.cumsum(rng.uniform(0.005, 0.02, n))
+    lo, hi, margin, vmax = 0.9, 1.2, 0.001, 0.25
+    L = 1.05 + 0.16 * np.sin(np.outer(t, [1.0, 2.3, 0.7, 1.9]) + [0.0, 1.0, 2.0, 3.0])
+    L = np.clip(L, lo, hi)
+    L[:, 1] = np.nan
+    L[7, 3] = np.inf
+    V = 0.3 * rng.standard_normal((n, 4))
+    V[9, 0] = np.nan
+    use = measure(t, WorkspaceLimits((lo, hi), vmax, margin), WorkspaceSpec(),
+                  length_m=L, velocity_m_s=V)
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    status = (L >= hi - margin) | (L <= lo + margin)
+    for i in (0, 2):
+        assert use.stroke_fraction[i] == pytest.approx(np.max(np.abs(L[:, i] - mid)) / half,
+                                                       rel=1e-14)
+        assert use.limit_time_per_actuator_s[i] == pytest.approx(
+            np.trapezoid(status[:, i].astype(float), t), rel=1e-12)
+    assert np.isnan(use.stroke_fraction[[1, 3]]).all()
+    assert np.isnan(use.limit_time_per_actuator_s[[1, 3]]).all()
+    union = np.trapezoid((status[:, 0] | status[:, 2]).astype(float), t)
+    assert use.limit_time_s == pytest.approx(union, rel=1e-12) and use.limit_time_s > 0.1
+    assert np.isnan(use.velocity_fraction[0])
+    np.testing.assert_allclose(use.velocity_fraction[1:], np.max(np.abs(V[:, 1:]), axis=0) / vmax,
+                               rtol=1e-14)
+
+
 @pytest.mark.parametrize(
     "table, words",
     [

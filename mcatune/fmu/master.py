@@ -181,8 +181,9 @@ def run_coupled(
     p_rec_vr = _checked_vr(platform, platform_record, None, "recorded variable")
     scale, offset = np.asarray(link.scale, dtype=float), link.offsets
     n = len(time_s) - 1
-    w_rec = np.zeros((n + 1, len(washout_record)), order="F")
-    p_rec = np.zeros((n + 1, len(platform_record)), order="F")
+    # every row is written by either loop (np.empty: no 2 MB memset per evaluation)
+    w_rec = np.empty((n + 1, len(washout_record)), order="F")
+    p_rec = np.empty((n + 1, len(platform_record)), order="F")
     loop = _loop_c if engine == "c" else _loop_python
     loop(washout, platform, time_s, trace, w_in, w_link, p_in, scale, offset, w_rec_vr,
          p_rec_vr, w_rec, p_rec)
