@@ -14,7 +14,8 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from mcatune.errors import FmuError
+from mcatune.cli import main
+from mcatune.errors import ConfigError, FmuError
 from mcatune.export import ensure_fmu
 from mcatune.fmu.contract import (
     CONTRACT_INPUTS,
@@ -104,44 +105,144 @@ def test_mapped_variable_round_trip_with_offset():
 @pytest.mark.parametrize(
     "data, words",
     [
-        ({"inputs": {"cmd_surge": "a"}}, ["[inputs]", "cmd_surge"]),
-        ({"outputs": {"x": {"scale": 2.0}}}, ["x", "'name'"]),
-        ({"outputs": {"x": {"name": "a", "unit": "deg"}}}, ["x", "unit 'deg'"]),
-        ({"outputs": {"x": {"name": "a", "scale": 0}}}, ["x", "scale must not be 0"]),
-        ({"outputs": {"x": {"name": "a", "scale": "1e3"}}}, ["x", "finite number"]),
-        ({"platform": {"actuators": 6}, "actuators": {"l": "leg_len"}}, ["l", "{i}"]),
-        ({"actuators": {"l": "leg{i}"}}, ["actuators is 0"]),
-        ({"platform": {"dofs": ["z"]}, "outputs": {"z": "h"}}, ["produces z", "cmd_z"]),
-        ({"platform": {"dofs": ["heave"]}}, ["unknown DoF", "heave"]),
-        ({"platfrom": {}}, ["unknown section", "platfrom"]),
-        ({"limits": {"surge": 0.3}}, ["[limits]", "unknown contract DoF", "surge"]),
-        ({"limits": {"x": -0.3}}, ["[limits]", "x", "expected a number > 0"]),
-        ({"limits": {"x": [0.1, 0.3]}}, ["[limits]", "x", "enclose neutral"]),
-        ({"limits": {"x": {"name": "a"}}}, ["[limits]", "x", "needs 'parameter'"]),
-        ({"limits": {"roll": {"parameter": "r", "unit": "mm"}}}, ["roll", "unit 'mm'"]),
+        ({"inputs": {"cmd_surge": "a"}}, ["[inputs] cmd_surge: unknown contract input"]),
+        ({"outputs": {"x": {"scale": 2.0}}}, ["[outputs] x: the table needs 'name'"]),
+        ({"outputs": {"x": {"name": "a", "unit": "deg"}}},
+         ["[outputs] x.unit: expected a unit of m (m, cm, mm), got \"deg\""]),
+        ({"outputs": {"x": {"name": "a", "scale": 0}}}, ["x.scale", "other than 0", "got 0"]),
+        ({"outputs": {"x": {"name": "a", "scale": "1e3"}}}, ["x.scale", "finite number",
+                                                             'got "1e3"']),
+        ({"outputs": {"x": {"name": "a", "offset": math.inf}}}, ["x.offset", "finite number",
+                                                                 "got Infinity"]),
+        ({"outputs": {"x": {"name": "a", "scale": 2.0, "unit": "mm"}}},
+         ["[outputs] x: expected 'scale' or 'unit', not both"]),
+        ({"outputs": 5}, ["[outputs]: expected a table", "got 5"]),
+        ({"platform": {"actuators": 6}, "actuators": {"l": "leg_len"}},
+         ["[actuators] l", "{i}", 'got "leg_len"']),
+        ({"actuators": {"l": "leg{i}"}}, ["[platform] actuators", "got 0"]),
+        ({"platform": {"dofs": ["z"]}, "outputs": {"z": "h"}},
+         ["[inputs] cmd_z: missing", "produces z"]),
+        ({"platform": {"dofs": ["z"]}, "inputs": {"cmd_z": "h"}},
+         ["[outputs] z: missing", "produces z"]),
+        ({"platform": {"dofs": ["heave"]}}, ["[platform] dofs", "unknown DoF", "heave"]),
+        ({"platform": {"dofs": "z"}}, ["[platform] dofs", 'got "z"']),
+        ({"platform": {"actuators": True}}, ["[platform] actuators", "integer", "got true"]),
+        ({"platform": {"fmu": 3}}, ["[platform] fmu", "got 3"]),
+        ({"platform": {"actuator_min_m": 1.2, "actuator_max_m": 0.9}},
+         ["actuator_min_m and actuator_max_m", "min < max", "got 1.2 and 0.9"]),
+        ({"platform": {"actuator_min_m": 1.2}}, ["actuator_max_m", "got 1.2 and null"]),
+        ({"platfrom": {}}, ["[platfrom]: unknown section"]),
+        ({"limits": {"surge": 0.3}}, ["[limits] surge: unknown contract DoF"]),
+        ({"limits": {"x": -0.3}}, ["[limits] x: expected a number > 0", "got -0.3"]),
+        ({"limits": {"x": [0.1, 0.3]}}, ["[limits] x", "enclose neutral", "got [0.1, 0.3]"]),
+        ({"limits": {"x": [-0.1, 0.1, 0.3]}}, ["[limits] x", "got [-0.1, 0.1, 0.3]"]),
+        ({"limits": {"x": {"name": "a"}}}, ["[limits] x", "needs 'parameter'"]),
+        ({"limits": {"x": {"parameter": "a", "name": "a"}}}, ["[limits] x.name: unknown key"]),
+        ({"limits": {"roll": {"parameter": "r", "unit": "mm"}}},
+         ["[limits] roll.unit", 'got "mm"']),
         ({"platform": {"dofs": ["z"]}, "inputs": {"cmd_z": "h"}, "outputs": {"z": "H"},
-          "limits": {"x": 0.3}}, ["[limits]", "does not produce x"]),
+          "limits": {"x": 0.3}}, ["[limits] x", "does not produce x"]),
         ({"platform": {"actuator_max_velocity_m_s": 0}}, ["actuator_max_velocity_m_s", "> 0"]),
         ({"platform": {"actuator_limit_margin_m": -1e-3}}, ["actuator_limit_margin_m", ">= 0"]),
-        ({"outputs": {"limit_flags": "f"}}, ["[outputs]", "limit_flags", "limit_flag"]),
+        ({"outputs": {"limit_flags": "f"}}, ["[outputs] limit_flags", "known:", "limit_flag"]),
     ],
 )
 def test_bad_mapping_names_the_file_and_the_variable(data, words):
-    with pytest.raises(FmuError) as err:
+    """Every form the schema and the contract's meaning refuse: one ConfigError line
+    naming the file, the table and the key."""
+    with pytest.raises(ConfigError) as err:
         mapping_from_dict(data, source="bad.toml")
     message = str(err.value)
-    assert "bad.toml" in message
+    assert message.startswith("bad.toml: [") and "\n" not in message, message
     for word in words:
-        assert word in message
+        assert word in message, message
 
 
 def test_load_mapping_file_errors(tmp_path):
-    with pytest.raises(FmuError, match="not found"):
+    with pytest.raises(ConfigError, match="not found"):
         load_mapping(tmp_path / "none.toml")
     broken = tmp_path / "broken.toml"
     broken.write_text("[inputs\ncmd_x = 'a'\n")
-    with pytest.raises(FmuError, match="broken.toml: not valid TOML"):
+    with pytest.raises(ConfigError, match="broken.toml: not valid TOML"):
         load_mapping(broken)
+
+
+VENDOR_TEXT = VENDOR_TOML.read_text()
+PLATFORM_KEYS = ("name, fmu, actuators, dofs, actuator_min_m, actuator_max_m, "
+                 "actuator_max_velocity_m_s, actuator_limit_margin_m")
+BAD_FILES = {
+    # error class: (replace this, by that (or append it when None), the message after "file: ")
+    "wrong type": ("actuators = 6", 'actuators = "six"',
+                   '[platform] actuators: expected an integer >= 0 (0: no actuator outputs), '
+                   'got "six"'),
+    "wrong type in an entry": ("scale = -1000.0 }  # vendor", 'scale = "-1000" }  # vendor',
+                               '[inputs] cmd_z.scale: expected a finite number other than 0 '
+                               '(FMU value per contract unit), got "-1000"'),
+    "unknown key": ("actuators = 6", "actuators = 6\ncolour = 'red'",
+                    f"[platform] colour: unknown key (known: {PLATFORM_KEYS})"),
+    "unknown key in an entry": ('x = { name = "sway_fb_mm", unit = "mm" }',
+                                'x = { name = "sway_fb_mm", unit = "mm", gain = 2.0 }',
+                                "[outputs] x.gain: unknown key (known: name, scale, unit, "
+                                "offset)"),
+    "unknown contract name": ('cmd_x = { name', 'cmd_sway = { name',
+                              "[inputs] cmd_sway: unknown contract input (known: cmd_x, cmd_y, "
+                              "cmd_z, cmd_roll, cmd_pitch, cmd_yaw)"),
+    "unknown section": (None, "[servo]\nw = 40.0\n",
+                        "[servo]: unknown section (known: [platform], [inputs], [outputs], "
+                        "[limits], [actuators])"),
+    "scale 0": ("scale = -1000.0 }  # vendor", "scale = 0.0 }  # vendor",
+                "[inputs] cmd_z.scale: expected a number other than 0 (FMU value = contract "
+                "value * scale + offset), got 0.0"),
+    "scale NaN": ("scale = -1000.0 }  # vendor", "scale = nan }  # vendor",
+                  "[inputs] cmd_z.scale: expected a finite number other than 0 (FMU value per "
+                  "contract unit), got NaN"),
+    "bad limit pair": (None, "[limits]\nx = [0.1, 0.3]\n",
+                       "[limits] x: expected [lower, upper] that enclose neutral (lower < 0 < "
+                       "upper), got [0.1, 0.3]"),
+    "missing variable name": ('roll = { name = "roll_fb_deg", unit = "deg" }',
+                              'roll = { unit = "deg" }',
+                              "[outputs] roll: the table needs 'name' (the FMU's variable "
+                              "name, a non-empty string)"),
+    "unit of another quantity": ('cmd_roll = { name = "roll_sp_deg", unit = "deg" }',
+                                 'cmd_roll = { name = "roll_sp_deg", unit = "mm" }',
+                                 '[inputs] cmd_roll.unit: expected a unit of rad (rad, deg), '
+                                 'got "mm"'),
+    "pattern without {i}": ('limit_time = "leg{i}_endstop_s"', 'limit_time = "leg_endstop_s"',
+                            '[actuators] limit_time: expected a variable name with {i} '
+                            '(replaced by the actuator number 1..N), got "leg_endstop_s"'),
+    "a produced DoF unmapped": ('cmd_yaw = { name = "yaw_sp_deg", unit = "deg" }', "",
+                                "[inputs] cmd_yaw: missing (the platform produces yaw, "
+                                "[platform] dofs)"),
+}
+
+
+@pytest.fixture(scope="module")
+def any_platform_fmu() -> Path:
+    return ensure_fmu("MCAPlatforms.VendorLikeHexapod")
+
+
+@pytest.mark.parametrize("case", list(BAD_FILES))
+def test_a_bad_mapping_file_is_one_line_through_load_mapping_and_inspect(case, tmp_path,
+                                                                         capsys,
+                                                                         any_platform_fmu):
+    """Each error class of the mapping TOML: load_mapping raises one ConfigError line
+    naming the file, the table and the key, what was expected and what was given; `mcatune
+    inspect FMU --mapping bad.toml` prints that line and exits 2."""
+    old, new, expected = BAD_FILES[case]
+    if old is None:
+        text = VENDOR_TEXT + "\n" + new
+    else:
+        assert old in VENDOR_TEXT, old
+        text = VENDOR_TEXT.replace(old, new, 1)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_mapping(bad)
+    assert str(err.value) == f"{bad}: {expected}"
+    capsys.readouterr()
+    assert main(["inspect", str(any_platform_fmu), "--mapping", str(bad)]) == 2
+    out = capsys.readouterr()
+    assert out.out == "" and out.err == f"mcatune: error: {bad}: {expected}\n"
 
 
 def test_three_dof_mapping_without_the_dofs_it_cannot_produce():
@@ -465,3 +566,55 @@ def test_a_failing_fmu_is_named_with_the_time_and_its_logged_reason(tmp_path, en
     assert m, msg
     assert 1.4 < float(m.group(1)) < math.pi / 2  # tan t leaves the doubles before pi/2
     assert "non-finite" in m.group(2)  # the shell's own words
+
+
+# -- the binding's encoding and driving (inspect's probe steps through it) ---------------
+
+
+def test_the_binding_encodes_the_commanded_pose_in_the_vendors_terms(vendor_fmu, rig_fmu):
+    """The vendor-like hexapod's own equations (MCAPlatforms.VendorLikeHexapod): sway and
+    surge setpoints in mm, heave in mm positive down, angles in deg; a three-DoF mapping of
+    the rig with a heave offset sends only z, roll, pitch."""
+    pose = np.array([[0.01, -0.02, 0.03, 0.1, -0.2, 0.3], [0.0] * 6])
+    deg = 180.0 / math.pi
+    with FmuInstance(vendor_fmu) as inst:
+        binding = bind_platform(inst, VENDOR_TOML)
+        assert binding.input_names == ("sway_sp_mm", "surge_sp_mm", "heave_sp_mm",
+                                       "roll_sp_deg", "pitch_sp_deg", "yaw_sp_deg")
+        np.testing.assert_allclose(binding.encode(pose)[0],
+                                   [10.0, -20.0, -30.0, 0.1 * deg, -0.2 * deg, 0.3 * deg],
+                                   rtol=1e-15)
+        assert binding.neutral_inputs == dict.fromkeys(binding.input_names, 0.0)
+        with pytest.raises(FmuError, match=r"a commanded pose has 6 values .* shape \(2, 5\)"):
+            binding.encode(pose[:, :5])
+    data = {"platform": {"actuators": 3, "dofs": ["z", "roll", "pitch"]},
+            "inputs": {"cmd_z": {"name": "cmd_z", "offset": 0.02}, "cmd_roll": "cmd_roll",
+                       "cmd_pitch": "cmd_pitch"},
+            "outputs": {"z": {"name": "z", "offset": 0.02}, "roll": "roll", "pitch": "pitch"}}
+    with FmuInstance(rig_fmu) as inst:
+        binding = bind_platform(inst, mapping_from_dict(data, source="rig3.toml"))
+        np.testing.assert_allclose(binding.encode(pose), [[0.05, 0.1, -0.2], [0.02, 0, 0]],
+                                   rtol=1e-15, atol=0)
+        assert binding.neutral_inputs == {"cmd_z": 0.02, "cmd_roll": 0.0, "cmd_pitch": 0.0}
+
+
+def test_driving_a_platform_alone_checks_the_grid_and_the_pose_before_any_step(rig_fmu):
+    """PlatformBinding.drive: a commanded pose series of the wrong shape or a grid that is
+    not uniform is one line before the FMU is touched; a right one runs, and a held heave
+    step settles on the commanded value (the rig's servo: unit steady-state gain)."""
+    t = np.arange(101) * 0.01
+    with FmuInstance(rig_fmu) as inst:
+        binding = bind_platform(inst)
+        with pytest.raises(FmuError, match=r"Rig3DOF.fmu: the commanded poses are 101x3 but "
+                                           r"101 time points x 6 DoFs"):
+            binding.drive(inst, t, np.zeros((101, 3)))
+        with pytest.raises(FmuError, match="uniform and increasing"):
+            binding.drive(inst, t ** 2, np.zeros((101, 6)))
+        calls = []
+        pose = np.zeros((101, 6))
+        pose[:, 2] = 0.01
+        out = binding.drive(inst, t, pose, mark=lambda c, tk, inside: calls.append((c, inside)))
+    assert calls[:2] == [("init", True), ("init", False)] and len(calls) == 2 + 2 * 100
+    assert out.pose.shape == (101, 6) and out.length_m.shape == (101, 3)
+    assert out.pose[-1, 2] == pytest.approx(0.01, rel=1e-4)
+    np.testing.assert_array_equal(out.pose[:, [0, 1, 5]], 0.0)

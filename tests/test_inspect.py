@@ -126,6 +126,84 @@ def test_three_dof_rig_is_stepped_only_on_the_dofs_it_produces(fmus):
         assert np.array_equal(table[dof], expected), dof
 
 
+SCALED_MAPPING = """
+[platform]
+name = "MappingTests.ScaledPoseServo: mm, deg, offsets and flipped signs"
+dofs = ["x", "y", "z", "roll", "pitch", "yaw"]
+
+[inputs]
+cmd_x = { name = "sway_sp_mm", unit = "mm" }
+cmd_y = { name = "surge_sp_mm", scale = 1000.0 }
+cmd_z = { name = "height_sp_mm", scale = -1000.0, offset = 1500.0 }
+cmd_roll = { name = "roll_sp_deg", unit = "deg" }
+cmd_pitch = { name = "pitch_sp_deg", scale = -57.29577951308232, offset = 2.0 }
+cmd_yaw = { name = "heading_sp_deg", unit = "deg", offset = 90.0 }
+
+[outputs]
+x = { name = "sway_fb_mm", unit = "mm" }
+y = { name = "surge_fb_mm", unit = "mm" }
+z = { name = "height_fb_mm", scale = -1000.0, offset = 1200.0 }
+roll = { name = "roll_fb_deg", unit = "deg" }
+pitch = { name = "pitch_fb_deg", scale = -57.29577951308232, offset = -3.0 }
+yaw = { name = "heading_fb_deg", unit = "deg", offset = 90.0 }
+"""
+"""Undoes tests/modelica/MappingTests ScaledPoseServo's equations (FMU = contract * scale +
+offset, the setpoint and the feedback of heave about different references)."""
+
+
+@pytest.fixture(scope="module")
+def servos(tmp_path_factory) -> dict[str, Path]:
+    """One dynamics twice (tests/modelica/MappingTests): PoseServo with the contract's
+    names, ScaledPoseServo in a vendor's scales, offsets and signs; and the mapping."""
+    from mcatune.export import build_fmu
+
+    folder = tmp_path_factory.mktemp("servos")
+    out = {m: build_fmu(f"MappingTests.{m}", ROOT / "tests" / "modelica", folder)
+           for m in ("PoseServo", "ScaledPoseServo")}
+    out["mapping"] = folder / "scaled.toml"
+    out["mapping"].write_text(SCALED_MAPPING)
+    return out
+
+
+def test_a_scaled_and_offset_mapping_probes_like_the_identity_on_the_plain_twin(servos):
+    """Through the binding, the scaled FMU under its mapping gives the plain twin's
+    measurements under the identity mapping (to rounding: 1e-12 of the step), the same
+    table and no problem; the analytic answer of the decoupled servos is the identity
+    (critically damped at 40 rad/s: settled to e^-60 after 1.5 s). Without the input offsets
+    the rest run climbs to the 1500 mm reference, without the output offsets it reads the
+    1200 mm one: both sides' offsets are applied."""
+    plain = identity_mapping(servos["PoseServo"])
+    scaled = load_mapping(servos["mapping"])
+    assert [v.offset for _, v in scaled.mapped_inputs()] == [0, 0, 1500, 0, 2, 90]
+    a = probe.spec_for(servos["PoseServo"], plain).load()
+    b = probe.spec_for(servos["ScaledPoseServo"], scaled).load()
+    try:
+        ours, theirs = a(np.zeros(0)), b(np.zeros(0))
+    finally:
+        a.close()
+        b.close()
+    sizes = np.array([probe.step_size(d) for d in POSE])
+    assert ours["rest_max"] == [0.0] * 6
+    np.testing.assert_allclose(theirs["rest_max"], 0.0, atol=1e-12 * sizes.min())
+    for dof in POSE:
+        np.testing.assert_allclose(theirs["steps"][dof]["final"], ours["steps"][dof]["final"],
+                                   rtol=0, atol=1e-12 * probe.step_size(dof))
+    measured = np.array([ours["steps"][d]["final"] for d in POSE]) / sizes
+    np.testing.assert_allclose(measured, np.eye(6), atol=1e-9)
+    one = probe.probe_platform(servos["PoseServo"], plain)
+    other = probe.probe_platform(servos["ScaledPoseServo"], scaled)
+    assert one == other and one.problems == ()
+    assert np.array_equal(np.array([answers(other.lines)[d] for d in POSE]), np.eye(6))
+    for side, z in (("inputs", "1.5e+03 mm"), ("outputs", "1.2e+03 mm")):
+        data = tomllib.loads(SCALED_MAPPING)
+        for entry in data[side].values():
+            entry.pop("offset", None)
+        _, problems = inspect_platform(servos["ScaledPoseServo"],
+                                       mapping_from_dict(data, source=f"no_{side}.toml"))
+        assert any(f"at rest (neutral commanded) z moves to {z}" in p for p in problems), \
+            problems
+
+
 # ------------------------------------------------------------------ wrong mappings and wiring
 
 

@@ -55,7 +55,15 @@ that uses other names, units, scales or signs is described by a mapping TOML::
     limit_time = "leg{i}_endstop_s"
 
 Each entry maps ``FMU value = contract value * scale + offset``; ``scale`` defaults to 1 or
-to what ``unit`` implies (:data:`UNIT_SCALES`, e.g. mm -> 1000), ``offset`` to 0.
+to what ``unit`` implies (:data:`UNIT_SCALES`, e.g. mm -> 1000), ``offset`` to 0. The file
+is checked by a pydantic schema (:class:`MappingFile`: strict types, unknown sections and
+keys refused), then by the contract's meaning (:func:`mapping_from_dict`); each problem is
+one :class:`~mcatune.errors.ConfigError` line naming the file, the table and the key
+(docs/platform-mapping.md says what the schema accepts).
+
+:func:`bind_platform` turns a mapping into the :class:`PlatformBinding`, the one place its
+scales and offsets are applied: ``evaluate()``, the OMCT sine runs and ``inspect``'s step
+probe all drive the platform through it.
 
 Units. The checks compare each entry's scale with the unit the FMU declares for the
 variable, read through the FMU's own ``UnitDefinitions`` when it defines that unit with a
@@ -70,15 +78,29 @@ also runs the binary (:mod:`mcatune.fmu.probe`).
 from __future__ import annotations
 
 import functools
+import json
 import math
 import tomllib
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationError,
+    create_model,
+    model_validator,
+)
 
 from mcatune.conventions import POSE, ROTATIONS, TRANSLATIONS
-from mcatune.errors import FmuError
+from mcatune.errors import ConfigError, FmuError
 from mcatune.fmu.master import Link, run_coupled
 
 CMD_PREFIX = "cmd_"
@@ -214,6 +236,15 @@ class PlatformMapping:
     """Pose limits per DoF: (lower, upper) in m or rad, or an FMU parameter holding a
     symmetric limit (``FMU value = limit * scale + offset``)."""
 
+    def __hash__(self) -> int:
+        """Hashable although it holds dicts (a worker's spec holds a mapping and is a key
+        of the executor's cache); equal mappings hash equal."""
+        return hash((tuple(self.inputs.items()), tuple(self.outputs.items()),
+                     tuple(self.actuators.items()), self.n_actuators, self.dofs, self.name,
+                     self.source, self.fmu, self.actuator_range_m,
+                     self.actuator_velocity_limit_m_s, self.limit_margin_m,
+                     tuple(self.pose_limits.items())))
+
     def input(self, contract_name: str) -> MappedVariable | None:
         """The FMU input for ``cmd_*``, None when not mapped (a DoF not produced)."""
         _require_known(contract_name, CONTRACT_INPUTS, "input")
@@ -281,185 +312,336 @@ def _split_actuator_name(name: str) -> tuple[str, int]:
 
 
 # ---------------------------------------------------------------------------- loading
+#
+# A mapping TOML is read in two passes. The schema (pydantic v2, strict, unknown tables and
+# keys refused) checks the form: the sections, their keys, each value's type and range. The
+# code after it checks what needs the contract's meaning: a unit against the contract
+# variable's SI unit, the {i} of an actuator pattern, the actuator count, the inputs and
+# outputs each produced DoF needs, limits only on produced DoFs. Both give one ConfigError
+# line naming the file, the table, the key, what was expected and what was given.
 
 
-def _parse_entry(value: Any, contract_name: str, where: str) -> MappedVariable:
-    """A TOML entry: "fmu_name" or {name=, scale=|unit=, offset=}."""
-    si_unit = CONTRACT_UNITS[contract_name]
+def _nonzero(value: float) -> float:
+    if value == 0:
+        raise ValueError("a number other than 0 (FMU value = contract value * scale + offset)")
+    return value
+
+
+def _neutral_inside(value: list[float]) -> list[float]:
+    if not value[0] < 0.0 < value[1]:
+        raise ValueError("[lower, upper] that enclose neutral (lower < 0 < upper)")
+    return value
+
+
+def _known_dofs(value: list[str]) -> list[str]:
+    bad = [d for d in value if d not in POSE]
+    if bad:
+        raise ValueError(f"a list of DoF names ({', '.join(POSE)}); unknown DoF(s) "
+                         f"{', '.join(bad)}")
+    return value
+
+
+_Finite = Annotated[float, Field(allow_inf_nan=False)]
+_Text = Annotated[str, Field(min_length=1)]
+
+
+def _field(text: str) -> Any:
+    return Field(default=None, description=text)
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(strict=True, extra="forbid")
+
+
+class MappingEntryTable(_Strict):
+    """An entry's table form: ``{name = ..., scale = ... | unit = ..., offset = ...}``."""
+
+    name: _Text = Field(description="the FMU's variable name, a non-empty string")
+    scale: Annotated[_Finite, AfterValidator(_nonzero)] | None = _field(
+        "a finite number other than 0 (FMU value per contract unit)")
+    unit: _Text | None = _field(f"a unit name ({', '.join(UNIT_SCALES)})")
+    offset: _Finite | None = _field("a finite number (the FMU value at the contract's 0)")
+
+    @model_validator(mode="after")
+    def _scale_or_unit(self) -> MappingEntryTable:
+        if self.scale is not None and self.unit is not None:
+            raise ValueError("'scale' or 'unit', not both")
+        return self
+
+
+class MappingLimitTable(_Strict):
+    """A limit read from an FMU parameter: ``{parameter = ..., unit|scale = ..., offset}``."""
+
+    parameter: _Text = Field(description="an FMU parameter holding the limit, +- its value")
+    scale: Annotated[_Finite, AfterValidator(_nonzero)] | None = _field(
+        "a finite number other than 0 (FMU value per contract unit)")
+    unit: _Text | None = _field(f"a unit name ({', '.join(UNIT_SCALES)})")
+    offset: _Finite | None = _field("a finite number (the FMU value at the contract's 0)")
+
+    @model_validator(mode="after")
+    def _scale_or_unit(self) -> MappingLimitTable:
+        if self.scale is not None and self.unit is not None:
+            raise ValueError("'scale' or 'unit', not both")
+        return self
+
+
+def _entry_form(value: Any) -> str | None:
     if isinstance(value, str):
-        value = {"name": value}
-    if not isinstance(value, dict):
-        raise FmuError(f"{where}: {contract_name}: expected a variable name or a table "
-                       f"{{name = ..., scale = ...}}, got {value!r}")
-    unknown = set(value) - {"name", "scale", "unit", "offset"}
-    if unknown:
-        raise FmuError(f"{where}: {contract_name}: unknown key(s) {', '.join(sorted(unknown))} "
-                       "(allowed: name, scale, unit, offset)")
-    name = value.get("name")
-    if not isinstance(name, str) or not name:
-        raise FmuError(f"{where}: {contract_name}: 'name' (the FMU's variable name) is missing")
-    unit = value.get("unit", "")
-    if "scale" in value and unit:
-        raise FmuError(f"{where}: {contract_name}: give 'scale' or 'unit', not both")
+        return "<name>"
+    return "<table>" if isinstance(value, dict) else None
+
+
+def _limit_form(value: Any) -> str | None:
+    if isinstance(value, dict):
+        return "<table>"
+    if isinstance(value, list):
+        return "<pair>"
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return "<number>"
+    return None
+
+
+_ENTRY_TEXT = ("an FMU variable name or a table {name = ..., scale = ... or unit = ..., "
+               "offset = ...}")
+_LIMIT_TEXT = ("a number > 0 (+- that), [lower, upper] (lower < 0 < upper) or "
+               "{parameter = ...}")
+_Entry = Annotated[
+    Annotated[_Text, Tag("<name>")] | Annotated[MappingEntryTable, Tag("<table>")],
+    Discriminator(_entry_form, custom_error_type="entry_form",
+                  custom_error_message=_ENTRY_TEXT)]
+_Limit = Annotated[
+    Annotated[MappingLimitTable, Tag("<table>")]
+    | Annotated[list[_Finite], Field(min_length=2, max_length=2),
+                AfterValidator(_neutral_inside), Tag("<pair>")]
+    | Annotated[float, Field(gt=0, allow_inf_nan=False), Tag("<number>")],
+    Discriminator(_limit_form, custom_error_type="limit_form",
+                  custom_error_message=_LIMIT_TEXT)]
+
+
+class MappingPlatformTable(_Strict):
+    """``[platform]``: what the platform is and produces, its actuator limits."""
+
+    name: str | None = _field("free text (a string)")
+    fmu: _Text | None = _field("an FMU file name, relative to the mapping file")
+    actuators: Annotated[int, Field(ge=0)] | None = _field(
+        "an integer >= 0 (0: no actuator outputs)")
+    dofs: Annotated[list[_Text], AfterValidator(_known_dofs)] | None = _field(
+        f"a list of DoF names ({', '.join(POSE)})")
+    actuator_min_m: _Finite | None = _field("a finite number of m")
+    actuator_max_m: _Finite | None = _field("a finite number of m")
+    actuator_max_velocity_m_s: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = \
+        _field("a number of m/s > 0")
+    actuator_limit_margin_m: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = \
+        _field("a number of m >= 0")
+
+    @model_validator(mode="after")
+    def _stroke(self) -> MappingPlatformTable:
+        lo, hi = self.actuator_min_m, self.actuator_max_m
+        if (lo is None) != (hi is None) or (lo is not None and not lo < hi):  # type: ignore
+            raise ValueError(f"actuator_min_m and actuator_max_m: expected both, with min < "
+                             f"max, got {_show(lo)} and {_show(hi)}")
+        return self
+
+
+def _section(name: str, keys: tuple[str, ...], kind: Any, text: str) -> type[_Strict]:
+    """A section whose keys are contract names, each optional."""
+    fields: dict[str, Any] = {k: (kind | None, _field(text)) for k in keys}
+    return create_model(name, __base__=_Strict, **fields)
+
+
+MappingInputsTable = _section("MappingInputsTable", CONTRACT_INPUTS, _Entry, _ENTRY_TEXT)
+MappingOutputsTable = _section("MappingOutputsTable", CONTRACT_OUTPUTS + OPTIONAL_OUTPUTS,
+                               _Entry, _ENTRY_TEXT)
+MappingLimitsTable = _section("MappingLimitsTable", POSE, _Limit, _LIMIT_TEXT)
+MappingActuatorsTable = _section("MappingActuatorsTable", ACTUATOR_KINDS, _Entry,
+                                 _ENTRY_TEXT.replace("name", "name with {i}", 1))
+
+
+class MappingFile(_Strict):
+    """A mapping TOML: its sections (format in this module's docstring)."""
+
+    platform: MappingPlatformTable | None = None
+    inputs: MappingInputsTable | None = None  # type: ignore[valid-type]
+    outputs: MappingOutputsTable | None = None  # type: ignore[valid-type]
+    limits: MappingLimitsTable | None = None  # type: ignore[valid-type]
+    actuators: MappingActuatorsTable | None = None  # type: ignore[valid-type]
+
+
+MAPPING_SECTIONS: dict[str, tuple[type[BaseModel], str]] = {
+    "platform": (MappingPlatformTable, "key"),
+    "inputs": (MappingInputsTable, "contract input"),
+    "outputs": (MappingOutputsTable, "contract output"),
+    "limits": (MappingLimitsTable, "contract DoF"),
+    "actuators": (MappingActuatorsTable, "contract actuator output"),
+}
+"""Each section's schema and what its keys are (named in an "unknown" error)."""
+
+_TYPE_TEXT = {"float_type": "a number", "finite_number": "a finite number",
+              "int_type": "an integer", "string_type": "a string", "bool_type": "true or false",
+              "list_type": "a list", "model_type": "a table", "dict_type": "a table"}
+
+
+def _show(value: Any) -> str:
+    """A value as the TOML file spells it (strings in double quotes)."""
+    try:
+        return json.dumps(value, default=str)
+    except (TypeError, ValueError):
+        return repr(value)
+
+
+def _schema_error(exc: ValidationError, data: dict[str, Any], source: str) -> ConfigError:
+    """pydantic's first error as one line: file, [section] key, expected, got."""
+    err = exc.errors(include_url=False)[0]
+    loc = [p for p in err["loc"] if not (isinstance(p, str) and p.startswith("<"))]
+    kind = err["type"]
+    message = str(err.get("ctx", {}).get("error", err["msg"])) if kind == "value_error" \
+        else err["msg"]
+    if not loc:
+        return ConfigError(f"{source}: expected a table of sections, got {_show(data)}")
+    table = str(loc[0])
+    if kind == "extra_forbidden" and len(loc) == 1:
+        return ConfigError(f"{source}: [{table}]: unknown section (known: "
+                           f"{', '.join('[' + s + ']' for s in MAPPING_SECTIONS)})")
+    model, what = MAPPING_SECTIONS[table]
+    if len(loc) == 1:
+        if kind == "value_error":
+            return ConfigError(f"{source}: [{table}] {message}")
+        return ConfigError(f"{source}: [{table}]: expected a table (key = value lines), got "
+                           f"{_show(data.get(table))}")
+    value: Any = data
+    for part in loc:
+        inside = (isinstance(value, dict) and part in value) or (
+            isinstance(value, list) and isinstance(part, int) and part < len(value))
+        value = value[part] if inside else None
+    key = str(loc[1])
+    path = key + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc[2:])
+    if kind == "extra_forbidden":
+        if len(loc) == 2:
+            return ConfigError(f"{source}: [{table}] {key}: unknown {what} (known: "
+                               f"{', '.join(model.model_fields)})")
+        inner = MappingLimitTable if table == "limits" else MappingEntryTable
+        return ConfigError(f"{source}: [{table}] {path}: unknown key (known: "
+                           f"{', '.join(inner.model_fields)})")
+    if kind == "missing":
+        inner = MappingLimitTable if table == "limits" else MappingEntryTable
+        field_name = str(loc[-1])
+        info = inner.model_fields.get(field_name)
+        return ConfigError(f"{source}: [{table}] {path.rpartition('.')[0]}: the table needs "
+                           f"'{field_name}' ({info.description if info else 'required'})")
+    if kind in ("value_error", "entry_form", "limit_form"):
+        expected = message
+    elif len(loc) == 2:
+        expected = model.model_fields[key].description or message
+    elif len(loc) == 3 and isinstance(loc[2], str):
+        inner = MappingLimitTable if table == "limits" else MappingEntryTable
+        info = inner.model_fields.get(loc[2])
+        expected = (info.description if info else None) or message
+    else:
+        expected = _TYPE_TEXT.get(kind, message.lower())
+    return ConfigError(f"{source}: [{table}] {path}: expected {expected}, got {_show(value)}")
+
+
+def _variable(table: MappingEntryTable | MappingLimitTable | str, contract: str,
+              where: str) -> MappedVariable:
+    """An entry validated by the schema -> the variable; a unit must measure the contract
+    variable's SI unit (:data:`CONTRACT_UNITS`; a limit's that of its DoF)."""
+    if isinstance(table, str):
+        return MappedVariable(table)
+    name = table.name if isinstance(table, MappingEntryTable) else table.parameter
+    si_unit = CONTRACT_UNITS[contract]
+    scale = 1.0 if table.scale is None else float(table.scale)
+    unit = table.unit or ""
     if unit:
         if unit not in UNIT_SCALES or UNIT_SCALES[unit][0] != si_unit:
             same = [u for u, (si, _) in UNIT_SCALES.items() if si == si_unit]
-            raise FmuError(f"{where}: {contract_name}: unit {unit!r} is not a unit of "
-                           f"{si_unit} (known: {', '.join(same)})")
+            raise ConfigError(f"{where} {contract}.unit: expected a unit of {si_unit} "
+                              f"({', '.join(same)}), got {_show(unit)}")
         scale = UNIT_SCALES[unit][1]
-    else:
-        scale = value.get("scale", 1.0)
-    offset = value.get("offset", 0.0)
-    for key, number in (("scale", scale), ("offset", offset)):
-        if isinstance(number, bool) or not isinstance(number, (int, float)) \
-                or not math.isfinite(number):
-            raise FmuError(f"{where}: {contract_name}: {key} must be a finite number, "
-                           f"got {number!r}")
-    if scale == 0:
-        raise FmuError(f"{where}: {contract_name}: scale must not be 0")
-    return MappedVariable(name, float(scale), float(offset), unit)
+    return MappedVariable(name, scale, float(table.offset or 0.0), unit)
 
 
 def mapping_from_dict(data: dict[str, Any], source: str = "<dict>",
                       base_dir: Path | None = None) -> PlatformMapping:
-    """Build and validate a mapping from parsed TOML; every message names ``source``."""
-    sections = ("platform", "inputs", "outputs", "limits", "actuators")
-    unknown = set(data) - set(sections)
-    if unknown:
-        raise FmuError(f"{source}: unknown section(s) {', '.join(sorted(unknown))} "
-                       f"(allowed: {', '.join(sections)})")
-    platform = data.get("platform", {})
-    allowed = ("name", "fmu", "actuators", "dofs", "actuator_min_m", "actuator_max_m",
-               "actuator_max_velocity_m_s", "actuator_limit_margin_m")
-    unknown = set(platform) - set(allowed)
-    if unknown:
-        raise FmuError(f"{source}: [platform]: unknown key(s) {', '.join(sorted(unknown))} "
-                       f"(allowed: {', '.join(allowed)})")
-    stroke = [platform.get(k) for k in ("actuator_min_m", "actuator_max_m")]
-    if any(v is not None for v in stroke):
-        if not all(isinstance(v, (int, float)) for v in stroke) or not stroke[0] < stroke[1]:
-            raise FmuError(f"{source}: [platform] actuator_min_m and actuator_max_m must both "
-                           f"be numbers with min < max, got {stroke[0]!r} and {stroke[1]!r}")
-    v_limit = platform.get("actuator_max_velocity_m_s")
-    if v_limit is not None and not _positive(v_limit):
-        raise FmuError(f"{source}: [platform] actuator_max_velocity_m_s must be a number > 0, "
-                       f"got {v_limit!r}")
-    margin = platform.get("actuator_limit_margin_m")
-    if margin is not None and not (_positive(margin) or margin == 0):
-        raise FmuError(f"{source}: [platform] actuator_limit_margin_m must be a number >= 0, "
-                       f"got {margin!r}")
-    dofs = platform.get("dofs", list(POSE))
-    if not isinstance(dofs, list) or not all(isinstance(d, str) for d in dofs):
-        raise FmuError(f"{source}: [platform] dofs must be a list of DoF names")
-    bad = [d for d in dofs if d not in POSE]
-    if bad:
-        raise FmuError(f"{source}: [platform] dofs: unknown DoF(s) {', '.join(bad)} "
-                       f"(known: {', '.join(POSE)})")
-    n_act = platform.get("actuators", 0)
-    if isinstance(n_act, bool) or not isinstance(n_act, int) or n_act < 0:
-        raise FmuError(f"{source}: [platform] actuators must be an integer >= 0, got {n_act!r}")
+    """Build and validate a mapping from parsed TOML (:class:`MappingFile`, then the
+    contract's meaning); a :class:`~mcatune.errors.ConfigError` of one line naming
+    ``source``, the table and the key on the first problem."""
+    try:
+        parsed = MappingFile.model_validate(data)
+    except ValidationError as exc:
+        raise _schema_error(exc, data, source) from None
+    platform = parsed.platform or MappingPlatformTable()
+    dofs = list(POSE) if platform.dofs is None else platform.dofs
+    n_act = platform.actuators or 0
 
-    def section(key: str, allowed: tuple[str, ...], what: str) -> dict[str, Any]:
-        sec = data.get(key, {})
-        if not isinstance(sec, dict):
-            raise FmuError(f"{source}: [{key}] must be a table")
-        bad = [k for k in sec if k not in allowed]
-        if bad:
-            raise FmuError(f"{source}: [{key}]: unknown contract {what}(s) {', '.join(bad)} "
-                           f"(known: {', '.join(allowed)})")
-        return sec
+    def entries(section: BaseModel | None) -> dict[str, Any]:
+        return {} if section is None else {k: v for k, v in section if v is not None}
 
-    inputs = {k: _parse_entry(v, k, f"{source} [inputs]")
-              for k, v in section("inputs", CONTRACT_INPUTS, "input").items()}
-    outputs = {k: _parse_entry(v, k, f"{source} [outputs]")
-               for k, v in section("outputs", CONTRACT_OUTPUTS + OPTIONAL_OUTPUTS,
-                                   "output").items()}
-    pose_limits = {k: _parse_limit(v, k, f"{source} [limits]")
-                   for k, v in section("limits", POSE, "DoF").items()}
-    for dof in pose_limits:
+    inputs = {k: _variable(v, k, f"{source}: [inputs]")
+              for k, v in entries(parsed.inputs).items()}
+    outputs = {k: _variable(v, k, f"{source}: [outputs]")
+               for k, v in entries(parsed.outputs).items()}
+    pose_limits: dict[str, tuple[float, float] | MappedVariable] = {}
+    for dof, limit in entries(parsed.limits).items():
         if dof not in dofs:
-            raise FmuError(f"{source} [limits]: {dof}: the platform does not produce {dof} "
-                           f"([platform] dofs)")
-    actuators = {k: _parse_entry(v, k, f"{source} [actuators]")
-                 for k, v in section("actuators", ACTUATOR_KINDS, "actuator output").items()}
+            raise ConfigError(f"{source}: [limits] {dof}: expected limits only on the DoFs the "
+                              f"platform produces ([platform] dofs = {_show(dofs)}); it does "
+                              f"not produce {dof}")
+        if isinstance(limit, MappingLimitTable):
+            pose_limits[dof] = _variable(limit, dof, f"{source}: [limits]")
+        elif isinstance(limit, list):
+            pose_limits[dof] = (float(limit[0]), float(limit[1]))
+        else:
+            pose_limits[dof] = (-float(limit), float(limit))
+    actuators = {k: _variable(v, k, f"{source}: [actuators]")
+                 for k, v in entries(parsed.actuators).items()}
     for kind, var in actuators.items():
         if "{i}" not in var.name:
-            raise FmuError(f"{source} [actuators]: {kind}: the name {var.name!r} must contain "
-                           "{i} (replaced by the actuator number 1..N)")
+            raise ConfigError(f"{source}: [actuators] {kind}: expected a variable name with "
+                              f"{{i}} (replaced by the actuator number 1..N), got "
+                              f"{_show(var.name)}")
     if actuators and n_act == 0:
-        raise FmuError(f"{source}: [actuators] is mapped but [platform] actuators is 0 "
-                       "(give the number of actuators)")
+        raise ConfigError(f"{source}: [platform] actuators: expected the number of actuators "
+                          f"(>= 1: [actuators] maps their outputs), got {n_act}")
     for dof in dofs:
-        if CMD_PREFIX + dof not in inputs:
-            raise FmuError(f"{source}: the platform produces {dof} but [inputs] "
-                           f"{CMD_PREFIX + dof} is not mapped")
-        if dof not in outputs:
-            raise FmuError(f"{source}: the platform produces {dof} but [outputs] {dof} "
-                           "is not mapped")
-    fmu = platform.get("fmu")
+        for table, contract, mapped in (("inputs", CMD_PREFIX + dof, inputs),
+                                        ("outputs", dof, outputs)):
+            if contract not in mapped:
+                raise ConfigError(f"{source}: [{table}] {contract}: missing (the platform "
+                                  f"produces {dof}, [platform] dofs)")
     fmu_path = None
-    if fmu is not None:
-        if not isinstance(fmu, str):
-            raise FmuError(f"{source}: [platform] fmu must be a path string")
-        fmu_path = (base_dir / fmu) if base_dir is not None else Path(fmu)
+    if platform.fmu is not None:
+        fmu_path = (base_dir / platform.fmu) if base_dir is not None else Path(platform.fmu)
+    stroke = (platform.actuator_min_m, platform.actuator_max_m)
     return PlatformMapping(
         inputs=inputs,
         outputs=outputs,
         actuators=actuators,
         n_actuators=n_act,
         dofs=tuple(d for d in POSE if d in dofs),
-        name=str(platform.get("name", "")),
+        name=platform.name or "",
         source=source,
         fmu=fmu_path,
-        actuator_range_m=(float(stroke[0]), float(stroke[1])) if stroke[0] is not None
-        else None,
-        actuator_velocity_limit_m_s=None if v_limit is None else float(v_limit),
-        limit_margin_m=None if margin is None else float(margin),
+        actuator_range_m=None if stroke[0] is None else (float(stroke[0]), float(stroke[1])),
+        actuator_velocity_limit_m_s=None if platform.actuator_max_velocity_m_s is None
+        else float(platform.actuator_max_velocity_m_s),
+        limit_margin_m=None if platform.actuator_limit_margin_m is None
+        else float(platform.actuator_limit_margin_m),
         pose_limits={d: pose_limits[d] for d in POSE if d in pose_limits},
     )
 
 
-def _positive(value: Any) -> bool:
-    return (not isinstance(value, bool) and isinstance(value, (int, float))
-            and math.isfinite(value) and value > 0)
-
-
-def _parse_limit(value: Any, dof: str, where: str) -> tuple[float, float] | MappedVariable:
-    """A ``[limits]`` entry: a number a (+-a), [lower, upper] (lower < 0 < upper), or
-    {parameter = "name", unit|scale = ..., offset = ...}: +- the FMU parameter's value."""
-    if isinstance(value, dict):
-        if "parameter" not in value:
-            raise FmuError(f"{where}: {dof}: a table needs 'parameter' (an FMU parameter "
-                           "holding the limit)")
-        entry = {("name" if k == "parameter" else k): v for k, v in value.items()}
-        if "name" in value:
-            raise FmuError(f"{where}: {dof}: unknown key(s) name (allowed: parameter, scale, "
-                           "unit, offset)")
-        return _parse_entry(entry, dof, where)
-    if isinstance(value, list) and len(value) == 2 and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-            for v in value):
-        lo, hi = (float(v) for v in value)
-    elif _positive(value):
-        lo, hi = -float(value), float(value)
-    else:
-        raise FmuError(f"{where}: {dof}: expected a number > 0, [lower, upper] or "
-                       f"{{parameter = ...}}, got {value!r}")
-    if not lo < 0.0 < hi:
-        raise FmuError(f"{where}: {dof}: the limits must enclose neutral (lower < 0 < upper), "
-                       f"got [{lo:g}, {hi:g}]")
-    return lo, hi
-
-
 def load_mapping(path: str | Path) -> PlatformMapping:
-    """Read and validate a vendor mapping TOML (format in this module's docstring)."""
+    """Read and validate a vendor mapping TOML (format in this module's docstring); a
+    missing file, bad TOML or a wrong entry is one ConfigError line naming the file."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise FmuError(f"{path}: mapping file not found") from exc
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: mapping file not found") from None
     except tomllib.TOMLDecodeError as exc:
-        raise FmuError(f"{path}: not valid TOML: {exc}") from exc
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read the mapping file ({exc})") from None
     return mapping_from_dict(data, source=str(path), base_dir=path.parent)
 
 
@@ -834,7 +1016,66 @@ class PlatformBinding:
     @property
     def neutral_inputs(self) -> dict[str, float]:
         """The FMU's input values for the neutral pose (the mapping's offsets)."""
-        return dict(zip(self.input_names, self.input_offset, strict=True))
+        return dict(zip(self.input_names, self.encode([0.0] * len(POSE)).tolist(),
+                        strict=True))
+
+    def encode(self, pose: Any) -> Any:
+        """Commanded poses in contract units (..., 6), POSE order -> the FMU input values
+        (..., len(input_names)) of the commanded DoFs, through :attr:`link`: FMU value =
+        pose * scale + offset. A DoF not commanded (not produced) is not sent."""
+        import numpy as np
+
+        pose = np.asarray(pose, dtype=float)
+        if pose.ndim == 0 or pose.shape[-1] != len(POSE):
+            raise FmuError(f"{self.mapping.source}: a commanded pose has {len(POSE)} values "
+                           f"({' '.join(POSE)}), got an array of shape {pose.shape}")
+        link = self.link
+        columns = [POSE.index(d) for d in link.washout_outputs]
+        return pose[..., columns] * np.asarray(link.scale, dtype=float) + link.offsets
+
+    def drive(self, platform: Any, time_s: Any, pose: Any,
+              platform_parameters: dict[str, float] | None = None,
+              mark: Callable[[str, float, bool], None] | None = None) -> PlatformSignals:
+        """Drive the platform alone with commanded poses (``inspect``'s steps): reset and
+        initialise it at the neutral pose, then at each time point set the encoded pose
+        (:meth:`encode`, held over the step) and step; the record decoded (:meth:`decode`).
+
+        ``pose`` is (n+1, 6), POSE order, contract units, one row per point of the uniform
+        grid ``time_s``; ``mark(call, t, inside)`` is told before and after each FMU call
+        (``call`` is ``"init"`` or ``"step"``), for a progress marker."""
+        import numpy as np
+
+        time_s = np.asarray(time_s, dtype=float)
+        pose = np.asarray(pose, dtype=float)
+        name = Path(platform.path).name
+        if time_s.ndim != 1 or time_s.size < 2 or not np.all(np.isfinite(time_s)):
+            raise FmuError(f"{name}: the time grid needs at least 2 finite points, got shape "
+                           f"{time_s.shape}")
+        h = float(time_s[1] - time_s[0])
+        if not h > 0 or np.max(np.abs(np.diff(time_s) - h)) > 1e-9 * max(1.0, h):
+            raise FmuError(f"{name}: the time grid must be uniform and increasing")
+        if pose.shape != (time_s.size, len(POSE)):
+            raise FmuError(f"{name}: the commanded poses are {'x'.join(map(str, pose.shape))} "
+                           f"but {time_s.size} time points x {len(POSE)} DoFs are needed")
+        values = self.encode(pose)
+        note = mark or (lambda call, t, inside: None)
+        t0 = float(time_s[0])
+        note("init", t0, True)
+        platform.reset_and_initialize(dict(platform_parameters or {}), self.neutral_inputs, t0)
+        note("init", t0, False)
+        record = np.zeros((time_s.size, len(self.record_names)))
+        names = list(self.input_names)
+        platform.set_real(dict(zip(names, values[0].tolist(), strict=True)))
+        record[0] = platform.get_real(list(self.record_names))
+        for k in range(time_s.size - 1):
+            t = float(time_s[k])
+            if k:
+                platform.set_real(dict(zip(names, values[k].tolist(), strict=True)))
+            note("step", t, True)
+            platform.do_step(t, h)
+            note("step", t, False)
+            record[k + 1] = platform.get_real(list(self.record_names))
+        return self.decode(record)
 
     def run(self, washout: Any, platform: Any, time_s: Any, trace: Any,
             washout_inputs: tuple[str, ...] | list[str], washout_record: tuple[str, ...],

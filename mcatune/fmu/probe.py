@@ -5,7 +5,10 @@ The XML can be right while the binary is garbage, lacks ``fmi2DoStep``, is built
 another CPU, crashes or hangs, or while the mapping (or the FMU's own wiring) sends a DoF
 to another one or flips its sign. So :func:`probe_platform` loads, instantiates and steps
 the FMU in a worker process of its own (:class:`~mcatune.tuning.executors.SerialExecutor`,
-killable, with a time limit) and checks, through the mapping, in contract units:
+killable, with a time limit) and drives it through the platform binding
+(:func:`~mcatune.fmu.contract.bind_platform`, :meth:`~mcatune.fmu.contract.PlatformBinding.drive`:
+the same encoding of the commanded pose, neutral inputs, decoding and length checks as
+``evaluate()`` and the OMCT sine runs), then checks, in contract units:
 
 1. at rest (the neutral pose commanded for :data:`REST_S`) the pose stays at neutral:
    every DoF within :data:`TOLERANCE` of its step size (0.5 mm, 0.05 deg);
@@ -33,6 +36,7 @@ reads it once the worker is gone.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import mmap
 import os
@@ -144,69 +148,63 @@ CALLS = {CALL_INIT: "the initialisation (fmi2Reset to fmi2ExitInitializationMode
          CALL_STEP: "fmi2DoStep"}
 """The FMU calls the probe marks, by code."""
 
-Wire = tuple[str, str, float, float]
-"""(contract DoF, FMU variable, scale, offset): FMU value = contract value * scale + offset."""
+CALL_CODES = {"init": CALL_INIT, "step": CALL_STEP}
 
 
 @dataclass(frozen=True)
 class PlatformProbeSpec:
-    """What the worker needs (small, picklable, hashable): the FMU, the mapping reduced to
-    names, scales and offsets, and the marker file."""
+    """What the worker needs (small, picklable, hashable): the FMU, the mapping (a
+    :class:`~mcatune.fmu.contract.PlatformMapping`) and the marker file."""
 
     fmu: str
-    inputs: tuple[Wire, ...]
-    outputs: tuple[Wire, ...]
-    dofs: tuple[str, ...]
+    mapping: Any
     progress: str | None = None
 
     def load(self) -> Callable[[np.ndarray], dict[str, Any]]:
         from mcatune.fmu.instance import FmuInstance
 
-        return _Prober(FmuInstance(self.fmu, "inspect"), self)
+        instance = FmuInstance(self.fmu, "inspect")
+        try:
+            return _Prober(instance, self)
+        except BaseException:
+            instance.close()
+            raise
 
 
 class _Prober:
-    """The loaded FMU; a call runs the rest phase and one step per DoF."""
+    """The loaded FMU and its binding (:func:`~mcatune.fmu.contract.bind_platform`, the one
+    evaluate() and the OMCT sine runs use); a call runs the rest phase and one step per
+    DoF, each through :meth:`~mcatune.fmu.contract.PlatformBinding.drive`."""
 
     def __init__(self, instance: Any, spec: PlatformProbeSpec) -> None:
-        self.fmu, self.spec = instance, spec
-        self.marker = ProgressMarker(spec.progress) if spec.progress else None
+        from mcatune.fmu.contract import bind_platform
 
-    def _mark(self, call: int, phase: int, t: float, inside: bool) -> None:
-        if self.marker is not None:
-            self.marker.mark(float(call), float(phase), t, inside)
+        self.fmu, self.spec = instance, spec
+        self.binding = bind_platform(instance, spec.mapping)
+        self.marker = ProgressMarker(spec.progress) if spec.progress else None
 
     def _run(self, phase: int, command: dict[str, float], duration_s: float) -> np.ndarray:
         """Initialise at neutral, command ``command`` (contract DoF -> value), step for
         ``duration_s``; the decoded pose (rows: t = 0, h, 2h...; columns: POSE)."""
-        fmu, spec = self.fmu, self.spec
-        neutral = {name: 0.0 * scale + offset for _, name, scale, offset in spec.inputs}
-        self._mark(CALL_INIT, phase, 0.0, True)
-        fmu.reset_and_initialize({}, neutral, 0.0)
-        self._mark(CALL_INIT, phase, 0.0, False)
-        fmu.set_real({name: command.get(dof, 0.0) * scale + offset
-                      for dof, name, scale, offset in spec.inputs})
-        names = [name for _, name, _, _ in spec.outputs]
-        scale = np.array([s for _, _, s, _ in spec.outputs])
-        offset = np.array([o for _, _, _, o in spec.outputs])
-        columns = [POSE.index(dof) for dof, _, _, _ in spec.outputs]
         n = int(round(duration_s / H_S))
+        time_s = np.arange(n + 1) * H_S
         pose = np.zeros((n + 1, len(POSE)))
-        pose[0, columns] = (fmu.get_real(names) - offset) / scale
-        for k in range(n):
-            t = k * H_S
-            self._mark(CALL_STEP, phase, t, True)
-            fmu.do_step(t, H_S)
-            self._mark(CALL_STEP, phase, t, False)
-            pose[k + 1, columns] = (fmu.get_real(names) - offset) / scale
-        return pose
+        for dof, value in command.items():
+            pose[:, POSE.index(dof)] = value
+        marker = self.marker
+
+        def mark(call: str, t: float, inside: bool) -> None:
+            if marker is not None:
+                marker.mark(float(CALL_CODES[call]), float(phase), t, inside)
+
+        return np.asarray(self.binding.drive(self.fmu, time_s, pose, mark=mark).pose)
 
     def __call__(self, x: np.ndarray) -> dict[str, Any]:
         settle = int(round(SETTLE_S / H_S))
         rest = self._run(0, {}, REST_S)
         out: dict[str, Any] = {"rest_max": np.max(np.abs(rest), axis=0).tolist(),
                                "rest_finite": bool(np.all(np.isfinite(rest))), "steps": {}}
-        for dof in self.spec.dofs:
+        for dof in self.binding.mapping.dofs:
             pose = self._run(1 + POSE.index(dof), {dof: step_size(dof)}, STEP_S)
             out["steps"][dof] = {"final": pose[-settle:].mean(axis=0).tolist(),
                                  "finite": bool(np.all(np.isfinite(pose)))}
@@ -236,12 +234,9 @@ class ProbeOutcome:
 
 def spec_for(path: str | Path, mapping: Any, progress: str | None = None
              ) -> PlatformProbeSpec:
-    """The worker's spec for the FMU at ``path`` under a :class:`PlatformMapping`."""
-    ins = tuple((name.removeprefix("cmd_"), v.name, float(v.scale), float(v.offset))
-                for name, v in mapping.mapped_inputs())
-    outs = tuple((d, mapping.outputs[d].name, float(mapping.outputs[d].scale),
-                  float(mapping.outputs[d].offset)) for d in POSE if d in mapping.outputs)
-    return PlatformProbeSpec(str(Path(path).resolve()), ins, outs, tuple(mapping.dofs),
+    """The worker's spec for the FMU at ``path`` under a :class:`PlatformMapping` (its own
+    ``fmu`` entry dropped: the FMU probed is ``path``, and messages name only that one)."""
+    return PlatformProbeSpec(str(Path(path).resolve()), dataclasses.replace(mapping, fmu=None),
                              progress)
 
 
