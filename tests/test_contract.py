@@ -167,6 +167,18 @@ def test_load_mapping_file_errors(tmp_path):
         load_mapping(broken)
 
 
+def test_a_missing_or_broken_mapping_file_is_one_line_through_inspect(tmp_path, capsys,
+                                                                      any_platform_fmu):
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[inputs\ncmd_x = 'a'\n")
+    for path, words in ((tmp_path / "none.toml", "none.toml: mapping file not found"),
+                        (broken, "broken.toml: not valid TOML: ")):
+        assert main(["inspect", str(any_platform_fmu), "--mapping", str(path)]) == 2
+        out = capsys.readouterr()
+        assert out.out == "" and out.err.startswith(f"mcatune: error: {path.parent}/")
+        assert words in out.err and out.err.count("\n") == 1
+
+
 VENDOR_TEXT = VENDOR_TOML.read_text()
 PLATFORM_KEYS = ("name, fmu, actuators, dofs, actuator_min_m, actuator_max_m, "
                  "actuator_max_velocity_m_s, actuator_limit_margin_m")
