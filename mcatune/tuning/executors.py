@@ -164,6 +164,9 @@ MAX_LOADED_SPECS = 4
 """Loaded objects a worker keeps (least recently used dropped, and closed, first)."""
 
 _LOADED: OrderedDict[Hashable, Callable[[np.ndarray], Any]] = OrderedDict()
+_DROPS = [0]
+"""How many loaded objects this process has dropped (a worker's per-token shortcut to its
+object holds while this is unchanged)."""
 
 
 def worker_id(pid: int | None = None) -> str:
@@ -184,6 +187,7 @@ def loaded_object(spec: TaskSpec) -> Callable[[np.ndarray], Any]:
         obj = spec.load()
         _LOADED[spec] = obj
         while len(_LOADED) > MAX_LOADED_SPECS:
+            _DROPS[0] += 1
             _close(_LOADED.popitem(last=False)[1])
     else:
         _LOADED.move_to_end(spec)
@@ -193,6 +197,7 @@ def loaded_object(spec: TaskSpec) -> Callable[[np.ndarray], Any]:
 def clear_loaded() -> None:
     """Close and forget the objects loaded in this process."""
     while _LOADED:
+        _DROPS[0] += 1
         try:
             _close(_LOADED.popitem(last=False)[1])
         except Exception:  # a broken FMU may fail to terminate; the rest still closes
@@ -296,9 +301,13 @@ spawn.prepare(setup)
 del os.environ["MCATUNE_WORKER_BOOTING"]
 from mcatune.tuning.executors import _worker_main
 _worker_main(conn, parent)
+sys.stdout.flush(); sys.stderr.flush()
+os._exit(0)
 """
 """The child's first code: take the parent's sys.path and cwd (and, when a spec needs
-it, its main module) the way multiprocessing's spawn children do, then serve tasks."""
+it, its main module) the way multiprocessing's spawn children do, then serve tasks. Once
+its loop has closed the loaded objects it leaves without the interpreter's teardown
+(``os._exit``; 0.1-0.3 s of freeing modules the coordinator would wait for)."""
 
 
 def _refers_to_main(spec: Any) -> bool:
@@ -342,13 +351,18 @@ def _portable_exception(exc: BaseException) -> tuple[BaseException, str]:
 
 
 def _worker_main(conn: mp_connection.Connection, parent_pid: int) -> None:
-    """A worker's loop: receive ``(spec, x)``; answer ``("started",)`` when it had to load
-    the spec (so the coordinator can tell a load from an evaluation, which have separate
-    time limits), then ``("done", TaskResult)``; or ``("raise", exc, traceback)``.
-    ``None`` or a closed socket ends it; the loaded objects are closed on the way out."""
+    """A worker's loop: receive ``(token, spec, x)``, the spec itself only the first time
+    the coordinator sends this worker that token (``None`` after: pickling a spec and
+    reading it back cost ~0.3 ms, hashing it for the cache 28 us, each time); answer
+    ``("started",)`` when it had to load the spec (so the coordinator can tell a load from
+    an evaluation, which have separate time limits), then ``("done", TaskResult)``; or
+    ``("raise", exc, traceback)``. ``None`` or a closed socket ends it; the loaded objects
+    are closed on the way out."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
     limit_native_threads()
+    specs: dict[int, Any] = {}
+    objects: dict[int, tuple[Callable[[np.ndarray], Any], int]] = {}
     try:
         while True:
             try:
@@ -357,13 +371,20 @@ def _worker_main(conn: mp_connection.Connection, parent_pid: int) -> None:
                 break
             if message is None:
                 break
-            spec, x = message
+            token, payload, x = message
             try:
-                if spec not in _LOADED:
-                    obj = loaded_object(spec)
-                    conn.send(("started",))
+                if payload is not None:
+                    specs[token] = payload
+                spec = specs[token]
+                known = objects.get(token)
+                if known is not None and known[1] == _DROPS[0]:  # still loaded
+                    obj = known[0]
                 else:
+                    fresh = spec not in _LOADED
                     obj = loaded_object(spec)
+                    objects[token] = (obj, _DROPS[0])
+                    if fresh:
+                        conn.send(("started",))
                 result = _evaluate(obj, x)
             except Exception as exc:
                 conn.send(("raise", *_portable_exception(exc)))
@@ -476,20 +497,21 @@ class _Worker:
     def busy(self) -> bool:
         return self.task is not None
 
-    def send(self, task: int, spec: Hashable, x: np.ndarray, load_timeout_s: float,
-             limit_s: float) -> None:
-        """Send a task. If this worker has loaded ``spec`` before, the evaluation's clock
-        starts now; else at its "started" message, with the load limit until then."""
-        self.task, self.spec = task, spec
+    def send(self, task: int, token: int, spec: Hashable, x: np.ndarray,
+             load_timeout_s: float, limit_s: float) -> None:
+        """Send a task (``spec`` itself only with the first task of its ``token``). If
+        this worker has loaded the spec before, the evaluation's clock starts now; else at
+        its "started" message, with the load limit until then."""
+        self.task, self.spec = task, token
         self.sent_at = time.monotonic()
-        self.running = spec in self.specs
+        self.running = token in self.specs
         if self.running:
             self.started_at, self.limit_s = self.sent_at, limit_s
             self.deadline = self.sent_at + limit_s
         else:
             self.deadline = self.sent_at + load_timeout_s
-        self.specs.add(spec)
-        self.conn.send((spec, x))
+        self.specs.add(token)
+        self.conn.send((token, None if self.running else spec, x))
 
     def idle(self) -> None:
         self.task, self.spec, self.running, self.deadline = None, None, False, float("inf")
@@ -505,10 +527,21 @@ class _Worker:
 
     def stop(self) -> None:
         """Ask the worker to close its objects and exit; kill it if it does not."""
+        self.ask_to_stop()
+        self.finish_stop(time.monotonic() + STOP_GRACE_S)
+
+    def ask_to_stop(self) -> None:
+        """Ask the worker to close its objects and exit (:meth:`finish_stop` waits)."""
         try:
             self.conn.send(None)
-            self.proc.wait(STOP_GRACE_S)
-        except (OSError, subprocess.TimeoutExpired):
+        except OSError:
+            pass
+
+    def finish_stop(self, deadline: float) -> None:
+        """Wait for a worker asked to stop until ``deadline`` (monotonic), then kill it."""
+        try:
+            self.proc.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
             pass
         self.kill()
 
@@ -530,8 +563,13 @@ class _Worker:
 
 
 def _stop_all(workers: list[_Worker]) -> None:
+    """Stop the workers together: each is asked first, then each is waited for (they close
+    their FMUs at the same time, not one after the other), within one grace period."""
+    for w in workers:
+        w.ask_to_stop()
+    deadline = time.monotonic() + STOP_GRACE_S
     for w in list(workers):
-        w.stop()
+        w.finish_stop(deadline)
     workers.clear()
 
 
@@ -547,15 +585,19 @@ class _Pool:
         self.max_memory_growth_mib = max_memory_growth_mib
         self.workers: list[_Worker] = []
         self.workers_started = 0
+        self._tokens: dict[Hashable, int] = {}
+        self._with_main: dict[int, bool] = {}
+        """Each spec this pool has run, by a small number standing for it with the workers
+        and in the timeout (hashing a spec of nested dataclasses costs ~28 us each time)."""
         self._finalizer = weakref.finalize(self, _stop_all, self.workers)
 
-    def _free_worker(self, spec: Hashable, with_main: bool) -> _Worker | None:
-        """An idle worker for ``spec`` (one that has it loaded first), a new one if the
-        pool is not full, or None."""
+    def _free_worker(self, token: int, with_main: bool) -> _Worker | None:
+        """An idle worker for the spec of ``token`` (one that has it loaded first), a new
+        one if the pool is not full, or None."""
         idle = [w for w in self.workers if not w.busy]
         fit = [w for w in idle if w.with_main or not with_main]
         for w in fit:
-            if spec in w.specs:
+            if token in w.specs:
                 return w
         if fit:
             return fit[0]
@@ -575,16 +617,21 @@ class _Pool:
 
     def run(self, spec: TaskSpec, rows: Sequence[np.ndarray], timeout: EvaluationTimeout,
             on_result: OnResult | None) -> list[TaskResult]:
-        """Evaluate ``rows`` with ``spec``; results in the order of ``rows``."""
+        """Evaluate ``rows`` with ``spec``; results in the order of ``rows``. The timeout
+        is asked and told by the spec's token (:attr:`_tokens`)."""
         out: list[TaskResult | None] = [None] * len(rows)
         pending = deque(range(len(rows)))
-        with_main = _refers_to_main(spec)
+        token = self._tokens.get(spec)
+        if token is None:
+            token = self._tokens[spec] = len(self._tokens)
+            self._with_main[token] = _refers_to_main(spec)
+        with_main = self._with_main[token]
 
         def finish(w: _Worker, result: TaskResult, alive: bool = True) -> None:
             i = w.task
             assert i is not None
             w.idle()
-            timeout.observe(spec, result)
+            timeout.observe(token, result)
             out[i] = result
             if alive:
                 w.tasks_done += 1
@@ -596,19 +643,20 @@ class _Pool:
 
         try:
             while pending or any(w.busy for w in self.workers):
+                limit_s = timeout.limit_s(token)
                 while pending:
-                    w = self._free_worker(spec, with_main)
+                    w = self._free_worker(token, with_main)
                     if w is None:
                         break
                     i = pending.popleft()
-                    w.send(i, spec, rows[i], self.load_timeout_s, timeout.limit_s(spec))
+                    w.send(i, token, spec, rows[i], self.load_timeout_s, limit_s)
                 busy = [w for w in self.workers if w.busy]
                 wait_s = max(0.0, min(w.deadline for w in busy) - time.monotonic())
                 ready = set(mp_connection.wait([w.conn for w in busy], timeout=wait_s))
                 for w in busy:
                     if w.conn in ready:
-                        self._receive(w, spec, timeout, finish)
-                limit_s = timeout.limit_s(spec)
+                        self._receive(w, spec, token, timeout, finish)
+                limit_s = timeout.limit_s(token)
                 for w in self.workers:
                     if w.busy and w.running and w.limit_s != limit_s:  # the limit is known
                         w.limit_s, w.deadline = limit_s, w.started_at + limit_s
@@ -632,7 +680,7 @@ class _Pool:
         first = w.rss_first_mib
         return growth is not None and first is not None and w.rss_mib - first > growth
 
-    def _receive(self, w: _Worker, spec: TaskSpec, timeout: EvaluationTimeout,
+    def _receive(self, w: _Worker, spec: TaskSpec, token: int, timeout: EvaluationTimeout,
                  finish: Callable[..., None]) -> None:
         """Handle what worker ``w`` sent: started, done, an exception, or its death."""
         try:
@@ -649,7 +697,7 @@ class _Pool:
         if message[0] == "started":
             w.running = True
             w.started_at = time.monotonic()
-            w.limit_s = timeout.limit_s(spec)
+            w.limit_s = timeout.limit_s(token)
             w.deadline = w.started_at + w.limit_s
         elif message[0] == "done":
             _, result, w.rss_mib = message
@@ -1194,7 +1242,11 @@ class VectorSpec:
     The loaded object calls ``inner(space.to_params(x))`` (free + fixed parameters by
     name) and, when ``keep`` names attributes, returns only those as a dict (e.g. the
     fitness and the indicator table, not the time signals: results travel back from
-    the workers by pickle).
+    the workers by pickle), a table (a pandas DataFrame) as plain nested dicts of
+    floats, ``{row: {column: value}}`` (:func:`plain_table`): what the records read from
+    it, for a fraction of the cost of pickling the frame and reading it back (the lap's
+    indicator table: unpickling and reading the columns took the coordinator 0.70 ms per
+    evaluation as a frame, 0.08 ms as dicts; docs/speed.md).
     """
 
     inner: TaskSpec
@@ -1203,6 +1255,22 @@ class VectorSpec:
 
     def load(self) -> Callable[[np.ndarray], Any]:
         return _VectorObject(self.inner.load(), self.space, self.keep)
+
+
+def plain_table(value: Any) -> Any:
+    """A pandas DataFrame as ``{row: {column: float}}`` (the same as
+    ``to_dict(orient="index")``, value for value, in an eighth of the time); anything else,
+    and a frame with cells that are not numbers, as it is (a frame)."""
+    if not (hasattr(value, "to_numpy") and hasattr(value, "columns")
+            and hasattr(value, "index")):
+        return value
+    try:
+        rows = value.to_numpy(dtype=float).tolist()
+    except (TypeError, ValueError):
+        return value
+    columns = list(value.columns)
+    return {i: dict(zip(columns, row, strict=True))
+            for i, row in zip(value.index, rows, strict=True)}
 
 
 class _VectorObject:
@@ -1217,8 +1285,10 @@ class _VectorObject:
         if keep is None:
             return result
         if isinstance(result, Mapping):
-            return {k: result[k] for k in keep if k in result}
-        return {k: getattr(result, k) for k in keep if hasattr(result, k)}
+            kept = {k: result[k] for k in keep if k in result}
+        else:
+            kept = {k: getattr(result, k) for k in keep if hasattr(result, k)}
+        return {k: plain_table(v) for k, v in kept.items()}
 
     def close(self) -> None:
         _close(self.obj)

@@ -22,14 +22,16 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.stats import qmc
 
 from mcatune.errors import ConfigError
 from mcatune.tuning.optimizers.base import Optimizer
 
 
 def _latin_hypercube(d: int, n: int, rng: np.random.Generator) -> np.ndarray:
-    """n Latin-hypercube points in [0, 1)^d drawn from ``rng``."""
+    """n Latin-hypercube points in [0, 1)^d drawn from ``rng`` (scipy.stats imported here:
+    at module level it cost every ``mcatune tune`` 0.3-0.5 s of start-up, DE or not)."""
+    from scipy.stats import qmc
+
     try:
         sampler = qmc.LatinHypercube(d=d, rng=rng)  # scipy >= 1.15
     except TypeError:
