@@ -1069,7 +1069,7 @@ class PlatformBinding:
         record[0] = platform.get_real(list(self.record_names))
         for k in range(time_s.size - 1):
             t = float(time_s[k])
-            if k:
+            if k and not np.array_equal(values[k], values[k - 1]):  # held inputs stay set
                 platform.set_real(dict(zip(names, values[k].tolist(), strict=True)))
             note("step", t, True)
             platform.do_step(t, h)
