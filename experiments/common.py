@@ -2,15 +2,17 @@
 the paper's time budgets as evaluation counts, and the tables written to reports/.
 
 A job is one optimizer run (optimizer, its options, free parameters, seed, evaluation
-budget) through :func:`mcatune.tuning.optimizers.minimize` with a
-:class:`~mcatune.tuning.executors.SerialExecutor` over an Evaluator-based
-:class:`~mcatune.tuning.executors.VectorSpec`, recorded by a
-:class:`~mcatune.tuning.store.SearchRecord` under ``runs/experiments/``. Jobs run in parallel in a
-spawn process pool, one job per worker at a time: each worker loads its FMUs once per
-search space (the executor's per-process cache) and the optimizer's batches run serially
-inside it, so two workers give ~2x with no idle time inside small batches. Every job is
-deterministic from its seed; a finished job's ``result.json`` is reused when a script is
-run again, an interrupted job resumes from its record.
+budget, fixed washout values, platform parameter values) as a run
+(:class:`mcatune.runs.Run`, the same as ``mcatune tune`` makes, docs/runs.md) in
+``runs/experiments/<experiment>/<name>-<digest>/``, the digest that of the job's
+description, so a changed job is a new run. Fixed values outside the washout FMU's declared
+range (``overrides``) go in with the run config's ``[search] outside_range`` opt-in, the
+platform's limits as ``[platform] parameters``. Jobs run in parallel in a spawn process
+pool, one job per worker at a time, each run executed serially in its worker's process
+(the FMUs loaded once per run), so two workers give ~2x with no idle time inside small
+batches. Every job is deterministic from its seed; a finished run is reused when a script
+is run again, an interrupted one resumes from its records (a finished job folder from
+before jobs were runs, with its ``result.json``, is reused too).
 
 Time budgets: the paper's virtual 3-DoF platform ran 20x faster than real time, so one
 evaluation of its ~90 s lap cost ~4.5 s and one of the 10 s Table 2 sine 0.5 s. Budgets here
@@ -27,7 +29,6 @@ import math
 import multiprocessing
 import os
 import sys
-import time
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -89,10 +90,11 @@ class Job:
     runs_dir: str = str(RUNS)
     overrides: tuple[tuple[str, float], ...] = ()
     """Fixed washout values set on purpose outside the FMU's declared range (e.g. a tilt
-    rate limit far above what the input needs, so that it does not act); recorded in the
-    run's search space like any fixed value."""
+    rate limit far above what the input needs, so that it does not act): the run's
+    ``[search] values`` with the ``outside_range`` opt-in."""
     platform_values: tuple[tuple[str, float], ...] = ()
-    """Platform FMU parameters by name (e.g. its stroke and speed limits)."""
+    """Platform FMU parameters by name (e.g. its stroke and speed limits): the run's
+    ``[platform] parameters`` (the workspace figures use the limits they give)."""
     platform_solver_step_s: float | None = None
     """RK4 sub-step of the platform FMU (None: the evaluator's default)."""
     workspace_mode: str | None = None
@@ -140,137 +142,122 @@ def fmu_path(model: str) -> Path:
     return _FMUS[model]
 
 
-def job_space_and_spec(job: Job) -> tuple[Any, Any]:
-    """The job's search space and the Evaluator-based task spec."""
-    from mcatune.evaluate import EvaluationSetup
+def job_config(job: Job) -> Any:
+    """The job as a run config (:class:`~mcatune.tuning.run.TuneConfig`): run
+    ``<name>-<digest>`` under ``<runs_dir>/<experiment>/``, its one optimizer with its
+    options and budget, executed serially in this process; ``overrides`` are fixed values
+    with the ``[search] outside_range`` opt-in, ``platform_values`` the ``[platform]
+    parameters``."""
+    from mcatune.evaluate import DEFAULT_PLATFORM_SOLVER_STEP_S
     from mcatune.indicators import FitnessSpec
-    from mcatune.tuning.executors import VectorSpec
-    from mcatune.tuning.space import search_space_from_fmu
+    from mcatune.tuning.run import TuneConfig
+    from mcatune.workspace import WorkspaceSpec
 
-    washout = fmu_path(job.washout)
-    space = search_space_from_fmu(
-        washout,
-        free=job.free,
-        bounds={n: (lo, hi) for n, lo, hi in job.bounds},
-        values=dict(job.values),
-    )
-    if job.overrides:
-        space = _with_overrides(space, dict(job.overrides), washout)
-    kwargs = {}
-    if job.platform_solver_step_s is not None:
-        kwargs["platform_solver_step_s"] = float(job.platform_solver_step_s)
-    if job.workspace_mode is not None:
-        from mcatune.workspace import WorkspaceSpec
-
-        kwargs["workspace"] = WorkspaceSpec(mode=job.workspace_mode)
-    setup = EvaluationSetup(
-        washout_fmu=washout,
-        platform_fmu=fmu_path(job.platform),
+    run_dir = job.run_dir
+    overrides = dict(job.overrides)
+    step = job.platform_solver_step_s
+    return TuneConfig(
+        name=run_dir.name,
+        output_dir=run_dir.parent,
         trace_path=(ROOT / job.trace).resolve(),
-        fitness=FitnessSpec(metrics=job.metrics, dofs=job.dofs),
-        fixed_parameters=tuple(sorted(space.fixed.items())),
-        **kwargs,
+        seed=int(job.seed),
+        washout_fmu=job.washout,
+        platform_fmu=job.platform,
+        platform_solver_step_s=DEFAULT_PLATFORM_SOLVER_STEP_S if step is None else float(step),
+        platform_parameters=dict(job.platform_values),
+        free=tuple(job.free),
+        bounds={n: (float(lo), float(hi)) for n, lo, hi in job.bounds},
+        values={**dict(job.values), **overrides},
+        outside_range=tuple(sorted(overrides)),
+        fitness=FitnessSpec(metrics=tuple(job.metrics), dofs=tuple(job.dofs)),
+        optimizers=(job.optimizer,),
+        max_evaluations=int(job.max_evaluations),
+        optimizer_options={job.optimizer: dict(job.options)} if job.options else {},
+        executor="serial",
+        in_process=True,
+        workspace=WorkspaceSpec() if job.workspace_mode is None
+        else WorkspaceSpec(mode=job.workspace_mode),
+        base_dir=ROOT,
     )
-    inner: Any = setup
-    if job.platform_values:
-        inner = PlatformValuesSetup(setup, tuple(sorted(job.platform_values)))
-    return space, VectorSpec(inner, space, keep=("fitness",))
 
 
-def _fmu_parameter_names(path: Path) -> set[str]:
-    import fmpy
+def job_space_and_spec(job: Job) -> tuple[Any, Any]:
+    """The job's search space and a task spec of its evaluation setup (the run's own,
+    :func:`mcatune.tuning.run.prepare`) that returns the fitness of a vector."""
+    from mcatune.tuning.executors import VectorSpec
+    from mcatune.tuning.run import prepare
 
-    md = fmpy.read_model_description(str(path))
-    return {v.name for v in md.modelVariables if v.causality == "parameter"}
-
-
-def _with_overrides(space: Any, overrides: dict[str, float], washout: Path) -> Any:
-    """``space`` with ``overrides`` among its fixed values, whatever the declared range."""
-    from mcatune.errors import ConfigError
-    from mcatune.tuning.space import SearchSpace
-
-    known = _fmu_parameter_names(washout)
-    for name in overrides:
-        if name not in known:
-            raise ConfigError(f"override of {name!r}: {washout.name} has no such parameter")
-        if name in space.names:
-            raise ConfigError(f"override of {name!r}, which is a free parameter")
-    return SearchSpace(space.parameters, {**space.fixed, **overrides})
+    setup, space = prepare(job_config(job))
+    return space, VectorSpec(setup, space, keep=("fitness",))
 
 
-@dataclass(frozen=True)
-class PlatformValuesSetup:
-    """An EvaluationSetup whose platform FMU gets these parameter values at every reset.
-
-    EvaluationSetup has no field for platform parameters (its Evaluator only sets the
-    platform's solver step), so this adds them to the Evaluator's platform parameters
-    after it is built; names are checked against the platform FMU. The Evaluator's
-    workspace figures still use the limits the platform binding read from the FMU's
-    defaults: use it with ``workspace_mode = "off"`` when it changes those limits.
-    """
-
-    setup: Any
-    platform_values: tuple[tuple[str, float], ...]
-
-    def load(self) -> Any:
-        from mcatune.errors import ConfigError
-
-        known = _fmu_parameter_names(self.setup.platform_fmu)
-        unknown = [n for n, _ in self.platform_values if n not in known]
-        if unknown:
-            raise ConfigError(f"{self.setup.platform_fmu.name} has no parameter(s) "
-                              f"{', '.join(unknown)}")
-        evaluator = self.setup.load()
-        evaluator._platform_parameters.update(
-            {n: float(v) for n, v in self.platform_values})
-        return evaluator
+LEGACY_RESULT = "result.json"
+"""The summary a job wrote before jobs were runs (its record then sat in the job folder
+itself); a finished job of that kind is reused as it is."""
 
 
 def run_job(job: Job) -> dict[str, Any]:
-    """Run one job to its budget (or reuse its finished result); return its summary."""
-    from mcatune.tuning.executors import SerialExecutor
-    from mcatune.tuning.objective import batch_objective
-    from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
-    from mcatune.tuning.store import SearchRecord
+    """Run one job to its budget as a :class:`~mcatune.runs.Run` (a finished run is reused,
+    an interrupted one resumed); return its summary."""
+    from mcatune.errors import RunError
+    from mcatune.runs import Run
 
-    result_file = job.run_dir / "result.json"
-    if result_file.exists():
-        out = json.loads(result_file.read_text())
-        out["reused"] = True
+    legacy = job.run_dir / LEGACY_RESULT
+    if legacy.exists():
+        out = json.loads(legacy.read_text())
+        out.update(reused=True, run_dir=str(job.run_dir))
         return out
-    space, spec = job_space_and_spec(job)
-    t0 = time.perf_counter()
-    with SearchRecord.open(job.run_dir, job.describe(), space, optimizer=job.optimizer,
-                           seed=job.seed, meta={"experiment": job.experiment}) as rec:
-        optimizer = make_optimizer(job.optimizer, space.lower, space.upper, seed=job.seed,
-                                   **dict(job.options))
-        result = minimize(batch_objective(rec, SerialExecutor(), spec), optimizer,
-                          Budget(job.max_evaluations))
-        rec.finish(result)
-        n_simulated = len(rec.evaluations)
-    history = [(int(n), float(f)) for n, f in result.history]
-    out = {
+    if (job.run_dir / "state.json").exists():
+        raise RunError(f"{job.run_dir} holds an unfinished job record from before jobs were "
+                       "runs; remove the folder to run the job again")
+    run = Run.open(job.run_dir) if (job.run_dir / "summary.json").exists() else None
+    reused = run is not None
+    if run is None:
+        run = Run.start(job_config(job))
+        run.execute(progress=False)
+    return job_summary(job, run, reused)
+
+
+def job_summary(job: Job, run: Any, reused: bool) -> dict[str, Any]:
+    """A finished job's figures from its run: best fitness and free parameters, the
+    best-so-far history and its checkpoints, evaluations told and simulated."""
+    summary = run.summary
+    opt = summary["optimizers"][job.optimizer]
+    history = [(int(n), float(f)) for n, f in opt.get("history", [])]
+    records = run.records().get(job.optimizer)
+    best = summary.get("best_parameters") or {}
+    return {
         "name": job.name,
         "optimizer": job.optimizer,
         "seed": job.seed,
         "options": dict(job.options),
         "free": list(job.free),
         "max_evaluations": job.max_evaluations,
-        "n_evaluations": int(result.n_evaluations),
-        "n_simulated": int(n_simulated),
-        "best_fitness": float(result.f),
-        "best_parameters": dict(zip(space.names, map(float, result.x), strict=True))
-        if result.x is not None else {},
+        "n_evaluations": int(opt["n_evaluations"]),
+        "n_simulated": 0 if records is None else int(len(records[0])),
+        "best_fitness": float(summary["best_fitness"]),
+        "best_parameters": {n: float(best[n]) for n in job.free if n in best},
         "history": history,
         "checkpoints": {str(b): best_at(history, b) for b in job.checkpoints},
-        "stop_reasons": {k: str(v) for k, v in result.stop_reasons.items()},
-        "info": json.loads(json.dumps(result.info, default=str)),
-        "wall_time_s": time.perf_counter() - t0,
-        "worker_pid": os.getpid(),
-        "reused": False,
+        "stop_reasons": dict(opt.get("stop_reasons", {})),
+        "info": dict(opt.get("info", {})),
+        "wall_time_s": float(opt.get("elapsed_s", math.nan)),
+        "run_dir": str(run.directory),
+        "reused": reused,
     }
-    write_json(result_file, out)
-    return out
+
+
+def job_evaluations(job: Job) -> Any:
+    """Every recorded evaluation of a job, in order (a DataFrame: ``fitness``,
+    ``param:<name>`` ...), from its run, or from a job record from before jobs were runs."""
+    import pandas as pd
+
+    from mcatune.runs import Run
+
+    if (job.run_dir / LEGACY_RESULT).exists():
+        return pd.read_csv(job.run_dir / "evaluations.csv")
+    frame, _ = Run.open(job.run_dir).records()[job.optimizer]
+    return frame
 
 
 def _init_worker() -> None:

@@ -108,11 +108,12 @@ def tune(trace: str, washout: str, seed: int, budget: int, workers: int, report:
          long: bool = False) -> dict[str, Any]:
     """One ``mcatune tune`` (reused when its summary exists); its summary and wall time."""
     from mcatune.cli import main
+    from mcatune.runs import Run
 
     name = run_name(trace, washout, seed, long)
     run_dir = RUNS / "runs" / name
     timing = RUNS / "timing" / f"{name}.json"
-    if not (run_dir / "summary.json").exists():
+    if not (run_dir.is_dir() and Run.open(run_dir).finished):
         cfg = RUNS / "configs" / f"{name}.toml"
         cfg.parent.mkdir(parents=True, exist_ok=True)
         cfg.write_text(config_text(trace, washout, seed, budget, workers, long))
@@ -125,7 +126,7 @@ def tune(trace: str, washout: str, seed: int, budget: int, workers: int, report:
             raise SystemExit(f"mcatune tune {cfg} failed with exit code {code}")
         timing.parent.mkdir(parents=True, exist_ok=True)
         timing.write_text(json.dumps({"wall_s_including_report": wall}))
-    summary = json.loads((run_dir / "summary.json").read_text())
+    summary = Run.open(run_dir).summary
     summary["run_dir"] = str(run_dir)
     summary["wall_s"] = json.loads(timing.read_text())["wall_s_including_report"] \
         if timing.exists() else math.nan
@@ -135,9 +136,10 @@ def tune(trace: str, washout: str, seed: int, budget: int, workers: int, report:
 def convergence(run_dir: Path, checkpoints: list[int]) -> dict[str, Any]:
     """Best fitness after n evaluations (from the CMA-ES record) and the median wall time
     of one evaluation in its worker."""
-    import pandas as pd
+    from mcatune.runs import Run
 
-    rec = pd.read_csv(run_dir / "cmaes" / "evaluations.csv")
+    frame, _ = Run.open(run_dir).records()["cmaes"]
+    rec = frame.sort_values("eval")
     best = rec["fitness"].cummin().to_numpy()
     return {"best_at": {str(n): float(best[min(n, len(best)) - 1]) for n in checkpoints},
             "evaluation_wall_median_s": float(rec["wall_time_s"].median())}
@@ -151,11 +153,10 @@ def evaluator(run_dir: Path, trace: str | None = None):
     import dataclasses
 
     from mcatune.evaluate import Evaluator, TraceSpec
-    from mcatune.report.data import load_run_config
+    from mcatune.runs import Run
     from mcatune.tuning.run import prepare
 
-    cfg, _, _ = load_run_config(run_dir)
-    setup, _ = prepare(cfg)
+    setup, _ = prepare(Run.open(run_dir).config)
     if trace is not None:
         path = (ROOT / TRACES[trace]).resolve()
         setup = dataclasses.replace(setup, trace_path=path,

@@ -31,6 +31,7 @@ from experiments.common import (
     Cell,
     Job,
     common_args,
+    job_evaluations,
     load_toml,
     machine,
     markdown_table,
@@ -148,7 +149,7 @@ def grid_landscape(job: Job):
     """The grid run's every evaluation (break frequency in Hz, tilt limit in deg, fitness)."""
     import pandas as pd
 
-    ev = pd.read_csv(job.run_dir / "evaluations.csv")
+    ev = job_evaluations(job)
     return pd.DataFrame({
         "lpf_break_hz": ev["param:lpf_wn_y"] / (2 * math.pi),
         "tilt_limit_deg": np.degrees(ev["param:tc_tilt_limit_y"]),

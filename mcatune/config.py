@@ -15,8 +15,9 @@ one-line errors of their own: the trace tables' forms (``[trace]``, ``[validatio
 :func:`mcatune.tuning.run.trace_specs`), the ``[workspace]`` values
 (:class:`~mcatune.workspace.WorkspaceSpec`), metric and DoF names
 (:class:`~mcatune.indicators.FitnessSpec`), multi-objective columns and rules, optimizer
-options (checked by building each optimizer before the run folder exists) and parameter
-names (checked against the washout FMU by ``prepare``).
+options (checked by building each optimizer before the run folder exists), parameter
+names (checked against the washout FMU by ``prepare``) and ``[platform] parameters``
+(names and declared ranges, checked against the platform FMU by ``prepare``).
 """
 
 from __future__ import annotations
@@ -62,6 +63,21 @@ def check_run_name(name: Any) -> str:
         raise ValueError("a run name of letters, digits, '-', '_' and '.' only (not "
                          + " ".join(repr(c) for c in bad) + ")")
     return name
+
+
+def outside_range_without_value(names: Sequence[str] | None,
+                                values: Mapping[str, Any] | None) -> str:
+    """What is wrong with ``[search] outside_range`` (empty: nothing): each name it lists
+    is an opt-in for the value ``[search] values`` fixes it at, so it must have one, once."""
+    names = list(names or ())
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        return f"each name once ({', '.join(repeated)} given twice)"
+    missing = [n for n in names if n not in (values or {})]
+    if missing:
+        return (f"names with a value in [search] values ({', '.join(missing)} has none: "
+                "outside_range only lets a fixed value lie outside its declared range)")
+    return ""
 
 
 def _optimizer_names(value: Any) -> Any:
@@ -151,6 +167,8 @@ class PlatformTable(_Table):
     head_offset_m: Annotated[list[Finite], Field(min_length=3, max_length=3)] | None = \
         _desc("[x, y, z]: three numbers in m")
     solver_step_s: Step | None = _desc('a number of seconds > 0 (or "fmu": the FMU\'s own)')
+    parameters: dict[str, Finite] | None = _desc(
+        "a number per platform FMU parameter, e.g. { stroke = 0.4 }")
 
 
 class SearchTable(_Table):
@@ -158,6 +176,15 @@ class SearchTable(_Table):
     bounds: dict[str, Pair] | None = _desc(
         "[lower, upper] per parameter: two numbers, lower < upper")
     values: dict[str, Finite] | None = _desc("a number per parameter")
+    outside_range: list[Text] | None = _desc(
+        "a list of parameter names, each with a number in [search] values")
+
+    @model_validator(mode="after")
+    def _outside_range_has_values(self) -> SearchTable:
+        missing = outside_range_without_value(self.outside_range, self.values)
+        if missing:
+            raise ValueError(missing)
+        return self
 
 
 class FitnessTable(_Table):
@@ -294,6 +321,10 @@ def format_validation_error(exc: ValidationError, data: Mapping[str, Any], where
         return (f"{where}: [{table}]: unknown table (known: "
                 f"{', '.join('[' + t + ']' for t in TABLES)})")
     model = TABLES.get(table)
+    if model is SearchTable and len(loc) == 1 and err["type"] == "value_error":
+        # the table's one rule across keys (outside_range against values)
+        return (f"{where}: [search] outside_range: expected {_expected(err, model, '')}, "
+                f"got {show(data[table].get('outside_range'))}")
     if model is None or len(loc) == 1:
         return (f"{where}: [{table}]: expected a table (key = value lines), got "
                 f"{show(data.get(table))}")
@@ -323,6 +354,8 @@ FIELD_KEYS: dict[str, str] = {
     "washout_solver_step_s": "[washout] solver_step_s",
     "platform_solver_step_s": "[platform] solver_step_s",
     "head_offset_m": "[platform] head_offset_m",
+    "platform_parameters": "[platform] parameters",
+    "outside_range": "[search] outside_range",
     "bounds": "[search] bounds",
     "values": "[search] values",
     "optimizers": "[optimizer] names",
@@ -357,6 +390,9 @@ class TuneConfigFields(BaseModel):
     bounds: dict[str, Pair] = Field(
         description="[lower, upper] per parameter: two numbers, lower < upper")
     values: dict[str, Finite] = Field(description="a number per parameter")
+    platform_parameters: dict[str, Finite] = Field(
+        description="a number per platform FMU parameter")
+    outside_range: list[Text] = Field(description="a list of parameter names")
     optimizers: OptimizerNames = Field(description="a list of optimizer names")
     max_evaluations: Count | None = Field(description="an integer >= 1")
     max_time_s: Positive | None = Field(description="a number of seconds > 0")
@@ -405,6 +441,10 @@ def check_tune_config(fields: Mapping[str, Any], where: str = "TuneConfig") -> N
         raise ConfigError(f"{where} {field} ({key}{sub}): expected "
                           f"{_expected(err, TuneConfigFields, field)}, got {show(value)}"
                           ) from None
+    missing = outside_range_without_value(data.get("outside_range"), data.get("values"))
+    if missing:
+        raise ConfigError(f"{where} outside_range ([search] outside_range): expected {missing}, "
+                          f"got {show(data.get('outside_range'))}")
     if fields.get("max_evaluations") is None and fields.get("max_time_s") is None:
         raise ConfigError(f"{where}: [optimizer] needs max_evaluations or max_time_s")
     if fields.get("in_process") and fields.get("executor") != "serial":

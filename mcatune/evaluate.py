@@ -289,6 +289,9 @@ class EvaluationSetup:
     traces: tuple[TraceSpec, ...] = ()
     aggregate: str = DEFAULT_AGGREGATE
     quantile: float = DEFAULT_QUANTILE
+    platform_parameters: tuple[tuple[str, float], ...] = ()
+    """Platform FMU parameter values (``[platform] parameters``, e.g. its stroke), set at
+    every reset; the workspace figures use the limits they give (:class:`Evaluator`)."""
     vestibular_fmu: Path | None = None
     """The vestibular FMU of ``fitness.compare = "perceived"`` (None: the project's
     :data:`mcatune.vestibular.VESTIBULAR_MODEL`, built here, on the coordinator, if missing,
@@ -502,6 +505,67 @@ class MultiTraceResult:
         return self.table().to_html(float_format=lambda v: f"{v:.4g}")
 
 
+SETTABLE_VARIABILITIES = ("fixed", "tunable")
+
+
+def check_platform_parameters(variables: Mapping[str, object], values: Mapping[str, float],
+                              fmu_name: str, where: str = "[platform] parameters"
+                              ) -> dict[str, float]:
+    """``values`` as floats if each names a settable Real parameter of the platform FMU
+    (causality ``parameter``; its ``variables`` by name, fmpy's) and lies inside its
+    declared range; else one ConfigError naming the key and the FMU. ``solver_step_s`` is
+    refused here: it is ``[platform] solver_step_s``."""
+    settable = [n for n, v in variables.items()
+                if getattr(v, "causality", None) == "parameter"
+                and getattr(v, "variability", None) in SETTABLE_VARIABILITIES
+                and getattr(v, "type", "Real") in ("Real", "Float64", "Float32")
+                and n != "solver_step_s"]
+    out: dict[str, float] = {}
+    for name, value in values.items():
+        if name == "solver_step_s":
+            raise ConfigError(f"{where}: solver_step_s is set by [platform] solver_step_s, "
+                              "not here")
+        if name not in settable:
+            import difflib
+
+            close = difflib.get_close_matches(name, settable)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            raise ConfigError(f"{where}: {name!r} is not a parameter of {fmu_name}{hint}; "
+                              f"its parameters: {', '.join(settable) or 'none'}")
+        v = _finite(value, name, where)
+        var = variables[name]
+        lo = _bound(getattr(var, "min", None), -math.inf)
+        hi = _bound(getattr(var, "max", None), math.inf)
+        if not lo <= v <= hi:
+            raise ConfigError(f"{where}: {name} = {v:g} is outside its declared range "
+                              f"[{lo:g}, {hi:g}] ({fmu_name})")
+        out[name] = v
+    return out
+
+
+def _bound(value: object, default: float) -> float:
+    return default if value in (None, "") else float(value)  # type: ignore[arg-type]
+
+
+class _WithParameters:
+    """A platform FMU instance whose resets apply ``parameters`` first (a reset's own
+    parameters win): what :func:`bind_platform` is given, so the limits it reads after an
+    initialisation are those in force."""
+
+    def __init__(self, instance: FmuInstance, parameters: Mapping[str, float]) -> None:
+        self._instance = instance
+        self._parameters = dict(parameters)
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._instance, name)
+
+    def reset_and_initialize(self, parameters: Mapping[str, float] | None = None,
+                             inputs: Mapping[str, float] | None = None,
+                             start_time: float = 0.0) -> None:
+        self._instance.reset_and_initialize({**self._parameters, **(parameters or {})},
+                                            inputs, start_time)
+
+
 class _Replay:
     """One trace ready for the master loop: its time grid and inputs as the C loop wants."""
 
@@ -536,15 +600,23 @@ class Evaluator:
         self.washout = FmuInstance(setup.washout_fmu, "washout")
         try:
             self.platform = FmuInstance(setup.platform_fmu, "platform")
-            self.binding: PlatformBinding = bind_platform(self.platform, setup.platform_mapping)
+            self._platform_parameters: dict[str, float] = check_platform_parameters(
+                self.platform.variables, dict(setup.platform_parameters),
+                setup.platform_fmu.name)
+            if setup.platform_solver_step_s and "solver_step_s" in self.platform.variables:
+                self._platform_parameters["solver_step_s"] = setup.platform_solver_step_s
+            # bound with the run's parameters in force: the limits it reads (stroke ends,
+            # speed) are those the platform runs with, not the FMU's defaults
+            self.binding: PlatformBinding = bind_platform(
+                _WithParameters(self.platform, self._platform_parameters),
+                setup.platform_mapping)
         except Exception:
             self.washout.close()
+            if hasattr(self, "platform"):
+                self.platform.close()
             raise
         self._check_washout()
         self.parameter_names = tuple(self.washout.names("parameter"))
-        self._platform_parameters: dict[str, float] = {}
-        if setup.platform_solver_step_s and "solver_step_s" in self.platform.variables:
-            self._platform_parameters["solver_step_s"] = setup.platform_solver_step_s
         self._wrec = WASHOUT_POSE + WASHOUT_EXTRA
         self._engine = "c" if use_c_loop else "python"
         # The platform's limits the workspace figures use: the binding's, with the

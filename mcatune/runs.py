@@ -5,8 +5,9 @@ Layout: ``config.toml`` (the resolved config: every setting explicit, every path
 so the folder can be read from anywhere; a header line marks it), ``traces.json`` (the
 traces as the run started), one folder per optimizer (its
 :class:`~mcatune.tuning.store.SearchRecord`: ``evaluations.csv``, ``state.json``,
-``best.json``, ``front.csv``), ``summary.json`` (written last: its presence is what
-"finished" means) and ``report/`` (``mcatune report``'s default output).
+``best.json``, ``front.csv``; and ``history.json``, the search's best-so-far course),
+``summary.json`` (written last: its presence is what "finished" means) and ``report/``
+(``mcatune report``'s default output).
 
 :meth:`Run.create` checks everything that can be checked before the folder exists (the
 schema, the FMUs and the platform contract, the traces, the parameters, the optimizers and
@@ -146,6 +147,9 @@ def resolved_tables(config: Any) -> dict[str, dict[str, Any]]:
         platform["mapping"] = str(Path(config.platform_mapping).resolve())
     platform["head_offset_m"] = [float(v) for v in config.head_offset_m]
     platform["solver_step_s"] = _step(config.platform_solver_step_s)
+    if config.platform_parameters:
+        platform["parameters"] = {k: float(v) for k, v in
+                                  sorted(config.platform_parameters.items())}
     fit = config.fitness
     fitness: dict[str, Any] = {"metrics": list(fit.metrics), "dofs": list(fit.dofs),
                                "mode": fit.mode, "ed_window_s": float(fit.ed_window_s),
@@ -193,6 +197,8 @@ def resolved_tables(config: Any) -> dict[str, dict[str, Any]]:
         search["bounds"] = {k: [float(lo), float(hi)] for k, (lo, hi) in config.bounds.items()}
     if config.values:
         search["values"] = {k: float(v) for k, v in config.values.items()}
+    if config.outside_range:
+        search["outside_range"] = list(config.outside_range)
     tables["search"] = search
     tables["fitness"] = fitness
     tables["optimizer"] = optimizer

@@ -81,6 +81,21 @@ CASES = [
                                         'got "yes"'),
     ("execution", "allowed_failures = -1",
      "[execution] allowed_failures: expected an integer >= 0, got -1"),
+    ("platform", 'parameters = { stroke = "long" }',
+     '[platform] parameters.stroke: expected a number per platform FMU parameter, e.g. '
+     '{ stroke = 0.4 }, got "long"'),
+    ("platform", "parameters = [0.4]", "[platform] parameters: expected a number per "
+                                       "platform FMU parameter"),
+    ("platform", "params = { stroke = 0.4 }", "[platform] params: unknown key (known: fmu, "),
+    ("search", 'outside_range = ["lpf_wn_x"]',
+     "[search] outside_range: expected names with a value in [search] values (lpf_wn_x has "
+     "none: outside_range only lets a fixed value lie outside its declared range), got "
+     '["lpf_wn_x"]'),
+    ("search", 'outside_range = "lpf_wn_x"',
+     "[search] outside_range: expected a list of parameter names, each with a number in "
+     '[search] values, got "lpf_wn_x"'),
+    ("search", "outside_range = [1]", "[search] outside_range: expected a list of parameter "
+                                      "names"),
     ("sparkle", "x = 1", "[sparkle]: unknown table (known: [run], [trace]"),
     ("run", 'name = ""', '[run] name: expected a run name, not an empty string, got ""'),
     ("run", 'name = ".."', "[run] name: expected a plain run name, not '..', got \"..\""),
@@ -152,6 +167,12 @@ PYTHON_CASES = [
     ({"name": ""}, "name ([run] name): expected a run name, not an empty string"),
     ({"executor": "mpi"}, "executor ([execution] kind): expected one of"),
     ({"max_evaluations": None}, "TuneConfig: [optimizer] needs max_evaluations or max_time_s"),
+    ({"platform_parameters": {"stroke": "long"}},
+     'platform_parameters ([platform] parameters.stroke): expected a number per platform '
+     'FMU parameter, got "long"'),
+    ({"outside_range": ("rl_rate_limit_y",)},
+     "outside_range ([search] outside_range): expected names with a value in [search] "
+     "values (rl_rate_limit_y has none"),
 ]
 
 
@@ -233,3 +254,100 @@ def test_the_dask_settings_reach_the_executor(tmp_path, trace):
     data["execution"]["kind"] = "serial"
     with pytest.raises(ConfigError, match="ship_files"):
         executor_for(TuneConfig.from_dict(data))
+
+
+@pytest.fixture()
+def long_trace(tmp_path) -> Path:
+    """A trace long enough to be replayed (the FMU checks come after the trace's)."""
+    path = tmp_path / "long.csv"
+    rows = [f"{0.01 * i:.2f},0,0.1,9.81,0,0,0" for i in range(50)]
+    path.write_text("time,f_x,f_y,f_z,w_x,w_y,w_z\n" + "\n".join(rows) + "\n")
+    return path
+
+
+FMU_CASES = [
+    ("platform", "parameters = { v_maks = 1.0 }",
+     "[platform] parameters: 'v_maks' is not a parameter of Hexapod6DOF.fmu (did you mean "
+     "v_max?); its parameters: "),
+    ("platform", "parameters = { l_min = 0.1 }",  # computed from l_neutral and stroke
+     "[platform] parameters: 'l_min' is not a parameter of Hexapod6DOF.fmu"),
+    ("platform", "parameters = { stroke = 2.5 }",
+     "[platform] parameters: stroke = 2.5 is outside its declared range [0.01, 2] "
+     "(Hexapod6DOF.fmu)"),
+    ("platform", "parameters = { solver_step_s = 0.001 }",
+     "[platform] parameters: solver_step_s is set by [platform] solver_step_s, not here"),
+    ("search", "values = { rl_rate_limit_y = 10.0 }",
+     "fixed value of 'rl_rate_limit_y': 10.0 lies outside its declared range [0.0, 0.261799]"),
+    ("search", 'values = { ta_scale_y = 0.5 }\noutside_range = ["ta_scale_y"]',
+     "[search] outside_range: 'ta_scale_y' is a free parameter"),
+    ("search", 'values = { rl_rate_limt_y = 10.0 }\noutside_range = ["rl_rate_limt_y"]',
+     "[search] outside_range: 'rl_rate_limt_y' is not a tunable parameter of "
+     "ClassicalWashout.fmu (did you mean rl_rate_limit_y"),
+]
+
+
+@pytest.mark.parametrize("table, line, message", FMU_CASES, ids=[c[1] for c in FMU_CASES])
+def test_platform_parameters_and_outside_values_are_checked_against_the_fmus(
+        tmp_path, long_trace, capsys, table, line, message):
+    """Names and declared ranges from the FMUs: one line, exit 2, nothing written."""
+    out = tmp_path / "out"
+    path = tmp_path / "bad.toml"
+    path.write_text(config_text(out, long_trace, table, line))
+    assert main(["tune", str(path), "--no-report", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"mcatune: error: {message}"), err
+    assert not out.exists()
+
+
+def test_platform_parameters_and_an_outside_value_are_run_recorded_and_resumed(
+        tmp_path, long_trace):
+    """Accepted keys: in the resolved config (read back equal), in the summary; a resume
+    with the same keys goes on, with another platform value it is refused."""
+    import tomllib
+
+    from mcatune.errors import RunError
+    from mcatune.runs import Run
+
+    text = config_text(tmp_path / "out", long_trace, "platform",
+                       "parameters = { stroke = 0.5, v_max = 1.0 }")
+    text = text.replace('free = ["ta_scale_y"]', 'free = ["ta_scale_y"]\n'
+                        "values = { rl_rate_limit_y = 10.0 }\n"
+                        'outside_range = ["rl_rate_limit_y"]')
+    data = tomllib.loads(text)
+    cfg = TuneConfig.from_dict(data, base_dir=tmp_path)
+    assert cfg.platform_parameters == {"stroke": 0.5, "v_max": 1.0}
+    assert cfg.outside_range == ("rl_rate_limit_y",)
+    run = Run.create(cfg)
+    resolved = tomllib.loads(run.config_text)
+    assert resolved["platform"]["parameters"] == {"stroke": 0.5, "v_max": 1.0}
+    assert resolved["search"]["outside_range"] == ["rl_rate_limit_y"]
+    back = Run.open(run.directory).config
+    assert (back.platform_parameters, back.outside_range, back.values) == \
+        (cfg.platform_parameters, cfg.outside_range, cfg.values)
+    # started: one evaluation recorded by hand, as an interrupted run leaves it
+    from mcatune.tuning.run import prepare
+    from mcatune.tuning.store import SearchRecord
+
+    _, space = prepare(cfg)
+    assert space.fixed["rl_rate_limit_y"] == 10.0
+    with SearchRecord.create(run.record_dir("montecarlo"), run.config_text, space,
+                             optimizer="montecarlo", seed=3) as rec:
+        rec.append([0.3], 1.5)
+    other = {**data, "platform": {"parameters": {"stroke": 0.6, "v_max": 1.0}}}
+    with pytest.raises(RunError, match="exists with another config"):
+        Run.start(TuneConfig.from_dict(other, base_dir=tmp_path))
+    without = {**data, "search": {k: v for k, v in data["search"].items()
+                                  if k != "outside_range"}}
+    with pytest.raises(ConfigError, match="lies outside its declared range"):
+        Run.start(TuneConfig.from_dict(without, base_dir=tmp_path))
+    resumed = Run.start(cfg)
+    resumed.execute(progress=False)
+    summary = Run.open(run.directory).summary
+    assert summary["platform_parameters"] == {"stroke": 0.5, "v_max": 1.0}
+    assert summary["outside_range"] == {"rl_rate_limit_y": {
+        "value": 10.0, "declared_range": [0.0, 0.261799], "outside": True}}
+    frame = Run.open(run.directory).evaluations
+    # the hand-made row kept (montecarlo never asks 0.3), its 4 own evaluations after it
+    assert len(frame) == 5 and frame["param:ta_scale_y"].iloc[0] == 0.3
+    assert frame["fitness"].iloc[0] == 1.5

@@ -20,12 +20,14 @@ from experiments import table2  # noqa: E402
 from experiments.common import (  # noqa: E402
     Job,
     best_at,
+    fmu_path,
     job_space_and_spec,
     load_toml,
     paper_evaluations,
+    run_job,
     run_jobs,
 )
-from mcatune.errors import ConfigError  # noqa: E402
+from mcatune.errors import ConfigError, RunError  # noqa: E402
 
 TOP_RAD_S = 62.8319  # lpf_wn_y upper bound, 10 Hz
 
@@ -161,16 +163,176 @@ def test_overrides_and_platform_values_are_checked_by_name():
     job = Job(name="x", experiment="t", optimizer="grid", seed=0, max_evaluations=1,
               free=("lpf_wn_y",), trace="traces/table2_sine.csv",
               overrides=(("lpf_wn_y", 1.0),))
-    with pytest.raises(ConfigError, match="free parameter"):
+    with pytest.raises(ConfigError, match="'lpf_wn_y' is a free parameter"):
         job_space_and_spec(job)
-    with pytest.raises(ConfigError, match="no such parameter"):
+    with pytest.raises(ConfigError, match="'rl_rate_limt_y' is not a tunable parameter of "
+                                          r"ClassicalWashout.fmu \(did you mean rl_rate_limit_y"):
         job_space_and_spec(Job(**{**job.__dict__, "overrides": (("rl_rate_limt_y", 1.0),)}))
-    from mcatune.tuning.executors import loaded_object
+    with pytest.raises(ConfigError, match=r"\[platform\] parameters: 'v_maks' is not a "
+                                          "parameter of Rig3DOF.fmu .did you mean v_max"):
+        job_space_and_spec(Job(**{**job.__dict__, "overrides": (),
+                                  "platform_values": (("v_maks", 1.0),)}))
+    # platform values inside the FMU's declared range only (no opt-in for those)
+    with pytest.raises(ConfigError, match=r"stroke = 1.5 is outside its declared range "
+                                          r"\[0.01, 1\] \(Rig3DOF.fmu\)"):
+        job_space_and_spec(Job(**{**job.__dict__, "overrides": (),
+                                  "platform_values": (("stroke", 1.5),)}))
 
-    space, spec = job_space_and_spec(
-        Job(**{**job.__dict__, "overrides": (), "platform_values": (("v_maks", 1.0),)}))
-    with pytest.raises(ConfigError, match="v_maks"):
-        loaded_object(spec)
+
+SMALL_JOBS = {
+    # the Table 2 neutral rig (platform parameters, a finer platform step) with the tilt
+    # rate limit fixed outside its declared range, the workspace rule on: the limits the
+    # parameters give enter the fitness
+    "neutral": dict(optimizer="ga", seed=3, max_evaluations=14,
+                    options=(("population_size", 6),),
+                    overrides=(("rl_rate_limit_y", 10.0),),
+                    values=(("ta_scale_y", 1.0),),
+                    platform_values=(("a_max", 100.0), ("servo_w", 400.0), ("stroke", 0.4),
+                                     ("v_max", 5.0)),
+                    platform_solver_step_s=0.002, workspace_mode="constraint"),
+    # the FMUs as built, the default workspace rule
+    "as_built": dict(optimizer="montecarlo", seed=5, max_evaluations=9),
+}
+
+
+def _small_job(kind: str, runs_dir: Path) -> Job:
+    return Job(name=f"small-{kind}", experiment="equivalence", free=("lpf_wn_y",
+               "tc_tilt_limit_y"), trace="traces/table2_sine.csv", metrics=("NPC",),
+               dofs=("f_y",), runs_dir=str(runs_dir), **SMALL_JOBS[kind])
+
+
+def _direct_minimize(job: Job):
+    """The job's search without a run: the search space from the washout FMU (the override
+    added to its fixed values by hand), an Evaluator on a setup built here, the optimizer
+    told the fitness of each vector by a plain function."""
+    from mcatune.evaluate import EvaluationSetup, Evaluator
+    from mcatune.indicators import FitnessSpec
+    from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
+    from mcatune.tuning.space import SearchSpace, search_space_from_fmu
+    from mcatune.workspace import WorkspaceSpec
+
+    root = Path(__file__).resolve().parents[1]
+    washout = fmu_path(job.washout)
+    space = search_space_from_fmu(washout, free=job.free, values=dict(job.values))
+    space = SearchSpace(space.parameters, {**space.fixed, **dict(job.overrides)})
+    setup = EvaluationSetup(
+        washout_fmu=washout, platform_fmu=fmu_path(job.platform),
+        trace_path=root / job.trace,
+        fitness=FitnessSpec(metrics=job.metrics, dofs=job.dofs),
+        fixed_parameters=tuple(sorted(space.fixed.items())),
+        platform_parameters=tuple(job.platform_values),
+        **({"platform_solver_step_s": job.platform_solver_step_s}
+           if job.platform_solver_step_s else {}),
+        workspace=WorkspaceSpec(mode=job.workspace_mode) if job.workspace_mode
+        else WorkspaceSpec())
+    optimizer = make_optimizer(job.optimizer, space.lower, space.upper, seed=job.seed,
+                               **dict(job.options))
+    with Evaluator(setup) as ev:
+        limits = ev.workspace_limits
+
+        def objective(X):
+            return [ev.evaluate(dict(zip(space.names, x, strict=True))).fitness for x in X]
+
+        result = minimize(objective, optimizer, Budget(job.max_evaluations))
+    return result, limits
+
+
+@pytest.fixture(scope="module")
+def small_runs(tmp_path_factory):
+    runs = tmp_path_factory.mktemp("small")
+    jobs = {kind: _small_job(kind, runs) for kind in SMALL_JOBS}
+    return jobs, {kind: run_job(job) for kind, job in jobs.items()}
+
+
+@pytest.mark.parametrize("kind", list(SMALL_JOBS))
+def test_a_job_run_gives_the_best_and_history_of_a_direct_search(small_runs, kind):
+    jobs, results = small_runs
+    job, out = jobs[kind], results[kind]
+    direct, limits = _direct_minimize(job)
+    assert not out["reused"] and out["n_evaluations"] == job.max_evaluations
+    assert out["best_fitness"] == pytest.approx(direct.f, abs=1e-12, rel=0)
+    assert len(out["history"]) == len(direct.history) >= 2
+    for (n, f), (n_direct, f_direct) in zip(out["history"], direct.history, strict=True):
+        assert n == n_direct and f == pytest.approx(f_direct, abs=1e-12, rel=0)
+    best = [out["best_parameters"][n] for n in job.free]
+    np.testing.assert_allclose(best, direct.x, rtol=0, atol=1e-12)
+    if kind == "neutral":
+        # the limits in force are the parameters' (Rig3DOF: l_neutral 0.3 m +- stroke / 2),
+        # not the FMU's defaults (+-0.1 m, 0.28 m/s)
+        assert limits.actuator_range_m == pytest.approx((0.1, 0.5), abs=1e-12)
+        assert limits.actuator_velocity_limit_m_s == 5.0
+
+
+def test_a_job_is_a_run_that_records_its_settings(small_runs):
+    import tomllib
+
+    from mcatune.runs import Run
+
+    jobs, results = small_runs
+    job = jobs["neutral"]
+    run = Run.open(results["neutral"]["run_dir"])
+    assert run.directory == job.run_dir and run.finished
+    assert run.directory.parent == Path(job.runs_dir) / "equivalence"
+    config = tomllib.loads(run.config_text)
+    assert config["platform"]["parameters"] == dict(job.platform_values)
+    assert config["platform"]["solver_step_s"] == 0.002
+    assert config["search"]["outside_range"] == ["rl_rate_limit_y"]
+    assert config["search"]["values"] == {"rl_rate_limit_y": 10.0, "ta_scale_y": 1.0}
+    assert config["execution"] == {"kind": "serial", "in_process": True}
+    assert config["workspace"]["mode"] == "constraint"
+    outside = run.summary["outside_range"]["rl_rate_limit_y"]
+    assert outside == {"value": 10.0, "declared_range": [0.0, 0.261799], "outside": True}
+    assert run.summary["platform_parameters"] == dict(job.platform_values)
+    # every evaluation recorded once per distinct vector, the best among them
+    frame = run.evaluations
+    assert len(frame) == results["neutral"]["n_simulated"] <= job.max_evaluations
+    assert frame["fitness"].min() == results["neutral"]["best_fitness"]
+    # run again: reused from the run, the same figures
+    again = run_job(job)
+    assert again["reused"]
+    assert {k: v for k, v in again.items() if k != "reused"} == \
+        {k: v for k, v in results["neutral"].items() if k != "reused"}
+
+
+def test_an_interrupted_job_resumes_from_its_records(small_runs, tmp_path):
+    """A copy of a finished job cut back to its first 5 recorded evaluations, as a kill
+    leaves it (no summary, the record not finished): run again, it goes on from the records
+    and ends where the uninterrupted run did."""
+    import json
+    import shutil
+
+    jobs, results = small_runs
+    job = Job(**{**jobs["neutral"].__dict__, "runs_dir": str(tmp_path)})
+    shutil.copytree(jobs["neutral"].run_dir, job.run_dir)
+    sub = job.run_dir / job.optimizer
+    (job.run_dir / "summary.json").unlink()
+    (sub / "history.json").unlink()
+    for name, keep in (("evaluations.csv", 6), ("evaluations.crc32", 6)):  # header + 5
+        lines = (sub / name).read_text().splitlines(keepends=True)
+        (sub / name).write_text("".join(lines[:keep]))
+    state = json.loads((sub / "state.json").read_text())
+    state.update(status="running")
+    (sub / "state.json").write_text(json.dumps(state))
+    out = run_job(job)
+    assert not out["reused"]
+    assert json.loads((sub / "state.json").read_text())["sessions"] == 2
+    first = results["neutral"]
+    assert out["history"] == first["history"] and out["best_fitness"] == first["best_fitness"]
+    assert out["n_simulated"] == first["n_simulated"]
+
+
+def test_a_job_folder_from_before_runs_is_reused_or_named(tmp_path):
+    import json
+
+    job = Job(name="old", experiment="x", optimizer="ga", seed=1, max_evaluations=10,
+              free=("lpf_wn_y",), trace="traces/table2_sine.csv", runs_dir=str(tmp_path))
+    job.run_dir.mkdir(parents=True)
+    (job.run_dir / "state.json").write_text("{}")
+    with pytest.raises(RunError, match="unfinished job record from before jobs were runs"):
+        run_job(job)
+    old = {"name": "old", "best_fitness": 1.25, "n_evaluations": 10, "wall_time_s": 1.0}
+    (job.run_dir / "result.json").write_text(json.dumps(old))
+    assert run_job(job) == {**old, "reused": True, "run_dir": str(job.run_dir)}
 
 
 def test_new_job_fields_leave_older_run_directories_unchanged():

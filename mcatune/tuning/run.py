@@ -24,6 +24,11 @@ isolation settings of :func:`~mcatune.tuning.executors.executor_from_config`:
 with a one-line RunError, the failures counted by kind in each optimizer's ``state.json``,
 and no ``best.json``.
 
+``[platform] parameters`` sets platform FMU parameters (e.g. its stroke; the workspace
+figures use the limits they give); ``[search] outside_range`` lets the listed
+``[search] values`` lie outside the washout FMU's declared range (an explicit opt-in,
+listed in the summary). Both: ``docs/runs.md``.
+
 The ``[workspace]`` table (:class:`~mcatune.workspace.WorkspaceSpec`, ``docs/workspace.md``)
 says how the platform's workspace use enters the fitness; by default a candidate that
 reaches a stroke end or uses more than 90 % of the stroke ranks behind every one that does
@@ -259,9 +264,15 @@ class TuneConfig:
     platform_solver_step_s: float | None = DEFAULT_PLATFORM_SOLVER_STEP_S
     platform_mapping: Path | None = None
     head_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    platform_parameters: Mapping[str, float] = field(default_factory=dict)
+    """Platform FMU parameter values by name (``[platform] parameters``), e.g. its stroke
+    and speed limit; checked against the platform FMU (names and declared ranges)."""
     free: tuple[str, ...] | None = None
     bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     values: Mapping[str, float] = field(default_factory=dict)
+    outside_range: tuple[str, ...] = ()
+    """Names in ``values`` allowed outside the washout FMU's declared range
+    (``[search] outside_range``, an explicit opt-in; the summary lists them)."""
     fitness: FitnessSpec = field(default_factory=FitnessSpec)
     optimizers: tuple[str, ...] = (AUTO_OPTIMIZER,)
     max_evaluations: int | None = 200
@@ -302,6 +313,9 @@ class TuneConfig:
         check_tune_config({f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
         object.__setattr__(self, "output_dir", Path(self.output_dir))
         object.__setattr__(self, "base_dir", Path(self.base_dir))
+        object.__setattr__(self, "outside_range", tuple(self.outside_range))
+        object.__setattr__(self, "platform_parameters",
+                           {k: float(v) for k, v in dict(self.platform_parameters).items()})
         traces = _as_specs(self.traces)
         if not traces or not same_path(traces[0].path, self.trace_path):
             traces = (TraceSpec(Path(self.trace_path)),)
@@ -418,9 +432,11 @@ class TuneConfig:
             platform_fmu=str(plat.get("fmu", DEFAULT_PLATFORM)),
             platform_mapping=_path(mapping, base_dir) if mapping else None,
             head_offset_m=tuple(float(v) for v in plat.get("head_offset_m", (0, 0, 0))),
+            platform_parameters={k: float(v) for k, v in plat.get("parameters", {}).items()},
             free=tuple(free) if free is not None else None,
             bounds=bounds,
             values={k: float(v) for k, v in search.get("values", {}).items()},
+            outside_range=tuple(search.get("outside_range", ())),
             fitness=FitnessSpec.from_dict(_fitness_table(data.get("fitness", {}))),
             optimizers=tuple(names),
             max_evaluations=None if max_eval is None else int(max_eval),
@@ -548,8 +564,8 @@ def prepare(config: TuneConfig) -> tuple[EvaluationSetup, SearchSpace]:
     washout = resolve_fmu(config.washout_fmu, config.base_dir)
     platform = resolve_fmu(config.platform_fmu, config.base_dir)
     _check_platform(platform, config.platform_mapping)
-    space = search_space_from_fmu(washout, free=config.free, bounds=config.bounds,
-                                  values=config.values)
+    platform_parameters = _checked_platform_parameters(config, platform)
+    space = _search_space(config, washout)
     setup = EvaluationSetup(
         washout_fmu=washout,
         platform_fmu=platform,
@@ -567,8 +583,63 @@ def prepare(config: TuneConfig) -> tuple[EvaluationSetup, SearchSpace]:
         traces=traces,
         aggregate=config.aggregate,
         quantile=config.quantile,
+        platform_parameters=tuple(sorted(platform_parameters.items())),
     )
     return setup, space
+
+
+def _checked_platform_parameters(config: TuneConfig, platform: Path) -> dict[str, float]:
+    """``[platform] parameters`` checked against the platform FMU: each a settable Real
+    parameter of it, inside its declared range (one ConfigError naming key and FMU)."""
+    if not config.platform_parameters:
+        return {}
+    from mcatune.evaluate import check_platform_parameters
+    from mcatune.fmu.instance import load_model_description
+
+    md = load_model_description(platform)
+    return check_platform_parameters({v.name: v for v in md.modelVariables},
+                                     config.platform_parameters, platform.name)
+
+
+def _search_space(config: TuneConfig, washout: Path) -> SearchSpace:
+    """The search space of the config on the washout FMU; the values of
+    ``[search] outside_range`` are fixed as given, whatever the declared range (each must
+    be a fixed tunable parameter of the FMU)."""
+    outside = {n: float(config.values[n]) for n in config.outside_range}
+    inside = {k: v for k, v in config.values.items() if k not in outside}
+    space = search_space_from_fmu(washout, free=config.free, bounds=config.bounds,
+                                  values=inside)
+    for name in outside:
+        if name in space.names:
+            raise ConfigError(f"[search] outside_range: {name!r} is a free parameter (a "
+                              "fixed value goes outside its range, not a search)")
+        if name not in space.fixed:
+            import difflib
+
+            close = difflib.get_close_matches(name, list(space.fixed))
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            raise ConfigError(f"[search] outside_range: {name!r} is not a tunable parameter "
+                              f"of {washout.name}{hint}")
+    if not outside:
+        return space
+    return SearchSpace(space.parameters, {**space.fixed, **outside})
+
+
+def outside_range_facts(config: TuneConfig, washout: Path) -> dict[str, dict[str, Any]]:
+    """Per ``[search] outside_range`` name: the value fixed, the FMU's declared range and
+    whether the value lies outside it (the summary's ``outside_range``)."""
+    if not config.outside_range:
+        return {}
+    from mcatune.fmu.instance import load_model_description
+    from mcatune.tuning.space import tunable_parameters
+
+    declared = {p.name: p for p in tunable_parameters(load_model_description(washout))}
+    out = {}
+    for name in config.outside_range:
+        p, v = declared[name], float(config.values[name])
+        out[name] = {"value": v, "declared_range": [p.lower, p.upper],
+                     "outside": not p.lower <= v <= p.upper}
+    return out
 
 
 def _check_platform(platform: Path, mapping: Path | None) -> None:
@@ -700,6 +771,8 @@ def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: Se
         **_pareto_summary(per_optimizer, best_name),
         "washout_fmu": str(setup.washout_fmu),
         "platform_fmu": str(setup.platform_fmu),
+        "platform_parameters": dict(setup.platform_parameters),
+        "outside_range": outside_range_facts(config, setup.washout_fmu),
         "trace": str(setup.trace_path),
         "traces": info["traces"],
         "validation": info["validation"],
@@ -824,7 +897,8 @@ def _run_one(config: TuneConfig, run_dir: Path, name: str, space: SearchSpace,
         out = {"fitness": best.get("fitness", math.inf), "parameters": best.get("params", {}),
                "fidelity": best.get("fidelity"), "workspace": best.get("workspace"),
                "n_evaluations": int(finished_state.get("n_evaluations", 0)),
-               "failures": finished_state.get("failures", {}), "resumed": "finished"}
+               "failures": finished_state.get("failures", {}), "resumed": "finished",
+               **_read_history(sub)}
         selection = finished_state.get("selection")
         if multi and selection is not None:
             out.update(_selection_entries(selection))
@@ -853,6 +927,10 @@ def _run_one(config: TuneConfig, run_dir: Path, name: str, space: SearchSpace,
         finally:
             if bar is not None:
                 bar.close()
+        # the search's own course first: the record's state marks it finished next
+        history = {"history": [[int(n), float(f)] for n, f in result.history],
+                   "info": json.loads(json.dumps(result.info, default=str))}
+        write_json(sub / HISTORY_FILE, history)
         selection = (rec.finish(result, objectives=config.objectives, rule=config.select,
                                 violation=violation)
                      if multi else rec.finish(result))
@@ -870,10 +948,25 @@ def _run_one(config: TuneConfig, run_dir: Path, name: str, space: SearchSpace,
         "failures": rec.failure_counts(),
         "elapsed_s": float(result.elapsed_s),
         "stop_reasons": {k: str(v) for k, v in dict(result.stop_reasons).items()},
+        **history,
     }
     if selection is not None:
         out.update(_selection_entries(selection))
     return out
+
+
+HISTORY_FILE = "history.json"
+"""``<run>/<optimizer>/history.json``: the search's best-so-far course, (evaluations told,
+best fitness) at each improvement, and the optimizer's own facts (``info``), written as the
+search finishes."""
+
+
+def _read_history(sub: Path) -> dict[str, Any]:
+    """The ``history`` and ``info`` of a finished search (empty lists/dicts when it
+    finished before ``history.json`` was written)."""
+    path = sub / HISTORY_FILE
+    data = json.loads(path.read_text()) if path.exists() else {}
+    return {"history": data.get("history", []), "info": data.get("info", {})}
 
 
 def _selection_entries(selection: Mapping[str, Any]) -> dict[str, Any]:
