@@ -168,11 +168,88 @@ def _parameter_text(args: argparse.Namespace, washout: Path, params: dict[str, f
         f"{k}={v:.6g}" for k, v in sorted(off.items()))
 
 
+def _simulation_traces(args: argparse.Namespace, cfg, setup) -> list[tuple[str, Any, Any]]:
+    """What ``simulate`` replays, as (role, trace spec, one-trace setup): every tuning trace
+    and then every validation trace of the config or run (``--trace``: that file only;
+    ``--label``: the trace of that label)."""
+    from mcatune.tuning.run import validation_setup
+
+    def one(s, spec):
+        return dataclasses.replace(s, trace_path=spec.path, traces=(spec,))
+
+    targets = [("tuning", spec, one(setup, spec)) for spec in setup.traces]
+    if not args.trace:
+        vsetup = validation_setup(cfg, setup)
+        if vsetup is not None:
+            targets += [("validation", spec, one(vsetup, spec)) for spec in vsetup.traces]
+    if args.label is not None:
+        if args.trace:
+            raise ConfigError("give --trace or --label, not both")
+        chosen = [t for t in targets if t[1].label == args.label]
+        if not chosen:
+            raise ConfigError(f"--label {args.label}: no trace of that label (traces: "
+                              + ", ".join(f"{spec.label} ({role})" for role, spec, _ in targets)
+                              + ")")
+        targets = chosen
+    return targets
+
+
+def combined_figures(setup, results: Sequence[Any]) -> tuple[float, float, Any]:
+    """(fidelity, fitness, workspace use) of one parameter set's results on every tuning
+    trace of ``setup``, combined as a run combines them
+    (:meth:`mcatune.evaluate.Evaluator.evaluate_traces`: the aggregate of the fidelities,
+    the OMCT terms, the workspace rule on the combined use; ``docs/multitrace.md``)."""
+    from mcatune.evaluate import OMCT_CONSTRAINT_OFFSET, aggregate_values
+    from mcatune.workspace import combine
+
+    weights = [spec.weight for spec in setup.traces]
+    fidelity = float(aggregate_values([r.fidelity for r in results], weights,
+                                      setup.aggregate, setup.quantile))
+    value, penalty = fidelity, results[0].omct_penalty
+    if penalty is not None:
+        value += setup.omct_weight * penalty
+        if setup.omct_mode == "constraint" and penalty > 0:
+            value += OMCT_CONSTRAINT_OFFSET
+    use = combine([r.workspace_use for r in results])
+    return fidelity, float(setup.workspace.fitness(value, use)), use
+
+
+def _result_info(res: Any, setup: Any) -> dict[str, Any]:
+    """``result.json`` of one simulated trace."""
+    from mcatune.tuning.store import sha256_of
+
+    return {
+        "fitness": res.fitness,
+        "fidelity": res.fidelity,
+        "fitness_spec": {"metrics": list(setup.fitness.metrics),
+                         "dofs": list(setup.fitness.dofs), "mode": setup.fitness.mode},
+        "parameters": res.parameters,
+        "indicators": res.indicators.to_dict(orient="index"),
+        "workspace": res.workspace().to_dict(orient="index"),
+        "unproduced_dofs": list(res.unproduced_dofs),
+        "trace": str(setup.trace_path), "trace_sha256": sha256_of(setup.trace_path),
+        "washout_fmu": str(setup.washout_fmu),
+        "washout_sha256": sha256_of(setup.washout_fmu),
+        "platform_fmu": str(setup.platform_fmu),
+        "platform_sha256": sha256_of(setup.platform_fmu),
+        "platform_mapping": str(setup.platform_mapping) if setup.platform_mapping else None,
+        "timings_s": res.timings_s,
+    }
+
+
+def _write_simulation(out: Path, res: Any, setup: Any) -> None:
+    from mcatune.tuning.store import write_json
+
+    out.mkdir(parents=True, exist_ok=True)
+    res.signals().to_csv(out / "signals.csv", index=False, float_format="%.10g")
+    res.indicators.to_csv(out / "indicators.csv")
+    write_json(out / "result.json", _result_info(res, setup))  # atomic; NaN, inf as null
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from mcatune.isolated import simulate_isolated
-    from mcatune.tuning.store import sha256_of, write_json
 
     out = Path(args.out) if args.out else None
     if out is not None and out.exists() and (not out.is_dir() or any(out.iterdir())):
@@ -185,60 +262,70 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     cfg, recorded = _simulation_config(args)
     setup, space = _fixed_setup(cfg, parse_sets(args.set))
     params = space.to_params(np.zeros(0))
-    res, limits = simulate_isolated(setup, params, args.timeout,
-                                    _parameter_text(args, setup.washout_fmu, params))
-    print(f"trace {setup.trace_path}; washout {setup.washout_fmu.name}; "
-          f"platform {setup.platform_fmu.name}")
-    if args.run:
-        print(f"parameters: run {Path(args.run).name}, best of "
-              f"{args.optimizer or 'all optimizers'}")
-    changed = {k: v for k, v in parse_sets(args.set).items()}
-    if changed:
-        print("set: " + ", ".join(f"{k}={v:g}" for k, v in changed.items()))
-    print(res.indicators.to_string(float_format=lambda v: f"{v:.4f}"))
-    print(f"fitness {res.fitness:.6g}  ({setup.fitness.mode} over "
-          f"{', '.join(setup.fitness.metrics)} x {', '.join(setup.fitness.dofs)})")
-    several = len(setup.traces) > 1
+    targets = _simulation_traces(args, cfg, setup)
+    several = len(targets) > 1
+    plots = {spec.label: (plot.with_name(f"{plot.stem}-{spec.label}{plot.suffix}")
+                          if several else plot) for _, spec, _ in targets} if plot else {}
     if several:
-        print(f"note: the setup has {len(setup.traces)} traces ({', '.join(setup.labels)});"
-              f" this simulated the first; the run's records hold every trace and their "
-              f"{setup.aggregate} (docs/multitrace.md)")
-    if recorded is not None and recorded[0] is not None and not changed and not several:
-        same = "the same" if res.fitness == recorded[0] else f"{recorded[0]:.6g}"
-        print(f"recorded by the run ({recorded[1]}): {same}")
-    if res.stroke_fraction.size:
-        print(f"peak stroke used {res.peak_stroke_fraction:.3g}; time at a limit (max over "
-              f"actuators) {float(np.max(res.limit_time_s)):.3g} s")
-    if res.unproduced_dofs:
-        print(f"not produced by the platform: {', '.join(res.unproduced_dofs)}")
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        res.signals().to_csv(out / "signals.csv", index=False, float_format="%.10g")
-        res.indicators.to_csv(out / "indicators.csv")
-        info = {
-            "fitness": res.fitness,
-            "fitness_spec": {"metrics": list(setup.fitness.metrics),
-                             "dofs": list(setup.fitness.dofs), "mode": setup.fitness.mode},
-            "parameters": res.parameters,
-            "indicators": res.indicators.to_dict(orient="index"),
-            "workspace": res.workspace().to_dict(orient="index"),
-            "unproduced_dofs": list(res.unproduced_dofs),
-            "trace": str(setup.trace_path), "trace_sha256": sha256_of(setup.trace_path),
-            "washout_fmu": str(setup.washout_fmu),
-            "washout_sha256": sha256_of(setup.washout_fmu),
-            "platform_fmu": str(setup.platform_fmu),
-            "platform_sha256": sha256_of(setup.platform_fmu),
-            "platform_mapping": str(setup.platform_mapping) if setup.platform_mapping else None,
-            "timings_s": res.timings_s,
-        }
-        write_json(out / "result.json", info)  # atomic; NaN and infinities as null
-        print(f"wrote {out}/signals.csv, indicators.csv, result.json")
-    if plot is not None:
-        from mcatune.result_view import save_plot
+        from mcatune.result_view import check_plot_path
 
-        save_plot(res, plot, title=f"{setup.trace_path.name}: {setup.washout_fmu.stem}",
-                  limits=limits)
-        print(f"plot: {plot}")
+        for p in plots.values():
+            check_plot_path(p, args.force)
+    text = _parameter_text(args, setup.washout_fmu, params)
+    changed = parse_sets(args.set)
+    def parameter_lines() -> None:
+        if args.run:
+            print(f"parameters: run {Path(args.run).name}, best of "
+                  f"{args.optimizer or 'all optimizers'}")
+        if changed:
+            print("set: " + ", ".join(f"{k}={v:g}" for k, v in changed.items()))
+
+    if several:
+        print(f"washout {setup.washout_fmu.name}; platform {setup.platform_fmu.name}; "
+              f"{len(targets)} traces: " + ", ".join(f"{spec.label} ({role})"
+                                                     for role, spec, _ in targets))
+        parameter_lines()
+    tuning_results = []
+    for role, spec, one in targets:
+        res, limits = simulate_isolated(one, params, args.timeout, text)
+        if several:
+            print(f"\n== trace {spec.label} ({role}, weight {spec.weight:g}): "
+                  f"{one.trace_path}")
+        else:
+            print(f"trace {one.trace_path}; washout {one.washout_fmu.name}; "
+                  f"platform {one.platform_fmu.name}")
+            parameter_lines()
+        print(res.indicators.to_string(float_format=lambda v: f"{v:.4f}"))
+        print(f"fitness {res.fitness:.6g}  ({one.fitness.mode} over "
+              f"{', '.join(one.fitness.metrics)} x {', '.join(one.fitness.dofs)})")
+        if res.stroke_fraction.size:
+            print(f"peak stroke used {res.peak_stroke_fraction:.3g}; time at a limit (max "
+                  f"over actuators) {float(np.max(res.limit_time_s)):.3g} s")
+        if res.unproduced_dofs:
+            print(f"not produced by the platform: {', '.join(res.unproduced_dofs)}")
+        if role == "tuning":
+            tuning_results.append(res)
+        if out is not None:
+            where = out / spec.label if several else out
+            _write_simulation(where, res, one)
+            print(f"wrote {where}/signals.csv, indicators.csv, result.json")
+        if plot is not None:
+            from mcatune.result_view import save_plot
+
+            save_plot(res, plots[spec.label], title=f"{spec.label}: {one.washout_fmu.stem}",
+                      limits=limits)
+            print(f"plot: {plots[spec.label]}")
+    fitness = tuning_results[0].fitness if len(tuning_results) == 1 else None
+    every_tuning = len(tuning_results) == len(setup.traces)
+    if len(tuning_results) > 1 and every_tuning:
+        fidelity, fitness, use = combined_figures(setup, tuning_results)
+        print(f"\ntuning traces combined ({setup.aggregate} of {len(tuning_results)}): "
+              f"fidelity {fidelity:.6g}, fitness {fitness:.6g}; time at a limit (summed) "
+              f"{use.limit_time_s:.3g} s")
+    if recorded is not None and recorded[0] is not None and not changed and every_tuning \
+            and fitness is not None:
+        same = "the same" if fitness == recorded[0] else f"{recorded[0]:.6g}"
+        print(f"recorded by the run ({recorded[1]}): {same}")
     return 0
 
 
@@ -405,7 +492,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path.cwd() / "compare"
     if out.exists() and not args.force:
         prepare_out_dir(out, force=False)  # refuses a non-empty directory before any run
-    result = compare(args.sets, traces=args.trace, config=args.config)
+    result = compare(args.sets, traces=args.trace, config=args.config, label=args.label)
     print(comparison_text(result))
     for note in result.notes:
         print(f"note: {note}")
@@ -499,15 +586,20 @@ def build_parser() -> argparse.ArgumentParser:
                                    "The evaluation runs in an isolated worker: an FMU that "
                                    "crashes or hangs gives one line (the FMUs, the failure "
                                    "with the FMU call and time where it happened, the "
-                                   "parameter set) and exit 2.")
+                                   "parameter set) and exit 2. A config or run with "
+                                   "several traces is replayed on every one (tuning, then "
+                                   "validation; each labelled, with the tuning traces' "
+                                   "combination as the run scores it); --label picks one.")
     s.add_argument("--run", metavar="RUN", help="a run directory: its config (trace, FMUs, "
                    "fitness) and its best parameter set")
     s.add_argument("--optimizer", metavar="NAME", help="with --run: that optimizer's best "
                    "set instead of the run's best")
     s.add_argument("--params", metavar="FILE", help="parameter values from a TOML/JSON file "
                    "(e.g. written by `mcatune export --format json`)")
-    s.add_argument("--trace", metavar="T", help="trace CSV/Parquet (default: the config's or "
-                   "the run's)")
+    s.add_argument("--trace", metavar="T", help="trace CSV/Parquet (default: every trace of "
+                   "the config or run, tuning then validation, each labelled)")
+    s.add_argument("--label", metavar="NAME", help="only the config's or run's trace of "
+                   "that label (docs/multitrace.md)")
     s.add_argument("--config", metavar="C", help="a tuning config TOML: its FMUs, mapping, "
                    "fitness, head offset and fixed values")
     s.add_argument("--washout", metavar="FMU", help="washout: a .fmu path or a Modelica "
@@ -638,7 +730,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "compare.html and compare.pdf with overlay plots.")
     s.add_argument("sets", nargs="+", metavar="SET", help="a run, a parameter file or "
                    "'defaults'")
-    s.add_argument("--trace", nargs="+", metavar="T", help="traces (default: the config's)")
+    s.add_argument("--trace", nargs="+", metavar="T", help="trace files (default: every "
+                   "trace of the config or the first run, tuning then validation, each "
+                   "labelled, with the tuning traces' combination)")
+    s.add_argument("--label", metavar="NAME", help="only the config's or run's trace of "
+                   "that label")
     s.add_argument("--config", metavar="C", help="a tuning config TOML for the setup")
     s.add_argument("--out", metavar="DIR", help="page directory (default ./compare)")
     s.add_argument("--force", action="store_true", help="write into a non-empty --out")

@@ -34,6 +34,33 @@ class Comparison:
     limits: list[Any]  # per trace: the platform's WorkspaceLimits (or None)
     config: Any  # the TuneConfig of the setup
     notes: list[str] = field(default_factory=list)
+    trace_names: list[str] = field(default_factory=list)
+    """Per trace, its name on the page: ``<label> (<role>)`` for a config's own traces,
+    the file name for ``--trace`` files (empty: the file names)."""
+    combined: dict[int, Any] = field(default_factory=dict)
+    """Set index -> its :class:`~mcatune.evaluate.MultiTraceResult` over the config's tuning
+    traces, when there are several (the fitness the run scores)."""
+
+    def trace_name(self, trace_index: int) -> str:
+        """The name of a trace on the page and in the terminal."""
+        if self.trace_names:
+            return self.trace_names[trace_index]
+        return self.traces[trace_index].name
+
+    def combined_table(self) -> pd.DataFrame:
+        """Rows fitness, fidelity and the workspace figures over the tuning traces combined
+        as the run combines them (empty without several tuning traces); columns: the sets."""
+        if not self.combined:
+            return pd.DataFrame()
+        cols = {}
+        for k, label in enumerate(self.labels):
+            m = self.combined[k]
+            use = m.workspace_use
+            cols[label] = {"fitness": m.fitness, "fidelity": m.fidelity,
+                           WORKSPACE_ROWS[0]: use.peak_stroke_fraction,
+                           "time at a stroke end [s] (summed)": use.limit_time_s,
+                           WORKSPACE_ROWS[2]: float(use.feasible)}
+        return pd.DataFrame(cols)
 
     def table(self, trace_index: int) -> pd.DataFrame:
         """Rows: fitness, fidelity, workspace figures, indicators; columns: the sets."""
@@ -76,17 +103,21 @@ def _labels(sets: Sequence[Any]) -> list[str]:
 
 
 def compare(specs: Sequence[str | Path], traces: Sequence[str | Path] | None = None,
-            config: str | Path | None = None) -> Comparison:
+            config: str | Path | None = None, label: str | None = None) -> Comparison:
     """Evaluate each parameter set of ``specs`` (run directory, .toml/.json parameter
-    file or "defaults") on each trace (default: the config's trace)."""
+    file or "defaults") on each trace: the files of ``traces``, else every trace of the
+    setup's config (its tuning traces, then its validation traces, each named by its label
+    and role; ``label``: only the trace of that label). With several tuning traces each
+    set's combination over them is kept too (:attr:`Comparison.combined`)."""
     from mcatune.delivery import DEFAULTS, parameter_set
     from mcatune.delivery.parameter_sets import run_best_set
-    from mcatune.evaluate import Evaluator
-    from mcatune.tuning.run import TuneConfig, prepare, resolve_fmu
+    from mcatune.tuning.run import TuneConfig, resolve_fmu
 
     if not specs:
         raise ConfigError("compare needs at least one parameter set (a run, a parameter file "
                           "or 'defaults')")
+    if traces and label is not None:
+        raise ConfigError("give --trace or --label, not both")
     for spec in specs:  # a missing run or file is named before anything else
         path = Path(str(spec))
         if str(spec) != DEFAULTS and not path.is_dir() and not path.is_file():
@@ -104,34 +135,115 @@ def compare(specs: Sequence[str | Path], traces: Sequence[str | Path] | None = N
     washout = resolve_fmu(cfg.washout_fmu, cfg.base_dir)
     sets = [parameter_set(s, washout) for s in specs]
     labels = _labels(sets)
-    trace_paths = [Path(t) for t in traces] if traces else [Path(cfg.trace_path)]
+    base = dataclasses.replace(cfg, free=(), bounds={}, values={})
+    if traces:
+        c = _on_files(sets, labels, [Path(t) for t in traces], base)
+    else:
+        c = _on_config_traces(sets, labels, base, label)
+    c.config = cfg
+    return c
+
+
+def _on_files(sets: list[Any], labels: list[str], trace_paths: list[Path], base: Any
+              ) -> Comparison:
+    """Every set on each trace file, one setup per file (``--trace``)."""
+    from mcatune.evaluate import Evaluator, same_path
+    from mcatune.tuning.run import prepare
+
     results: dict[tuple[int, int], Any] = {}
     limits = []
-    notes = []
-    base = dataclasses.replace(cfg, free=(), bounds={}, values={})
     for i, trace in enumerate(trace_paths):
-        setup, _ = prepare(dataclasses.replace(base, trace_path=trace))
+        # A file that is one of the config's traces keeps its window, fade-in and mapping.
+        match = next((t for t in (*base.traces, *base.validation)
+                      if same_path(t.path, trace)), None)
+        setup, _ = prepare(dataclasses.replace(
+            base, trace_path=trace, traces=(match,) if match else (), validation=()))
         with Evaluator(setup) as ev:
             for k, s in enumerate(sets):
                 results[(i, k)] = ev.evaluate(s.values)
             limits.append(getattr(ev, "workspace_limits", None))
+    notes = []
     for k, s in enumerate(sets):
-        if s.fitness is not None and s.run_dir is not None and len(trace_paths) == 1:
+        if s.fitness is not None and s.run_dir is not None and len(trace_paths) == 1 \
+                and len(s.config.traces) == 1:
             got = results[(0, k)].fitness
             if got != s.fitness and Path(s.config.trace_path).resolve() == \
                     Path(trace_paths[0]).resolve():
                 notes.append(f"{labels[k]}: fitness {got:.6g} here, {s.fitness:.6g} recorded "
                              "by its run (another setup: FMUs, fitness or solver steps)")
     return Comparison(labels, sets, [Path(t).resolve() for t in trace_paths], results,
-                      limits, cfg, notes)
+                      limits, base, notes)
+
+
+def _same_traces(a: Any, b: Any) -> bool:
+    """Whether two configs tune on the same traces (files, labels, windows, weights)."""
+    return [t.describe() for t in a.traces] == [t.describe() for t in b.traces] and \
+        (a.aggregate, a.quantile) == (b.aggregate, b.quantile)
+
+
+def _on_config_traces(sets: list[Any], labels: list[str], base: Any, label: str | None
+                      ) -> Comparison:
+    """Every set on every trace of the config (tuning, then validation), one evaluator per
+    role; each trace named ``<label> (<role>)``."""
+    from mcatune.evaluate import Evaluator
+    from mcatune.tuning.run import prepare, validation_setup
+
+    setup, _ = prepare(base)
+    roles = [("tuning", setup)]
+    vsetup = validation_setup(base, setup)
+    if vsetup is not None:
+        roles.append(("validation", vsetup))
+    known = [(spec.label, role) for role, s in roles for spec in s.traces]
+    if label is not None and label not in {lab for lab, _ in known}:
+        raise ConfigError(f"--label {label}: no trace of that label (traces: "
+                          + ", ".join(f"{lab} ({role})" for lab, role in known) + ")")
+    results: dict[tuple[int, int], Any] = {}
+    limits, paths, names = [], [], []
+    combined: dict[int, Any] = {}
+    for role, s in roles:
+        wanted = [spec for spec in s.traces if label is None or spec.label == label]
+        if not wanted:
+            continue
+        several = role == "tuning" and len(s.traces) > 1 and label is None
+        first = len(paths)
+        with Evaluator(s) as ev:
+            for k, pset in enumerate(sets):
+                if several:
+                    combined[k] = ev.evaluate_traces(pset.values)
+                for j, spec in enumerate(wanted):
+                    results[(first + j, k)] = (combined[k].results[spec.label] if several
+                                               else ev.evaluate(pset.values, trace=spec.label))
+            lim = getattr(ev, "workspace_limits", None)
+        for spec in wanted:
+            paths.append(Path(spec.path).resolve())
+            names.append(f"{spec.label} ({role})")
+            limits.append(lim)
+    notes = []
+    for k, pset in enumerate(sets):
+        if pset.fitness is None or pset.run_dir is None or label is not None or \
+                not _same_traces(pset.config, base):
+            continue
+        got = combined[k].fitness if combined else results[(0, k)].fitness
+        if got != pset.fitness:
+            notes.append(f"{labels[k]}: fitness {got:.6g} here, {pset.fitness:.6g} recorded "
+                         "by its run (another setup: FMUs, fitness or solver steps)")
+    return Comparison(labels, sets, paths, results, limits, base, notes,
+                      trace_names=names if len(names) > 1 or combined or vsetup else [],
+                      combined=combined)
 
 
 def comparison_text(c: Comparison) -> str:
     """The tables as text (for the terminal)."""
     out = []
+    fmt = lambda v: f"{v:.4g}"  # noqa: E731
     for i, trace in enumerate(c.traces):
-        out.append(f"trace {trace}")
-        out.append(c.table(i).to_string(float_format=lambda v: f"{v:.4g}"))
+        out.append(f"trace {c.trace_name(i)}: {trace}" if c.trace_names else f"trace {trace}")
+        out.append(c.table(i).to_string(float_format=fmt))
+    if c.combined:
+        n = sum(1 for name in c.trace_names if name.endswith("(tuning)"))
+        out.append(f"tuning traces combined ({c.config.aggregate} of {n}, as the run scores "
+                   "them)")
+        out.append(c.combined_table().to_string(float_format=fmt))
     return "\n".join(out)
 
 
@@ -182,9 +294,15 @@ def write_comparison_page(c: Comparison, out: Path, force: bool = False
                                *[fmt(v, 5) for v in row]]
                               for n, row in zip(diff.index, diff.to_numpy(), strict=True)],
                              numeric_from=2)]
+    if c.combined:
+        parts += ["<h2>Tuning traces combined</h2>",
+                  f"<p>Each set over the {esc(c.config.aggregate)} of the tuning traces, as "
+                  "the run scores it (workspace: time at a stroke end summed, peaks the "
+                  "largest; docs/multitrace.md); each trace follows.</p>",
+                  table_html(["", *c.labels], _table_rows(c.combined_table()))]
     for i, trace in enumerate(c.traces):
         df = c.table(i)
-        parts += [f"<h2>Trace {esc(trace.name)}</h2>", f'<p class="muted">{esc(trace)}</p>',
+        parts += [f"<h2>Trace {esc(c.trace_name(i))}</h2>", f'<p class="muted">{esc(trace)}</p>',
                   table_html(["", *c.labels], _table_rows(df))]
         curves = [Curve(lab, c.results[(i, k)]) for k, lab in enumerate(c.labels)]
         for j, (caption, fig) in enumerate(figures(curves, c.limits[i])):

@@ -112,3 +112,51 @@ def test_plot_and_html_of_one_result(run):
     assert {lo, hi} <= flat
     html = result_html(res)
     assert f"{res.fitness:.6g}"[:5] in html and html.count("<tr>") >= 1 + len(res.indicators)
+
+
+# ------------------------------------------------------------------ a run over several traces
+
+
+@pytest.fixture(scope="module")
+def multi_run(tmp_path_factory):
+    from test_simulate import multi_config
+
+    tmp = tmp_path_factory.mktemp("compare_multi")
+    assert main(["tune", str(multi_config(tmp, "cmt")), "--no-progress", "--no-report"]) == 0
+    return tmp / "runs" / "cmt"
+
+
+def test_compare_replays_every_trace_of_a_multi_trace_run(multi_run, tmp_path, capsys):
+    summary = json.loads((multi_run / "summary.json").read_text())
+    c = compare([str(multi_run), "defaults"])
+    assert [c.trace_name(i) for i in range(len(c.traces))] == [
+        "brake (tuning)", "swerve (tuning)", "check (validation)"]
+    assert [p.name for p in c.traces] == ["brake.csv", "swerve.csv", "check.csv"]
+    # The run's set combined over its tuning traces: the recorded best, bit for bit; each
+    # trace's fidelity the run's own re-run there; no note of a difference.
+    assert c.combined[0].fitness == summary["best_fitness"]
+    assert c.combined_table().loc["fitness", "cmt"] == summary["best_fitness"]
+    tuned = summary["per_trace"]
+    for i, (label, role) in enumerate((("brake", "tuning"), ("swerve", "tuning"),
+                                       ("check", "validation"))):
+        assert c.table(i).loc["fidelity", "cmt"] == pytest.approx(
+            tuned[role]["tuned"]["per_trace"][label]["fidelity"], rel=1e-12)
+    assert c.combined[1].fidelity == pytest.approx(
+        (c.table(0).loc["fidelity", "defaults"] + 2 * c.table(1).loc["fidelity", "defaults"])
+        / 3, rel=1e-12)  # weights 1 and 2: the weighted mean
+    assert not c.notes
+    one = compare([str(multi_run)], label="check")
+    assert one.trace_names == ["check (validation)"] and not one.combined
+    assert one.table(0).loc["fitness", "cmt"] == c.table(2).loc["fitness", "cmt"]
+    out = tmp_path / "page"
+    assert main(["compare", str(multi_run), "defaults", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    for name in ("brake (tuning)", "swerve (tuning)", "check (validation)"):
+        assert f"trace {name}: " in printed
+    assert "tuning traces combined (mean of 2, as the run scores them)" in printed
+    html = (out / "compare.html").read_text()
+    assert html.count("<svg") == 9 and "<h2>Tuning traces combined</h2>" in html
+    assert "<h2>Trace check (validation)</h2>" in html
+    assert main(["compare", str(multi_run), "--label", "nope", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert "--label nope: no trace of that label" in error_line(capsys)

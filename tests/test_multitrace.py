@@ -364,9 +364,9 @@ def test_the_command_line_takes_several_traces_and_refuses_a_bad_one(files, tmp_
     assert code == 2 and "was started on other traces" in err
 
 
-def test_simulate_of_a_multi_trace_run_says_it_simulates_one_trace(files, tmp_path, capsys):
-    """``simulate --run`` replays the first trace: it says so and does not compare that
-    trace's fitness with the run's aggregate (they are different numbers)."""
+def test_simulate_of_a_multi_trace_run_replays_every_trace(files, tmp_path, capsys):
+    """``simulate --run`` replays every trace, labelled, and compares their combination
+    (not one trace's fitness) with the run's aggregate (tests/test_simulate.py: more)."""
     config = tmp_path / "c.toml"
     config.write_text(
         f'[run]\nname = "two"\noutput_dir = "{tmp_path / "runs"}"\n'
@@ -379,8 +379,9 @@ def test_simulate_of_a_multi_trace_run_says_it_simulates_one_trace(files, tmp_pa
     capsys.readouterr()
     assert main(["simulate", "--run", str(tmp_path / "runs" / "two")]) == 0
     out = capsys.readouterr().out
-    assert "2 traces (gentle, hard)" in out and "simulated the first" in out
-    assert "recorded by the run" not in out
+    assert "2 traces: gentle (tuning), hard (tuning)" in out
+    assert "== trace gentle (tuning" in out and "== trace hard (tuning" in out
+    assert "recorded by the run (montecarlo): the same" in out
 
 
 # --------------------------------------------------------------------------- runs

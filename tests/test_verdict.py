@@ -205,3 +205,15 @@ def test_real_run_false_cues_are_the_tilt_coordination(step_run):
     html = render_html(make_report(d))
     assert 'class="check-false_rotation"' in html and 'class="check-false_force"' in html
     assert "Shaded red: the false cues of the verdict" in html
+
+
+def test_no_false_cue_on_any_trace_says_so_with_the_defaults_worst():
+    quiet = np.zeros((T.size, 6))
+    quiet[:, 2] = G
+    cued = quiet.copy()
+    cued[between(1, 2.5), MOTION.index("f_y")] = -0.3  # the defaults' 1.5 s surge cue
+    a = false_cues(_result(quiet, quiet))
+    b = false_cues(_result(quiet, cued))
+    force = false_force_check([("one (tuning)", a, a), ("two (tuning)", b, a)])
+    assert force.level == GREEN
+    assert "surge (f_y) 0 s on all 2 traces (defaults 1.5 s, peak 0.3 m/s²)" in force.text

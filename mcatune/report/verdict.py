@@ -629,10 +629,15 @@ def _false_cue_check(key: str, title: str, names: Mapping[str, str], rows: Seque
         cues = [(label, after[dof], before[dof]) for label, before, after in rows]
         label, worst, base = max(cues, key=lambda c: (_RANK[c[1].level], c[1].duration_s))
         level = max(level, worst.level, key=_RANK.__getitem__)
-        part = f"{name} ({dof})" + (f" on {label}" if len(rows) > 1 else "")
-        part += f" {_cue_text(worst)}"
-        if len(rows) > 1:
-            part += f", {_s(sum(c[1].duration_s for c in cues))} over all {len(rows)} traces"
+        if len(rows) > 1 and worst.duration_s == 0:
+            part = f"{name} ({dof}) 0 s on all {len(rows)} traces"
+            base = max((c[2] for c in cues), key=lambda b: b.duration_s)  # defaults' worst
+        else:
+            part = f"{name} ({dof})" + (f" on {label}" if len(rows) > 1 else "")
+            part += f" {_cue_text(worst)}"
+            if len(rows) > 1:
+                part += (f", {_s(sum(c[1].duration_s for c in cues))} over all {len(rows)} "
+                         "traces")
         part += f" (defaults {_s(base.duration_s)}"
         part += f", peak {_motion(dof, base.peak)})" if base.duration_s > 0 else ")"
         parts.append(part)
