@@ -77,6 +77,8 @@ void cg_dump(const char *label) { CALLGRIND_DUMP_STATS_AT(label); }
 """
 PHASES = ("fmu_reset", "c_loop", "master_setup", "decode", "kinematics", "indicators",
           "workspace", "glue")
+TOP_FUNCTIONS = 25
+"""Functions listed by their own (self) instructions in one whole evaluation."""
 OBJECTS = ("washout FMU", "platform FMU", "C loop", "libm", "numpy", "pandas", "python",
            "libc", "other")
 
@@ -173,7 +175,9 @@ def _object_kind(path: str, platform_stem: str) -> str:
         return "washout FMU"
     if base.startswith(platform_stem):
         return "platform FMU"
-    if base.startswith("cosim_loop"):
+    if base.startswith(("cosim_loop", "libffi")):
+        # callgrind books cosim_run's own instructions to libffi's frame that calls it
+        # (ffi_call enters it without a call it recognises): ~300 per step, the C loop's
         return "C loop"
     if base.startswith("libm.") or base.startswith("libm-"):
         return "libm"
@@ -189,11 +193,13 @@ def _object_kind(path: str, platform_stem: str) -> str:
 
 
 def parse_dump(path: Path, platform_stem: str) -> dict[str, object]:
-    """One callgrind dump: its label (the client request's), total instructions, and the
-    self instructions per code object kind (:data:`OBJECTS`)."""
+    """One callgrind dump: its label (the client request's), total instructions, the
+    self instructions per code object kind (:data:`OBJECTS`) and per function ("object
+    file: function")."""
     label, total = "", 0
     by_kind = dict.fromkeys(OBJECTS, 0)
-    kind = "other"
+    by_fn: dict[str, int] = {}
+    kind, obj, fn = "other", "", ""
     skip_next = False
     with open(path, errors="replace") as f:
         for line in f:
@@ -205,15 +211,21 @@ def parse_dump(path: Path, platform_stem: str) -> dict[str, object]:
                 parts = line.split()
                 if len(parts) > 1:
                     by_kind[kind] += int(parts[1])
+                    key = f"{obj}: {fn}"
+                    by_fn[key] = by_fn.get(key, 0) + int(parts[1])
             elif line.startswith("ob="):  # names uncompressed (--compress-strings=no)
-                kind = _object_kind(line[3:].strip(), platform_stem)
+                obj = line[3:].strip()
+                kind = _object_kind(obj, platform_stem)
+                obj = os.path.basename(obj)
+            elif line.startswith("fn="):
+                fn = line[3:].strip()
             elif line.startswith("calls="):
                 skip_next = True
             elif line.startswith("desc: Trigger: Client Request:"):
                 label = line.split(":", 2)[2].strip().removeprefix("Client Request:").strip()
             elif line.startswith("totals:"):
                 total = int(line.split()[1])
-    return {"label": label, "total": total, "objects": by_kind}
+    return {"label": label, "total": total, "objects": by_kind, "functions": by_fn}
 
 
 def _run_counting(fmu_dir: Path, marks: Path, platform: str, repeats: int, out_dir: Path,
@@ -235,6 +247,8 @@ def _run_counting(fmu_dir: Path, marks: Path, platform: str, repeats: int, out_d
     dumps = [parse_dump(p, stem) for p in sorted(out_dir.glob("cg.out.*"),
                                                  key=lambda p: int(p.suffix[1:]))]
     whole = [d["total"] for d in dumps if d["label"] == "evaluation"]
+    last = [d for d in dumps if d["label"] == "evaluation"][-1]["functions"]
+    top = dict(sorted(last.items(), key=lambda kv: -kv[1])[:TOP_FUNCTIONS])
     # the phase runs: group the dumps of each evaluation (an evaluation starts at a mark
     # labelled "outside" and ends at its last "glue")
     per_eval: list[dict[str, int]] = []
@@ -260,6 +274,7 @@ def _run_counting(fmu_dir: Path, marks: Path, platform: str, repeats: int, out_d
         "phases": {p: med(e[p] for e in per_eval) for p in PHASES},
         "phases_sum": med(sum(e.values()) for e in per_eval),
         "objects": {k: med(o[k] for o in objects) for k in OBJECTS},
+        "top_functions_self": top,
     }
 
 
@@ -280,6 +295,8 @@ def main() -> None:
     ap.add_argument("--timing-rounds", type=int, default=5)
     ap.add_argument("--timing-repeats", type=int, default=21)
     ap.add_argument("--baseline", help="a git revision to count and time beside this tree")
+    ap.add_argument("--revision", help="count and time this git revision as the 'now' arm "
+                    "(default: the working tree, with whatever is uncommitted in it)")
     ap.add_argument("--fmu-dir", type=Path, help="reuse FMUs built there (and its trace)")
     ap.add_argument("--platforms", nargs="*", default=list(PLATFORMS))
     ap.add_argument("--count-worker", action="store_true", help=argparse.SUPPRESS)
@@ -305,11 +322,14 @@ def main() -> None:
     marks_src = folder / "callgrind_marks.c"
     marks_src.write_text(MARKS_C)
     marks = Path(compiled_library(marks_src, "callgrind marks")._name)
-    arms = {"now": None}
+    arms = {"now": None if not args.revision
+            else str(_extract(args.revision, folder / "revision"))}
     if args.baseline:
         arms[f"baseline {args.baseline}"] = str(_extract(args.baseline, folder / "baseline"))
     figures: dict[str, object] = {"machine_before": machine(), "repeats": args.repeats,
-                                  "parameters": "tuned", "arms": list(arms)}
+                                  "parameters": "tuned", "arms": list(arms),
+                                  "now": args.revision or "working tree",
+                                  "baseline": args.baseline}
 
     counted: dict[str, dict[str, object]] = {arm: {} for arm in arms}
     for name in args.platforms:

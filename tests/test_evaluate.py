@@ -317,3 +317,28 @@ def test_a_parameter_outside_its_declared_range_is_refused_like_in_a_config(fmus
                     fmus["hexapod"]).fitness >= 1.0
     with _setup(fmus, trace_path).load() as ev:  # a script's deliberate value, as before
         assert ev({"ta_scale_y": hi + 0.5}).fitness >= 1.0
+
+
+def test_the_default_build_flags_change_no_number_of_an_evaluation(fmus, trace_path,
+                                                                  tmp_path):
+    """The default build (-funroll-loops, and -flto with GCC) against the flags before them
+    (-O2 -fno-math-errno, no LTO): the same washout and hexapod FMU outputs, felt motion and
+    fitness, bit for bit (neither flag lets the compiler reassociate or contract)."""
+    from mcatune.export import DEFAULT_BUILD, BuildOptions, build_fmu
+    from mcatune.export.build import DEFAULT_MODELICA_DIR
+
+    before = BuildOptions(cflags=("-O2", "-fno-math-errno"), lto=False)
+    assert before != DEFAULT_BUILD
+    old = {k: build_fmu(m, DEFAULT_MODELICA_DIR, tmp_path, options=before)
+           for k, m in (("washout", "MCATune.ClassicalWashout"),
+                        ("hexapod", "MCAPlatforms.Hexapod6DOF"))}
+    params = {"ta_scale_x": 0.6, "thpf_wn_y": 2.0}
+    with Evaluator(_setup(fmus, trace_path)) as new_ev, \
+            Evaluator(_setup(old, trace_path)) as old_ev:
+        a, b = new_ev.evaluate(params), old_ev.evaluate(params)
+    np.testing.assert_array_equal(a.commanded_pose, b.commanded_pose)
+    np.testing.assert_array_equal(a.washout_extra, b.washout_extra)
+    np.testing.assert_array_equal(a.actual_pose, b.actual_pose)
+    np.testing.assert_array_equal(a.actuator_length_m, b.actuator_length_m)
+    np.testing.assert_array_equal(a.felt, b.felt)
+    assert a.fitness == b.fitness and np.ptp(a.actual_pose[:, 0]) > 0.01

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -74,11 +75,20 @@ class BuildOptions:
     ``isfinite`` checks) and no ``-march=native`` (the FMU must run on other machines).
     ``rk_order``: 4, the classical Runge-Kutta method, or 2, the explicit midpoint rule
     (half the right-hand-side evaluations; measured in ``benchmarks/substeps.py``).
+
+    ``-funroll-loops`` and ``lto`` (``-flto``, link-time optimisation: the shell and the
+    generated model functions are two C files, and LTO lets the compiler inline across
+    them): together 13 % fewer instructions per evaluation of the 90 s lap (hexapod
+    171.6 -> 148.7 M, the FMUs' own code 18 % fewer; callgrind, ``benchmarks/
+    instructions.py``) and ~5 % less CPU time, the same numbers bit for bit (docs/speed.md).
+    ``-flto`` is passed to GCC only: clang needs a linker plugin for it that is often
+    missing, and without the plugin the link fails.
     """
 
-    cflags: tuple[str, ...] = ("-O2", "-fno-math-errno")
+    cflags: tuple[str, ...] = ("-O2", "-fno-math-errno", "-funroll-loops")
     inline_min_max: bool = True
     rk_order: int = 4
+    lto: bool = True
 
     def __post_init__(self) -> None:
         if self.rk_order not in (2, 4):
@@ -86,14 +96,30 @@ class BuildOptions:
 
     def tag(self) -> str:
         return (f"cflags={' '.join(self.cflags)} inline_min_max={self.inline_min_max} "
-                f"rk_order={self.rk_order}")
+                f"rk_order={self.rk_order} lto={self.lto}")
 
-    def compiler_flags(self) -> list[str]:
-        return [*self.cflags, *([f"-DRK_ORDER={self.rk_order}"] if self.rk_order != 4 else [])]
+    def compiler_flags(self, compiler: str | None = None) -> list[str]:
+        """The flags for ``compiler`` (``-flto`` only when it is GCC)."""
+        lto = ["-flto"] if self.lto and compiler is not None and _is_gcc(compiler) else []
+        return [*self.cflags, *lto,
+                *([f"-DRK_ORDER={self.rk_order}"] if self.rk_order != 4 else [])]
+
+
+@functools.lru_cache(maxsize=8)
+def _is_gcc(compiler: str) -> bool:
+    """Whether ``compiler`` is GCC (its ``--version`` names the Free Software Foundation;
+    clang's, also when installed as ``cc`` or ``gcc``, does not)."""
+    try:
+        proc = subprocess.run([compiler, "--version"], capture_output=True, text=True,
+                              timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return proc.returncode == 0 and "Free Software Foundation" in proc.stdout \
+        and "clang" not in proc.stdout.lower()
 
 
 DEFAULT_BUILD = BuildOptions()
-LEGACY_BUILD = BuildOptions(cflags=("-O2",), inline_min_max=False)
+LEGACY_BUILD = BuildOptions(cflags=("-O2",), inline_min_max=False, lto=False)
 """The compilation before issue 17 (kept so the benchmarks and tests can compare)."""
 
 
@@ -313,7 +339,8 @@ def _package(solved: SolvedModel, ident: str, guid: str, digest: str, compiler: 
     for header in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
         shutil.copy(_fmi_headers() / header, src / header)
     cmd = [
-        compiler, "-shared", "-fPIC", *options.compiler_flags(), "-fvisibility=hidden", "-std=c99",
+        compiler, "-shared", "-fPIC", *options.compiler_flags(compiler), "-fvisibility=hidden",
+        "-std=c99",
         "-Wno-unused-parameter", "-Wno-unused-variable",
         "-I", str(src), *[str(src / f) for f in c_files],
         "-o", str(binary_dir / f"{ident}.so"), "-lm",
