@@ -409,3 +409,106 @@ def test_dask_only_options_are_refused_elsewhere():
         DaskExecutor("tcp://127.0.0.1:1", allowed_failures=-1)
     with pytest.raises(ConfigError, match="no_workers_timeout_s must be a positive number"):
         DaskExecutor("tcp://127.0.0.1:1", no_workers_timeout_s=0)
+
+
+# --- the coordinator's own cost: what travels per task, and that results stay the same ---
+
+PICKLED = {"n": 0}
+
+
+@dataclass(frozen=True)
+class _PickleCountingSpec(AnalyticSpec):
+    """AnalyticSpec that counts how often it is pickled (in this process)."""
+
+    def __getstate__(self):
+        PICKLED["n"] += 1
+        return dict(self.__dict__)
+
+
+def test_each_spec_travels_to_a_worker_once_and_an_evicted_one_is_loaded_again(tmp_path):
+    """Tasks after a worker's first carry a token, not the pickled spec; a worker that
+    dropped a spec (more than MAX_LOADED_SPECS in use) loads it again, and every result is
+    the one of its own spec (told apart by the file each one reads)."""
+    PICKLED["n"] = 0
+    spec = _PickleCountingSpec("rosenbrock")
+    with ProcessExecutor(n_workers=2) as ex:
+        first = ex.map(spec, X)
+        again = ex.map(spec, X)
+        assert [r.value["fitness"] for r in first + again] == EXPECTED * 2
+        # one pickling to look for __main__ in it, one per worker: not one per task
+        assert PICKLED["n"] == 1 + ex.workers_started == 3
+    files = []
+    for k in range(executors.MAX_LOADED_SPECS + 2):
+        files.append(tmp_path / f"data{k}.txt")
+        files[-1].write_text(f"spec {k}\n")
+    specs = [AnalyticSpec("sphere", data_file=f) for f in files]
+    loads: dict[int, list[int]] = defaultdict(list)
+    with SerialExecutor() as ex:
+        for order in (range(len(specs)), range(len(specs)), [5, 5, 0, 5]):
+            for k in order:
+                (r,) = ex.map(specs[k], X[k : k + 1])
+                assert r.value["fitness"] == sphere(X[k])
+                assert r.value["data_path"] == str(files[k].resolve())  # its own spec
+                loads[k].append(r.value["load"])
+    n = len(specs)
+    # round robin over more specs than a worker keeps: each use a fresh load
+    assert [loads[k][:2] for k in range(n)] == [[k + 1, n + k + 1] for k in range(n)]
+    # the four last used are kept: 5 is not loaded again, before or after 0 (dropped) is
+    assert loads[5][2] == loads[5][3] == loads[5][1] and loads[0][2] == 2 * n + 1
+
+
+def test_plain_tables_are_the_frame_value_for_value():
+    import pandas as pd
+
+    table = pd.DataFrame({"NPC": [1.1, np.nan, 1.0 / 3.0], "AAS": [np.inf, 2.5, -0.0]},
+                         index=["f_x", "f_y", "w_z"])
+    plain = executors.plain_table(table)
+    np.testing.assert_equal(plain, table.to_dict(orient="index"))  # NaN equal to NaN
+    assert list(plain) == ["f_x", "f_y", "w_z"] and list(plain["f_y"]) == ["NPC", "AAS"]
+    assert all(type(v) is float for row in plain.values() for v in row.values())
+    assert math.copysign(1.0, plain["w_z"]["AAS"]) == -1.0
+    words = pd.DataFrame({"a": ["x"]})
+    assert executors.plain_table(words) is words  # not numbers: left a frame
+    assert executors.plain_table(1.5) == 1.5 and executors.plain_table(None) is None
+
+
+def test_a_tuning_through_workers_records_what_direct_evaluation_gives_bit_for_bit(tmp_path):
+    """The paper's GA on the lap (3-DoF rig, 8 genes, 60 evaluations) through two isolated
+    workers and the records, against the same GA calling the evaluator in this process and
+    reading its full result (the indicator DataFrame, the WorkspaceUse): the same history,
+    best vector and fitness, and each recorded row's figures equal, bit for bit, to those
+    of the direct evaluation of its vector."""
+    from mcatune.tuning.objective import batch_objective, columns_of
+    from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
+    from mcatune.tuning.run import KEEP, TuneConfig, prepare
+    from mcatune.tuning.store import SearchRecord, read_evaluations
+
+    root = Path(__file__).resolve().parents[1]
+    setup, space = prepare(TuneConfig.from_toml(root / "benchmarks/problems/lap_p8.toml"))
+    full = VectorSpec(setup, space, keep=None).load()
+    direct_columns: dict[tuple[float, ...], dict[str, float]] = {}
+
+    def direct(X):
+        out = []
+        for x in X:
+            result = full(x)
+            direct_columns[tuple(map(float, x))] = columns_of(TaskResult(result, 0.0, "here"))
+            out.append(result.fitness)
+        return out
+
+    budget = Budget(max_evaluations=60)
+    reference = minimize(direct, make_optimizer("ga", space.lower, space.upper, seed=4), budget)
+    with ProcessExecutor(n_workers=2) as ex, SearchRecord.create(
+            tmp_path / "ga", "", space, optimizer="ga", seed=4) as rec:
+        got = minimize(batch_objective(rec, ex, VectorSpec(setup, space, KEEP)),
+                       make_optimizer("ga", space.lower, space.upper, seed=4), budget)
+        rec.finish(got)
+        rows = list(rec.evaluations)
+    assert got.history == reference.history and got.f == reference.f
+    assert np.array_equal(got.x, reference.x)
+    assert len(rows) == len(direct_columns) and all(r.worker for r in rows)
+    for r in rows:
+        want = direct_columns[r.x]
+        assert list(r.indicators) == list(want)  # same columns, same order
+        np.testing.assert_equal(r.indicators, want)  # bit for bit (NaN equal to NaN)
+    assert read_evaluations(tmp_path / "ga")["fitness"].min() == reference.f

@@ -541,3 +541,51 @@ def test_write_json_is_valid_json_with_non_finite_numbers_as_null(tmp_path):
     assert back == {"a": None, "b": [None, None, 1.5], "c": None, "d": [1.0, None],
                     "e": [3, True, None], "f": str(tmp_path)}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json"]  # no temporary left
+
+
+def test_state_and_best_reach_the_disk_in_the_background_and_a_failed_write_is_raised(
+        tmp_path):
+    """The per-batch state and best.json are written by the record's background thread:
+    after ``sync`` (and after close) the files on disk are the newest; a write that fails
+    there (a folder where its temporary file goes) is raised on the record's own thread."""
+    import os
+
+    d = tmp_path / "r"
+    with SearchRecord.create(d, CONFIG, SPACE, optimizer="ga", seed=3) as rec:
+        for k in range(4):
+            rec.begin_batch()
+            rec.append(np.array([0.1 * k, 1.0]), 2.0 - 0.25 * k, indicators={"y.NPC": 1.0})
+            rec.count_evaluations(1)
+            rec.sync()
+            state = json.loads((d / "state.json").read_text())
+            assert state["n_evaluations"] == state["n_recorded"] == k + 1
+            assert json.loads((d / "best.json").read_text())["fitness"] == 2.0 - 0.25 * k
+        blocker = d / f".state.json.{os.getpid()}.tmp"
+        blocker.mkdir()
+        rec.count_evaluations(1)  # handed over; fails in the background
+        with pytest.raises(OSError):
+            rec.sync()
+        blocker.rmdir()
+        rec.count_evaluations(1)
+    state = json.loads((d / "state.json").read_text())
+    assert state["n_evaluations"] == 6 and state["n_recorded"] == 4
+    rows = _rows(d)
+    # floats written with repr, numpy scalars as plain floats: read back bit for bit
+    assert [r["param:tilt"] for r in rows] == [repr(0.1 * k) for k in range(4)]
+    assert [float(r["fitness"]) for r in rows] == [2.0 - 0.25 * k for k in range(4)]
+
+
+def test_rows_of_unusual_floats_read_back_the_same(tmp_path):
+    d = tmp_path / "u"
+    values = [math.nan, math.inf, -0.0, 1e-310, np.float64(0.1) + np.float64(0.2)]
+    with SearchRecord.create(d, CONFIG, SPACE, optimizer="ga", seed=3) as rec:
+        for v in values:
+            rec.append([0.2, float(v) if math.isfinite(v) else 1.0], 1.5,
+                       indicators={"y.NPC": v, "y.AAS": np.float32(0.5)})
+    rows = _rows(d)
+    assert [r["y.NPC"] for r in rows] == [repr(float(v)) for v in values]
+    assert {r["y.AAS"] for r in rows} == {"0.5"}
+    with SearchRecord.resume(d, SPACE, CONFIG) as again:
+        got = [e.indicators["y.NPC"] for e in again.evaluations]
+    np.testing.assert_equal(got, [float(v) for v in values])
+    assert math.copysign(1.0, got[2]) == -1.0

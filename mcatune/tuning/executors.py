@@ -617,8 +617,10 @@ class _Pool:
 
     def run(self, spec: TaskSpec, rows: Sequence[np.ndarray], timeout: EvaluationTimeout,
             on_result: OnResult | None) -> list[TaskResult]:
-        """Evaluate ``rows`` with ``spec``; results in the order of ``rows``. The timeout
-        is asked and told by the spec's token (:attr:`_tokens`)."""
+        """Evaluate ``rows`` with ``spec``; results in the order of ``rows``. A worker that
+        delivers a result is sent its next task before ``on_result`` runs, so the records
+        (a row, a checksum, now and then a best.json) are written while it evaluates. The
+        timeout is asked and told by the spec's token (:attr:`_tokens`)."""
         out: list[TaskResult | None] = [None] * len(rows)
         pending = deque(range(len(rows)))
         token = self._tokens.get(spec)
@@ -626,6 +628,15 @@ class _Pool:
             token = self._tokens[spec] = len(self._tokens)
             self._with_main[token] = _refers_to_main(spec)
         with_main = self._with_main[token]
+
+        def dispatch() -> None:
+            limit_s = timeout.limit_s(token)
+            while pending:
+                w = self._free_worker(token, with_main)
+                if w is None:
+                    break
+                i = pending.popleft()
+                w.send(i, token, spec, rows[i], self.load_timeout_s, limit_s)
 
         def finish(w: _Worker, result: TaskResult, alive: bool = True) -> None:
             i = w.task
@@ -638,18 +649,13 @@ class _Pool:
                 if self._worn_out(w):
                     self.workers.remove(w)
                     w.stop()
+            dispatch()  # the worker gets its next task before this result is recorded
             if on_result is not None:
                 on_result(i, result)
 
         try:
             while pending or any(w.busy for w in self.workers):
-                limit_s = timeout.limit_s(token)
-                while pending:
-                    w = self._free_worker(token, with_main)
-                    if w is None:
-                        break
-                    i = pending.popleft()
-                    w.send(i, token, spec, rows[i], self.load_timeout_s, limit_s)
+                dispatch()
                 busy = [w for w in self.workers if w.busy]
                 wait_s = max(0.0, min(w.deadline for w in busy) - time.monotonic())
                 ready = set(mp_connection.wait([w.conn for w in busy], timeout=wait_s))

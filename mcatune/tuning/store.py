@@ -64,6 +64,7 @@ import io
 import json
 import math
 import os
+import threading
 import time
 import warnings
 import zlib
@@ -147,16 +148,113 @@ def write_json(path: str | Path, data: Mapping[str, Any]) -> None:
     """Atomically replace ``path`` with ``data`` as JSON (:func:`jsonable`: numpy values
     as plain numbers, non-finite numbers as null): a crash leaves the old file or the new
     one, never half of one."""
-    path = Path(path)
+    _replace_text(Path(path), json_text(data))
+
+
+def json_text(data: Mapping[str, Any]) -> str:
+    """``data`` as the text :func:`write_json` writes."""
+    return json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n"
+
+
+def _replace_text(path: Path, text: str) -> None:
+    """Atomically replace ``path`` with ``text``, on disk (fsync) before the rename."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "w") as fh:
-            fh.write(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
+            fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+class _Syncer:
+    """One background thread per open record that does what waits for the disk: the
+    fsync of the rows and checksums, and the atomic replacement (with its fsync) of
+    ``state.json`` and ``best.json``, so the coordinator hands the workers their next
+    tasks instead of waiting (an fsync took 0.7 ms here on a quiet host, 6-28 ms under
+    other sessions' disk traffic, on the path between two batches; docs/speed.md).
+
+    What a crash can leave is what it could before: every row is written and flushed to
+    the operating system as it arrives, on the calling thread, so an interrupt or a killed
+    coordinator loses no row; ``state.json`` and ``best.json`` are replaced whole, in the
+    order submitted, the newest text of each file winning when the disk lags (a state
+    one batch older is what a kill just before the save left anyway: the state counts
+    batches, the checksums check rows). :meth:`drain` waits until all is on disk (the
+    record does before closing a file, and on close); an error in the thread is raised
+    on the caller's next submit or drain."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._files: list[Any] = []
+        self._texts: dict[Path, str] = {}
+        self._working = False
+        self._stopping = False
+        self._error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+
+    def submit(self, files: Sequence[Any], texts: Mapping[Path, str]) -> None:
+        """fsync ``files`` (open file objects, flushed by the caller), then replace each
+        path of ``texts`` with its text, in the background."""
+        self._raise()
+        with self._cond:
+            for fh in files:
+                if fh is not None and not any(fh is f for f in self._files):
+                    self._files.append(fh)
+            self._texts.update(texts)
+            if self._thread is None:
+                self._stopping = False
+                self._thread = threading.Thread(target=self._run, daemon=True,
+                                                name="mcatune-record-sync")
+                self._thread.start()
+            self._cond.notify_all()
+
+    def drain(self) -> None:
+        """Wait until everything submitted is on disk."""
+        with self._cond:
+            while self._files or self._texts or self._working:
+                self._cond.wait()
+        self._raise()
+
+    def stop(self) -> None:
+        """Drain, then end the thread."""
+        try:
+            self.drain()
+        finally:
+            with self._cond:
+                self._stopping = True
+                self._cond.notify_all()
+                thread, self._thread = self._thread, None
+            if thread is not None:
+                thread.join()
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not (self._files or self._texts or self._stopping):
+                    self._cond.wait()
+                if self._stopping and not (self._files or self._texts):
+                    return
+                files, texts = self._files, self._texts
+                self._files, self._texts = [], {}
+                self._working = True
+            try:
+                for fh in files:
+                    os.fsync(fh.fileno())
+                for path, text in texts.items():
+                    _replace_text(path, text)
+            except BaseException as exc:  # raised again on the record's thread
+                self._error = exc
+            finally:
+                with self._cond:
+                    self._working = False
+                    self._cond.notify_all()
 
 
 def sha256_of(path: str | Path) -> str:
@@ -181,7 +279,9 @@ def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, float]:
     out: dict[str, float] = {}
     for k, v in d.items():
         key = f"{prefix}{k}"
-        if isinstance(v, Mapping):
+        if type(v) is float:  # the usual case, ahead of the (slow) Mapping check
+            out[key] = v
+        elif isinstance(v, Mapping):
             out.update(flatten(v, key + "."))
         else:
             out[key] = float(v)
@@ -264,6 +364,7 @@ class SearchRecord:
         self._crc: Any = None
         self._lock: Any = None
         self._batch = 0
+        self._syncer = _Syncer()
         self._session_start = time.perf_counter()
         self._elapsed_before = float(state.get("elapsed_s", 0.0))
 
@@ -485,6 +586,11 @@ class SearchRecord:
             self._write_best(ev)
         return ev
 
+    def sync(self) -> None:
+        """Wait until what this record has written is on disk (the rows' fsync, the last
+        ``state.json`` and ``best.json``: :class:`_Syncer`); raises a failed write."""
+        self._syncer.drain()
+
     def begin_batch(self) -> int:
         """Start the next batch (the optimizer's batch or generation); its number."""
         self._batch += 1
@@ -590,7 +696,10 @@ class SearchRecord:
 
     def close(self) -> None:
         """Flush and release the files and the lock (the run stays resumable)."""
-        self._close_files()
+        try:
+            self._syncer.stop()
+        finally:
+            self._close_files()
         if self._lock is not None:
             fcntl.flock(self._lock, fcntl.LOCK_UN)
             self._lock.close()
@@ -630,10 +739,13 @@ class SearchRecord:
             _fmt(ev.fitness),
             _fmt(ev.best_fitness),
         ]
+        # x and the figures hold floats only (append and _parse make them so): repr is
+        # what _fmt writes for a float, without its type checks (~40 cells a row)
+        get = ev.indicators.get
         return (
             base
-            + [_fmt(v) for v in ev.x]
-            + [_fmt(ev.indicators.get(c)) for c in self.indicator_columns]
+            + [repr(v) for v in ev.x]
+            + ["" if (v := get(c)) is None else repr(v) for c in self.indicator_columns]
         )
 
     def _writer(self) -> Any:
@@ -643,6 +755,7 @@ class SearchRecord:
         return csv.writer(self._file)
 
     def _close_files(self) -> None:
+        self._syncer.drain()  # nothing of the background thread's left on these files
         for name in ("_file", "_crc"):
             fh = getattr(self, name)
             if fh is not None:
@@ -755,7 +868,7 @@ class SearchRecord:
                 for label, f in per_trace.items()}
         if selection is not None:
             best["selection"] = dict(selection)
-        write_json(self.directory / BEST_FILE, best)
+        self._syncer.submit((), {self.directory / BEST_FILE: json_text(best)})
 
     def _save_state(self) -> None:
         self.state["updated"] = _now()
@@ -764,8 +877,8 @@ class SearchRecord:
         for fh in (self._file, self._crc):
             if fh is not None:
                 fh.flush()
-                os.fsync(fh.fileno())
-        write_json(self.directory / STATE_FILE, self.state)
+        self._syncer.submit((self._file, self._crc),
+                            {self.directory / STATE_FILE: json_text(self.state)})
 
 
 def _failure_of(error: str) -> str:
