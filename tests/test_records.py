@@ -589,3 +589,24 @@ def test_rows_of_unusual_floats_read_back_the_same(tmp_path):
         got = [e.indicators["y.NPC"] for e in again.evaluations]
     np.testing.assert_equal(got, [float(v) for v in values])
     assert math.copysign(1.0, got[2]) == -1.0
+
+
+def test_a_record_left_open_still_reaches_the_disk_when_the_process_exits(tmp_path):
+    """The background writes are drained at interpreter exit (a script that never closes
+    its record still leaves its state and best on disk)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom pathlib import Path\n"
+            "from mcatune.tuning.space import Parameter, SearchSpace\n"
+            "from mcatune.tuning.store import SearchRecord\n"
+            "space = SearchSpace((Parameter('a', 0, 1, 0.5),))\n"
+            "rec = SearchRecord.create(Path(sys.argv[1]), '', space, optimizer='x', seed=1)\n"
+            "for k in range(3):\n"
+            "    rec.begin_batch()\n"
+            "    rec.append([0.1 * k], 1.5 - 0.1 * k)\n"
+            "    rec.count_evaluations(1)\n")
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "r")], check=True)
+    state = json.loads((tmp_path / "r" / "state.json").read_text())
+    assert state["n_evaluations"] == state["n_recorded"] == 3
+    assert json.loads((tmp_path / "r" / "best.json").read_text())["fitness"] == 1.5 - 0.2

@@ -58,6 +58,7 @@ run (an exclusive lock on ``.lock``).
 
 from __future__ import annotations
 
+import atexit
 import csv
 import fcntl
 import io
@@ -208,6 +209,7 @@ class _Syncer:
                 self._thread = threading.Thread(target=self._run, daemon=True,
                                                 name="mcatune-record-sync")
                 self._thread.start()
+                atexit.register(self._at_exit)  # a record left open still reaches the disk
             self._cond.notify_all()
 
     def drain(self) -> None:
@@ -228,6 +230,13 @@ class _Syncer:
                 thread, self._thread = self._thread, None
             if thread is not None:
                 thread.join()
+                atexit.unregister(self._at_exit)
+
+    def _at_exit(self) -> None:
+        try:
+            self.stop()
+        except Exception:  # at exit there is no one left to tell
+            pass
 
     def _raise(self) -> None:
         if self._error is not None:
