@@ -85,19 +85,25 @@ sys.exit(rc)
 """
 
 
-def run_once(code: Path, problem: str, arm: str, evaluations: int, workers: int = 2
-             ) -> dict[str, Any]:
+def run_once(code: Path, problem: str, arm: str, evaluations: int, workers: int = 2,
+             callgrind: bool = False) -> dict[str, Any]:
     """One ``mcatune tune`` of ``problem`` with optimizer arm ``arm`` from source tree
-    ``code``; the wrapper's marks, the command's wall, the run's figures."""
+    ``code``; the wrapper's marks, the command's wall, the run's figures. ``callgrind``:
+    the coordinator process (not its workers) under ``valgrind --tool=callgrind``, its
+    instruction count as ``coordinator_instructions``."""
     method, options = ARMS[arm]
     with tempfile.TemporaryDirectory(prefix="mcatune-coord-") as tmp:
         cfg = cli_config(problem, method, options, Path(tmp))
         name = f"{problem}-{arm}"
         out = Path(tmp) / "marks.json"
-        cmd = [sys.executable, "-c", WRAPPER, str(code.resolve()), str(out), "tune", str(cfg),
-               "--name", name, "--executor", "process", "--workers", str(workers),
+        prefix = ["valgrind", "--tool=callgrind", "--trace-children=no",
+                  f"--callgrind-out-file={tmp}/callgrind.out"] if callgrind else []
+        cmd = [*prefix, sys.executable, "-c", WRAPPER, str(code.resolve()), str(out), "tune",
+               str(cfg), "--name", name, "--executor", "process", "--workers", str(workers),
                "--no-report", "--no-progress", "--max-evaluations", str(evaluations)]
         env = {k: v for k, v in os.environ.items() if k not in THREAD_VARIABLES}
+        if callgrind:
+            env["PYTHONHASHSEED"] = "0"  # the same dict layouts in every counted run
         load = os.getloadavg()[0]
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=tmp)
@@ -107,12 +113,45 @@ def run_once(code: Path, problem: str, arm: str, evaluations: int, workers: int 
         marks = json.loads(out.read_text())
         summary = json.loads((Path(tmp) / name / "summary.json").read_text())
         history = _history(Path(tmp) / name / method / "evaluations.csv")
+        if callgrind:
+            marks["coordinator_instructions"] = _callgrind_total(Path(tmp) / "callgrind.out")
     n = int(summary["optimizers"][method]["n_evaluations"])
     return {
         **marks, "evaluations": n, "command_wall_s": wall, "load_average_1min": load,
         "after_loop_s": wall - marks["loop_end_s"],
         "coordinator_loop_cpu_ms_per_evaluation": 1e3 * marks["loop_cpu_s"] / n,
         "best_fitness": float(summary["best_fitness"]), "history": history}
+
+
+def _callgrind_total(path: Path) -> int:
+    """The instructions of a callgrind output file (its ``totals:`` or ``summary:``)."""
+    for line in path.read_text().splitlines():
+        if line.startswith(("totals:", "summary:")):
+            return int(line.split()[1])
+    raise SystemExit(f"{path}: no totals line")
+
+
+def instructions(arms: dict[str, str], problem: str, optimizer_arm: str, budgets: list[int]
+                 ) -> dict[str, Any]:
+    """The coordinator's instructions per evaluation, load-independent: each arm's command
+    under callgrind at two budgets; (long - short) / (evaluations apart), and the short
+    run's total (mostly the fixed cost: imports, checks, the end of the run)."""
+    out: dict[str, Any] = {}
+    for arm, path in arms.items():
+        runs = [run_once(Path(path), problem, optimizer_arm, b, callgrind=True)
+                for b in budgets]
+        a, b = runs[0], runs[-1]
+        per = (b["coordinator_instructions"] - a["coordinator_instructions"]) / (
+            b["evaluations"] - a["evaluations"])
+        out[arm] = {"budgets": budgets,
+                    "instructions": [r["coordinator_instructions"] for r in runs],
+                    "instructions_per_evaluation": per,
+                    "short_run_instructions": a["coordinator_instructions"],
+                    "rows_sha256": [r["history"]["rows_sha256"] for r in runs]}
+        print(f"{arm:10s}: {per / 1e6:.2f} M instructions per evaluation, "
+              f"{a['coordinator_instructions'] / 1e9:.2f} G for {budgets[0]} evaluations",
+              flush=True)
+    return out
 
 
 def _history(path: Path) -> dict[str, Any]:
@@ -174,15 +213,16 @@ def summarise(runs: list[dict[str, Any]], arms: list[str], long_n: int, short_n:
             "load_average_1min": [r["load_average_1min"] for r in mine],
             "best_fitness": sorted({r["best_fitness"] for r in long}),
         }
-    for budget in (long_n, short_n):
-        same_budget = [r for r in runs if r["budget"] == budget]
-        same = all(r["history"] == same_budget[0]["history"] for r in same_budget)
-        out[f"identical_records_{budget}"] = same
+    reference = [r for r in runs if r["arm"] == arms[0]]
+    for arm in arms:  # the records of every repetition against the first arm's first
+        out[arm]["records_identical_to_" + arms[0]] = all(
+            r["history"] == next(q for q in reference if q["budget"] == r["budget"])["history"]
+            for r in runs if r["arm"] == arm)
     return out
 
 
 def markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
-    arms = [a for a in summary if isinstance(summary[a], dict)]
+    arms = list(summary)
     keys = [("coordinator_loop_cpu_ms_per_evaluation", "coordinator CPU in the loop, ms/eval",
              ".2f"),
             ("coordinator_cpu_ms_per_evaluation_long_minus_short",
@@ -206,9 +246,10 @@ def markdown(summary: dict[str, Any], meta: dict[str, Any]) -> str:
             format(summary[a][key], spec) for a in arms) + " |")
     rows.append("| best fitness | " + " | ".join(
         ", ".join(f"{f:.9g}" for f in summary[a]["best_fitness"]) for a in arms) + " |")
-    same = all(v for k, v in summary.items() if k.startswith("identical_records_"))
-    rows.append(f"\nRecords identical across arms and repetitions (every row's batch, "
-                f"vector, fitness and figures; the best after each batch): {same}.\n")
+    same = {a: summary[a]["records_identical_to_" + arms[0]] for a in arms}
+    rows.append(f"\nRecords identical to those of the first arm ({arms[0]}; every row's "
+                f"batch, vector, fitness and figures, the best after each batch; every "
+                f"repetition): " + ", ".join(f"{a} {v}" for a, v in same.items()) + ".\n")
     return "\n".join(rows)
 
 
@@ -222,8 +263,18 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--short", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default=str(RESULTS / "coordinator"))
+    ap.add_argument("--callgrind", nargs=2, type=int, metavar=("SHORT", "LONG"),
+                    help="instead: the coordinator's instructions under callgrind at these "
+                         "two budgets (to <out>_instructions.json)")
     args = ap.parse_args(argv)
     arms = dict(a.split("=", 1) for a in (args.arm or [f"checkout={ROOT}"]))
+    if args.callgrind:
+        result = instructions(arms, args.problem, args.optimizer_arm, list(args.callgrind))
+        path = Path(args.out + "_instructions.json")
+        path.write_text(json.dumps({"arms": arms, "problem": args.problem,
+                                    "optimizer_arm": args.optimizer_arm,
+                                    "result": result}, indent=1) + "\n")
+        return
     runs: list[dict[str, Any]] = []
     for rep in range(args.repeats):
         for arm, path in arms.items():

@@ -1252,7 +1252,7 @@ class VectorSpec:
     floats, ``{row: {column: value}}`` (:func:`plain_table`): what the records read from
     it, for a fraction of the cost of pickling the frame and reading it back (the lap's
     indicator table: unpickling and reading the columns took the coordinator 0.70 ms per
-    evaluation as a frame, 0.08 ms as dicts; docs/speed.md).
+    evaluation as a frame, 0.08 ms as dicts; docs/tuning-loop.md).
     """
 
     inner: TaskSpec
