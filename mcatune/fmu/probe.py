@@ -177,11 +177,22 @@ class _Prober:
     DoF, each through :meth:`~mcatune.fmu.contract.PlatformBinding.drive`."""
 
     def __init__(self, instance: Any, spec: PlatformProbeSpec) -> None:
-        from mcatune.fmu.contract import bind_platform
-
         self.fmu, self.spec = instance, spec
-        self.binding = bind_platform(instance, spec.mapping)
+        self.binding: Any = None
         self.marker = ProgressMarker(spec.progress) if spec.progress else None
+
+    def _bind(self) -> Any:
+        """The binding, made in the first call (binding may initialise the FMU to read its
+        limits: marked as the rest run's initialisation, so a crash there is located)."""
+        if self.binding is None:
+            from mcatune.fmu.contract import bind_platform
+
+            if self.marker is not None:
+                self.marker.mark(float(CALL_INIT), 0.0, 0.0, True)
+            self.binding = bind_platform(self.fmu, self.spec.mapping)
+            if self.marker is not None:
+                self.marker.mark(float(CALL_INIT), 0.0, 0.0, False)
+        return self.binding
 
     def _run(self, phase: int, command: dict[str, float], duration_s: float) -> np.ndarray:
         """Initialise at neutral, command ``command`` (contract DoF -> value), step for
@@ -197,14 +208,14 @@ class _Prober:
             if marker is not None:
                 marker.mark(float(CALL_CODES[call]), float(phase), t, inside)
 
-        return np.asarray(self.binding.drive(self.fmu, time_s, pose, mark=mark).pose)
+        return np.asarray(self._bind().drive(self.fmu, time_s, pose, mark=mark).pose)
 
     def __call__(self, x: np.ndarray) -> dict[str, Any]:
         settle = int(round(SETTLE_S / H_S))
         rest = self._run(0, {}, REST_S)
         out: dict[str, Any] = {"rest_max": np.max(np.abs(rest), axis=0).tolist(),
                                "rest_finite": bool(np.all(np.isfinite(rest))), "steps": {}}
-        for dof in self.binding.mapping.dofs:
+        for dof in self._bind().mapping.dofs:
             pose = self._run(1 + POSE.index(dof), {dof: step_size(dof)}, STEP_S)
             out["steps"][dof] = {"final": pose[-settle:].mean(axis=0).tolist(),
                                  "finite": bool(np.all(np.isfinite(pose)))}
