@@ -17,9 +17,12 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/mcatune demo
 
-# pytest exits 5 when it collects no test; make treats any non-zero exit as failure.
+# pytest exits 5 when it collects no test (with -n too); make treats any non-zero exit as
+# failure. Two pytest-xdist workers, whole files each (--dist loadfile: a module's fixtures,
+# its FMU builds and tunings, run once); many tests wait on timeouts, hangs and subprocesses,
+# so the two overlap on 2 cores (README "Tests").
 test: $(STAMP)
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check mcatune tests benchmarks traces experiments

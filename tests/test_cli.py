@@ -294,9 +294,12 @@ def test_simulate_writes_outputs_and_refuses_a_non_empty_out(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
+    """A tiny finished run without its report: the report is built once, by the ``report``
+    command below (``tune --report-dir`` is run by test_adaptive_washout, the default
+    report of ``tune`` by test_runs; each report costs seconds)."""
     tmp = tmp_path_factory.mktemp("cli_run")
     cfg = tiny_config(tmp, tiny_trace(tmp / "t.csv"))
-    code = main(["tune", str(cfg), "--no-progress", "--report-dir", str(tmp / "rep")])
+    code = main(["tune", str(cfg), "--no-progress", "--no-report"])
     assert code == 0
     return tmp, cfg
 
@@ -305,7 +308,7 @@ def test_tune_then_report_end_to_end(finished_run, tmp_path, capsys):
     tmp, _ = finished_run
     run_dir = tmp / "runs" / "tiny"
     assert (run_dir / "summary.json").exists()
-    assert (tmp / "rep" / "report.html").exists()
+    assert not (run_dir / "report").exists()  # --no-report wrote none
     out = tmp_path / "again"
     assert main(["report", str(run_dir), "--out", str(out)]) == 0
     html = (out / "report.html").read_text()

@@ -469,10 +469,13 @@ def test_a_run_over_two_traces_is_reported_per_trace(fmus, files, tmp_path):
     assert summary["per_trace"]["tuning"]["defaults"]["workspace"]["workspace_feasible"] == 0.0
     assert summary["notes"] == []
     # the report: one row per trace, tuning and validation side by side, and the combination
-    from mcatune.report import build_report
+    from mcatune.report import collect, make_report, render_html
     from mcatune.report.build import fmt
 
-    html_path, _ = build_report(run, tmp_path / "report")
+    # build_report's HTML (collect, make_report, render_html), without its PDF (seconds of
+    # WeasyPrint; test_report checks the PDF of a report)
+    html_path = tmp_path / "report.html"
+    html_path.write_text(render_html(make_report(collect(run))), encoding="utf-8")
     rows = _table_rows(html_path.read_text(), "per-trace")
     by_label = {r[1]: r for r in rows}
     assert [r[1] for r in rows] == ["gentle", "hard", "mean", "calm"]

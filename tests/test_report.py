@@ -17,7 +17,6 @@ import pytest
 
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.indicators import estimated_delay_s
-from mcatune.pages import write_pdf
 from mcatune.report import build_report, collect, make_report, render_html
 from mcatune.report.build import NO_CLEAR_DELAY, _indicators, _settings, _workspace
 from mcatune.report.data import _optimizer_runs
@@ -569,20 +568,6 @@ def _pdf_objects(pdf: bytes) -> bytes:
         except zlib.error:
             pass
     return b"\n".join(parts)
-
-
-def test_pdf_is_written_by_weasyprint(data, tmp_path):
-    rep = make_report(data)
-    path = tmp_path / "report.pdf"
-    engine = write_pdf(render_html(rep), path)
-    assert engine.startswith("WeasyPrint")
-    pdf = path.read_bytes()
-    assert pdf.startswith(b"%PDF") and pdf.rstrip().endswith(b"%%EOF")
-    objects = _pdf_objects(pdf)
-    producer = re.findall(rb"/Producer\s*\(([^)]*)\)", objects)
-    assert producer and producer[0].startswith(b"WeasyPrint")
-    pages = re.findall(rb"/Type\s*/Pages\b[^>]*?/Count\s+(\d+)", objects)
-    assert pages and int(pages[0]) >= 5  # the HTML paginated, not a figure dump
 
 
 def test_convergence_marks_infeasible_candidates_without_stretching_the_axis(data):
