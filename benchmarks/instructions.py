@@ -37,11 +37,16 @@ CPU time: ``--timing-rounds`` rounds, each running a timing worker process per a
 arms taking turns), each timing ``--timing-repeats`` consecutive evaluations per platform
 (``time.thread_time``); medians over the rounds. ns per instruction = CPU ms /
 instructions. ``--baseline REV`` adds an arm: the ``mcatune`` package of git revision REV
-(extracted with ``git archive``), the same FMU files and worker, counted and timed the same
-way, to measure what a change of the Python or C-loop code gave.
+(extracted with ``git archive``), the same FMU files (or those of ``--baseline-fmu-dir``)
+and worker, counted and timed the same way, to measure what a change of the Python or
+C-loop code (or of the build) gave.
 
 Run: .venv/bin/python benchmarks/instructions.py [--baseline REV] [--repeats 3]
-Figures are printed and written to benchmarks/results/instructions.json.
+Figures are printed and written to benchmarks/results/instructions.json (``--output``).
+The committed runs: ``--revision R --baseline 0f33a65 --baseline-fmu-dir D`` (this round's
+code and build against the code and FMUs before it, D built with the flags of then:
+instructions.json) and ``--revision R --baseline R --fmu-dir N --baseline-fmu-dir D`` (the
+same code, the build flags alone: build_flags.json).
 """
 
 from __future__ import annotations
@@ -298,7 +303,12 @@ def main() -> None:
     ap.add_argument("--revision", help="count and time this git revision as the 'now' arm "
                     "(default: the working tree, with whatever is uncommitted in it)")
     ap.add_argument("--fmu-dir", type=Path, help="reuse FMUs built there (and its trace)")
+    ap.add_argument("--baseline-fmu-dir", type=Path,
+                    help="the baseline arm's FMUs (and trace), e.g. built with other flags "
+                    "(default: the same FMUs as the 'now' arm)")
     ap.add_argument("--platforms", nargs="*", default=list(PLATFORMS))
+    ap.add_argument("--output", default="instructions.json",
+                    help="file name under benchmarks/results/")
     ap.add_argument("--count-worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--time-worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--platform", help=argparse.SUPPRESS)
@@ -322,19 +332,22 @@ def main() -> None:
     marks_src = folder / "callgrind_marks.c"
     marks_src.write_text(MARKS_C)
     marks = Path(compiled_library(marks_src, "callgrind marks")._name)
-    arms = {"now": None if not args.revision
-            else str(_extract(args.revision, folder / "revision"))}
+    # arm: (PYTHONPATH of its mcatune or None for this tree, its FMU folder)
+    arms = {"now": (None if not args.revision
+                    else str(_extract(args.revision, folder / "revision")), args.fmu_dir)}
     if args.baseline:
-        arms[f"baseline {args.baseline}"] = str(_extract(args.baseline, folder / "baseline"))
+        arms[f"baseline {args.baseline}"] = (str(_extract(args.baseline, folder / "baseline")),
+                                             args.baseline_fmu_dir or args.fmu_dir)
     figures: dict[str, object] = {"machine_before": machine(), "repeats": args.repeats,
                                   "parameters": "tuned", "arms": list(arms),
                                   "now": args.revision or "working tree",
-                                  "baseline": args.baseline}
+                                  "baseline": args.baseline,
+                                  "fmu_dirs": {a: str(d) for a, (_, d) in arms.items()}}
 
     counted: dict[str, dict[str, object]] = {arm: {} for arm in arms}
     for name in args.platforms:
-        for arm, path in arms.items():
-            c = _run_counting(args.fmu_dir, marks, name, args.repeats,
+        for arm, (path, fmu_dir) in arms.items():
+            c = _run_counting(fmu_dir, marks, name, args.repeats,
                               folder / "cg" / arm.replace(" ", "_") / name, path)
             counted[arm][name] = c
             print(f"{arm} {name}: {c['evaluation_instructions'] / 1e6:.2f} M instructions "
@@ -344,12 +357,12 @@ def main() -> None:
     cpu: dict[str, dict[str, list[float]]] = {arm: {} for arm in arms}
     loads = []
     for _ in range(args.timing_rounds):
-        for arm, path in arms.items():
+        for arm, (path, fmu_dir) in arms.items():
             env = dict(os.environ)
             if path:
                 env["PYTHONPATH"] = path
             out = subprocess.run(
-                [sys.executable, __file__, "--time-worker", "--fmu-dir", str(args.fmu_dir),
+                [sys.executable, __file__, "--time-worker", "--fmu-dir", str(fmu_dir),
                  "--repeats", str(args.timing_repeats)],
                 env=env, capture_output=True, text=True, check=True).stdout
             for name, ms in json.loads(out.strip().splitlines()[-1]).items():
@@ -365,7 +378,7 @@ def main() -> None:
             result[arm][name] = {
                 **c, "cpu_ms_median": ms, "cpu_ms_rounds": cpu[arm][name],
                 "ns_per_instruction": 1e6 * ms / ins,
-                "phases_ms_at_that_rate": {p: v * ms / ins for p, v in c["phases"].items()},
+                "phases_ms_at_the_mean_rate": {p: v * ms / ins for p, v in c["phases"].items()},
             }
             print(f"{arm} {name}: {ins / 1e6:.2f} M instructions, CPU {ms:.2f} ms "
                   f"(median of {len(cpu[arm][name])} rounds), {1e6 * ms / ins:.3f} ns per "
@@ -382,7 +395,7 @@ def main() -> None:
     figures["load_average_during_timing"] = [round(x, 2) for x in loads]
     figures["machine_after"] = machine()
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "instructions.json").write_text(json.dumps(figures, indent=2) + "\n")
+    (RESULTS / args.output).write_text(json.dumps(figures, indent=2) + "\n")
     print(json.dumps(figures.get("now_over_baseline", {}), indent=2))
 
 

@@ -80,7 +80,8 @@ class BuildOptions:
     generated model functions are two C files, and LTO lets the compiler inline across
     them): together 13 % fewer instructions per evaluation of the 90 s lap (hexapod
     171.6 -> 148.7 M, the FMUs' own code 18 % fewer; callgrind, ``benchmarks/
-    instructions.py``) and ~5 % less CPU time, the same numbers bit for bit (docs/speed.md).
+    instructions.py``) and 1-7 % less CPU time, the same numbers bit for bit
+    (docs/speed.md).
     ``-flto`` is passed to GCC only: clang needs a linker plugin for it that is often
     missing, and without the plugin the link fails.
     """
