@@ -1,9 +1,9 @@
 """Build a run's report: one self-contained HTML file (inline SVG, no network needed) and
 the same content as PDF.
 
-The PDF is WeasyPrint's rendering of the HTML. When WeasyPrint cannot be imported (or
-fails), a dependency-free fallback writes the same figures and the tables as text with
-matplotlib's PdfPages.
+The PDF is WeasyPrint's rendering of the HTML (:func:`mcatune.pages.write_pdf`: a
+WeasyPrint that does not load or fails is a one-line error, no PDF is left behind), so the
+verdict box, its false-cue lines and the shaded figures are the same in both.
 """
 
 from __future__ import annotations
