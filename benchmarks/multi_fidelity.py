@@ -229,7 +229,7 @@ def _print_problem(problem: str, p: dict[str, Any]) -> None:
 # --------------------------------------------------------------------------- screening
 
 LEVELS_FILE = RESULTS / "time_to_quality.json"
-SCREEN_FIDELITIES = ("decimated_50hz_20ms", "decimated_25hz_20ms")
+SCREEN_FIDELITIES = ("decimated_50hz_20ms", "decimated_25hz_20ms", "decimated_25hz_w10_p20")
 POLICIES: dict[str, dict[str, Any]] = {
     "top2": {"policy": "top_k", "k": 2},
     "improving": {"policy": "improving", "margin": 1e-3},
@@ -237,6 +237,9 @@ POLICIES: dict[str, dict[str, Any]] = {
 """Which candidates of a batch get a full evaluation after the cheap one: the 2 best by the
 cheap value (``top2``), or every one whose cheap value is within ``margin`` (relative) of
 the best full value so far or below it (``improving``: a candidate that may be a new best)."""
+SKIPPED = {("decimated_25hz_w10_p20", "top2")}
+"""Not run (time): the washout at 10 ms was added after the first runs showed how often the
+optimizers reach sets where the 20 ms washout blows up; only with the better policy."""
 SCREEN_ARMS: dict[str, tuple[str, dict[str, Any]]] = {"ga": ("ga", {}), "cmaes": ("cmaes", {})}
 SCREEN_PROBLEM = "lap_p18"
 
@@ -259,6 +262,7 @@ class Screening:
         self.best_f = math.inf
         self.best_x: np.ndarray | None = None
         self.history: list[list[float]] = []  # [cost equivalents, cpu s, best full value]
+        self.batches: list[list[int]] = []  # [candidates, full evaluations] per batch
 
     @property
     def cost(self) -> float:
@@ -300,6 +304,7 @@ class Screening:
                 told[i] = self._full(x)
             else:
                 told[i] = cheap[i]
+        self.batches.append([len(X), int(failed.sum() + len(chosen))])
         return list(told)
 
 
@@ -364,7 +369,8 @@ def screened_run(job: tuple[str, str, str, str | None, int, float, float]) -> di
     return {"problem": problem, "arm": arm, "policy": policy, "fidelity": fidelity,
             "seed": seed, "cap": cap, "cost_ratio": ratio, "n_cheap": book.n_cheap,
             "n_full": book.n_full, "n_fallback": book.n_fallback, "cost": book.cost,
-            "cpu_s": book.cpu_s, "best_f": book.best_f, "history": book.history}
+            "cpu_s": book.cpu_s, "best_f": book.best_f, "history": book.history,
+            "batches": getattr(book, "batches", [])}
 
 
 PARTIAL_FILE = RESULTS / "multi_fidelity_partial.jsonl"
@@ -398,7 +404,8 @@ def phase_screening(args: argparse.Namespace) -> dict[str, Any]:
     levels = {k: v["fitness"] for k, v in
               json.loads(LEVELS_FILE.read_text())["problems"][SCREEN_PROBLEM]["levels"].items()}
     schemes: list[tuple[str, str | None]] = [("plain", None)] + [
-        (pol, f) for f in SCREEN_FIDELITIES for pol in POLICIES]
+        (pol, f) for f in SCREEN_FIDELITIES for pol in POLICIES
+        if (f, pol) not in SKIPPED]
     jobs = [(SCREEN_PROBLEM, arm, pol, f, seed, float(args.cap), ratios.get(f, 1.0))
             for seed in range(1, args.seeds + 1) for arm in SCREEN_ARMS
             for pol, f in schemes]
