@@ -9,6 +9,7 @@ verdict box, its false-cue lines and the shaded figures are the same in both.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -268,9 +269,35 @@ def _fixed_changed(d: ReportData) -> list[tuple[str, str]]:
         fmu_defaults = washout_defaults(d.fmus[0].path)
     except Exception:
         return []
-    return [(k, f"{fmt(v)} (FMU default {fmt(fmu_defaults.get(k))})")
-            for k, v in sorted(d.space.fixed.items())
-            if k in fmu_defaults and not math.isclose(v, fmu_defaults[k])]
+    outside = _declared_ranges(d.fmus[0].path, d.config.outside_range)
+    rows = []
+    for k, v in sorted(d.space.fixed.items()):
+        if k not in fmu_defaults or math.isclose(v, fmu_defaults[k]):
+            continue
+        text = f"{fmt(v)} (FMU default {fmt(fmu_defaults.get(k))}"
+        if k in outside:
+            lo, hi = outside[k]
+            text += (f"; outside its declared range {fmt(lo)}..{fmt(hi)}, set on purpose by "
+                     "[search] outside_range")
+        rows.append((k, text + ")"))
+    return rows
+
+
+def _declared_ranges(fmu: Path, names: Sequence[str]) -> dict[str, tuple[float, float]]:
+    """The FMU's declared [min, max] of ``names`` (-inf/inf where it declares none)."""
+    if not names:
+        return {}
+    import fmpy
+
+    variables = {v.name: v for v in fmpy.read_model_description(str(fmu)).modelVariables}
+    return {n: (float(variables[n].min) if variables[n].min is not None else -math.inf,
+                float(variables[n].max) if variables[n].max is not None else math.inf)
+            for n in names if n in variables}
+
+
+def _platform_parameters(d: ReportData) -> list[tuple[str, str]]:
+    """Platform FMU parameters the config set (``[platform] parameters``)."""
+    return [(k, fmt(v)) for k, v in sorted(d.config.platform_parameters.items())]
 
 
 NO_CLEAR_DELAY = "no clear delay"
@@ -610,6 +637,7 @@ def make_report(d: ReportData) -> Report:
                    tool=f.generation_tool, generated=f.generated, guid=f.guid,
                    changed=f.changed_since_run) for f in d.fmus],
         parameters=_parameters(d), fixed_changed=_fixed_changed(d),
+        platform_parameters=_platform_parameters(d),
         n_fixed=len(d.space.fixed),
         indicators=_indicators(d),
         comparison=comparison,
