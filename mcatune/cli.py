@@ -428,7 +428,8 @@ def cmd_bode(args: argparse.Namespace) -> int:
     else:
         cfg = _config_for(args)
     washout, params = _washout_parameters(cfg, sets)
-    criteria = load_criteria(args.criteria)
+    # the ranges the run (or config) was tuned against, unless --criteria names others
+    criteria = load_criteria(args.criteria or cfg.omct_criteria)
     tests = args.tests or None
     if tests:
         tests = [int(t) if t.isdigit() else t for t in tests]
@@ -687,7 +688,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--run", metavar="RUN_DIR", help="use a finished run's best parameters")
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="a washout parameter value (repeatable)")
-    s.add_argument("--criteria", metavar="TOML", help="ranges file (default: approximate set)")
+    s.add_argument("--criteria", metavar="TOML",
+                   help="ranges file (default: the run's or config's [frequency] criteria, "
+                        "else the shipped approximate set)")
     s.add_argument("--tests", nargs="+", metavar="TEST",
                    help="only these tests (ids such as surge sway, or numbers 1-10)")
     s.add_argument("--fmu", action="store_true",
