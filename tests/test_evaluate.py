@@ -342,3 +342,26 @@ def test_the_default_build_flags_change_no_number_of_an_evaluation(fmus, trace_p
     np.testing.assert_array_equal(a.actuator_length_m, b.actuator_length_m)
     np.testing.assert_array_equal(a.felt, b.felt)
     assert a.fitness == b.fitness and np.ptp(a.actual_pose[:, 0]) > 0.01
+
+
+def test_a_process_that_runs_evaluations_keeps_its_freed_memory():
+    """After the C loop is loaded (mcatune.fmu.master.loop_library, which sets glibc's
+    allocation thresholds), a freed 24 MB array is reused without fresh pages: few minor
+    page faults for allocating it again (with glibc's defaults, the hexapod's evaluation of
+    the 90 s lap took ~1,000 fresh pages every time). In a fresh process."""
+    import resource
+    import subprocess
+    import sys
+
+    code = (
+        "import resource, numpy as np\n"
+        "from mcatune.fmu.master import loop_library\n"
+        "loop_library()\n"
+        "a = np.ones(3_000_000); del a\n"
+        "before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
+        "b = np.ones(3_000_000)\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    pages = 3_000_000 * 8 // resource.getpagesize()
+    assert int(out.split()[-1]) < 0.05 * pages

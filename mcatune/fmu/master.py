@@ -113,9 +113,44 @@ def compiled_library(source: Path, what: str) -> ctypes.CDLL:
         return lib
 
 
+MALLOC_MMAP_THRESHOLD_BYTES = 32 << 20
+MALLOC_TRIM_THRESHOLD_BYTES = 64 << 20
+"""glibc's ``M_MMAP_THRESHOLD`` and ``M_TRIM_THRESHOLD`` in a process that runs
+evaluations (set by :func:`loop_library`): allocations below 32 MB (glibc's largest
+threshold) come from the heap, and up to 64 MB of freed heap stay with the process. With
+glibc's defaults (dynamic thresholds), an evaluation of the 90 s lap through the hexapod
+gave back and re-took its MB-sized arrays every time: ~935-1,100 minor page faults (fresh
+zeroed pages) per evaluation, ~1.3 ms of its ~14 ms CPU. With these, 0.1-0.4 faults per
+evaluation after the first few (docs/speed.md). The cost: up to 64 MB of freed memory is
+not returned to the system while the process lives."""
+_malloc_tuned = False
+
+
+def _tune_malloc() -> None:
+    """Set the two thresholds once per process (glibc on Linux only; elsewhere nothing)."""
+    global _malloc_tuned
+    if _malloc_tuned:
+        return
+    _malloc_tuned = True
+    import platform
+    import sys
+
+    if not sys.platform.startswith("linux") or platform.libc_ver()[0] != "glibc":
+        return
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-1, MALLOC_TRIM_THRESHOLD_BYTES)  # M_TRIM_THRESHOLD
+        libc.mallopt(-3, MALLOC_MMAP_THRESHOLD_BYTES)  # M_MMAP_THRESHOLD
+    except (OSError, AttributeError):
+        pass
+
+
 def loop_library() -> ctypes.CDLL:
     """The C loops of ``cosim_loop.c``: ``cosim_run`` (washout -> platform) and
-    ``single_run`` (one FMU over an input array: the vestibular models of option B)."""
+    ``single_run`` (one FMU over an input array: the vestibular models of option B).
+    The first call also fixes glibc's allocation thresholds
+    (:data:`MALLOC_TRIM_THRESHOLD_BYTES`)."""
+    _tune_malloc()
     lib = compiled_library(_SRC, "co-simulation loop")
     lib.cosim_run.restype = ctypes.c_int
     lib.single_run.restype = ctypes.c_int
