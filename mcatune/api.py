@@ -27,7 +27,7 @@ defaults as a run config:
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -285,8 +285,9 @@ class Simulator:
     ...     a, b = sim({"ta_scale_y": 0.4}), sim({"ta_scale_y": 0.6})
     """
 
-    def __init__(self, evaluator: Evaluator) -> None:
+    def __init__(self, evaluator: Evaluator, outside_range: Sequence[str] = ()) -> None:
         self._evaluator = evaluator
+        self._outside_range = tuple(outside_range)
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
@@ -299,7 +300,7 @@ class Simulator:
 
     def __call__(self, params: Mapping[str, float] | None = None) -> Evaluation:
         ev = self._evaluator
-        ev.check_ranges(dict(params or {}))
+        ev.check_ranges(dict(params or {}), self._outside_range)
         return Evaluation(ev.evaluate(dict(params or {})), ev.workspace_limits)
 
     def close(self) -> None:
@@ -317,7 +318,9 @@ def simulator(trace: Any, washout: str | Path = DEFAULT_WASHOUT,
               fitness: FitnessSpec | None = None, workspace: WorkspaceSpec | None = None,
               head_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
               washout_solver_step_s: float | None = None,
-              platform_solver_step_s: float | None = None) -> Simulator:
+              platform_solver_step_s: float | None = None,
+              platform_parameters: Mapping[str, float] | None = None,
+              outside_range: Sequence[str] = ()) -> Simulator:
     """A :class:`Simulator` for ``trace`` (arguments as :func:`evaluate`)."""
     from mcatune.evaluate import (
         DEFAULT_PLATFORM_SOLVER_STEP_S,
@@ -341,8 +344,10 @@ def simulator(trace: Any, washout: str | Path = DEFAULT_WASHOUT,
                                else washout_solver_step_s),
         platform_solver_step_s=(DEFAULT_PLATFORM_SOLVER_STEP_S
                                 if platform_solver_step_s is None else platform_solver_step_s),
+        platform_parameters=tuple(sorted((str(k), float(v))
+                                         for k, v in (platform_parameters or {}).items())),
     )
-    return Simulator(Evaluator(setup, trace=trace_obj))
+    return Simulator(Evaluator(setup, trace=trace_obj), outside_range)
 
 
 def evaluate(params: Mapping[str, float] | None, trace: Any,
@@ -351,7 +356,9 @@ def evaluate(params: Mapping[str, float] | None, trace: Any,
              workspace: WorkspaceSpec | None = None,
              head_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
              washout_solver_step_s: float | None = None,
-             platform_solver_step_s: float | None = None) -> Evaluation:
+             platform_solver_step_s: float | None = None,
+             platform_parameters: Mapping[str, float] | None = None,
+             outside_range: Sequence[str] = ()) -> Evaluation:
     """Replay ``trace`` through the washout with ``params`` (None or {}: its defaults) and
     the platform; the labelled :class:`Evaluation`.
 
@@ -359,7 +366,10 @@ def evaluate(params: Mapping[str, float] | None, trace: Any,
     vendor mapping TOML of a platform FMU with other names or units; ``fitness`` and
     ``workspace``: a config's ``[fitness]`` and ``[workspace]``
     (:class:`~mcatune.indicators.FitnessSpec`, :class:`~mcatune.workspace.WorkspaceSpec`);
-    solver steps default to one RK4 sub-step per 10 ms, as in a run.
+    solver steps default to one RK4 sub-step per 10 ms, as in a run;
+    ``platform_parameters``: platform FMU parameter values (a config's ``[platform]
+    parameters``); ``outside_range``: washout parameters that may lie outside their declared
+    range on purpose (a config's ``[search] outside_range``; every other value is checked).
 
     >>> import mcatune as mt
     >>> ev = mt.evaluate({"ta_scale_y": 0.4}, "traces/lap_gt_car.csv")  # doctest: +SKIP
@@ -367,7 +377,9 @@ def evaluate(params: Mapping[str, float] | None, trace: Any,
     """
     with simulator(trace, washout, platform, mapping, fitness=fitness, workspace=workspace,
                    head_offset_m=head_offset_m, washout_solver_step_s=washout_solver_step_s,
-                   platform_solver_step_s=platform_solver_step_s) as sim:
+                   platform_solver_step_s=platform_solver_step_s,
+                   platform_parameters=platform_parameters,
+                   outside_range=outside_range) as sim:
         return sim(params)
 
 

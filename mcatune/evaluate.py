@@ -40,7 +40,7 @@ import math
 import re
 import time
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -672,13 +672,18 @@ class Evaluator:
             hints = [hint(n) for n in unknown]
             raise ConfigError(f"unknown washout parameter(s): {'; '.join(hints)}")
 
-    def check_ranges(self, params: Mapping[str, float]) -> None:
+    def check_ranges(self, params: Mapping[str, float],
+                     outside_range: Collection[str] = ()) -> None:
         """Values inside the FMU's declared ranges, as a config's are: what the public
         :func:`evaluate` and ``mt.evaluate`` check (a search space is checked when it is
-        built; a script may still fix a value outside on purpose, e.g. a rate limit that
-        must not act, through the Evaluator itself)."""
+        built). ``outside_range`` names parameters that may lie outside on purpose (a
+        config's ``[search] outside_range``, e.g. a rate limit that must not act); they must
+        still be known and finite."""
         self.check_parameters(params)
+        self.check_parameters(dict.fromkeys(outside_range, 0.0))
         for name, value in params.items():
+            if name in outside_range and math.isfinite(float(value)):
+                continue
             lo, hi = self._declared_range(name)
             if not (lo <= float(value) <= hi):
                 raise ConfigError(f"washout parameter {name} = {value!r} is outside its "
