@@ -77,7 +77,8 @@ def make_jobs(cfg: dict[str, Any], p: dict[str, Any], runs_dir: str) -> list[Job
                 max_evaluations=max(p["budgets"]), free=free, trace=cfg["trace"],
                 platform=cfg["platform"], metrics=tuple(cfg["metrics"]),
                 dofs=tuple(cfg["dofs"]), options=tuple(sorted(s.items())),
-                checkpoints=tuple(p["budgets"]), runs_dir=runs_dir))
+                checkpoints=tuple(p["budgets"]), runs_dir=runs_dir,
+                workspace_mode=cfg.get("workspace_mode")))
     return jobs
 
 

@@ -64,7 +64,8 @@ def make_jobs(cfg: dict[str, Any], p: dict[str, Any], runs_dir: str) -> list[Job
                     seed=seed, max_evaluations=max(p["budgets"]), free=free,
                     trace=cfg["trace"], platform=cfg["platform"],
                     metrics=tuple(cfg["metrics"]), dofs=tuple(cfg["dofs"]), options=options,
-                    checkpoints=tuple(p["budgets"]), runs_dir=runs_dir))
+                    checkpoints=tuple(p["budgets"]), runs_dir=runs_dir,
+                    workspace_mode=cfg.get("workspace_mode")))
     # the longest runs first, so the pool does not end on one long job
     return sorted(jobs, key=lambda j: -len(j.free))
 
