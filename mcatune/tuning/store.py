@@ -174,8 +174,9 @@ class _Syncer:
     """One background thread per open record that does what waits for the disk: the
     fsync of the rows and checksums, and the atomic replacement (with its fsync) of
     ``state.json`` and ``best.json``, so the coordinator hands the workers their next
-    tasks instead of waiting (an fsync took 0.7 ms here on a quiet host, 6-28 ms under
-    other sessions' disk traffic, on the path between two batches; docs/tuning-loop.md).
+    tasks instead of waiting (an fsync took 0.7 ms here on a quiet host and 6 ms under
+    other sessions' disk traffic, a batch's state save then 28 ms, on the path between two
+    batches; docs/tuning-loop.md).
 
     What a crash can leave is what it could before: every row is written and flushed to
     the operating system as it arrives, on the calling thread, so an interrupt or a killed

@@ -29,7 +29,7 @@ from mcatune.tuning.optimizers.base import Optimizer
 
 def _latin_hypercube(d: int, n: int, rng: np.random.Generator) -> np.ndarray:
     """n Latin-hypercube points in [0, 1)^d drawn from ``rng`` (scipy.stats imported here:
-    at module level it cost every ``mcatune tune`` 0.3-0.5 s of start-up, DE or not)."""
+    at module level it cost every ``mcatune tune`` ~0.5 s of CPU at start-up, DE or not)."""
     from scipy.stats import qmc
 
     try:
