@@ -257,7 +257,8 @@ LOAD_TIMEOUT_S = 300.0
 
 class EvaluationTimeout:
     """The per-evaluation time limit: fixed (``timeout_s``), or derived per spec from the
-    first successful evaluations (see the module docstring)."""
+    first successful evaluations (see the module docstring). Keyed by whatever stands for
+    the spec: the spec itself (dask), or the small token a local pool gives each spec."""
 
     def __init__(self, timeout_s: float | None = None, first_timeout_s: float = FIRST_TIMEOUT_S
                  ) -> None:
