@@ -194,26 +194,6 @@ def _simulation_traces(args: argparse.Namespace, cfg, setup) -> list[tuple[str, 
     return targets
 
 
-def combined_figures(setup, results: Sequence[Any]) -> tuple[float, float, Any]:
-    """(fidelity, fitness, workspace use) of one parameter set's results on every tuning
-    trace of ``setup``, combined as a run combines them
-    (:meth:`mcatune.evaluate.Evaluator.evaluate_traces`: the aggregate of the fidelities,
-    the OMCT terms, the workspace rule on the combined use; ``docs/multitrace.md``)."""
-    from mcatune.evaluate import OMCT_CONSTRAINT_OFFSET, aggregate_values
-    from mcatune.workspace import combine
-
-    weights = [spec.weight for spec in setup.traces]
-    fidelity = float(aggregate_values([r.fidelity for r in results], weights,
-                                      setup.aggregate, setup.quantile))
-    value, penalty = fidelity, results[0].omct_penalty
-    if penalty is not None:
-        value += setup.omct_weight * penalty
-        if setup.omct_mode == "constraint" and penalty > 0:
-            value += OMCT_CONSTRAINT_OFFSET
-    use = combine([r.workspace_use for r in results])
-    return fidelity, float(setup.workspace.fitness(value, use)), use
-
-
 def _result_info(res: Any, setup: Any) -> dict[str, Any]:
     """``result.json`` of one simulated trace."""
     from mcatune.tuning.store import sha256_of
@@ -318,7 +298,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     fitness = tuning_results[0].fitness if len(tuning_results) == 1 else None
     every_tuning = len(tuning_results) == len(setup.traces)
     if len(tuning_results) > 1 and every_tuning:
-        fidelity, fitness, use = combined_figures(setup, tuning_results)
+        from mcatune.evaluate import combine_traces
+
+        fidelity, fitness, use = combine_traces(setup, tuning_results)
         print(f"\ntuning traces combined ({setup.aggregate} of {len(tuning_results)}): "
               f"fidelity {fidelity:.6g}, fitness {fitness:.6g}; time at a limit (summed) "
               f"{use.limit_time_s:.3g} s")

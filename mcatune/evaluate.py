@@ -576,6 +576,34 @@ class _Replay:
         self.inputs = np.ascontiguousarray(trace.motion, dtype=float)
 
 
+
+def with_omct(setup: EvaluationSetup, fidelity: float, penalty: float | None) -> float:
+    """Fidelity plus the OMCT terms (``[frequency]``): weight x penalty, and in
+    "constraint" mode the offset when outside the ranges."""
+    value = fidelity
+    if penalty is not None:
+        value += setup.omct_weight * penalty
+        if setup.omct_mode == "constraint" and penalty > 0:
+            value += OMCT_CONSTRAINT_OFFSET
+    return value
+
+
+def combine_traces(setup: EvaluationSetup, results: Sequence[EvaluationResult],
+                   weights: Sequence[float] | None = None, penalty: float | None = None
+                   ) -> tuple[float, float, WorkspaceUse]:
+    """(fidelity, fitness, workspace use) of one parameter set's results on several traces,
+    combined as a run combines them (``docs/multitrace.md``): the aggregate of the
+    fidelities, the OMCT terms, the workspace rule on the combined use. ``weights``: the
+    setup's trace weights; ``penalty``: the results' OMCT penalty (one per set)."""
+    if weights is None:
+        weights = [spec.weight for spec in setup.traces]
+    if penalty is None:
+        penalty = results[0].omct_penalty
+    fidelity = float(aggregate_values([r.fidelity for r in results], list(weights),
+                                      setup.aggregate, setup.quantile))
+    use = combine([r.workspace_use for r in results])
+    return fidelity, float(setup.workspace.fitness(with_omct(setup, fidelity, penalty), use)), use
+
 class Evaluator:
     """Holds one instance of each FMU for the life of a process; call it per candidate.
 
@@ -715,14 +743,7 @@ class Evaluator:
         return all_params
 
     def _with_omct(self, fidelity: float, penalty: float | None) -> float:
-        """Fidelity plus the OMCT terms (``[frequency]``): weight x penalty, and in
-        "constraint" mode the offset when outside the ranges."""
-        value = fidelity
-        if penalty is not None:
-            value += self.setup.omct_weight * penalty
-            if self.setup.omct_mode == "constraint" and penalty > 0:
-                value += OMCT_CONSTRAINT_OFFSET
-        return value
+        return with_omct(self.setup, fidelity, penalty)
 
     def _replay(self, trace: str | int | None) -> _Replay:
         if trace is None:
@@ -760,12 +781,10 @@ class Evaluator:
             weights = {label: 1.0 for label in results}
         w = [weights[label] for label in results]
         how, q = setup.aggregate, setup.quantile
-        fidelity = aggregate_values([r.fidelity for r in results.values()], w, how, q)
+        fidelity, value, use = combine_traces(setup, list(results.values()), w, penalty)
         first = next(iter(results.values())).indicators
         cells = aggregate_values(np.stack([r.indicators.to_numpy(dtype=float)
                                            for r in results.values()]), w, how, q)
-        use = combine([r.workspace_use for r in results.values()])
-        value = setup.workspace.fitness(self._with_omct(fidelity, penalty), use)
         timings: dict[str, float] = {}
         for r in results.values():
             for k, v in r.timings_s.items():
