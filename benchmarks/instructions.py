@@ -35,7 +35,8 @@ worker only (idle BLAS threads would spin and be counted; hash seeds change dict
 
 CPU time: ``--timing-rounds`` rounds, each running a timing worker process per arm (the
 arms taking turns), each timing ``--timing-repeats`` consecutive evaluations per platform
-(``time.thread_time``); medians over the rounds. ns per instruction = CPU ms /
+(``time.thread_time``, after three warm-up evaluations), and the minor page faults per
+evaluation (``getrusage``); medians over the rounds. ns per instruction = CPU ms /
 instructions. ``--baseline REV`` adds an arm: the ``mcatune`` package of git revision REV
 (extracted with ``git archive``), the same FMU files (or those of ``--baseline-fmu-dir``)
 and worker, counted and timed the same way, to measure what a change of the Python or
@@ -158,17 +159,24 @@ def count_worker(args: argparse.Namespace) -> None:
 
 
 def time_worker(args: argparse.Namespace) -> None:
+    """CPU ms (median) and minor page faults per evaluation, per platform, in a row."""
+    import resource
+
     trace = _trace(args.fmu_dir)
-    out = {}
+    out: dict[str, dict[str, float]] = {"cpu_ms": {}, "minor_faults": {}}
     for name in PLATFORMS:
         with make_evaluator(_fmus(args.fmu_dir), name, trace, NEW_STEPS_S) as ev:
-            ev.evaluate(TUNED)
+            for _ in range(3):
+                ev.evaluate(TUNED)
             cpu = []
+            faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
             for _ in range(args.repeats):
                 c0 = time.thread_time()
                 ev.evaluate(TUNED)
                 cpu.append(time.thread_time() - c0)
-            out[name] = 1e3 * statistics.median(cpu)
+            faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
+            out["cpu_ms"][name] = 1e3 * statistics.median(cpu)
+            out["minor_faults"][name] = faults / args.repeats
     print(json.dumps(out))
 
 
@@ -355,6 +363,7 @@ def main() -> None:
                       f"{p} {v / 1e6:.2f}" for p, v in c["phases"].items()), flush=True)
 
     cpu: dict[str, dict[str, list[float]]] = {arm: {} for arm in arms}
+    faults: dict[str, dict[str, list[float]]] = {arm: {} for arm in arms}
     loads = []
     for _ in range(args.timing_rounds):
         for arm, (path, fmu_dir) in arms.items():
@@ -365,8 +374,10 @@ def main() -> None:
                 [sys.executable, __file__, "--time-worker", "--fmu-dir", str(fmu_dir),
                  "--repeats", str(args.timing_repeats)],
                 env=env, capture_output=True, text=True, check=True).stdout
-            for name, ms in json.loads(out.strip().splitlines()[-1]).items():
+            worker = json.loads(out.strip().splitlines()[-1])
+            for name, ms in worker["cpu_ms"].items():
                 cpu[arm].setdefault(name, []).append(ms)
+                faults[arm].setdefault(name, []).append(worker["minor_faults"][name])
             loads.append(os.getloadavg()[0])
     result: dict[str, object] = {}
     for arm in arms:
@@ -377,12 +388,14 @@ def main() -> None:
             ins = c["evaluation_instructions"]
             result[arm][name] = {
                 **c, "cpu_ms_median": ms, "cpu_ms_rounds": cpu[arm][name],
+                "minor_page_faults_per_evaluation": statistics.median(faults[arm][name]),
                 "ns_per_instruction": 1e6 * ms / ins,
                 "phases_ms_at_the_mean_rate": {p: v * ms / ins for p, v in c["phases"].items()},
             }
             print(f"{arm} {name}: {ins / 1e6:.2f} M instructions, CPU {ms:.2f} ms "
                   f"(median of {len(cpu[arm][name])} rounds), {1e6 * ms / ins:.3f} ns per "
-                  f"instruction", flush=True)
+                  f"instruction, {statistics.median(faults[arm][name]):.1f} minor page "
+                  f"faults per evaluation", flush=True)
     if args.baseline:
         base = f"baseline {args.baseline}"
         figures["now_over_baseline"] = {
