@@ -238,6 +238,18 @@ class WorkspaceTable(_Table):
     pose_limits: Any = None
 
 
+class ScreeningTable(_Table):
+    """The keys of ``[screening]`` (values checked by
+    :class:`mcatune.tuning.fidelity.ScreeningSpec`)."""
+
+    decimation: Any = None
+    washout_solver_step_s: Any = None
+    platform_solver_step_s: Any = None
+    policy: Any = None
+    margin: Any = None
+    top_k: Any = None
+
+
 class RunConfigFile(_Table):
     """A run config TOML: its tables."""
 
@@ -252,6 +264,7 @@ class RunConfigFile(_Table):
     execution: ExecutionTable | None = None
     frequency: FrequencyTable | None = None
     workspace: WorkspaceTable | None = None
+    screening: ScreeningTable | None = None
 
     @model_validator(mode="after")
     def _in_process_is_serial(self) -> RunConfigFile:

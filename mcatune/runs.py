@@ -209,6 +209,13 @@ def resolved_tables(config: Any) -> dict[str, dict[str, Any]]:
             else str(Path(config.omct_criteria).resolve()),
             "weight": float(config.omct_weight), "mode": config.omct_mode}
     tables["workspace"] = workspace
+    if config.screening is not None:
+        sc = config.screening
+        tables["screening"] = {"decimation": int(sc.decimation),
+                               "washout_solver_step_s": float(sc.washout_solver_step_s),
+                               "platform_solver_step_s": float(sc.platform_solver_step_s),
+                               "policy": sc.policy, "margin": float(sc.margin),
+                               "top_k": int(sc.top_k)}
     return tables
 
 

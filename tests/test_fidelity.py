@@ -201,3 +201,98 @@ def test_a_screened_tuning_records_only_full_evaluations_and_its_best_is_one(set
     with Evaluator(setup) as full:  # a fresh full-fidelity evaluation of the best set
         again = full.evaluate(space.to_params(obj.best_x)).fitness
     assert again == best
+
+
+# ------------------------------------------------------------------ through the run config
+
+
+def _screened_config(trace: Path, out: Path, extra: str = "") -> Path:
+    cfg = out / "screened.toml"
+    cfg.write_text(f"""
+[run]
+name = "screened"
+output_dir = "{out.as_posix()}/runs"
+seed = 4
+[trace]
+path = "{trace.as_posix()}"
+[platform]
+fmu = "MCAPlatforms.Rig3DOF"
+[search]
+free = ["ta_scale_x", "ta_scale_y", "lpf_wn_x", "tc_tilt_scale_y"]
+[optimizer]
+names = ["ga"]
+max_evaluations = 40
+[execution]
+kind = "serial"
+[screening]
+decimation = 2
+{extra}""", encoding="utf-8")
+    return cfg
+
+
+def test_a_screening_table_in_a_run_config_tunes_and_its_best_is_the_full_value(setup,
+                                                                               tmp_path):
+    import json
+
+    from mcatune.cli import main
+
+    cfg = _screened_config(Path(setup.trace_path), tmp_path)
+    assert main(["tune", str(cfg), "--no-report", "--no-progress"]) == 0
+    run = tmp_path / "runs" / "screened"
+    summary = json.loads((run / "summary.json").read_text())
+    counts = summary["optimizers"]["ga"]["screening"]
+    assert counts["cheap"] == 40 and 0 < counts["full"] < 40
+    assert "[screening]" in (run / "config.toml").read_text()  # part of the run's identity
+    with Evaluator(setup) as ev:  # the full fidelity, independently of the run
+        full = ev.evaluate(summary["best_parameters"]).fitness
+    assert summary["best_fitness"] == full
+    # run again: a finished run is never overwritten
+    before = (run / "summary.json").read_bytes()
+    assert main(["tune", str(cfg), "--no-report", "--no-progress"]) == 2
+    assert (run / "summary.json").read_bytes() == before
+
+
+def test_a_bad_screening_key_in_a_run_config_is_one_line_exit_2(setup, tmp_path, capsys):
+    from mcatune.cli import main
+
+    cfg = _screened_config(Path(setup.trace_path), tmp_path, "decimatoin = 3\n")
+    assert main(["tune", str(cfg), "--no-report"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "[screening] decimatoin: unknown key" in err[0]
+    assert not (tmp_path / "runs").exists()
+
+
+def test_an_interrupted_screened_run_resumes_to_the_same_records(setup, tmp_path,
+                                                                 monkeypatch):
+    """The cheap values are not recorded: a resumed run recomputes them (deterministic) and
+    takes the full ones from the records, so it ends as the uninterrupted run does."""
+    from mcatune.tuning.run import TuneConfig, tune
+    from mcatune.tuning.store import read_evaluations
+
+    def config(folder: Path) -> TuneConfig:
+        folder.mkdir()
+        return TuneConfig.from_toml(_screened_config(Path(setup.trace_path), folder))
+
+    reference = tune(config(tmp_path / "a"), progress=False)
+    calls = {"n": 0}
+    original = SearchRecord.append
+
+    def interrupting_append(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 8:
+            raise KeyboardInterrupt
+        return original(self, *args, **kwargs)
+
+    cfg = config(tmp_path / "b")
+    monkeypatch.setattr(SearchRecord, "append", interrupting_append)
+    with pytest.raises(KeyboardInterrupt):
+        tune(cfg, progress=False)
+    assert len(read_evaluations(tmp_path / "b" / "runs" / "screened" / "ga")) == 7
+    calls["n"] = -1000
+    resumed = tune(cfg, progress=False)
+    a = read_evaluations(tmp_path / "a" / "runs" / "screened" / "ga")
+    b = read_evaluations(tmp_path / "b" / "runs" / "screened" / "ga")
+    assert calls["n"] == -1000 + len(a) - 7  # only the missing full evaluations
+    assert resumed.best_fitness == reference.best_fitness
+    cols = ["fitness", "best_fitness", *[c for c in a.columns if c.startswith("param:")]]
+    assert len(cols) == 6 and a[cols].equals(b[cols])

@@ -68,6 +68,7 @@ from mcatune.evaluate import (
 from mcatune.indicators import FitnessSpec
 from mcatune.models import DEFAULT_PLATFORM, DEFAULT_WASHOUT
 from mcatune.tuning.executors import VectorSpec, executor_from_config
+from mcatune.tuning.fidelity import ScreeningSpec, screening_objective
 from mcatune.tuning.objective import batch_objective, columns_of
 from mcatune.tuning.optimizers import (
     MULTI_OBJECTIVE_OPTIMIZERS,
@@ -308,6 +309,9 @@ class TuneConfig:
     """dask only: send the FMUs and traces to the workers (default true)."""
     allowed_failures: int | None = None
     """dask only: how often a task may lose its worker before it is a failed evaluation."""
+    screening: ScreeningSpec | None = None
+    """Multi-fidelity screening (``[screening]``, opt-in; :mod:`mcatune.tuning.fidelity`):
+    None evaluates every candidate at full fidelity."""
 
     def __post_init__(self) -> None:
         check_tune_config({f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
@@ -322,6 +326,9 @@ class TuneConfig:
         validation = _as_specs(self.validation)
         labelled = unique_labels((*traces, *validation))  # unique over both, for reports
         object.__setattr__(self, "traces", labelled[:len(traces)])
+        if self.screening is not None and len(self.traces) > 1:
+            raise ConfigError(f"[screening] works on one trace; this run has "
+                              f"{len(self.traces)} (remove [screening] or tune on one trace)")
         object.__setattr__(self, "validation", labelled[len(traces):])
         check_aggregate(self.aggregate, self.quantile, [t.weight for t in self.traces])
         if self.validation:
@@ -459,6 +466,8 @@ class TuneConfig:
             omct_mode=str(freq.get("mode", "penalty")),
             workspace=WorkspaceSpec.from_dict(data.get("workspace", {}),
                                               where=f"{where} [workspace]"),
+            screening=(ScreeningSpec.from_table(data["screening"], f"{where} [screening]")
+                       if "screening" in data else None),
             base_dir=base_dir,
             config_text=config_text,
         )
@@ -921,6 +930,10 @@ def _run_one(config: TuneConfig, run_dir: Path, name: str, space: SearchSpace,
         objective = (batch_objective(rec, executor, spec, objectives=config.objectives,
                                      violation=violation)
                      if multi else batch_objective(rec, executor, spec))
+        screening = None
+        if config.screening is not None and not multi:
+            screening = screening_objective(objective, executor, spec, config.screening)
+            objective = screening
         try:
             result = minimize(objective, optimizer, budget, bar,
                               time_spent_s=rec.elapsed_before_s)
@@ -945,6 +958,7 @@ def _run_one(config: TuneConfig, run_dir: Path, name: str, space: SearchSpace,
         "fidelity": best.get("fidelity"),
         "workspace": best.get("workspace"),
         "n_evaluations": int(result.n_evaluations),
+        **({"screening": screening.counts()} if screening is not None else {}),
         "failures": rec.failure_counts(),
         "elapsed_s": float(result.elapsed_s),
         "stop_reasons": {k: str(v) for k, v in dict(result.stop_reasons).items()},
