@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from manoeuvres import smooth_manoeuvre
 
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.errors import ConfigError, FmuError
@@ -32,18 +33,7 @@ def fmus() -> dict[str, Path]:
     }
 
 
-def _manoeuvre(duration_s: float = 8.0, dt_s: float = 0.01):
-    """A smooth braking-and-cornering manoeuvre with every channel excited."""
-    t = np.arange(int(round(duration_s / dt_s)) + 1) * dt_s
-    ramp = np.clip(t / 1.0, 0, 1)
-    motion = np.zeros((len(t), 6))
-    motion[:, 0] = -2.0 * ramp * np.sin(0.8 * t)
-    motion[:, 1] = 1.5 * ramp * np.sin(1.3 * t + 0.4)
-    motion[:, 2] = G + 0.3 * ramp * np.sin(4.0 * t)
-    motion[:, 3] = 0.02 * ramp * np.sin(1.1 * t)
-    motion[:, 4] = 0.03 * ramp * np.sin(0.9 * t)
-    motion[:, 5] = 0.2 * ramp * np.sin(0.5 * t)
-    return trace_from_arrays(t, motion, "manoeuvre")
+_manoeuvre = smooth_manoeuvre
 
 
 @pytest.fixture(scope="module")

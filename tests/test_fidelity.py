@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from manoeuvres import smooth_manoeuvre
 
-from mcatune.conventions import G
 from mcatune.errors import ConfigError
 from mcatune.evaluate import EvaluationSetup, Evaluator, TraceSpec
 from mcatune.export import ensure_fmu
-from mcatune.signals.traces import save_trace, trace_from_arrays
+from mcatune.signals.traces import save_trace
 from mcatune.tuning.executors import SerialExecutor, VectorSpec
 from mcatune.tuning.fidelity import (
     CHEAP_AGREEMENT_RELATIVE,
@@ -30,20 +30,7 @@ from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
 from mcatune.tuning.space import search_space_from_fmu
 from mcatune.tuning.store import SearchRecord
 
-
-def _manoeuvre(duration_s: float = 8.0, dt_s: float = 0.01):
-    """A smooth braking-and-cornering manoeuvre, every channel excited (content below 1 Hz
-    but the heave's 0.64 Hz: far below the 25 Hz Nyquist frequency of every 2nd sample)."""
-    t = np.arange(int(round(duration_s / dt_s)) + 1) * dt_s
-    ramp = np.clip(t / 1.0, 0, 1)
-    motion = np.zeros((len(t), 6))
-    motion[:, 0] = -2.0 * ramp * np.sin(0.8 * t)
-    motion[:, 1] = 1.5 * ramp * np.sin(1.3 * t + 0.4)
-    motion[:, 2] = G + 0.3 * ramp * np.sin(4.0 * t)
-    motion[:, 3] = 0.02 * ramp * np.sin(1.1 * t)
-    motion[:, 4] = 0.03 * ramp * np.sin(0.9 * t)
-    motion[:, 5] = 0.2 * ramp * np.sin(0.5 * t)
-    return trace_from_arrays(t, motion, "manoeuvre")
+_manoeuvre = smooth_manoeuvre
 
 
 @pytest.fixture(scope="module")
