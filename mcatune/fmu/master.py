@@ -93,11 +93,13 @@ def compiled_library(source: Path, what: str) -> ctypes.CDLL:
         lib = _compiled.get(source)
         if lib is not None:
             return lib
-        from mcatune.export.build import _fmi_headers, find_c_compiler
-
         digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
         target = _cache_dir() / f"{source.stem}-{digest}.so"
         if not target.exists():
+            # the exporter (CasADi, pymoca) is imported only to compile: a cached loop
+            # loads without it (~0.2 s of each worker's start-up)
+            from mcatune.export.build import _fmi_headers, find_c_compiler
+
             target.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
             os.close(fd)
