@@ -533,9 +533,7 @@ def check_platform_parameters(variables: Mapping[str, object], values: Mapping[s
             raise ConfigError(f"{where}: {name!r} is not a parameter of {fmu_name}{hint}; "
                               f"its parameters: {', '.join(settable) or 'none'}")
         v = _finite(value, name, where)
-        var = variables[name]
-        lo = _bound(getattr(var, "min", None), -math.inf)
-        hi = _bound(getattr(var, "max", None), math.inf)
+        lo, hi = declared_range(variables[name])
         if not lo <= v <= hi:
             raise ConfigError(f"{where}: {name} = {v:g} is outside its declared range "
                               f"[{lo:g}, {hi:g}] ({fmu_name})")
@@ -545,6 +543,12 @@ def check_platform_parameters(variables: Mapping[str, object], values: Mapping[s
 
 def _bound(value: object, default: float) -> float:
     return default if value in (None, "") else float(value)  # type: ignore[arg-type]
+
+
+def declared_range(variable: object) -> tuple[float, float]:
+    """A model variable's declared [min, max] (fmpy's; -inf/inf where it declares none)."""
+    return (_bound(getattr(variable, "min", None), -math.inf),
+            _bound(getattr(variable, "max", None), math.inf))
 
 
 class _WithParameters:
@@ -723,10 +727,7 @@ class Evaluator:
         inside)."""
         ranges = self.__dict__.setdefault("_ranges", {})
         if name not in ranges:
-            var = self.washout.variables[name]
-            lo = float(var.min) if getattr(var, "min", None) not in (None, "") else -math.inf
-            hi = float(var.max) if getattr(var, "max", None) not in (None, "") else math.inf
-            ranges[name] = (lo, hi)
+            ranges[name] = declared_range(self.washout.variables[name])
         return ranges[name]
 
     def __call__(self, params: Mapping[str, float]) -> EvaluationResult | MultiTraceResult:

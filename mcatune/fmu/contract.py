@@ -353,36 +353,31 @@ class _Strict(BaseModel):
     model_config = ConfigDict(strict=True, extra="forbid")
 
 
-class MappingEntryTable(_Strict):
+class _Scaled(_Strict):
+    """The conversion keys of a table entry: FMU value = contract value * scale + offset."""
+
+    scale: Annotated[_Finite, AfterValidator(_nonzero)] | None = _field(
+        "a finite number other than 0 (FMU value per contract unit)")
+    unit: _Text | None = _field(f"a unit name ({', '.join(UNIT_SCALES)})")
+    offset: _Finite | None = _field("a finite number (the FMU value at the contract's 0)")
+
+    @model_validator(mode="after")
+    def _scale_or_unit(self) -> _Scaled:
+        if self.scale is not None and self.unit is not None:
+            raise ValueError("'scale' or 'unit', not both")
+        return self
+
+
+class MappingEntryTable(_Scaled):
     """An entry's table form: ``{name = ..., scale = ... | unit = ..., offset = ...}``."""
 
     name: _Text = Field(description="the FMU's variable name, a non-empty string")
-    scale: Annotated[_Finite, AfterValidator(_nonzero)] | None = _field(
-        "a finite number other than 0 (FMU value per contract unit)")
-    unit: _Text | None = _field(f"a unit name ({', '.join(UNIT_SCALES)})")
-    offset: _Finite | None = _field("a finite number (the FMU value at the contract's 0)")
-
-    @model_validator(mode="after")
-    def _scale_or_unit(self) -> MappingEntryTable:
-        if self.scale is not None and self.unit is not None:
-            raise ValueError("'scale' or 'unit', not both")
-        return self
 
 
-class MappingLimitTable(_Strict):
+class MappingLimitTable(_Scaled):
     """A limit read from an FMU parameter: ``{parameter = ..., unit|scale = ..., offset}``."""
 
     parameter: _Text = Field(description="an FMU parameter holding the limit, +- its value")
-    scale: Annotated[_Finite, AfterValidator(_nonzero)] | None = _field(
-        "a finite number other than 0 (FMU value per contract unit)")
-    unit: _Text | None = _field(f"a unit name ({', '.join(UNIT_SCALES)})")
-    offset: _Finite | None = _field("a finite number (the FMU value at the contract's 0)")
-
-    @model_validator(mode="after")
-    def _scale_or_unit(self) -> MappingLimitTable:
-        if self.scale is not None and self.unit is not None:
-            raise ValueError("'scale' or 'unit', not both")
-        return self
 
 
 def _entry_form(value: Any) -> str | None:
@@ -520,8 +515,10 @@ def _schema_error(exc: ValidationError, data: dict[str, Any], source: str) -> Co
             return ConfigError(f"{source}: [{table}] {key}: unknown {what} (known: "
                                f"{', '.join(model.model_fields)})")
         inner = MappingLimitTable if table == "limits" else MappingEntryTable
+        known = sorted(inner.model_fields,  # the required key (name, parameter) first
+                       key=lambda k: not inner.model_fields[k].is_required())
         return ConfigError(f"{source}: [{table}] {path}: unknown key (known: "
-                           f"{', '.join(inner.model_fields)})")
+                           f"{', '.join(known)})")
     if kind == "missing":
         inner = MappingLimitTable if table == "limits" else MappingEntryTable
         field_name = str(loc[-1])
@@ -1064,9 +1061,9 @@ class PlatformBinding:
         platform.reset_and_initialize(dict(platform_parameters or {}), self.neutral_inputs, t0)
         note("init", t0, False)
         record = np.zeros((time_s.size, len(self.record_names)))
-        names = list(self.input_names)
+        names, recorded = list(self.input_names), list(self.record_names)
         platform.set_real(dict(zip(names, values[0].tolist(), strict=True)))
-        record[0] = platform.get_real(list(self.record_names))
+        record[0] = platform.get_real(recorded)
         for k in range(time_s.size - 1):
             t = float(time_s[k])
             if k and not np.array_equal(values[k], values[k - 1]):  # held inputs stay set
@@ -1074,7 +1071,7 @@ class PlatformBinding:
             note("step", t, True)
             platform.do_step(t, h)
             note("step", t, False)
-            record[k + 1] = platform.get_real(list(self.record_names))
+            record[k + 1] = platform.get_real(recorded)
         return self.decode(record)
 
     def run(self, washout: Any, platform: Any, time_s: Any, trace: Any,

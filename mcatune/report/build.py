@@ -289,10 +289,10 @@ def _declared_ranges(fmu: Path, names: Sequence[str]) -> dict[str, tuple[float, 
         return {}
     import fmpy
 
+    from mcatune.evaluate import declared_range
+
     variables = {v.name: v for v in fmpy.read_model_description(str(fmu)).modelVariables}
-    return {n: (float(variables[n].min) if variables[n].min is not None else -math.inf,
-                float(variables[n].max) if variables[n].max is not None else math.inf)
-            for n in names if n in variables}
+    return {n: declared_range(variables[n]) for n in names if n in variables}
 
 
 def _platform_parameters(d: ReportData) -> list[tuple[str, str]]:
