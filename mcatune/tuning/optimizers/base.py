@@ -257,6 +257,28 @@ class Optimizer(ABC):
         """Optimizer-specific facts for the result (override)."""
         return {}
 
+    warm_startable: bool = False
+    """True when :meth:`warm_start` is implemented (a run's ``--warm-start``)."""
+
+    def warm_start(self, X: ArrayLike) -> None:
+        """Start from the sets ``X`` (k, dim; best first, inside the bounds) of an earlier
+        run, before the first ``ask``: each optimizer takes what suits it (e.g. the GA its
+        initial population, CMA-ES its mean). Deterministic: the same ``X`` and seed give
+        the same search. Optimizers without one raise ConfigError."""
+        raise ConfigError(f"the {self.name} optimizer does not take a warm start "
+                          "(ga, cmaes, de, tpe and montecarlo do)")
+
+    def _warm_sets(self, X: ArrayLike) -> np.ndarray:
+        """``X`` checked for :meth:`warm_start`: (k >= 1, dim), clipped to the bounds."""
+        if self.n_evaluations or self._asked is not None:
+            raise RuntimeError(f"{self.name}: warm_start() after the first ask()")
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if X.ndim != 2 or X.shape[1] != self.dim or len(X) == 0:
+            raise ConfigError(f"a warm start needs (k >= 1, {self.dim}) sets, got {X.shape}")
+        if not np.all(np.isfinite(X)):
+            raise ConfigError("a warm start's sets must be finite")
+        return np.clip(X, self.lower, self.upper)
+
     # --- for subclasses -------------------------------------------------------------
     @abstractmethod
     def _ask(self, max_k: int | None) -> np.ndarray: ...

@@ -100,6 +100,8 @@ class CMAES(Optimizer):
         self._n_large = 0
         self._small_limit: float = np.inf
         self._run_start_evals = 0
+        self._first_popsize = population_size
+        self._injected: np.ndarray | None = None
         self._start_run(population_size, self.sigma0, "first")
         self.popsize0 = int(self.es.popsize)
         self._asked_u: list[np.ndarray] = []
@@ -147,10 +149,31 @@ class CMAES(Optimizer):
             self._np_state = np.random.get_state()
             np.random.set_state(outer)
 
+    warm_startable = True
+
+    def warm_start(self, X: ArrayLike) -> None:
+        """Start the search at the best set ``X[0]`` (the mean of the first run and of every
+        restart) and evaluate that set itself first (injected into the first generation);
+        step size and population as configured."""
+        X = self._warm_sets(X)
+        self._u0 = np.clip((X[0] - self.lower) / (self.upper - self.lower), 0.0, 1.0)
+        self.runs = []
+        self._np_state = np.random.RandomState(0).get_state()
+        self._start_run(self._first_popsize, self.sigma0, "first")
+        self.popsize0 = int(self.es.popsize)
+        es = self.es
+        geno = es.gp.geno(self._u0.copy(), from_bounds=es.boundary_handler.inverse)
+        self._isolated(lambda: es.inject([geno], force=True))
+        self._injected = X[0].copy()
+
     def _ask(self, max_k: int | None) -> np.ndarray:
         self._asked_u = self._isolated(self.es.ask)
         U = np.clip(np.array(self._asked_u, dtype=float), 0.0, 1.0)
-        return self.lower + U * (self.upper - self.lower)
+        X = self.lower + U * (self.upper - self.lower)
+        seed, self._injected = self._injected, None
+        if seed is not None and np.allclose(X[0], seed, rtol=1e-12, atol=0.0):
+            X[0] = seed  # the warm start's set exactly, not its round trip through [0, 1]
+        return X
 
     def _tell(self, X: np.ndarray, f: np.ndarray) -> None:
         f = np.asarray(f, dtype=float).copy()

@@ -76,6 +76,16 @@ class DifferentialEvolution(Optimizer):
         self._trial_u = self.population_u.copy()
         self._initialised = False
 
+    warm_startable = True
+
+    def warm_start(self, X: ArrayLike) -> None:
+        """The best sets ``X`` replace the first members of the initial (Latin-hypercube)
+        population, up to half of it."""
+        X = self._warm_sets(X)[: max(1, self.population_size // 2)]
+        U = (X - self.lower) / (self.upper - self.lower)
+        self.population_u[: len(U)] = np.clip(U, 0.0, 1.0)
+        self._trial_u = self.population_u.copy()
+
     def _to_x(self, U: np.ndarray) -> np.ndarray:
         return self.lower + U * (self.upper - self.lower)
 

@@ -102,6 +102,15 @@ class PaperGA(Optimizer):
         self._elite_f = np.empty(0)
         self._pending = self._uniform(self.population_size)  # generateRandomPopulation
 
+    warm_startable = True
+
+    def warm_start(self, X: ArrayLike) -> None:
+        """The best sets ``X`` take the first places of the initial population, up to half
+        of it (the rest stays random, for diversity)."""
+        X = self._warm_sets(X)[: max(1, self.population_size // 2)]
+        self._pending = self._pending.copy()
+        self._pending[: len(X)] = X
+
     def _ask(self, max_k: int | None) -> np.ndarray:
         return self._pending
 

@@ -23,9 +23,20 @@ class MonteCarlo(Optimizer):
             raise ConfigError(f"batch_size must be >= 1, got {batch_size}")
         self.batch_size = int(batch_size)
 
+    warm_startable = True
+
+    def warm_start(self, X: ArrayLike) -> None:
+        """The sets ``X`` are evaluated first (the first batch begins with them)."""
+        self._seeds = self._warm_sets(X)[: self.batch_size]
+
     def _ask(self, max_k: int | None) -> np.ndarray:
         k = self.batch_size if max_k is None else min(self.batch_size, max_k)
-        return self._uniform(k)
+        X = self._uniform(k)
+        seeds, self._seeds = getattr(self, "_seeds", None), None
+        if seeds is not None:
+            n = min(len(seeds), k)
+            X[:n] = seeds[:n]
+        return X
 
     def _tell(self, X: np.ndarray, f: np.ndarray) -> None:
         pass

@@ -82,6 +82,17 @@ class OptunaTPE(Optimizer):
         self._trials: list[Any] = []
         self._worst_told = -math.inf
 
+    warm_startable = True
+
+    def warm_start(self, X: ArrayLike) -> None:
+        """The best sets ``X`` (up to one batch) are enqueued as Optuna's first trials:
+        evaluated first, then part of the history TPE models."""
+        X = self._warm_sets(X)[: self.batch_size]
+        U = np.clip((X - self.lower) / (self.upper - self.lower), 0.0, 1.0)
+        for u in U:
+            self.study.enqueue_trial({f"u{i}": float(v) for i, v in enumerate(u)},
+                                     skip_if_exists=False)
+
     def _ask(self, max_k: int | None) -> np.ndarray:
         k = self.batch_size if max_k is None else max(1, min(self.batch_size, max_k))
         with warnings.catch_warnings():
