@@ -36,6 +36,7 @@ from pydantic import (
     model_validator,
 )
 
+from mcatune.cues import FalseCueSpec
 from mcatune.errors import ConfigError
 
 RUN_NAME_PATTERN = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9._-]*$")
@@ -265,6 +266,7 @@ class RunConfigFile(_Table):
     frequency: FrequencyTable | None = None
     workspace: WorkspaceTable | None = None
     screening: ScreeningTable | None = None
+    false_cues: FalseCueSpec | None = None
 
     @model_validator(mode="after")
     def _in_process_is_serial(self) -> RunConfigFile:

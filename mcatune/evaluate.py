@@ -48,6 +48,7 @@ import numpy as np
 import pandas as pd
 
 from mcatune.conventions import MOTION, POSE
+from mcatune.cues import FalseCueSpec, FalseCueUse, false_cues
 from mcatune.errors import ConfigError, McatuneError, TraceError
 from mcatune.fmu.contract import PlatformBinding, bind_platform
 from mcatune.fmu.instance import FmuInstance
@@ -61,7 +62,14 @@ from mcatune.signals.traces import (
     load_trace,
     trace_from_arrays,
 )
-from mcatune.workspace import WorkspaceLimits, WorkspaceSpec, WorkspaceUse, combine, measure
+from mcatune.workspace import (
+    WorkspaceLimits,
+    WorkspaceSpec,
+    WorkspaceUse,
+    combine,
+    constrained_fitness,
+    measure,
+)
 
 WASHOUT_INPUTS = MOTION
 WASHOUT_POSE = POSE
@@ -286,6 +294,8 @@ class EvaluationSetup:
     omct_weight: float = 0.0
     omct_mode: str = "penalty"
     workspace: WorkspaceSpec = field(default_factory=WorkspaceSpec)
+    false_cues: FalseCueSpec = field(default_factory=FalseCueSpec)
+    """How false cues enter the fitness (``[false_cues]``, :mod:`mcatune.cues`)."""
     traces: tuple[TraceSpec, ...] = ()
     aggregate: str = DEFAULT_AGGREGATE
     quantile: float = DEFAULT_QUANTILE
@@ -365,6 +375,10 @@ class EvaluationResult:
     the vestibular models; ``FitnessSpec.compare``)."""
     perceived_vehicle: np.ndarray | None = None  # (n, 6) MOTION order, "perceived" only
     perceived_felt: np.ndarray | None = None  # (n, 6) MOTION order, "perceived" only
+    false_cue_use: FalseCueUse | None = None
+    """The false cues felt (:mod:`mcatune.cues`), as the fitness saw them."""
+    constraint_violation: float = 0.0
+    """The sum of the violations of the rules in constraint mode (0: feasible)."""
 
     @property
     def compared(self) -> tuple[np.ndarray, np.ndarray]:
@@ -423,6 +437,8 @@ class EvaluationResult:
         """The figures a run records for this trace: fidelity, the workspace figures and
         the indicator cells ("<dof>.<metric>"), as one flat dict."""
         out = {"fidelity": float(self.fidelity), **self.workspace_use.to_record()}
+        if self.false_cue_use is not None:
+            out.update(self.false_cue_use.to_record())
         for dof, row in self.indicators.iterrows():
             for metric, value in row.items():
                 out[f"{dof}.{metric}"] = float(value)
@@ -462,6 +478,10 @@ class MultiTraceResult:
     workspace_use: WorkspaceUse
     timings_s: dict[str, float]
     omct_penalty: float | None = None
+    false_cue_use: FalseCueUse | None = None
+    """Every trace's false cues, against the allowance per trace (:mod:`mcatune.cues`)."""
+    constraint_violation: float = 0.0
+    """The sum of the violations of the rules in constraint mode (0: feasible)."""
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -592,6 +612,34 @@ def with_omct(setup: EvaluationSetup, fidelity: float, penalty: float | None) ->
     return value
 
 
+def rule_terms(setup: EvaluationSetup, use: WorkspaceUse, cues: FalseCueUse | None
+               ) -> tuple[float, float]:
+    """(penalty, constraint violation) of the workspace and false-cue rules, each a
+    penalty, a constraint or off (``[workspace]``, ``[false_cues]``)."""
+    penalty, violation = setup.workspace.terms(use)
+    if cues is not None:
+        cue_penalty, cue_violation = setup.false_cues.fitness_term(cues)
+        penalty, violation = penalty + cue_penalty, violation + cue_violation
+    return penalty, violation
+
+
+def set_fitness(setup: EvaluationSetup, objective: float, use: WorkspaceUse,
+                cues: FalseCueUse | None) -> float:
+    """What the optimizer minimises: ``objective`` (fidelity and OMCT terms) with the
+    rules of :func:`rule_terms` (:func:`mcatune.workspace.constrained_fitness`: a set
+    violating a constraint ranks behind every set violating none)."""
+    penalty, violation = rule_terms(setup, use, cues)
+    return constrained_fitness(objective + penalty, violation)
+
+
+def combine_cues(results: Sequence[EvaluationResult]) -> FalseCueUse | None:
+    """One set's false cues over several traces (each trace against its own allowance)."""
+    uses = [r.false_cue_use for r in results]
+    if any(u is None for u in uses):
+        return None
+    return FalseCueUse(tuple(c for u in uses for c in u.cues), uses[0].allowed_s)
+
+
 def combine_traces(setup: EvaluationSetup, results: Sequence[EvaluationResult],
                    weights: Sequence[float] | None = None, penalty: float | None = None
                    ) -> tuple[float, float, WorkspaceUse]:
@@ -606,7 +654,8 @@ def combine_traces(setup: EvaluationSetup, results: Sequence[EvaluationResult],
     fidelity = float(aggregate_values([r.fidelity for r in results], list(weights),
                                       setup.aggregate, setup.quantile))
     use = combine([r.workspace_use for r in results])
-    return fidelity, float(setup.workspace.fitness(with_omct(setup, fidelity, penalty), use)), use
+    value = set_fitness(setup, with_omct(setup, fidelity, penalty), use, combine_cues(results))
+    return fidelity, float(value), use
 
 class Evaluator:
     """Holds one instance of each FMU for the life of a process; call it per candidate.
@@ -783,6 +832,7 @@ class Evaluator:
         w = [weights[label] for label in results]
         how, q = setup.aggregate, setup.quantile
         fidelity, value, use = combine_traces(setup, list(results.values()), w, penalty)
+        cues = combine_cues(list(results.values()))
         first = next(iter(results.values())).indicators
         cells = aggregate_values(np.stack([r.indicators.to_numpy(dtype=float)
                                            for r in results.values()]), w, how, q)
@@ -794,7 +844,8 @@ class Evaluator:
             parameters=all_params, results=results, weights=weights, aggregate=how,
             quantile=q, fidelity=float(fidelity), fitness=float(value),
             indicators=pd.DataFrame(cells, index=first.index, columns=first.columns),
-            workspace_use=use, timings_s=timings, omct_penalty=penalty)
+            workspace_use=use, timings_s=timings, omct_penalty=penalty,
+            false_cue_use=cues, constraint_violation=rule_terms(setup, use, cues)[1])
 
     def _run(self, all_params: dict[str, float], replay: _Replay, fitness: FitnessSpec | None,
              penalty: float | None) -> EvaluationResult:
@@ -827,7 +878,10 @@ class Evaluator:
                       length_m=rec.length_m, velocity_m_s=rec.velocity_m_s,
                       reported_limit_time_s=rec.limit_time_s, pose=rec.pose,
                       limit_flag=rec.limit_flag)
-        value = setup.workspace.fitness(self._with_omct(fidelity, penalty), use)
+        cues = FalseCueUse((false_cues(time_s, inputs, felt, spec.thresholds),),
+                           setup.false_cues.allowed_s)
+        value = set_fitness(setup, self._with_omct(fidelity, penalty), use, cues)
+        violation = rule_terms(setup, use, cues)[1]
         t4 = time.perf_counter()
         return EvaluationResult(
             parameters=dict(all_params),
@@ -851,6 +905,8 @@ class Evaluator:
             comparison=spec.compare,
             perceived_vehicle=perceived_vehicle,
             perceived_felt=perceived_felt,
+            false_cue_use=cues,
+            constraint_violation=violation,
         )
 
     def _perceiver_instance(self):

@@ -209,6 +209,7 @@ def resolved_tables(config: Any) -> dict[str, dict[str, Any]]:
             else str(Path(config.omct_criteria).resolve()),
             "weight": float(config.omct_weight), "mode": config.omct_mode}
     tables["workspace"] = workspace
+    tables["false_cues"] = config.false_cues.model_dump()
     if config.screening is not None:
         sc = config.screening
         tables["screening"] = {"decimation": int(sc.decimation),

@@ -180,11 +180,24 @@ class WorkspaceSpec:
         and the workspace use: ``off`` objective; ``penalty`` objective + weight *
         violation; ``constraint`` objective when feasible, else
         :data:`WORKSPACE_CONSTRAINT_OFFSET` + violation."""
+        penalty, violation = self.terms(use)
+        return constrained_fitness(objective + penalty, violation)
+
+    def terms(self, use: WorkspaceUse) -> tuple[float, float]:
+        """(penalty added to the objective, constraint violation) of ``use``."""
         if self.mode == "off":
-            return objective
+            return 0.0, 0.0
         if self.mode == "penalty":
-            return objective + self.weight * use.violation
-        return objective if use.feasible else WORKSPACE_CONSTRAINT_OFFSET + use.violation
+            return self.weight * use.violation, 0.0
+        return 0.0, use.violation
+
+
+def constrained_fitness(objective: float, violation: float) -> float:
+    """What the optimizer minimises from an objective (with its penalties) and the sum of
+    the constraint violations (workspace, false cues, envelope): the objective when
+    nothing is violated, else :data:`WORKSPACE_CONSTRAINT_OFFSET` + violation, behind every
+    set that violates nothing."""
+    return objective if violation <= 0 else WORKSPACE_CONSTRAINT_OFFSET + violation
 
 
 @dataclass(frozen=True)

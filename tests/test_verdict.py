@@ -15,16 +15,14 @@ import pytest
 
 from mcatune.conventions import MOTION, G
 from mcatune.indicators import PERCEPTION_THRESHOLDS
+from mcatune.cues import FalseCue, cue_thresholds, false_cue, false_cue_samples
+from mcatune.cues import false_cues_of as false_cues
 from mcatune.report.verdict import (
     AMBER,
     FALSE_CUE_AMBER_S,
     GREEN,
     RED,
-    FalseCue,
-    cue_thresholds,
-    false_cue,
-    false_cue_samples,
-    false_cues,
+    cue_level,
     false_force_check,
     false_rotation_check,
     verdict,
@@ -55,10 +53,10 @@ def test_rotation_false_cue_durations_peak_and_tilt_rate():
     assert c.peak == pytest.approx(5 * DEG)
     assert c.tilt_rate_peak == pytest.approx(4 * DEG)
     assert c.against_s == 0 and c.without_s == pytest.approx(1.0)
-    assert c.share == pytest.approx(0.1) and c.level == AMBER
+    assert c.share == pytest.approx(0.1) and cue_level(c) == AMBER
     # A felt rate at the threshold (a tilt running at a rate limit equal to it) is no cue.
     at = false_cue(T, np.zeros(T.size), np.full(T.size, 3.0003 * DEG), "w_y", 3 * DEG)
-    assert at.duration_s == 0 and at.level == GREEN
+    assert at.duration_s == 0 and cue_level(at) == GREEN
 
 
 def test_force_false_cue_against_and_without():
@@ -84,11 +82,11 @@ def test_levels_green_amber_red():
     def cue(duration_s: float, peak: float) -> FalseCue:
         return FalseCue("f_x", 0.17, 100.0, duration_s, peak, duration_s)
 
-    assert cue(FALSE_CUE_AMBER_S, 5.0).level == GREEN  # up to the tolerance
-    assert cue(0.6, 0.2).level == AMBER
-    assert cue(30.0, 0.30).level == AMBER  # long but only 1.8 thresholds
-    assert cue(20.0, 1.0).level == AMBER  # clearly felt but 20 % of the trace
-    assert cue(30.0, 0.35).level == RED  # 30 % of the trace at 2.06 thresholds
+    assert cue_level(cue(FALSE_CUE_AMBER_S, 5.0)) == GREEN  # up to the tolerance
+    assert cue_level(cue(0.6, 0.2)) == AMBER
+    assert cue_level(cue(30.0, 0.30)) == AMBER  # long but only 1.8 thresholds
+    assert cue_level(cue(20.0, 1.0)) == AMBER  # clearly felt but 20 % of the trace
+    assert cue_level(cue(30.0, 0.35)) == RED  # 30 % of the trace at 2.06 thresholds
 
 
 def _result(vehicle: np.ndarray, felt: np.ndarray, tilt: np.ndarray | None = None):

@@ -15,6 +15,7 @@ import pytest
 from fmpy import read_model_description
 
 from mcatune.conventions import POSE, G
+from mcatune.cues import FalseCueSpec
 from mcatune.errors import ConfigError
 from mcatune.evaluate import EvaluationSetup, Evaluator
 from mcatune.export import ensure_fmu
@@ -71,8 +72,10 @@ def _start(fmu: Path, *names: str) -> list[float]:
 
 
 def _evaluate(fmus, trace_path, params, platform="hexapod", mapping=None, **workspace):
+    # The workspace rule alone: the false-cue rule (on by default) is checked in test_cues.
     setup = EvaluationSetup(fmus["washout"], fmus[platform], trace_path,
-                            platform_mapping=mapping, workspace=WorkspaceSpec(**workspace))
+                            platform_mapping=mapping, workspace=WorkspaceSpec(**workspace),
+                            false_cues=FalseCueSpec(mode="off"))
     with Evaluator(setup) as ev:
         return ev.evaluate(params), ev
 

@@ -18,6 +18,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from mcatune.conventions import MOTION, POSE, ROTATIONS
+from mcatune.cues import cue_thresholds, false_cue_samples
 from mcatune.indicators import METRICS
 from mcatune.report import plots
 from mcatune.report.data import ReportData, collect, sha256_of
@@ -25,8 +26,6 @@ from mcatune.report.verdict import (
     BOUND_TOLERANCE,
     RED,
     Verdict,
-    cue_thresholds,
-    false_cue_samples,
     fitness_text,
     verdict,
 )

@@ -33,6 +33,7 @@ import numpy as np
 import pandas as pd
 
 from mcatune import __version__
+from mcatune.baseline import HandBaseline, hand_scaled_baseline, meets_workspace_rule
 from mcatune.conventions import MOTION
 from mcatune.errors import McatuneError, RunError
 from mcatune.evaluate import EvaluationResult, EvaluationSetup, Evaluator
@@ -171,6 +172,9 @@ class ReportData:
     aggregates: dict[str, tuple[Any, Any]] = field(default_factory=dict)
     """Per role, (defaults, tuned) as the run combines its traces: a MultiTraceResult, or the
     EvaluationResult of a role's only trace (``fitness``, ``fidelity``, ``workspace_use``)."""
+    baseline: HandBaseline | None = None
+    """The hand-scaled baseline on the tuning traces (None: the washout has no scale
+    factor, or no scaled set meets the workspace rule); the verdict's gain reference."""
 
     @property
     def multi(self) -> bool:
@@ -267,12 +271,12 @@ def collect(run_dir: str | Path) -> ReportData:
         notes.append("the run is not finished (no summary.json): best parameters so far")
     defaults = {p.name: p.default for p in space.parameters}
     defaults.update(space.fixed)
-    per_trace, aggregates, limits = _re_evaluate(setup, defaults, tuned, "tuning")
+    per_trace, aggregates, limits, baseline = _re_evaluate(setup, defaults, tuned, "tuning")
     before, after = per_trace[0].before, per_trace[0].after
     trace = per_trace[0].trace
     vsetup = validation_setup(cfg, setup)
     if vsetup is not None:
-        v_rows, v_agg, _ = _re_evaluate(vsetup, defaults, tuned, "validation")
+        v_rows, v_agg, _, _ = _re_evaluate(vsetup, defaults, tuned, "validation")
         per_trace += v_rows
         aggregates.update(v_agg)
     re_evaluated = aggregates["tuning"][1].fitness
@@ -312,7 +316,7 @@ def collect(run_dir: str | Path) -> ReportData:
         delays_before=delays[0], delays_after=delays[1],
         created=datetime.now(UTC).isoformat(timespec="seconds"),
         environment=_environment(), per_trace=per_trace, aggregates=aggregates,
-        warnings=warnings,
+        warnings=warnings, baseline=baseline,
     )
 
 
@@ -358,6 +362,8 @@ class _ReEvaluation:
     setup: EvaluationSetup
     defaults: tuple[tuple[str, float], ...]
     tuned: tuple[tuple[str, float], ...]
+    baseline: bool = False
+    """Whether to find the hand-scaled baseline too (:mod:`mcatune.baseline`)."""
 
     def load(self) -> Any:
         return _ReEvaluator(Evaluator(self.setup), self)
@@ -370,32 +376,39 @@ class _ReEvaluator:
     def __call__(self, x: np.ndarray) -> dict[str, Any]:
         ev, setup = self.evaluator, self.spec.setup
         defaults, tuned = dict(self.spec.defaults), dict(self.spec.tuned)
-        if len(setup.traces) == 1:
+        one = len(setup.traces) == 1
+        evaluate = ev.evaluate if one else ev.evaluate_traces
+        baseline = (hand_scaled_baseline(evaluate, defaults, meets_workspace_rule)
+                    if self.spec.baseline else None)
+        if one:
             before, after = ev.evaluate(defaults), ev.evaluate(tuned)
             return {"pairs": [(setup.traces[0].label, ev.trace, before, after)],
-                    "aggregate": (before, after), "limits": ev.workspace_limits}
+                    "aggregate": (before, after), "limits": ev.workspace_limits,
+                    "baseline": baseline}
         mb, ma = ev.evaluate_traces(defaults), ev.evaluate_traces(tuned)
         return {"pairs": [(t.label, ev.traces[t.label], mb.results[t.label],
                            ma.results[t.label]) for t in setup.traces],
-                "aggregate": (mb, ma), "limits": ev.workspace_limits}
+                "aggregate": (mb, ma), "limits": ev.workspace_limits, "baseline": baseline}
 
     def close(self) -> None:
         self.evaluator.close()
 
 
 def _re_evaluate(setup: EvaluationSetup, defaults: dict[str, float], tuned: dict[str, float],
-                 role: str) -> tuple[list[TraceResult], dict[str, tuple[Any, Any]], Any]:
+                 role: str) -> tuple[list[TraceResult], dict[str, tuple[Any, Any]], Any,
+                                     HandBaseline | None]:
     """Defaults and tuned set on every trace of ``setup`` (one evaluator, the FMUs loaded
     once), in an isolated worker with a time limit: a vendor FMU that crashes or hangs
     ends the report with one line (RunError) instead of taking the process down. Returns
-    the per-trace pairs, ``{role: (defaults, tuned)}`` as the run combines them, and the
-    platform's limits."""
+    the per-trace pairs, ``{role: (defaults, tuned)}`` as the run combines them, the
+    platform's limits and, on the tuning traces, the hand-scaled baseline."""
     from mcatune.isolated import default_timeout_s
     from mcatune.tuning.executors import SerialExecutor
 
     duration_s = sum(t.load(quiet=True).duration_s for t in setup.traces)
     limit_s = REPORT_TIMEOUT_FACTOR * default_timeout_s(duration_s)
-    spec = _ReEvaluation(setup, tuple(sorted(defaults.items())), tuple(sorted(tuned.items())))
+    spec = _ReEvaluation(setup, tuple(sorted(defaults.items())), tuple(sorted(tuned.items())),
+                         baseline=role == "tuning")
     with SerialExecutor(timeout_s=limit_s, first_timeout_s=limit_s) as executor:
         result = executor.map(spec, [np.zeros(0)])[0]
     if result.error is not None:
@@ -407,7 +420,7 @@ def _re_evaluate(setup: EvaluationSetup, defaults: dict[str, float], tuned: dict
     weights = {t.label: t.weight for t in setup.traces}
     rows = [TraceResult(label, role, trace, weights[label], before, after)
             for label, trace, before, after in value["pairs"]]
-    return rows, {role: tuple(value["aggregate"])}, value["limits"]
+    return rows, {role: tuple(value["aggregate"])}, value["limits"], value["baseline"]
 
 
 def _pareto(run_dir: Path, summary: dict[str, Any], optimizers: list[OptimizerRun],

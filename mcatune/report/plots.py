@@ -21,6 +21,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from mcatune.conventions import MOTION, POSE, ROTATIONS
+from mcatune.indicators import REST_VALUES
 
 WIDTH_IN = 7.0
 """Width of every figure (in): the text width of an A4 page with 15 mm margins."""
@@ -162,7 +163,7 @@ def signals_figure(time_s: np.ndarray, vehicle: np.ndarray, felt_before: np.ndar
     signals are called in the legend (the perceived signals of ``compare = "perceived"``:
     ``("perceived vehicle", "perceived seat")``); ``cues``: (defaults, tuned) boolean
     samples per DoF shaded red (the verdict's false cues,
-    :func:`mcatune.report.verdict.false_cue_samples`), with ``thresholds`` (SI) drawn as
+    :func:`mcatune.cues.false_cue_samples`), with ``thresholds`` (SI) drawn as
     dotted lines on those DoFs."""
     with matplotlib.rc_context(RC):
         fig = new_figure(1.45 * len(dofs) + 0.4)
@@ -192,7 +193,8 @@ def signals_figure(time_s: np.ndarray, vehicle: np.ndarray, felt_before: np.ndar
                                     alpha=0.22, lw=0, transform=ax.get_xaxis_transform())
                     if thresholds and dof in thresholds:
                         th = display_value(dof, thresholds[dof])
-                        for y in (th, -th):
+                        rest = display_value(dof, REST_VALUES.get(dof, 0.0))
+                        for y in (rest + th, rest - th):
                             ax.axhline(y, color="0.45", lw=0.6, ls=":")
                 if c == 0:
                     ax.set_ylabel(f"{DOF_LABELS[dof]}\n[{DOF_UNITS[dof]}]")

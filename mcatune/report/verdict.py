@@ -53,13 +53,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from mcatune.conventions import MOTION
+from mcatune.cues import (
+    FALSE_CUE_ALLOWED_S,
+    FORCE_CUES,
+    ROTATION_CUES,
+    FalseCue,
+    false_cues_of,
+)
 
 GREEN, AMBER, RED, GREY = "green", "amber", "red", "grey"
 LEVELS = (GREEN, AMBER, RED, GREY)
@@ -79,6 +86,10 @@ IMPROVING_RTOL = 1e-3
 VELOCITY_SATURATION = 0.99
 """Peak velocity fraction from which the actuators count as running at their limit."""
 
+REQUIRED_GAIN = 0.25
+"""The share of the hand-scaled baseline's distance to perfect (fidelity - 1) a tuned set
+must remove for a green gain line: a real gain over what scaling by hand gives."""
+
 PERCEPTION_NOTE_TOL = 1.0
 """A vehicle channel whose peak |value| is at most this many thresholds is imperceptible."""
 
@@ -91,10 +102,18 @@ class Check:
     title: str
     level: str
     text: str
+    figures: Mapping[str, float] = field(default_factory=dict)
+    """The numbers behind the line (SI units, names with their unit), for machines."""
 
     def __post_init__(self) -> None:
         if self.level not in LEVELS:
             raise ValueError(f"check {self.key}: unknown level {self.level!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The line as plain JSON values: key, title, level, text, figures."""
+        return {"key": self.key, "title": self.title, "level": self.level,
+                "text": self.text, "figures": {k: _json_number(v)
+                                                for k, v in self.figures.items()}}
 
 
 @dataclass(frozen=True)
@@ -118,6 +137,20 @@ class Verdict:
     def flagged(self) -> list[Check]:
         """The amber and red lines."""
         return [c for c in self.checks if c.level in (AMBER, RED)]
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"level": overall, "lines": [line.to_dict(), ...]}``: what ``summary.json``
+        records as ``verdict`` (``docs/report.md``)."""
+        return {"level": self.overall, "lines": [c.to_dict() for c in self.checks]}
+
+
+def _json_number(value: Any) -> float | None:
+    """A figure as JSON allows it: a float, None for NaN or infinity."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
 
 
 def fitness_text(v: float, digits: int = 5) -> str:
@@ -258,12 +291,17 @@ def omct_check(in_range: tuple[int, int, int] | None, reason: str = "",
         return Check("omct", "OMCT points in range", GREY,
                      f"not computed: {reason or 'no reason recorded'}")
     n_b, n_a, n = in_range
-    ranges = " (approximate ranges)" if approximate else ""
+    figures = {"tuned_in_range": n_a, "defaults_in_range": n_b, "points": n}
+    text = f"tuned set {n_a} of {n}, defaults {n_b} of {n}"
+    if approximate:
+        return Check("omct", "OMCT points in range", GREY,
+                     text + " (information only: the criteria are marked approximate; a "
+                     "criteria file that names its source and sets approximate = false makes "
+                     "this line count)", figures)
     level = GREEN
     if n_a < n_b:
         level = RED if n_a < 0.5 * n_b else AMBER
-    return Check("omct", "OMCT points in range", level,
-                 f"tuned set {n_a} of {n}, defaults {n_b} of {n}{ranges}")
+    return Check("omct", "OMCT points in range", level, text, figures)
 
 
 # ------------------------------------------------------------------------------ search
@@ -313,10 +351,12 @@ def tail_improvement(best_fitness: Sequence[float], tail: float = TAIL_FRACTION)
 
 
 def improving_check(runs: Sequence[tuple[str, pd.DataFrame]],
-                    rtol: float = IMPROVING_RTOL, tail: float = TAIL_FRACTION) -> Check:
+                    rtol: float = IMPROVING_RTOL, tail: float = TAIL_FRACTION,
+                    run_dir: str = "") -> Check:
     """Optimizers whose best fitness still improved in the tail of their budget.
 
-    ``runs``: (optimizer name, its evaluations table with a ``best_fitness`` column)."""
+    ``runs``: (optimizer name, its evaluations table with a ``best_fitness`` column);
+    ``run_dir``: the run's folder, named in the command that continues it."""
     still = []
     for name, ev in runs:
         if ev.empty or "best_fitness" not in ev:
@@ -331,8 +371,11 @@ def improving_check(runs: Sequence[tuple[str, pd.DataFrame]],
         return Check("improving", "converged", GREEN,
                      f"no optimizer improved by more than {_rel(rtol)} in the last "
                      f"{_pct(tail)} of its evaluations")
+    n = max((len(ev) for _, ev in runs), default=0)
+    more = f"mcatune continue {run_dir or 'RUN'} --evaluations {max(n // 2, 1)}"
     return Check("improving", "still improving", AMBER,
-                 "; ".join(still) + ": a larger budget may help")
+                 "; ".join(still) + f": a larger budget may help ({more} goes on from "
+                 "where the run stopped)")
 
 
 def _rel(r: float) -> str:
@@ -382,31 +425,51 @@ def gain_check(spec, before: pd.DataFrame, after: pd.DataFrame, fidelity_before:
                fidelity_after: float, vehicle_peak: Mapping[str, float] | None = None,
                thresholds: Mapping[str, float] | None = None,
                felt_peak: Mapping[str, float] | None = None,
-               defaults_limit_time_s: float = 0.0) -> Check:
+               defaults_limit_time_s: float = 0.0,
+               baseline: tuple[float, float] | None = None) -> Check:
     """The fidelity gain stated plainly, flagged when absent or won on one cell.
 
     ``vehicle_peak`` / ``felt_peak``: peak |signal - rest| per DoF of the vehicle and of
     the defaults' felt motion (SI); ``thresholds``: perception threshold per DoF (SI, 0 =
     none), when the fitness has them; ``defaults_limit_time_s``: the defaults' time at a
-    limit (their fidelity is then not a reference the platform can deliver)."""
+    limit (their fidelity is then not a reference the platform can deliver);
+    ``baseline``: (fidelity, scale) of the hand-scaled baseline (:mod:`mcatune.baseline`),
+    the reference when given: green asks for :data:`REQUIRED_GAIN` of its distance to
+    perfect removed."""
     b, a = float(fidelity_before), float(fidelity_after)
     removed = 100 * (b - a) / (b - 1) if b > 1 else math.nan
-    text = f"fidelity {b:.4g} -> {a:.4g}"
+    text = f"fidelity {b:.4g} (defaults) -> {a:.4g}"
     if math.isfinite(removed):
         text += f" ({removed:.3g} % of the distance to perfect removed)"
     if defaults_limit_time_s > 0:
         text += (f"; the defaults sit at a limit {_s(defaults_limit_time_s)}: their fidelity "
                  "is not one this platform can deliver")
-    if not a < b:
-        return Check("gain", "fidelity gain", AMBER, text + "; the tuned set is not better")
+    figures: dict[str, float] = {"fidelity_defaults": b, "fidelity_tuned": a}
+    if baseline is not None:
+        fb, k = float(baseline[0]), float(baseline[1])
+        gain = (fb - a) / (fb - 1) if fb > 1 else math.nan
+        figures.update(fidelity_baseline=fb, baseline_scale=k, gain_over_baseline=gain)
+        text = (f"fidelity {a:.4g} against {fb:.4g} for the hand-scaled baseline (the "
+                f"defaults' scale factors x {k:.3g}, the largest that meets the workspace "
+                f"rule): {_pct(gain) if math.isfinite(gain) else 'n/a'} of its distance to "
+                f"perfect removed (green from {_pct(REQUIRED_GAIN)}); " + text)
+        if not (math.isfinite(gain) and gain >= REQUIRED_GAIN):
+            return Check("gain", "fidelity gain", AMBER,
+                         text + "; not a real gain over what scaling by hand gives", figures)
+        if not a < b:  # the defaults are more faithful: the gain is not theirs to share
+            return Check("gain", "fidelity gain", GREEN, text, figures)
+    elif not a < b:
+        return Check("gain", "fidelity gain", AMBER, text + "; the tuned set is not better",
+                     figures)
     shares = gain_shares(spec, before, after)
     n_cells = len(shares)
     top_share = float(shares.iloc[0]) if n_cells else math.nan
     limit = max(0.5, 2.0 / n_cells) if n_cells else math.inf
+    figures["top_cell_share"] = top_share
     if not (n_cells and top_share > limit):
         return Check("gain", "fidelity gain", GREEN,
                      text + (f"; the largest single cell carries {_pct(top_share)}"
-                             if n_cells > 1 else ""))
+                             if n_cells > 1 else ""), figures)
     dof, metric = shares.index[0]
     text += (f"; {_pct(top_share)} of the gain comes from one cell: {dof} {metric} "
              f"{before.loc[dof, metric]:.4g} -> {after.loc[dof, metric]:.4g}")
@@ -415,8 +478,10 @@ def gain_check(spec, before: pd.DataFrame, after: pd.DataFrame, fidelity_before:
         peak = float(vehicle_peak[dof])
         felt = float((felt_peak or {}).get(dof, math.nan))
         if peak > PERCEPTION_NOTE_TOL * th:
-            text += (f" (vehicle peak {_motion(dof, peak)}, above the perception threshold "
-                     f"{_motion(dof, th)})")
+            return Check("gain", "fidelity gain", GREEN,
+                         text + f" (vehicle peak {_motion(dof, peak)}, above the perception "
+                         f"threshold {_motion(dof, th)}: a channel the occupant feels)",
+                         figures)
         elif felt > th:
             text += (f": the vehicle's motion there stays below the perception threshold "
                      f"(peak {_motion(dof, peak)} vs {_motion(dof, th)}); the gain removes a "
@@ -424,7 +489,7 @@ def gain_check(spec, before: pd.DataFrame, after: pd.DataFrame, fidelity_before:
         else:
             text += (f", a channel nobody can feel (vehicle peak {_motion(dof, peak)}, felt "
                      f"{_motion(dof, felt)}, perception threshold {_motion(dof, th)})")
-    return Check("gain", "fidelity gain", AMBER, text)
+    return Check("gain", "fidelity gain", AMBER, text, figures)
 
 
 def reproduced_check(finished: bool, recorded: float, re_evaluated: float,
@@ -447,28 +512,9 @@ def reproduced_check(finished: bool, recorded: float, re_evaluated: float,
 
 # ------------------------------------------------------------------------------ false cues
 
-ROTATION_CUES: dict[str, tuple[str, int]] = {"w_y": ("roll", 3), "w_x": ("pitch", 4)}
-"""The rotation channels the tilt coordination drives: MOTION channel -> (its name, the
-washout output column of its tilt angle in :data:`mcatune.evaluate.WASHOUT_EXTRA`:
-``tilt_roll`` for the roll rate w_y, ``tilt_pitch`` for the pitch rate w_x)."""
-
-FORCE_CUES: dict[str, str] = {"f_x": "sway", "f_y": "surge"}
-"""The specific-force channels a tilt renders (and whose tilt returns after the vehicle's
-force ends): f_x (sway, rendered by roll), f_y (surge, rendered by pitch)."""
-
-FALSE_CUE_AMBER_S = 0.5
-"""A false cue lasting more than this in total on one axis of one trace is amber. A
-tolerance of this project against flagging isolated samples, NOT a perceptual figure:
-short motions are felt at or below the thresholds used here (Benson, Spencer & Stott 1986,
-Aviat. Space Environ. Med. 57: 1088-1096, found the fore-aft detection threshold rising
-with stimulus duration from 0.98 to 6.96 s; Soyka et al. 2012, Exp. Brain Res. 220: 89-99,
-yaw thresholds falling from about 2 deg/s for 6.7 s motions to 0.8 deg/s for 0.3 s ones)."""
-
-FALSE_CUE_RTOL = 0.01
-"""A felt signal counts as above a threshold from ``threshold x (1 + FALSE_CUE_RTOL)``: the
-classical washout's default tilt-rate limit equals the rotation threshold (3 deg/s), and a
-tilt running at that limit reads up to 0.03 % above it in the felt rate (measured on the
-bundled lap), which is a tilt at the threshold, not above it."""
+FALSE_CUE_AMBER_S = FALSE_CUE_ALLOWED_S
+"""A false cue lasting more than this in total on one axis of one trace is amber
+(:data:`mcatune.cues.FALSE_CUE_ALLOWED_S`, the objective's default allowance)."""
 
 FALSE_CUE_RED_SHARE = 0.25
 """A false cue is red when it lasts more than this share of the trace ..."""
@@ -479,125 +525,14 @@ perceptibility, :func:`mcatune.indicators.perceptibility`, counts a signal in fu
 are this project's choices: a quarter of the ride felt wrong, and clearly felt."""
 
 
-@dataclass(frozen=True)
-class FalseCue:
-    """A false cue on one channel of one evaluation (SI units).
-
-    Rotation (w_x, w_y): the felt rate above the threshold (by more than
-    :data:`FALSE_CUE_RTOL`) while the vehicle's rate on that
-    axis is at or below it. Specific force (f_x, f_y): the felt force above the threshold
-    and either against the vehicle's (opposite sign, the vehicle's above the threshold too:
-    ``against_s``) or without one (the vehicle's at or below the threshold: ``without_s``).
-    ``duration_s`` = samples flagged x the sample interval; ``peak`` the largest felt
-    |value| among them; ``tilt_rate_peak`` (rotation) the tilt coordination's largest
-    |rate| among them (NaN: the washout gives no tilt angle)."""
-
-    dof: str
-    threshold: float
-    trace_s: float
-    duration_s: float
-    peak: float
-    longest_s: float
-    against_s: float = 0.0
-    without_s: float = 0.0
-    tilt_rate_peak: float = math.nan
-
-    @property
-    def share(self) -> float:
-        """The flagged time as a share of the trace."""
-        return self.duration_s / self.trace_s if self.trace_s > 0 else math.nan
-
-    @property
-    def level(self) -> str:
-        """Green up to :data:`FALSE_CUE_AMBER_S`; red beyond :data:`FALSE_CUE_RED_SHARE`
-        of the trace with a peak above :data:`FALSE_CUE_RED_PEAK` thresholds; else amber."""
-        if self.duration_s <= FALSE_CUE_AMBER_S:
-            return GREEN
-        if self.share > FALSE_CUE_RED_SHARE and self.peak > FALSE_CUE_RED_PEAK * self.threshold:
-            return RED
-        return AMBER
-
-
-def cue_thresholds(thresholds: Mapping[str, float] | None = None) -> dict[str, float]:
-    """The perception threshold of each false-cue channel: the run's (``[fitness]
-    thresholds``) where positive, else the default of
-    :data:`mcatune.indicators.PERCEPTION_THRESHOLDS` (a fitness without thresholds does
-    not make a false cue imperceptible)."""
-    from mcatune.indicators import PERCEPTION_THRESHOLDS
-
-    given = thresholds or {}
-    return {dof: float(given[dof]) if float(given.get(dof, 0.0)) > 0
-            else float(PERCEPTION_THRESHOLDS[dof]) for dof in (*ROTATION_CUES, *FORCE_CUES)}
-
-
-def false_cue_masks(vehicle: np.ndarray, felt: np.ndarray, dof: str, threshold: float
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """(flagged samples, of which against the vehicle's) of one channel (1-D signals,
-    SI): the rules of :class:`FalseCue`."""
-    v, f = np.asarray(vehicle, dtype=float), np.asarray(felt, dtype=float)
-    felt_above = np.abs(f) > threshold * (1.0 + FALSE_CUE_RTOL)
-    quiet = np.abs(v) <= threshold
-    if dof in ROTATION_CUES:
-        return felt_above & quiet, np.zeros(f.shape, dtype=bool)
-    against = felt_above & ~quiet & (np.sign(f) != np.sign(v))
-    return (felt_above & quiet) | against, against
-
-
-def _longest(mask: np.ndarray) -> int:
-    """The longest run of True samples."""
-    if not mask.any():
-        return 0
-    edges = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
-    return int(np.max(np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)))
-
-
-def false_cue(time_s: np.ndarray, vehicle: np.ndarray, felt: np.ndarray, dof: str,
-              threshold: float, tilt_rad: np.ndarray | None = None) -> FalseCue:
-    """The :class:`FalseCue` of one channel: ``vehicle``/``felt`` its 1-D signals (SI),
-    ``tilt_rad`` the tilt coordination's angle on that axis (rotation channels)."""
-    t = np.asarray(time_s, dtype=float)
-    trace_s = float(t[-1] - t[0]) if t.size > 1 else 0.0
-    dt = trace_s / (t.size - 1) if t.size > 1 else 0.0
-    mask, against = false_cue_masks(vehicle, felt, dof, threshold)
-    f = np.abs(np.asarray(felt, dtype=float))
-    tilt_peak = math.nan
-    if tilt_rad is not None and t.size > 1 and np.isfinite(tilt_rad).all():
-        rate = np.abs(np.gradient(np.asarray(tilt_rad, dtype=float), t))
-        tilt_peak = float(rate[mask].max()) if mask.any() else 0.0
-    n, n_against = int(mask.sum()), int(against.sum())
-    return FalseCue(dof, float(threshold), trace_s, n * dt,
-                    float(f[mask].max()) if n else 0.0, _longest(mask) * dt,
-                    n_against * dt, (n - n_against) * dt, tilt_peak)
-
-
-def false_cues(result: Any, thresholds: Mapping[str, float] | None = None
-               ) -> dict[str, FalseCue]:
-    """The false cues of one evaluation (an :class:`~mcatune.evaluate.EvaluationResult`:
-    its vehicle and felt motion and the washout's tilt angles), per channel of
-    :data:`ROTATION_CUES` and :data:`FORCE_CUES`; ``thresholds``: :func:`cue_thresholds`'s
-    input."""
-    th = cue_thresholds(thresholds)
-    extra = getattr(result, "washout_extra", None)
-    out = {}
-    for dof in (*ROTATION_CUES, *FORCE_CUES):
-        j = MOTION.index(dof)
-        tilt = None
-        if dof in ROTATION_CUES and extra is not None and np.ndim(extra) == 2:
-            tilt = np.asarray(extra)[:, ROTATION_CUES[dof][1]]
-        out[dof] = false_cue(result.time_s, result.vehicle[:, j], result.felt[:, j], dof,
-                             th[dof], tilt)
-    return out
-
-
-def false_cue_samples(result: Any, thresholds: Mapping[str, float] | None = None
-                      ) -> dict[str, np.ndarray]:
-    """The samples of one evaluation flagged as a false cue, per channel of
-    :data:`ROTATION_CUES` and :data:`FORCE_CUES` (the report shades them in its signal
-    figure); the same rules as :func:`false_cues`."""
-    th = cue_thresholds(thresholds)
-    return {dof: false_cue_masks(result.vehicle[:, MOTION.index(dof)],
-                                 result.felt[:, MOTION.index(dof)], dof, th[dof])[0]
-            for dof in (*ROTATION_CUES, *FORCE_CUES)}
+def cue_level(c: FalseCue) -> str:
+    """Green up to :data:`FALSE_CUE_AMBER_S`; red beyond :data:`FALSE_CUE_RED_SHARE` of
+    the trace with a peak above :data:`FALSE_CUE_RED_PEAK` thresholds; else amber."""
+    if c.duration_s <= FALSE_CUE_AMBER_S:
+        return GREEN
+    if c.share > FALSE_CUE_RED_SHARE and c.peak > FALSE_CUE_RED_PEAK * c.threshold:
+        return RED
+    return AMBER
 
 
 CueRow = tuple[str, Mapping[str, FalseCue], Mapping[str, FalseCue]]
@@ -627,8 +562,8 @@ def _false_cue_check(key: str, title: str, names: Mapping[str, str], rows: Seque
     parts = []
     for dof, name in names.items():
         cues = [(label, after[dof], before[dof]) for label, before, after in rows]
-        label, worst, base = max(cues, key=lambda c: (_RANK[c[1].level], c[1].duration_s))
-        level = max(level, worst.level, key=_RANK.__getitem__)
+        label, worst, base = max(cues, key=lambda c: (_RANK[cue_level(c[1])], c[1].duration_s))
+        level = max(level, cue_level(worst), key=_RANK.__getitem__)
         if len(rows) > 1 and worst.duration_s == 0:
             part = f"{name} ({dof}) 0 s on all {len(rows)} traces"
             base = max((c[2] for c in cues), key=lambda b: b.duration_s)  # defaults' worst
@@ -649,7 +584,7 @@ def _false_cue_check(key: str, title: str, names: Mapping[str, str], rows: Seque
 def false_rotation_check(rows: Sequence[CueRow]) -> Check:
     """False rotation cues of tilt coordination: the felt roll / pitch rate above the
     rotation threshold while the vehicle's own rate on that axis is below it, on each
-    trace of ``rows``; the worst trace per axis is named. Levels: :attr:`FalseCue.level`."""
+    trace of ``rows``; the worst trace per axis is named. Levels: :func:`cue_level`."""
     return _false_cue_check("false_rotation", "false rotation cues",
                             {dof: name for dof, (name, _) in ROTATION_CUES.items()}, rows,
                             "while the vehicle's rate on that axis stays below it")
@@ -658,7 +593,7 @@ def false_rotation_check(rows: Sequence[CueRow]) -> Check:
 def false_force_check(rows: Sequence[CueRow]) -> Check:
     """False specific-force cues (the tilt return and the washout's overshoot): the felt
     f_x / f_y above the force threshold against the vehicle's force or without one, on
-    each trace of ``rows``. Levels: :attr:`FalseCue.level`."""
+    each trace of ``rows``. Levels: :func:`cue_level`."""
     return _false_cue_check("false_force", "false force cues", FORCE_CUES, rows,
                             "against the vehicle's force or without one")
 
@@ -668,9 +603,9 @@ def false_cue_rows(d: Any) -> list[CueRow]:
     th = d.config.fitness.thresholds
     rows = getattr(d, "per_trace", [])
     if len(rows) > 1:
-        return [(f"{t.label} ({t.role})", false_cues(t.before, th), false_cues(t.after, th))
+        return [(f"{t.label} ({t.role})", false_cues_of(t.before, th), false_cues_of(t.after, th))
                 for t in rows]
-    return [("", false_cues(d.before, th), false_cues(d.after, th))]
+    return [("", false_cues_of(d.before, th), false_cues_of(d.after, th))]
 
 
 # ------------------------------------------------------------------------------ a report
@@ -714,7 +649,8 @@ def verdict(d) -> Verdict:
     approximate = bool(d.omct is not None and getattr(d.omct.criteria, "approximate", False))
     checks.append(omct_check(omct_in_range(d), d.omct_error, approximate))
     checks.append(bound_check(d.space.parameters, d.tuned_params))
-    checks.append(improving_check([(o.name, o.evaluations) for o in d.optimizers]))
+    checks.append(improving_check([(o.name, o.evaluations) for o in d.optimizers],
+                                  run_dir=str(d.run_dir)))
     checks.append(failed_check([(o.name, o.n_recorded, o.n_failed) for o in d.optimizers]))
     from mcatune.indicators import REST_VALUES
 
@@ -732,7 +668,9 @@ def verdict(d) -> Verdict:
     checks.append(gain_check(spec, d.indicators_before, d.indicators_after,
                              before.fidelity, after.fidelity, peaks("before", "vehicle"),
                              spec.thresholds, peaks("before", "felt"),
-                             limit_b if d.before.workspace_use.measured else 0.0))
+                             limit_b if d.before.workspace_use.measured else 0.0,
+                             None if getattr(d, "baseline", None) is None
+                             else (d.baseline.fidelity, d.baseline.scale)))
     cue_rows = false_cue_rows(d)
     checks.append(false_rotation_check(cue_rows))
     checks.append(false_force_check(cue_rows))

@@ -19,6 +19,7 @@ import numpy as np
 from mcatune.tuning.executors import Executor, TaskResult, TaskSpec
 from mcatune.tuning.optimizers.base import BatchValues
 from mcatune.tuning.store import (
+    CONSTRAINT_VIOLATION,
     FIDELITY,
     Evaluation,
     SearchRecord,
@@ -75,6 +76,12 @@ def columns_of(result: TaskResult) -> dict[str, float]:
     use = get("workspace_use")
     if use is not None:
         out.update(use.to_record())
+    cues = get("false_cue_use")
+    if cues is not None:
+        out.update(cues.to_record())
+    violation = get("constraint_violation")
+    if violation is not None:
+        out[CONSTRAINT_VIOLATION] = float(violation)
     out.update(indicators_of(result))
     per_trace = get("per_trace")
     if isinstance(per_trace, Mapping):

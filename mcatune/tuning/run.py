@@ -53,6 +53,7 @@ from pathlib import Path
 from typing import Any
 
 from mcatune.config import check_tune_config, validate_config
+from mcatune.cues import FalseCueSpec
 from mcatune.errors import ConfigError, RunError
 from mcatune.evaluate import (
     DEFAULT_AGGREGATE,
@@ -82,6 +83,7 @@ from mcatune.tuning.optimizers.progress import ProgressBar
 from mcatune.tuning.pareto import SELECTION_RULES
 from mcatune.tuning.space import SearchSpace, search_space_from_fmu
 from mcatune.tuning.store import (
+    CONSTRAINT_VIOLATION,
     OBJECTIVE_COLUMNS,
     STATE_FILE,
     SearchRecord,
@@ -96,7 +98,7 @@ PROJECT_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OBJECTIVES = ("fidelity", "peak_stroke_fraction")
 """What a multi-objective run trades by default: fidelity against the stroke it takes."""
 DEFAULT_SELECT = "best_feasible"
-VIOLATION_COLUMN = "workspace_violation"
+VIOLATION_COLUMN = CONSTRAINT_VIOLATION
 
 TRACE_FILE_KEYS = ("path", "label", "weight", "mapping", "start_s", "end_s", "fade_in_s",
                    "prepend")
@@ -309,6 +311,9 @@ class TuneConfig:
     """dask only: send the FMUs and traces to the workers (default true)."""
     allowed_failures: int | None = None
     """dask only: how often a task may lose its worker before it is a failed evaluation."""
+    false_cues: FalseCueSpec = field(default_factory=FalseCueSpec)
+    """How false cues enter the fitness (``[false_cues]``: :class:`mcatune.cues.FalseCueSpec`,
+    the same model the config file is checked with)."""
     screening: ScreeningSpec | None = None
     """Multi-fidelity screening (``[screening]``, opt-in; :mod:`mcatune.tuning.fidelity`):
     None evaluates every candidate at full fidelity."""
@@ -347,8 +352,10 @@ class TuneConfig:
     @property
     def violation_column(self) -> str | None:
         """The record column a multi-objective run treats as its constraint violation:
-        the workspace violation in ``constraint`` mode, else none (all rows feasible)."""
-        return VIOLATION_COLUMN if self.workspace.mode == "constraint" else None
+        the summed violations of the rules in ``constraint`` mode (workspace, false cues),
+        else none (all rows feasible)."""
+        constrained = "constraint" in (self.workspace.mode, self.false_cues.mode)
+        return VIOLATION_COLUMN if constrained else None
 
     @classmethod
     def from_toml(cls, path: str | Path, **overrides: Any) -> TuneConfig:
@@ -466,6 +473,7 @@ class TuneConfig:
             omct_mode=str(freq.get("mode", "penalty")),
             workspace=WorkspaceSpec.from_dict(data.get("workspace", {}),
                                               where=f"{where} [workspace]"),
+            false_cues=FalseCueSpec.model_validate(data.get("false_cues", {})),
             screening=(ScreeningSpec.from_table(data["screening"], f"{where} [screening]")
                        if "screening" in data else None),
             base_dir=base_dir,
@@ -589,6 +597,7 @@ def prepare(config: TuneConfig) -> tuple[EvaluationSetup, SearchSpace]:
         omct_weight=config.omct_weight,
         omct_mode=config.omct_mode,
         workspace=config.workspace,
+        false_cues=config.false_cues,
         traces=traces,
         aggregate=config.aggregate,
         quantile=config.quantile,
@@ -744,9 +753,13 @@ def tune(config: TuneConfig, progress: bool = True) -> TuneResult:
 
 
 def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: SearchSpace,
-            progress: bool = True) -> TuneResult:
+            progress: bool = True, *, budgets: Mapping[str, int] | None = None,
+            warm_start: Any = None, extra: Mapping[str, Any] | None = None) -> TuneResult:
     """The optimizers of a checked run whose folder exists (:class:`mcatune.runs.Run`),
-    then ``summary.json``."""
+    then ``summary.json``. ``budgets``: per optimizer, an evaluation budget that replaces
+    the config's (a continuation, :mod:`mcatune.tuning.continuation`); ``warm_start``: a
+    (k, dim) array of sets every optimizer starts from; ``extra``: more summary entries
+    (``warm_start``, ``continued``)."""
     from mcatune.runs import SUMMARY_FILE, resolved_toml
 
     summary_path = run_dir / SUMMARY_FILE
@@ -756,8 +769,10 @@ def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: Se
     per_optimizer: dict[str, dict[str, Any]] = {}
     with executor_for(config) as executor:
         for name in config.optimizers:
+            budget = (Budget(int(budgets[name]), None) if budgets and name in budgets
+                      else Budget(config.max_evaluations, config.max_time_s))
             per_optimizer[name] = _run_one(config, run_dir, name, space, spec, executor,
-                                           progress, text)
+                                           progress, text, budget, warm_start)
         ok = {n: o for n, o in per_optimizer.items() if o.get("parameters")}
         if not ok:
             raise RunError(_no_success_message(config, per_optimizer))
@@ -795,6 +810,7 @@ def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: Se
             "platform_fmu": sha256_of(setup.platform_fmu),
             "trace": sha256_of(setup.trace_path),
         },
+        **{k: v for k, v in (extra or {}).items() if v is not None},
     }
     write_json(summary_path, summary)
     return TuneResult(run_dir, space, best["parameters"], best["fitness"], best_name,
@@ -891,8 +907,8 @@ def _pareto_summary(per_optimizer: Mapping[str, Mapping[str, Any]], best_name: s
 
 
 def _run_one(config: TuneConfig, run_dir: Path, name: str, space: SearchSpace,
-             spec: VectorSpec, executor: Any, progress: bool, config_text: str
-             ) -> dict[str, Any]:
+             spec: VectorSpec, executor: Any, progress: bool, config_text: str,
+             budget: Budget | None = None, warm_start: Any = None) -> dict[str, Any]:
     sub = run_dir / name
     options = dict(config.optimizer_options.get(name, {}))
     seed = config.seed
@@ -925,8 +941,11 @@ def _run_one(config: TuneConfig, run_dir: Path, name: str, space: SearchSpace,
     with SearchRecord.open(sub, config_text, space, optimizer=name, seed=seed,
                            meta=meta) as rec:
         optimizer = make_optimizer(name, space.lower, space.upper, seed=rec.seed, **options)
-        budget = Budget(config.max_evaluations, config.max_time_s)
-        bar = ProgressBar(total=config.max_evaluations, desc=name) if progress else None
+        if warm_start is not None:
+            optimizer.warm_start(warm_start)
+        if budget is None:
+            budget = Budget(config.max_evaluations, config.max_time_s)
+        bar = ProgressBar(total=budget.max_evaluations, desc=name) if progress else None
         objective = (batch_objective(rec, executor, spec, objectives=config.objectives,
                                      violation=violation)
                      if multi else batch_objective(rec, executor, spec))

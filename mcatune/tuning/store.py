@@ -52,7 +52,9 @@ well as the fitness). The same cache also skips repeated vectors within a run (e
 GA child identical to its parent): the fitness is a deterministic simulation. The
 optimizer's state is therefore not pickled: the seed and the file are the checkpoint.
 
-A finished run is never overwritten or appended to. One process at a time may hold a
+A finished run is never overwritten or appended to, except by a continuation, which
+first marks it running again (:func:`reopen_finished`) and then resumes it with a larger
+budget: its rows are kept, replayed and appended to. One process at a time may hold a
 run (an exclusive lock on ``.lock``).
 """
 
@@ -77,6 +79,7 @@ from typing import Any
 
 import numpy as np
 
+from mcatune.cues import RECORD_KEYS as CUE_KEYS
 from mcatune.errors import ConfigError, RunError
 from mcatune.tuning import pareto
 from mcatune.tuning.optimizers.base import OptimizeResult
@@ -109,9 +112,13 @@ BASE_COLUMNS = (
 LEGACY_BASE_COLUMNS = tuple(c for c in BASE_COLUMNS if c != "failure")
 """The base columns of records written before ``failure`` existed (read, then rewritten)."""
 FIDELITY = "fidelity"
-FIGURE_COLUMNS = (FIDELITY, *WORKSPACE_KEYS)
+CONSTRAINT_VIOLATION = "constraint_violation"
+"""The record column of the summed violations of the rules in constraint mode (workspace,
+false cues, envelope): what a multi-objective run treats as its constraint."""
+FIGURE_COLUMNS = (FIDELITY, *WORKSPACE_KEYS, CONSTRAINT_VIOLATION, *CUE_KEYS)
 """Per-evaluation figures recorded ahead of the indicator cells."""
-OBJECTIVE_COLUMNS = ("fitness", *(c for c in FIGURE_COLUMNS if c != "workspace_feasible"))
+OBJECTIVE_COLUMNS = ("fitness", *(c for c in FIGURE_COLUMNS
+                                  if c not in ("workspace_feasible", "false_cue_feasible")))
 """Record columns a multi-objective run may minimise: the fitness and the figures, less
 ``workspace_feasible`` (a 0/1 flag where 1 is good: minimising it would seek the stops)."""
 
@@ -889,6 +896,30 @@ class SearchRecord:
                 fh.flush()
         self._syncer.submit((self._file, self._crc),
                             {self.directory / STATE_FILE: json_text(self.state)})
+
+
+def reopen_finished(directory: str | Path) -> bool:
+    """Mark a finished record running again, for a continuation
+    (:mod:`mcatune.tuning.continuation`): its rows stay as they are and are replayed from
+    the cache when it is resumed with a larger budget; only the continuation does this (a
+    finished record is otherwise never appended to). False when it was not finished."""
+    d = Path(directory)
+    state = _read_state(d)
+    if state.get("status") != FINISHED:
+        return False
+    lock = open(d / ".lock", "w")
+    try:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            raise RunError(f"run {d.name} is in use by another process") from exc
+        state["status"] = RUNNING
+        state["continued"] = int(state.get("continued", 0)) + 1
+        state["reopened"] = _now()
+        write_json(d / STATE_FILE, state)
+    finally:
+        lock.close()
+    return True
 
 
 def _failure_of(error: str) -> str:
