@@ -24,13 +24,14 @@ import math
 import os
 import shutil
 import tomllib
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from mcatune.config import check_run_name
-from mcatune.errors import ConfigError, RunError
+from mcatune.errors import ConfigError, McatuneError, RunError
 
 CONFIG_FILE = "config.toml"
 TRACES_FILE = "traces.json"
@@ -40,6 +41,15 @@ RESOLVED_HEADER = "# mcatune run config, resolved: every setting explicit, paths
 """The first line of a run's ``config.toml`` written by :meth:`Run.create`."""
 IDENTITY_EXCLUDED = ("execution",)
 """Tables that may differ when a run is resumed (how it runs, not what it computes)."""
+CONTINUED_FILE = "continued.json"
+"""A continued run's continuations (:mod:`mcatune.tuning.continuation`)."""
+WARM_START_FILE = "warm_start.json"
+"""A warm-started run's sets from the other run (:mod:`mcatune.tuning.continuation`)."""
+REPORT_HTML = "report.html"
+
+
+class VerdictWarning(UserWarning):
+    """The verdict of a finished run could not be computed (the run itself is complete)."""
 
 
 @dataclass(frozen=True)
@@ -248,6 +258,7 @@ class Run:
         self.directory = Path(directory)
         self.config = config
         self._prepared = prepared  # (setup, space) once checked, for execute()
+        self._collected: Any = None  # the ReportData the verdict was computed from
 
     def __repr__(self) -> str:
         state = "finished" if self.finished else "not finished"
@@ -269,30 +280,50 @@ class Run:
         return setup, space, config
 
     @classmethod
-    def create(cls, config: Any) -> Run:
+    def create(cls, config: Any, warm_start: str | Path | None = None) -> Run:
         """Check ``config`` (:meth:`check`), then make its run folder with the resolved
-        ``config.toml`` and ``traces.json``; a folder of that name that holds a run is an
-        error (a finished one is never overwritten; an unfinished one: :meth:`start`)."""
+        ``config.toml`` and ``traces.json`` (and ``warm_start.json`` when ``warm_start``
+        names another run whose best sets the optimizers start from); a folder of that
+        name that holds a run is an error (a finished one is never overwritten; an
+        unfinished one: :meth:`start`)."""
         *prepared, config = cls.check(config)
         directory = Path(config.run_dir)
         if _started(directory):
             raise _exists_error(directory, config)
-        _make_folder(directory, config)
+        _make_folder(directory, config, _warm_start_record(warm_start, prepared[1], config))
         return cls(directory, config, prepared)
 
     @classmethod
-    def start(cls, config: Any) -> Run:
+    def start(cls, config: Any, warm_start: str | Path | None = None) -> Run:
         """The run of ``config``: a new one (:meth:`create`), or the unfinished run of the
-        same config and traces in its folder, to be resumed. A finished run, or one started
-        with another config or other traces, is a RunError."""
+        same config and traces in its folder, to be resumed (with the warm start it was
+        started with: ``warm_start`` may be left out, or must name the same run). A
+        finished run, one started with another config, other traces or another warm start,
+        or one whose continuation did not finish, is a RunError."""
         *prepared, config = cls.check(config)
         directory = Path(config.run_dir)
         if not _started(directory):
-            _make_folder(directory, config)
+            _make_folder(directory, config,
+                         _warm_start_record(warm_start, prepared[1], config))
             return cls(directory, config, prepared)
         if (directory / SUMMARY_FILE).exists():
             raise RunError(f"run {config.name} finished ({directory / SUMMARY_FILE}); choose "
                            "another name (a finished run is never overwritten)")
+        from mcatune.tuning.continuation import pending, read_warm_start, same_source
+
+        under_way = pending(directory)
+        if under_way is not None:
+            raise RunError(f"run {config.name} is being continued by "
+                           f"{under_way['evaluations']} evaluations; go on with mcatune "
+                           f"continue {directory} --evaluations {under_way['evaluations']}")
+        recorded = read_warm_start(directory)
+        if warm_start is not None and recorded is None:
+            raise RunError(f"run {config.name} was started without a warm start ({directory}); "
+                           "resume it without --warm-start or choose another name")
+        if warm_start is not None and not same_source(recorded, warm_start):
+            raise RunError(f"run {config.name} was warm-started from {recorded['source']}, "
+                           f"not {Path(warm_start).resolve()}; resume it with that run or "
+                           "choose another name")
         from mcatune.tuning.run import traces_record
 
         traces_file = directory / TRACES_FILE
@@ -318,7 +349,9 @@ class Run:
             raise RunError(f"run directory not found: {directory}")
         if not (directory / CONFIG_FILE).exists():
             raise RunError(f"{directory}: not a run directory (no {CONFIG_FILE})")
-        return cls(directory, _read_config(directory))
+        from mcatune.tuning.continuation import with_budgets
+
+        return cls(directory, with_budgets(_read_config(directory), directory))
 
     # --- what it holds ----------------------------------------------------------------
     @property
@@ -398,9 +431,47 @@ class Run:
                                       float(best["fitness"]), name))
         return min(found, key=lambda b: b.fitness) if found else None
 
+    @property
+    def warm_start(self) -> dict[str, Any] | None:
+        """Where the run was warm-started from (``warm_start.json``: the other run, the
+        sets taken from it), or None."""
+        from mcatune.tuning.continuation import read_warm_start
+
+        return read_warm_start(self.directory)
+
+    @property
+    def continuations(self) -> list[dict[str, Any]]:
+        """The run's continuations (``continued.json``), oldest first; [] if none."""
+        from mcatune.tuning.continuation import continuations
+
+        return continuations(self.directory)
+
+    @property
+    def budgets(self) -> dict[str, int] | None:
+        """Per optimizer, the evaluation budget its continuations gave it (None: the
+        config's)."""
+        from mcatune.tuning.continuation import budgets
+
+        return budgets(self.directory)
+
+    @property
+    def has_report(self) -> bool:
+        """Whether the run folder holds a report (``<run>/report/report.html``)."""
+        return (self.report_dir / REPORT_HTML).exists()
+
     # --- doing ------------------------------------------------------------------------
     def execute(self, progress: bool = True) -> Any:
-        """Run (or go on with) the optimizers to their budgets and write the summary."""
+        """Run (or go on with) the optimizers to their budgets (a continuation's, when one
+        is under way), write the summary, then compute the verdict and add it to the
+        summary (:meth:`refresh_verdict`; a failure there is a VerdictWarning, the run is
+        finished all the same)."""
+        from mcatune.tuning.continuation import (
+            budgets,
+            read_warm_start,
+            summary_entry,
+            warm_start_summary,
+            warm_start_vectors,
+        )
         from mcatune.tuning.run import execute
 
         if self.finished:
@@ -409,18 +480,104 @@ class Run:
         if self._prepared is None:
             *self._prepared, self.config = self.check(self.config)
         setup, space = self._prepared
-        return execute(self.config, self.directory, setup, space, progress)
+        self._collected = None
+        warm = read_warm_start(self.directory)
+        result = execute(self.config, self.directory, setup, space, progress,
+                         budgets=budgets(self.directory),
+                         warm_start=None if warm is None else warm_start_vectors(
+                             warm, space.names),
+                         extra={"warm_start": warm_start_summary(warm),
+                                "continued": summary_entry(self.directory)})
+        try:
+            self.refresh_verdict()
+        except McatuneError as exc:
+            warnings.warn(f"run {self.name}: no verdict in its summary ({exc}); mcatune "
+                          f"verdict {self.directory} tries again", VerdictWarning,
+                          stacklevel=2)
+        return result
 
     def resume(self, progress: bool = True) -> Any:
         """Go on with an unfinished run from its own config (recorded evaluations are not
-        repeated); a TuneResult."""
+        repeated), or with its continuation if one was interrupted; a TuneResult."""
+        from mcatune.tuning.continuation import pending
+
+        under_way = pending(self.directory)
+        if under_way is not None and not self.finished:
+            return self.continue_by(int(under_way["evaluations"]), progress=progress,
+                                    report=False)
         return Run.start(self.config).execute(progress)
 
-    def report(self, out: str | Path | None = None) -> tuple[Path, Path]:
-        """Write the run's report (default ``<run>/report/``); (html, pdf)."""
-        from mcatune.report import build_report
+    def continue_by(self, evaluations: int, *, progress: bool = True,
+                    report: bool | None = None, **execution: Any) -> Any:
+        """Extend this finished run by ``evaluations`` per optimizer from where each
+        optimizer stood (:mod:`mcatune.tuning.continuation`): records appended, summary
+        and verdict written anew, the report rebuilt if the run had one (``report``: True
+        always, False never). An interrupted continuation goes on when called again with
+        the same number. ``execution``: TuneConfig ``[execution]`` fields for this session
+        (``executor``, ``n_workers``, ...). Returns the TuneResult (None when only the
+        closing of an already complete continuation was left)."""
+        import dataclasses
 
-        return build_report(self.directory, self.report_dir if out is None else Path(out))
+        from mcatune.tuning.continuation import begin, finish
+
+        setup, space, _ = self.check(self.config)
+        entry, done = begin(self, evaluations, setup)
+        fresh = Run.open(self.directory)
+        self.config = dataclasses.replace(fresh.config, **{k: v for k, v in execution.items()
+                                                           if v is not None})
+        self._prepared = (setup, space)
+        result = None
+        if not done:
+            result = self.execute(progress)
+        finish(self.directory, self.summary)
+        if report or (report is None and entry.get("report")):
+            self.report()
+        return result
+
+    def refresh_verdict(self, data: Any = None) -> dict[str, Any]:
+        """Compute the verdict of this finished run (from ``data``, an already collected
+        :class:`~mcatune.report.data.ReportData`, else collected now) and store it in
+        ``summary.json`` as ``verdict`` (rewritten atomically); the verdict's dict."""
+        from mcatune.tuning.store import write_json
+
+        if not self.finished:
+            raise RunError(f"run {self.name} is not finished ({self.directory}, no "
+                           f"{SUMMARY_FILE}): it has no verdict yet")
+        from mcatune.report import collect
+        from mcatune.report import verdict as verdict_of
+
+        if data is None:
+            data = collect(self.directory)
+        result = verdict_of(data).to_dict()
+        summary = self.summary
+        summary["verdict"] = result
+        write_json(self.directory / SUMMARY_FILE, summary)
+        self._collected = data
+        return result
+
+    def verdict(self) -> dict[str, Any]:
+        """The run's verdict, ``{"level": "green"|"amber"|"red", "lines": [...]}``: the one
+        in ``summary.json``, computed and stored there first if the run has none yet
+        (a run finished before the verdict was recorded). RunError when not finished."""
+        if not self.finished:
+            raise RunError(f"run {self.name} is not finished ({self.directory}, no "
+                           f"{SUMMARY_FILE}): it has no verdict yet")
+        stored = self.summary.get("verdict")
+        return dict(stored) if stored else self.refresh_verdict()
+
+    def report(self, out: str | Path | None = None) -> tuple[Path, Path]:
+        """Write the run's report (default ``<run>/report/``); (html, pdf). The data the
+        verdict was just computed from is reused (not collected twice); a finished run's
+        verdict in ``summary.json`` is refreshed from the data the report shows."""
+        from mcatune.report import collect
+
+        data, fresh = self._collected, False
+        if data is None:
+            data, fresh = collect(self.directory), True
+        paths = _write_report(data, self.report_dir if out is None else Path(out))
+        if fresh and data.finished and self.finished:
+            self.refresh_verdict(data)
+        return paths
 
     @property
     def report_dir(self) -> Path:
@@ -436,13 +593,43 @@ def check_run_name_of(config: Any) -> None:
         raise ConfigError(f"run name {config.name!r}: expected {exc}") from None
 
 
+_FOLDER_FILES = (CONFIG_FILE, TRACES_FILE, WARM_START_FILE)
+"""What :func:`_make_folder` writes (a folder holding only these never started)."""
+
+
 def _started(directory: Path) -> bool:
-    """Whether ``directory`` holds a run that started: anything besides the config and
-    traces files (a folder made by a run that failed before its first record, e.g. its
-    executor did not start, is made anew)."""
+    """Whether ``directory`` holds a run that started: anything besides the config,
+    traces and warm-start files (a folder made by a run that failed before its first
+    record, e.g. its executor did not start, is made anew)."""
     if not directory.is_dir():
         return False
-    return any(p.name not in (CONFIG_FILE, TRACES_FILE) for p in directory.iterdir())
+    return any(p.name not in _FOLDER_FILES for p in directory.iterdir())
+
+
+def _warm_start_record(source: str | Path | None, space: Any, config: Any
+                       ) -> dict[str, Any] | None:
+    """``warm_start.json`` of a new run warm-started from ``source`` (None: no warm
+    start); one-line errors before anything is written."""
+    if source is None:
+        return None
+    from mcatune.tuning.continuation import warm_start_record
+
+    return warm_start_record(source, space, config.optimizers, config.optimizer_options,
+                             config.seed)
+
+
+def _write_report(data: Any, out: Path) -> tuple[Path, Path]:
+    """``report.html`` and ``report.pdf`` of collected report data in ``out`` (what
+    :func:`mcatune.report.build_report` does after collecting)."""
+    from mcatune.pages import write_pdf
+    from mcatune.report import HTML_NAME, PDF_NAME, make_report, render_html
+
+    html = render_html(make_report(data))
+    out.mkdir(parents=True, exist_ok=True)
+    html_path, pdf_path = out / HTML_NAME, out / PDF_NAME
+    html_path.write_text(html, encoding="utf-8")
+    write_pdf(html, pdf_path)
+    return html_path, pdf_path
 
 
 def _exists_error(directory: Path, config: Any) -> RunError:
@@ -455,9 +642,11 @@ def _exists_error(directory: Path, config: Any) -> RunError:
     return RunError(f"{directory} exists and is not an empty directory; choose another name")
 
 
-def _make_folder(directory: Path, config: Any) -> None:
-    """The run folder with ``config.toml`` and ``traces.json``, written under a temporary
-    name in the output folder and renamed into place (all or nothing)."""
+def _make_folder(directory: Path, config: Any, warm_start: Mapping[str, Any] | None = None
+                 ) -> None:
+    """The run folder with ``config.toml`` and ``traces.json`` (and ``warm_start.json``),
+    written under a temporary name in the output folder and renamed into place (all or
+    nothing)."""
     from mcatune.tuning.run import traces_record
     from mcatune.tuning.store import write_json
 
@@ -468,8 +657,10 @@ def _make_folder(directory: Path, config: Any) -> None:
     try:
         (tmp / CONFIG_FILE).write_text(resolved_toml(config), encoding="utf-8")
         write_json(tmp / TRACES_FILE, traces_record(config))
+        if warm_start is not None:
+            write_json(tmp / WARM_START_FILE, warm_start)
         if directory.is_dir():  # empty, or only the files of a run that never started
-            for name in (CONFIG_FILE, TRACES_FILE):
+            for name in _FOLDER_FILES:
                 (directory / name).unlink(missing_ok=True)
             directory.rmdir()
         os.rename(tmp, directory)

@@ -44,9 +44,8 @@ from typing import Any
 import numpy as np
 
 from mcatune.errors import ConfigError, RunError
+from mcatune.runs import CONTINUED_FILE, WARM_START_FILE
 
-CONTINUED_FILE = "continued.json"
-WARM_START_FILE = "warm_start.json"
 WARM_START_SETS = 10
 """How many best sets of the other run a warm start keeps."""
 RUNNING, FINISHED = "running", "finished"
