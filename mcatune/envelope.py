@@ -38,7 +38,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError, field_validator
 
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.errors import ConfigError
-from mcatune.frequency.linear import Equations, load_equations, linearise
+from mcatune.frequency.linear import Equations, linearise, load_equations
 
 if TYPE_CHECKING:
     from mcatune.evaluate import EvaluationSetup
@@ -229,7 +229,7 @@ def rotation_remainders(attitude_bound_rad: tuple[float, float, float],
                  _mul(_scale(-1.0, th["s"]), az_g), _scale(-G, th["s_a"]))
     rho_z = _add(_mul(th["s"], vy), _mul(th["c1"], a_z),
                  _mul(_scale(-1.0, phi["s"]), vx), _mul(phi["c1"], vz))
-    wx, wy, wz = rate["x"], rate["y"], rate["z"]
+    wx, wz = rate["x"], rate["z"]
     cos_th = math.cos(min(attitude_bound_rad[1], 0.5 * math.pi))
     inv_c = (1.0, 1.0 / cos_th if cos_th > 0 else math.inf)
     rho_pitch_rate = _add(_mul(phi["c1"], wx), _mul(phi["s"], wz))
@@ -542,7 +542,6 @@ class EnvelopeCertifier:
         values = {**self._starts, **given}
         cut = self._cut(linearise(self.equations, self._unit_scales(self._tilt_free(given))))
         kin = self.platform
-        n_in = len(MOTION)
         scales = np.array([values[k] for k in SCALE_PARAMETERS])
         b_all = np.hstack([cut["b_u"] * scales, cut["b_t"], cut["b_u"]])
         d_pose = np.hstack([cut["d_u"] * scales, cut["d_t"], cut["d_u"]])

@@ -1,0 +1,190 @@
+"""The envelope certificate (mcatune/envelope.py) against closed forms and the real FMUs."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from mcatune.conventions import MOTION, G
+from mcatune.envelope import (
+    EnvelopeCertifier,
+    EnvelopeSpec,
+    l1_norm,
+    simulated_fraction,
+)
+from mcatune.errors import ConfigError
+from mcatune.evaluate import EvaluationSetup, Evaluator
+from mcatune.export import ensure_fmu
+from mcatune.signals.traces import save_trace, trace_from_arrays
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory) -> EvaluationSetup:
+    return EvaluationSetup(washout_fmu=ensure_fmu("MCATune.ClassicalWashout"),
+                           platform_fmu=ensure_fmu("MCAPlatforms.Hexapod6DOF"),
+                           trace_path=Path("unused.csv"))
+
+
+# ---------------------------------------------------------------- 1. the L1 norm
+
+
+@pytest.mark.parametrize("zeta", [0.2, 0.7, 1.0, 1.5])
+def test_l1_norm_of_second_order_high_pass_matches_quadrature(zeta: float) -> None:
+    """k s^2/(s^2 + 2 zeta wn s + wn^2) minus its feedthrough k: h = k d/dt of the
+    low-pass's -wn^2... written out by hand and integrated by scipy's quad."""
+    wn, k = 2.0, 0.8
+    sys = control.tf([k, 0, 0], [1, 2 * zeta * wn, wn**2])
+
+    def h(t: float) -> float:  # impulse response without the k delta(t) term
+        if zeta < 1:
+            wd = wn * math.sqrt(1 - zeta**2)
+            a = zeta * wn
+            # H - k = -k (2 zeta wn s + wn^2)/(s^2 + 2 zeta wn s + wn^2)
+            return -k * math.exp(-a * t) * (2 * a * math.cos(wd * t)
+                                             + (wn**2 - 2 * a * a) / wd * math.sin(wd * t))
+        if zeta == 1:
+            return -k * math.exp(-wn * t) * (2 * wn - wn**2 * t)
+        r = math.sqrt(zeta**2 - 1)
+        p1, p2 = -wn * (zeta - r), -wn * (zeta + r)
+        # residues of -k (2 zeta wn s + wn^2)/((s - p1)(s - p2))
+        c1 = -k * (2 * zeta * wn * p1 + wn**2) / (p1 - p2)
+        c2 = -k * (2 * zeta * wn * p2 + wn**2) / (p2 - p1)
+        return c1 * math.exp(p1 * t) + c2 * math.exp(p2 * t)
+
+    # check the hand-written h against python-control once (so the reference is right)
+    t = np.linspace(0, 5, 501)
+    _, y = control.impulse_response(control.tf([-k * 2 * zeta * wn, -k * wn**2],
+                                               [1, 2 * zeta * wn, wn**2]), t)
+    assert np.allclose(y, [h(v) for v in t], atol=1e-6)
+    expected = k + quad(lambda v: abs(h(v)), 0, 60, limit=400)[0]
+    assert l1_norm(sys) == pytest.approx(expected, rel=2e-4)
+
+
+def test_l1_norm_of_a_low_pass_is_its_dc_gain_without_overshoot() -> None:
+    """A low-pass with a non-negative impulse response: ||h||_1 = H(0) exactly."""
+    assert l1_norm(control.tf([3.0 * 4.0], [1, 4.0, 4.0])) == pytest.approx(3.0, rel=1e-4)
+
+
+# ---------------------------------------------------------------- 2. the worst case
+
+
+@pytest.mark.parametrize("spec", [EnvelopeSpec(f_z=(G - 0.6, G + 0.4)),
+                                  EnvelopeSpec(w_z=(-0.1, 0.25))],
+                         ids=["heave", "yaw"])
+def test_bang_bang_input_reaches_the_bound_on_a_linear_channel(setup, spec) -> None:
+    cert = EnvelopeCertifier(setup, spec)
+    params = {"thpf_wn_z": 2.0, "rhpf_wn_z": 0.7}
+    trace = cert.worst_case_trace(params)
+    # the trace stays inside the envelope (with rest) and uses only its ends
+    for k, name in enumerate(MOTION):
+        lo, hi = cert.ranges[name]
+        assert np.all(trace.motion[:, k] >= lo - 1e-12)
+        assert np.all(trace.motion[:, k] <= hi + 1e-12)
+    result = cert.confirm(params)
+    assert result.confirmed_stroke_fraction is not None
+    assert 0.05 < result.bound_stroke_fraction < 0.9  # in the linear range, off the stops
+    assert result.confirmed_stroke_fraction <= result.bound_stroke_fraction * (1 + 1e-3)
+    assert result.confirmed_stroke_fraction == pytest.approx(
+        result.bound_stroke_fraction, rel=0.01)
+
+
+# ---------------------------------------------------------------- 3. random inputs
+
+
+def smooth_random(rng: np.random.Generator, t: np.ndarray, lo: float, hi: float,
+                  rest: float) -> np.ndarray:
+    """A smooth signal inside [lo, hi]: a few random sines, squashed by tanh, faded in
+    from rest."""
+    x = np.zeros_like(t)
+    for _ in range(5):
+        w = rng.uniform(0.1, 6.0)
+        x += rng.normal() * np.sin(w * t + rng.uniform(0, 2 * np.pi))
+    x = np.tanh(1.5 * x / np.std(x))  # in (-1, 1), often near the ends
+    mid, rad = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    fade = np.clip(t / 2.0, 0, 1)
+    return rest + fade * (mid + rad * x - rest)
+
+
+def test_random_inputs_inside_the_envelope_never_exceed_the_bound(setup) -> None:
+    spec = EnvelopeSpec(f_x=(-1.5, 1.5), f_y=(-2.0, 1.2), f_z=(G - 1.0, G + 1.0),
+                        w_x=(-0.05, 0.05), w_y=(-0.05, 0.05), w_z=(-0.2, 0.2))
+    params = {"ta_scale_x": 0.3, "ta_scale_y": 0.3, "ta_scale_z": 0.3}
+    cert = EnvelopeCertifier(setup, spec)
+    bound = cert.bound(params)
+    assert math.isfinite(bound.bound_stroke_fraction)
+    rng = np.random.default_rng(7)
+    t = np.arange(3001) * 0.01
+    peaks = []
+    first = None
+    for n in range(4):
+        motion = np.column_stack([smooth_random(rng, t, *cert.ranges[c], rest)
+                                  for c, rest in zip(MOTION, (0, 0, G, 0, 0, 0),
+                                                     strict=True)])
+        trace = trace_from_arrays(t, motion, f"random{n}")
+        with Evaluator(setup, trace=trace, quiet=True) as ev:
+            result = ev.evaluate(params)
+        if first is None:
+            first = result
+        kin = cert.platform
+        for i in range(len(kin.names)):
+            for sign in (0, 1):
+                peaks.append(simulated_fraction(kin, result, i, sign))
+    assert max(peaks) > 0.05  # the signals do move the platform
+    assert max(peaks) <= bound.bound_stroke_fraction
+
+
+# ---------------------------------------------------------------- 4. the table
+
+
+@pytest.mark.parametrize("table, words", [
+    ({"f_x": [3.0, -3.0]}, "min <= max"),
+    ({"f_y": [float("nan"), 1.0]}, "finite"),
+    ({"f_q": [0.0, 1.0]}, "unknown key"),
+    ({"w_z": [0.0, float("inf")]}, "finite"),
+    ({"f_x": [1.0]}, "f_x"),
+])
+def test_spec_rejects_bad_tables(table, words) -> None:
+    with pytest.raises(ConfigError, match=words):
+        EnvelopeSpec.from_table(table)
+    with pytest.raises(ValueError):
+        EnvelopeSpec.model_validate(table)
+
+
+def test_spec_ranges_rest_and_traces(tmp_path) -> None:
+    t = np.arange(201) * 0.01
+    motion = np.tile([0.0, 0.0, G, 0.0, 0.0, 0.0], (201, 1))
+    motion[:, 0] = 7.0 * np.sin(t)
+    motion[:, 5] = -0.9 * t
+    save_trace(trace_from_arrays(t, motion, "hard"), tmp_path / "hard.csv")
+    spec = EnvelopeSpec.from_table({"f_x": [-6, 6], "traces": ["hard.csv"]})
+    ranges = spec.ranges(tmp_path)
+    assert ranges["f_x"] == pytest.approx((-6.0, 7.0), abs=1e-3)
+    assert ranges["f_z"] == pytest.approx((G, G))
+    assert ranges["w_z"] == pytest.approx((-1.8, 0.0))
+    assert ranges["f_y"] == (0.0, 0.0)
+    assert EnvelopeSpec().ranges() == {n: (r, r) for n, r in
+                                      zip(MOTION, (0, 0, G, 0, 0, 0), strict=True)}
+
+
+def test_adaptive_washout_is_refused_in_one_line(setup) -> None:
+    from dataclasses import replace
+
+    adaptive = replace(setup, washout_fmu=ensure_fmu("MCATune.AdaptiveWashout"))
+    with pytest.raises(ConfigError, match="classical washout only") as info:
+        EnvelopeCertifier(adaptive, EnvelopeSpec(f_x=(-1, 1)))
+    assert "\n" not in str(info.value)
+
+
+def test_record_columns_and_infeasible_defaults(setup) -> None:
+    spec = EnvelopeSpec(f_x=(-6, 6), f_y=(-8, 5), f_z=(4.9, 14.7), w_z=(-0.5, 0.5))
+    cert = EnvelopeCertifier(setup, spec).bound({})
+    assert not cert.feasible and cert.violation > 0 and cert.margin < 0
+    rec = cert.to_record()
+    assert set(rec) == {"envelope_bound_stroke_fraction", "envelope_margin",
+                        "envelope_violation", "envelope_feasible"}
+    assert rec["envelope_feasible"] == 0.0
