@@ -20,8 +20,10 @@ defaults as a run config:
   ``limit_time_s`` is per actuator wherever it appears here (the time at any stroke end
   is :attr:`Evaluation.any_limit_time_s`).
 - :func:`tune` runs a config (a TOML path, a dict of its tables or a
-  :class:`~mcatune.tuning.run.TuneConfig`) with overrides, and returns the
-  :class:`~mcatune.runs.Run` it wrote; :func:`open_run` opens one from its folder.
+  :class:`~mcatune.tuning.run.TuneConfig`) with overrides (and a ``warm_start`` from
+  another run), and returns the :class:`~mcatune.runs.Run` it wrote; :func:`open_run`
+  opens one from its folder; :func:`continue_run` extends a finished run; :func:`verdict`
+  gives a run's verdict.
 """
 
 from __future__ import annotations
@@ -398,14 +400,17 @@ def open_run(path: str | Path) -> Run:
 
 
 def tune(config: str | Path | Mapping[str, Any] | TuneConfig, *, progress: bool = True,
-         **overrides: Any) -> Run:
+         warm_start: str | Path | None = None, **overrides: Any) -> Run:
     """Run (or resume) a tuning and return its :class:`~mcatune.runs.Run`
     (:func:`mcatune.tuning.run.tune`: everything checked before the folder exists; a
-    finished run is never overwritten).
+    finished run is never overwritten). Its ``summary.json`` holds the verdict
+    (``run.verdict()``).
 
     ``config``: a TOML file, a dict of its tables (paths relative to the current
     directory) or a :class:`~mcatune.tuning.run.TuneConfig`; ``overrides``: TuneConfig
-    fields (``name``, ``max_evaluations``, ``output_dir``, ``n_workers``, ``executor``...).
+    fields (``name``, ``max_evaluations``, ``output_dir``, ``n_workers``, ``executor``...);
+    ``warm_start``: another run's folder, whose best feasible sets the optimizers start
+    from (``docs/runs.md``; recorded in the new run, which resumes with the same sets).
 
     >>> import mcatune as mt
     >>> run = mt.tune("configs/demo.toml", name="scripted", max_evaluations=20)  # doctest: +SKIP
@@ -435,9 +440,38 @@ def tune(config: str | Path | Mapping[str, Any] | TuneConfig, *, progress: bool 
             raise ConfigError(f"{where}: a local dask cluster starts its workers by importing "
                               "this script again; put the script's calls under "
                               "`if __name__ == \"__main__\":`")
-    run = Run.start(cfg)
+    run = Run.start(cfg, warm_start=warm_start)
     run.execute(progress)
     return run
+
+
+def continue_run(path: str | Path, evaluations: int, *, progress: bool = True,
+                 report: bool | None = None, **execution: Any) -> Run:
+    """Extend the finished run in ``path`` by ``evaluations`` per optimizer from each
+    optimizer's state (:meth:`mcatune.runs.Run.continue_by`): records appended, summary and
+    verdict written anew, the report rebuilt if the run had one (``report``: True always,
+    False never). Called again with the same number, an interrupted continuation goes on
+    without repeating evaluations; a run that did not finish is a RunError (resume it with
+    :func:`tune`). ``execution``: ``executor``, ``n_workers``... for this session.
+
+    >>> import mcatune as mt
+    >>> run = mt.api.continue_run("runs/demo", 200)  # doctest: +SKIP
+    >>> run.summary["best_fitness"], run.verdict()["level"]  # doctest: +SKIP
+    """
+    from mcatune.runs import Run
+
+    run = Run.open(path)
+    run.continue_by(evaluations, progress=progress, report=report, **execution)
+    return run
+
+
+def verdict(path: str | Path) -> dict[str, Any]:
+    """The verdict of the finished run in ``path`` (:meth:`mcatune.runs.Run.verdict`:
+    ``{"level": "green"|"amber"|"red", "lines": [...]}``, computed and stored in its
+    ``summary.json`` if missing)."""
+    from mcatune.runs import Run
+
+    return Run.open(path).verdict()
 
 
 def unguarded_main_call() -> str | None:

@@ -3,7 +3,8 @@
 Exit codes: 0 success; 1 ``inspect`` found the FMU does not fulfil the platform contract;
 2 bad input or a failed evaluation (any :class:`~mcatune.errors.McatuneError`, e.g. a
 ``simulate`` whose FMU crashed or hung, printed as one line ``mcatune: error: <message>``,
-and argparse usage errors); 130 interrupted.
+and argparse usage errors); 130 interrupted. ``verdict`` has its own, for a CI gate: 0
+green, 1 amber, 2 red, 3 no verdict (a missing or unfinished run, bad usage).
 """
 
 from __future__ import annotations
@@ -22,8 +23,12 @@ from mcatune import __version__
 from mcatune.errors import ConfigError, McatuneError, RunError
 
 EPILOG = ("Exit codes: 0 ok, 1 inspect: contract not fulfilled, 2 bad input or a failed "
-          "simulation, 130 interrupted. "
+          "simulation, 130 interrupted (verdict: 0 green, 1 amber, 2 red, 3 no verdict). "
           "Axes: X right (sway), Y forward (surge), Z up (heave); SI units.")
+VERDICT_EXIT = {"green": 0, "amber": 1, "red": 2}
+"""``mcatune verdict``'s exit code per level."""
+VERDICT_NONE = 3
+"""``mcatune verdict``'s exit code when there is no verdict (missing or unfinished run)."""
 
 
 def one_line(message: str) -> str:
@@ -344,7 +349,8 @@ def _check_name_option(name: str | None) -> None:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    from mcatune.tuning.run import TuneConfig, tune
+    from mcatune.runs import Run
+    from mcatune.tuning.run import TuneConfig
 
     _check_name_option(args.name)
     cfg = TuneConfig.from_toml(
@@ -353,18 +359,99 @@ def cmd_tune(args: argparse.Namespace) -> int:
         executor=args.executor, traces=[Path(t) for t in args.trace] if args.trace else None,
     )
     t0 = time.perf_counter()
-    result = tune(cfg, progress=not args.no_progress)
+    run = Run.start(cfg, warm_start=args.warm_start)
+    result = run.execute(progress=not args.no_progress)
     print(f"run {cfg.name}: best fitness {result.best_fitness:.6g} by {result.best_optimizer} "
           f"({time.perf_counter() - t0:.1f} s); {Path(result.run_dir).resolve()}")
     for name in result.space.names:
         print(f"  {name} = {result.best_parameters[name]:.6g}")
+    _print_run_facts(run)
     if not args.no_report:
-        from mcatune.report import build_report
-
         out = Path(args.report_dir) if args.report_dir else default_report_dir(result.run_dir)
-        html, pdf = build_report(result.run_dir, out)
+        html, pdf = run.report(out)  # the data the verdict was computed from
         print(f"report: {html}\n        {pdf}")
     return 0
+
+
+def _print_run_facts(run: Any) -> None:
+    """The verdict's level (and where the run was warm-started from) in one line each."""
+    summary = run.summary
+    warm = summary.get("warm_start")
+    if warm:
+        print(_warm_start_line(warm))
+    level = (summary.get("verdict") or {}).get("level")
+    if level:
+        print(f"verdict: {level} (mcatune verdict {run.directory} for its lines)")
+
+
+def _warm_start_line(warm: dict[str, Any]) -> str:
+    best = warm.get("best_fitness")
+    fit = f", best fitness there {best:.6g}" if isinstance(best, float) else ""
+    start = warm.get("start_values") or []
+    rest = f"; at their start values: {', '.join(start)}" if start else ""
+    return (f"warm start: {warm.get('sets')} set(s) of run {warm.get('source_name')} "
+            f"({warm.get('source')}{fit}){rest}")
+
+
+def cmd_continue(args: argparse.Namespace) -> int:
+    from mcatune.runs import Run
+
+    run = Run.open(args.run_dir)
+    t0 = time.perf_counter()
+    run.continue_by(args.evaluations, progress=not args.no_progress,
+                    report=False if args.no_report else None, executor=args.executor,
+                    n_workers=args.workers)
+    summary, entry = run.summary, run.continuations[-1]
+    before = entry["before"]
+    after = {n: int(o.get("n_evaluations", 0) or 0)
+             for n, o in summary.get("optimizers", {}).items()}
+    counts = ", ".join(f"{n} {before['n_evaluations'].get(n, '?')} -> {after[n]}"
+                       for n in after)
+    was = before.get("best_fitness")
+    was_text = f" (was {was:.6g})" if isinstance(was, float) else ""
+    print(f"run {run.name}: continued by {entry['evaluations']} evaluations per optimizer "
+          f"({counts}; {time.perf_counter() - t0:.1f} s); best fitness "
+          f"{summary['best_fitness']:.6g}{was_text} by {summary['best_optimizer']}; "
+          f"{run.directory}")
+    for n in after:
+        if after[n] < int(entry["budgets"].get(n, after[n])):
+            reasons = summary["optimizers"][n].get("stop_reasons") or {}
+            why = ", ".join(k for k in reasons if k != "max_evaluations") or "its own criteria"
+            print(f"  {n} stopped by itself ({why}) after {after[n]} evaluations")
+    _print_run_facts(run)
+    if entry.get("report") and not args.no_report:
+        print(f"report: {run.report_dir / 'report.html'} (rebuilt)")
+    return 0
+
+
+def cmd_verdict(args: argparse.Namespace) -> int:
+    """The verdict of a finished run; the exit code says its level (:data:`VERDICT_EXIT`),
+    :data:`VERDICT_NONE` when there is none."""
+    import json
+
+    from mcatune.runs import Run
+
+    try:
+        run = Run.open(args.run_dir)
+        result = run.verdict()
+    except McatuneError as exc:
+        print(f"mcatune: error: {one_line(str(exc))}", file=sys.stderr)
+        return VERDICT_NONE
+    level = str(result.get("level"))
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"verdict: {level} (run {run.name})")
+        for line in result.get("lines", []):
+            print(f"  {line['level']:<6} {line['title']}: {one_line(line['text'])}")
+        warm = run.summary.get("warm_start")
+        if warm:
+            print(_warm_start_line(warm))
+        continued = run.summary.get("continued")
+        if continued:
+            print(f"continued {continued['count']} time(s), by "
+                  f"{', '.join(str(k) for k in continued['evaluations'])} evaluations")
+    return VERDICT_EXIT.get(level, VERDICT_NONE)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -648,7 +735,45 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default <run>/report/)")
     s.add_argument("--no-report", action="store_true", help="do not write the report")
     s.add_argument("--no-progress", action="store_true", help="no progress bars")
+    s.add_argument("--warm-start", metavar="RUN", help="start the optimizers from the best "
+                   "feasible sets of another run (its folder): the GA's initial population, "
+                   "CMA-ES's mean, ...; parameters that run did not tune take their start "
+                   "values; recorded in the new run (docs/runs.md)")
     s.set_defaults(func=cmd_tune)
+
+    s = sub.add_parser("continue", formatter_class=fmt, epilog=EPILOG,
+                       help="extend a finished run by more evaluations",
+                       description="Extend the finished run RUN by --evaluations K per "
+                                   "optimizer, from where each optimizer stood (its recorded "
+                                   "evaluations are replayed, not repeated; new rows are "
+                                   "appended to the same records), then write its summary and "
+                                   "verdict anew and rebuild its report if it had one. "
+                                   "Interrupted, the same command goes on without repeating "
+                                   "evaluations. A run that did not finish is resumed by "
+                                   "mcatune tune with its config instead.")
+    s.add_argument("run_dir", metavar="RUN", help="the run directory (runs/<name>)")
+    s.add_argument("--evaluations", type=int, required=True, metavar="K",
+                   help="evaluations to add per optimizer")
+    s.add_argument("--workers", type=int, metavar="N", help="worker processes")
+    s.add_argument("--executor", choices=("serial", "process", "dask"),
+                   help="override the run's executor")
+    s.add_argument("--no-report", action="store_true", help="do not rebuild the report")
+    s.add_argument("--no-progress", action="store_true", help="no progress bars")
+    s.set_defaults(func=cmd_continue)
+
+    s = sub.add_parser("verdict", formatter_class=fmt, epilog=EPILOG,
+                       help="a run's verdict; the exit code says its level (for CI)",
+                       description="Print the verdict of a finished run (the level, then one "
+                                   "line per check: level, title, text), from its "
+                                   "summary.json (computed and stored there if missing). "
+                                   "Exit code: 0 green, 1 amber, 2 red, 3 no verdict (a "
+                                   "missing or unfinished run, or bad usage: one line on "
+                                   "stderr), so a CI job can gate on it, e.g. "
+                                   "`mcatune verdict runs/x || exit 1` to accept green only.")
+    s.add_argument("run_dir", metavar="RUN", help="the run directory (runs/<name>)")
+    s.add_argument("--json", action="store_true", help="print the verdict as JSON (what "
+                   "summary.json holds as verdict)")
+    s.set_defaults(func=cmd_verdict)
 
     s = sub.add_parser("report", formatter_class=fmt, epilog=EPILOG,
                        help="write the HTML + PDF report of a run",
@@ -805,14 +930,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version (0) and usage errors (2)
-        return int(exc.code or 0)
+        code = int(exc.code or 0)
+        given = list(sys.argv[1:] if argv is None else argv)
+        if code == 2 and given[:1] == ["verdict"]:
+            return VERDICT_NONE  # 2 is "red" there
+        return code
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:
             return int(args.func(args))
         except KeyboardInterrupt:
             hint = ("; run the same command again to resume"
-                    if args.command in ("tune", "demo") else "")
+                    if args.command in ("tune", "demo", "continue") else "")
             print(f"mcatune: interrupted{hint}", file=sys.stderr)
             return 130
         except McatuneError as exc:
