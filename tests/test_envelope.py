@@ -110,17 +110,24 @@ def smooth_random(rng: np.random.Generator, t: np.ndarray, lo: float, hi: float,
     return rest + fade * (mid + rad * x - rest)
 
 
-def test_random_inputs_inside_the_envelope_never_exceed_the_bound(setup) -> None:
-    spec = EnvelopeSpec(f_x=(-1.5, 1.5), f_y=(-2.0, 1.2), f_z=(G - 1.0, G + 1.0),
-                        w_x=(-0.05, 0.05), w_y=(-0.05, 0.05), w_z=(-0.2, 0.2))
-    params = {"ta_scale_x": 0.3, "ta_scale_y": 0.3, "ta_scale_z": 0.3}
+@pytest.mark.parametrize("spec, params", [
+    (EnvelopeSpec(f_z=(G - 0.8, G + 0.8), w_x=(-0.02, 0.02), w_y=(-0.02, 0.02),
+                  w_z=(-0.15, 0.15)), {}),
+    (EnvelopeSpec(f_x=(-1.5, 1.5), f_y=(-2.0, 1.2), f_z=(G - 1.0, G + 1.0),
+                  w_x=(-0.05, 0.05), w_y=(-0.05, 0.05), w_z=(-0.2, 0.2)),
+     {"ta_scale_x": 0.3, "ta_scale_y": 0.3, "ta_scale_z": 0.3}),
+], ids=["no-tilt", "all-channels"])
+def test_random_inputs_inside_the_envelope_never_exceed_the_bound(setup, spec, params
+                                                                  ) -> None:
+    """Four smooth random signals per case (seeded): no actuator goes further, either way,
+    than the bound (no-tilt: bound 1.07 of the half stroke, the signals reach ~0.34, the
+    bang-bang input 0.91; all channels: bound 6.7, the signals ~0.7)."""
     cert = EnvelopeCertifier(setup, spec)
     bound = cert.bound(params)
     assert math.isfinite(bound.bound_stroke_fraction)
     rng = np.random.default_rng(7)
     t = np.arange(3001) * 0.01
     peaks = []
-    first = None
     for n in range(4):
         motion = np.column_stack([smooth_random(rng, t, *cert.ranges[c], rest)
                                   for c, rest in zip(MOTION, (0, 0, G, 0, 0, 0),
@@ -128,8 +135,6 @@ def test_random_inputs_inside_the_envelope_never_exceed_the_bound(setup) -> None
         trace = trace_from_arrays(t, motion, f"random{n}")
         with Evaluator(setup, trace=trace, quiet=True) as ev:
             result = ev.evaluate(params)
-        if first is None:
-            first = result
         kin = cert.platform
         for i in range(len(kin.names)):
             for sign in (0, 1):
