@@ -1,0 +1,147 @@
+"""The verdict as data: every tune writes it into ``summary.json``; ``mcatune verdict`` prints
+it and gates on it (exit 0 green, 1 amber, 2 red, 3 none); ``mcatune report`` refreshes it
+from the data it collected (once)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mcatune.cli import VERDICT_EXIT, VERDICT_NONE, main
+from mcatune.conventions import G
+from mcatune.runs import Run
+from mcatune.signals.traces import save_trace, trace_from_arrays
+
+LEVELS = {"green", "amber", "red"}
+
+
+def _trace(path: Path) -> Path:
+    t = np.arange(301) * 0.01
+    motion = np.zeros((len(t), 6))
+    motion[:, 1] = 1.5 * np.sin(1.5 * t) * np.clip(t, 0, 1)
+    motion[:, 2] = G
+    save_trace(trace_from_arrays(t, motion, "short"), path)
+    return path
+
+
+def _config(tmp: Path, trace: Path) -> Path:
+    path = tmp / "small.toml"
+    path.write_text(f"""
+[run]
+name = "v"
+output_dir = "{tmp / 'runs'}"
+seed = 3
+
+[trace]
+path = "{trace}"
+
+[search]
+free = ["ta_scale_y", "lpf_wn_y"]
+
+[fitness]
+metrics = ["NPC"]
+dofs = ["f_y"]
+
+[optimizer]
+names = ["cmaes"]
+max_evaluations = 8
+
+[execution]
+kind = "serial"
+""")
+    return path
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory) -> Path:
+    """A run tuned through the command line without a report."""
+    tmp = tmp_path_factory.mktemp("verdict")
+    config = _config(tmp, _trace(tmp / "short.csv"))
+    assert main(["tune", str(config), "--no-report", "--no-progress"]) == 0
+    return tmp / "runs" / "v"
+
+
+def test_a_tune_without_a_report_writes_the_verdict_and_the_command_gates_on_it(tuned,
+                                                                                capsys):
+    summary = json.loads((tuned / "summary.json").read_text())
+    verdict = summary["verdict"]
+    assert verdict["level"] in LEVELS
+    assert verdict["lines"] and {"key", "title", "level", "text", "figures"} <= set(
+        verdict["lines"][0])
+    assert not (tuned / "report").exists()
+    capsys.readouterr()
+    code = main(["verdict", str(tuned)])
+    out = capsys.readouterr().out.splitlines()
+    assert code == VERDICT_EXIT[verdict["level"]] == {"green": 0, "amber": 1, "red": 2}[
+        verdict["level"]]
+    assert out[0] == f"verdict: {verdict['level']} (run v)"
+    assert len(out) == 1 + len(verdict["lines"])
+    first = verdict["lines"][0]
+    assert out[1].split()[:1] == [first["level"]] and first["title"] in out[1]
+    assert main(["verdict", str(tuned), "--json"]) == code
+    assert json.loads(capsys.readouterr().out) == verdict
+    assert Run.open(tuned).verdict() == verdict
+
+
+def test_a_run_without_a_verdict_gets_it_computed_and_stored(tuned, tmp_path, capsys):
+    old = tmp_path / "old"
+    shutil.copytree(tuned, old)
+    path = old / "summary.json"
+    summary = json.loads(path.read_text())
+    expected = summary.pop("verdict")
+    path.write_text(json.dumps(summary))  # as a run finished before the verdict was stored
+    code = main(["verdict", str(old), "--json"])
+    assert json.loads(capsys.readouterr().out) == expected
+    assert code == VERDICT_EXIT[expected["level"]]
+    assert json.loads(path.read_text())["verdict"] == expected
+    assert sorted(p.name for p in old.iterdir() if p.name.startswith(".")) == [], \
+        "no temporary file left beside summary.json"
+
+
+def test_report_refreshes_the_verdict_from_the_data_it_collected_once(tuned, tmp_path,
+                                                                     monkeypatch, capsys):
+    import mcatune.report as report
+    import mcatune.runs as runs
+
+    old = tmp_path / "old"
+    shutil.copytree(tuned, old)
+    path = old / "summary.json"
+    summary = json.loads(path.read_text())
+    expected = summary.pop("verdict")
+    path.write_text(json.dumps(summary))
+    calls = []
+    real = report.collect
+
+    def counted(run_dir):
+        calls.append(run_dir)
+        return real(run_dir)
+
+    def written(data, out):  # the HTML and PDF themselves: tests/test_report.py
+        assert data.finished and data.run_dir == old.resolve()
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "report.html").write_text("<html></html>")
+        return out / "report.html", out / "report.pdf"
+
+    monkeypatch.setattr(report, "collect", counted)
+    monkeypatch.setattr(runs, "_write_report", written)
+    assert main(["report", str(old)]) == 0
+    assert len(calls) == 1
+    assert (old / "report" / "report.html").exists()
+    assert json.loads(path.read_text())["verdict"] == expected
+
+
+def test_no_verdict_for_a_missing_or_unfinished_run_exits_3(tuned, tmp_path, capsys):
+    assert main(["verdict", str(tmp_path / "nothing")]) == VERDICT_NONE == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mcatune: error: run directory not found")
+    cfg = Run.open(tuned).config
+    Run.create(dataclasses.replace(cfg, name="unfinished"))  # its folder, not executed
+    assert main(["verdict", str(tuned.parent / "unfinished")]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not finished" in err[0]
+    assert main(["verdict"]) == 3  # a usage error is not "red"
