@@ -1,0 +1,236 @@
+"""Continuing a finished run (``mcatune continue``) and warm-starting a new one from another
+run's best sets (``mcatune tune --warm-start``), through the command line on real FMUs."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mcatune.cli import main
+from mcatune.conventions import G
+from mcatune.runs import Run
+from mcatune.signals.traces import save_trace, trace_from_arrays
+from mcatune.tuning.store import SearchRecord
+
+N, K = 12, 8
+OPTIMIZERS = ("cmaes", "ga")
+TIMING = {"wall_time_s", "worker"}
+"""The record columns that differ between two sessions computing the same thing."""
+
+
+def _config(tmp: Path, trace: Path, *, name: str, n: int = N,
+            free: str = '["ta_scale_y", "lpf_wn_y"]') -> Path:
+    path = tmp / f"{name}.toml"
+    path.write_text(f"""
+[run]
+name = "{name}"
+output_dir = "{tmp / 'runs'}"
+seed = 4
+
+[trace]
+path = "{trace}"
+
+[search]
+free = {free}
+
+[fitness]
+metrics = ["NPC"]
+dofs = ["f_y"]
+
+[optimizer]
+names = {json.dumps(list(OPTIMIZERS))}
+max_evaluations = {n}
+
+[optimizer.options.ga]
+population_size = 6
+
+[execution]
+kind = "serial"
+""")
+    return path
+
+
+@pytest.fixture(scope="module")
+def tmp(tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("continue")
+    t = np.arange(301) * 0.01
+    motion = np.zeros((len(t), 6))
+    motion[:, 1] = 1.5 * np.sin(1.5 * t) * np.clip(t, 0, 1)
+    motion[:, 2] = G
+    save_trace(trace_from_arrays(t, motion, "short"), tmp / "short.csv")
+    return tmp
+
+
+@pytest.fixture(scope="module")
+def finished(tmp) -> Path:
+    """A finished run of N evaluations per optimizer (not to be changed: tests copy it)."""
+    assert main(["tune", str(_config(tmp, tmp / "short.csv", name="base")), "--no-report",
+                 "--no-progress"]) == 0
+    return tmp / "runs" / "base"
+
+
+@pytest.fixture(scope="module")
+def longer(tmp) -> Path:
+    """The same run started with a budget of N + K."""
+    assert main(["tune", str(_config(tmp, tmp / "short.csv", name="long", n=N + K)),
+                 "--no-report", "--no-progress"]) == 0
+    return tmp / "runs" / "long"
+
+
+def _rows(run: Path, optimizer: str) -> list[dict[str, str]]:
+    text = (run / optimizer / "evaluations.csv").read_text()
+    return [{k: v for k, v in row.items() if k not in TIMING}
+            for row in csv.DictReader(io.StringIO(text))]
+
+
+def _copy(run: Path, where: Path) -> Path:
+    out = where / "runs" / run.name
+    shutil.copytree(run, out)
+    return out
+
+
+def test_continue_appends_k_evaluations_and_equals_the_longer_run(finished, longer, tmp_path,
+                                                                  capsys):
+    run = _copy(finished, tmp_path)
+    before = {o: (run / o / "evaluations.csv").read_bytes() for o in OPTIMIZERS}
+    old_best = json.loads((run / "summary.json").read_text())["best_fitness"]
+    capsys.readouterr()
+    assert main(["continue", str(run), "--evaluations", str(K), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert f"continued by {K} evaluations per optimizer (cmaes {N} -> {N + K}" in out
+    assert "verdict: " in out
+    summary = json.loads((run / "summary.json").read_text())
+    for o in OPTIMIZERS:
+        after = (run / o / "evaluations.csv").read_bytes()
+        assert after.startswith(before[o])  # the old rows byte for byte, appended to
+        assert summary["optimizers"][o]["n_evaluations"] == N + K
+        # the same search as one started with the larger budget (replayed, then on)
+        assert _rows(run, o) == _rows(longer, o)
+    assert len(_rows(run, "cmaes")) == N + K
+    assert summary["best_fitness"] <= old_best
+    assert summary["best_fitness"] == json.loads((longer / "summary.json").read_text())[
+        "best_fitness"]
+    assert summary["continued"]["evaluations"] == [K]
+    assert summary["continued"]["before"][0]["best_fitness"] == old_best
+    assert summary["verdict"]["level"] in ("green", "amber", "red")
+    opened = Run.open(run)
+    assert opened.config.max_evaluations == N + K and opened.budgets == {
+        o: N + K for o in OPTIMIZERS}
+    assert opened.continuations[-1]["status"] == "finished"
+    assert (run / "summary.before-continue-1.json").exists()
+
+
+def test_an_interrupted_continuation_resumes_without_repeating_evaluations(
+        finished, longer, tmp_path, monkeypatch, capsys):
+    run = _copy(finished, tmp_path)
+    real = SearchRecord.append
+    appended: list[tuple[float, ...]] = []
+
+    def interrupted(self, x, *args, **kwargs):
+        if len(appended) == 3:
+            raise KeyboardInterrupt
+        appended.append(tuple(float(v) for v in x))
+        return real(self, x, *args, **kwargs)
+
+    monkeypatch.setattr(SearchRecord, "append", interrupted)
+    assert main(["continue", str(run), "--evaluations", str(K), "--no-progress"]) == 130
+    assert "run the same command again" in capsys.readouterr().err
+    assert not (run / "summary.json").exists()  # not finished while it is being continued
+    # another K does not continue it (the pending one is named)
+    assert main(["continue", str(run), "--evaluations", str(K + 1), "--no-progress"]) == 2
+    assert f"--evaluations {K}" in capsys.readouterr().err
+    monkeypatch.setattr(SearchRecord, "append", real)
+    resumed: list[tuple[float, ...]] = []
+
+    def counted(self, x, *args, **kwargs):
+        resumed.append(tuple(float(v) for v in x))
+        return real(self, x, *args, **kwargs)
+
+    monkeypatch.setattr(SearchRecord, "append", counted)
+    assert main(["continue", str(run), "--evaluations", str(K), "--no-progress"]) == 0
+    assert not set(resumed) & set(appended)  # nothing evaluated twice
+    assert len(appended) + len(resumed) == sum(len(_rows(longer, o)) - len(_rows(finished, o))
+                                               for o in OPTIMIZERS)
+    for o in OPTIMIZERS:
+        assert _rows(run, o) == _rows(longer, o)
+
+
+def test_a_pending_continuation_is_not_resumed_as_a_plain_run(finished, tmp_path):
+    from mcatune.errors import RunError
+    from mcatune.tuning.continuation import begin
+
+    run = Run.open(_copy(finished, tmp_path))
+    setup, _, _ = Run.check(run.config)
+    begin(run, K, setup)  # as if interrupted right after it began
+    with pytest.raises(RunError, match=f"being continued by {K} evaluations"):
+        Run.start(Run.open(run.directory).config)
+
+
+def test_continuing_an_unfinished_run_is_refused(finished, tmp_path, capsys):
+    cfg = Run.open(finished).config
+    import dataclasses
+
+    Run.create(dataclasses.replace(cfg, name="unfinished", output_dir=tmp_path))
+    capsys.readouterr()
+    assert main(["continue", str(tmp_path / "unfinished"), "--evaluations", "5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not finished" in err[0] and "mcatune tune" in err[0]
+    assert not (tmp_path / "unfinished" / "continued.json").exists()
+    assert main(["continue", str(finished), "--evaluations", "0"]) == 2
+
+
+def test_warm_start_seeds_the_first_generation_and_is_reproducible(finished, tmp, capsys):
+    config = _config(tmp, tmp / "short.csv", name="warm", n=8)
+    best = json.loads((finished / "summary.json").read_text())["best_parameters"]
+    runs = []
+    for name in ("w1", "w2"):
+        capsys.readouterr()
+        assert main(["tune", str(config), "--name", name, "--warm-start", str(finished),
+                     "--no-report", "--no-progress"]) == 0
+        assert "warm start: 10 set(s) of run base" in capsys.readouterr().out
+        runs.append(tmp / "runs" / name)
+    for o in OPTIMIZERS:
+        first = [r for r in _rows(runs[0], o) if r["batch"] == "1"]
+        assert any(float(r["param:ta_scale_y"]) == best["ta_scale_y"]
+                   and float(r["param:lpf_wn_y"]) == best["lpf_wn_y"] for r in first), o
+        assert _rows(runs[0], o) == _rows(runs[1], o)
+    summary = json.loads((runs[0] / "summary.json").read_text())
+    assert summary["warm_start"]["source"] == str(finished.resolve())
+    assert summary["warm_start"]["parameters"] == ["ta_scale_y", "lpf_wn_y"]
+    opened = Run.open(runs[0])
+    assert opened.warm_start["source_name"] == "base" and len(opened.warm_start["sets"]) == 10
+    assert main(["verdict", str(runs[0])]) in (0, 1, 2)
+    assert "warm start: 10 set(s) of run base" in capsys.readouterr().out
+
+
+def test_bad_warm_starts_are_one_line_and_leave_no_folder(finished, tmp, tmp_path, capsys):
+    import dataclasses
+
+    out = tmp / "runs"
+    names = set(p.name for p in out.iterdir())
+    failing = Run.open(finished).config
+    Run.create(dataclasses.replace(failing, name="failing", output_dir=tmp_path))
+    space = Run.check(failing)[1]
+    with SearchRecord.create(tmp_path / "failing" / "cmaes", "x", space, optimizer="cmaes",
+                             seed=1) as rec:
+        rec.append([0.5, 10.0], float("inf"), error="the FMU failed")
+    cases = {
+        "missing": (str(tmp_path / "nothing"), "run directory not found"),
+        "infeasible": (str(tmp_path / "failing"), "has no feasible set"),
+        "no overlap": (str(finished), "none of this run's free parameters"),
+    }
+    for case, (source, message) in cases.items():
+        free = '["tc_tilt_limit_y"]' if case == "no overlap" else '["ta_scale_y", "lpf_wn_y"]'
+        config = _config(tmp, tmp / "short.csv", name="bad", free=free)
+        capsys.readouterr()
+        assert main(["tune", str(config), "--warm-start", source, "--no-report",
+                     "--no-progress"]) == 2, case
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], (case, err)
+        assert set(p.name for p in out.iterdir()) == names, case
