@@ -92,8 +92,11 @@ def hand_scaled_baseline(evaluate: Callable[[dict[str, float]], Any],
     return HandBaseline(lo, scaled(defaults, names, lo), best, names, count)
 
 
-def meets_workspace_rule(result: Any) -> bool:
+def meets_rules(result: Any) -> bool:
     """No time at a limit and no workspace violation (the run's fractions), whatever the
-    run's ``[workspace] mode``."""
+    run's ``[workspace] mode``, and, where the run declares an envelope, a certificate
+    within it."""
     use = result.workspace_use
-    return float(use.limit_time_s) == 0.0 and float(use.violation) == 0.0
+    envelope = getattr(result, "envelope", None)
+    return (float(use.limit_time_s) == 0.0 and float(use.violation) == 0.0
+            and (envelope is None or bool(envelope.feasible)))

@@ -37,6 +37,7 @@ from pydantic import (
 )
 
 from mcatune.cues import FalseCueSpec
+from mcatune.envelope import EnvelopeSpec
 from mcatune.errors import ConfigError
 
 RUN_NAME_PATTERN = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9._-]*$")
@@ -267,6 +268,7 @@ class RunConfigFile(_Table):
     workspace: WorkspaceTable | None = None
     screening: ScreeningTable | None = None
     false_cues: FalseCueSpec | None = None
+    envelope: EnvelopeSpec | None = None
 
     @model_validator(mode="after")
     def _in_process_is_serial(self) -> RunConfigFile:

@@ -33,15 +33,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.linalg
 from pydantic import BaseModel, ConfigDict, ValidationError, field_validator
 
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.errors import ConfigError
-from mcatune.frequency.linear import Equations, linearise, load_equations
 
 if TYPE_CHECKING:
     from mcatune.evaluate import EvaluationSetup
+    from mcatune.frequency.linear import Equations
     from mcatune.signals.traces import Trace
 
 REST_VALUES: dict[str, float] = dict(zip(MOTION, (0.0, 0.0, G, 0.0, 0.0, 0.0), strict=True))
@@ -288,6 +287,8 @@ def impulse_norms(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray,
     n_steps = int(math.ceil(horizon / dt))
     block = 128
     n_blocks = int(math.ceil((n_steps + 1) / block))
+    import scipy.linalg  # with the linear model: the config schema imports this module
+
     phi = scipy.linalg.expm(a * dt)
     # M_k = C Phi^k for k < block; the state at block starts X_s = Phi^(block s) B
     powers = np.empty((block, *c.shape))
@@ -473,6 +474,11 @@ class EnvelopeCertifier:
 
         self.setup = setup
         self.spec = spec
+        # Imported here: mcatune.frequency.linear brings python-control and CasADi (2.7 s of
+        # a cold import, measured with -X importtime), and the run config's schema imports
+        # this module for EnvelopeSpec.
+        from mcatune.frequency.linear import load_equations
+
         self.equations: Equations = load_equations(setup.washout_fmu)
         name = self.equations.model_name
         if name.rsplit(".", 1)[-1] != SUPPORTED_WASHOUT:
@@ -492,6 +498,8 @@ class EnvelopeCertifier:
         # The TA/RA scales enter B only (column by column): the model is linearised with
         # them at 1, which gives the inputs of the THPF/RHPF chains (where the rotation
         # remainders are injected); the scales are applied afterwards. Checked here once.
+        from mcatune.frequency.linear import linearise
+
         plain = self._cut(linearise(self.equations, self._tilt_free({})))
         unit = self._cut(linearise(self.equations, self._tilt_free(self._unit_scales({}))))
         scales = np.array([self._starts[k] for k in SCALE_PARAMETERS])
@@ -540,6 +548,8 @@ class EnvelopeCertifier:
                  **{k: float(v) for k, v in parameters.items()}}
         given.pop("solver_step_s", None)
         values = {**self._starts, **given}
+        from mcatune.frequency.linear import linearise
+
         cut = self._cut(linearise(self.equations, self._unit_scales(self._tilt_free(given))))
         kin = self.platform
         scales = np.array([values[k] for k in SCALE_PARAMETERS])

@@ -36,6 +36,7 @@ result then carries both perceived signals (``perceived_vehicle``, ``perceived_f
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import time
@@ -43,12 +44,14 @@ import warnings
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from mcatune.conventions import MOTION, POSE
 from mcatune.cues import FalseCueSpec, FalseCueUse, false_cues
+from mcatune.envelope import EnvelopeCertificate, EnvelopeSpec
 from mcatune.errors import ConfigError, McatuneError, TraceError
 from mcatune.fmu.contract import PlatformBinding, bind_platform
 from mcatune.fmu.instance import FmuInstance
@@ -296,6 +299,10 @@ class EvaluationSetup:
     workspace: WorkspaceSpec = field(default_factory=WorkspaceSpec)
     false_cues: FalseCueSpec = field(default_factory=FalseCueSpec)
     """How false cues enter the fitness (``[false_cues]``, :mod:`mcatune.cues`)."""
+    envelope: EnvelopeSpec | None = None
+    """The vehicle's envelope (``[envelope]``, every channel's range resolved; None: no
+    certificate): each set's worst case over it joins the workspace rule
+    (:mod:`mcatune.envelope`)."""
     traces: tuple[TraceSpec, ...] = ()
     aggregate: str = DEFAULT_AGGREGATE
     quantile: float = DEFAULT_QUANTILE
@@ -379,6 +386,9 @@ class EvaluationResult:
     """The false cues felt (:mod:`mcatune.cues`), as the fitness saw them."""
     constraint_violation: float = 0.0
     """The sum of the violations of the rules in constraint mode (0: feasible)."""
+    envelope: EnvelopeCertificate | None = None
+    """The set's envelope certificate (``[envelope]``; one per set, the same on every
+    trace)."""
 
     @property
     def compared(self) -> tuple[np.ndarray, np.ndarray]:
@@ -482,6 +492,8 @@ class MultiTraceResult:
     """Every trace's false cues, against the allowance per trace (:mod:`mcatune.cues`)."""
     constraint_violation: float = 0.0
     """The sum of the violations of the rules in constraint mode (0: feasible)."""
+    envelope: EnvelopeCertificate | None = None
+    """The set's envelope certificate (``[envelope]``)."""
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -612,11 +624,17 @@ def with_omct(setup: EvaluationSetup, fidelity: float, penalty: float | None) ->
     return value
 
 
-def rule_terms(setup: EvaluationSetup, use: WorkspaceUse, cues: FalseCueUse | None
-               ) -> tuple[float, float]:
+def rule_terms(setup: EvaluationSetup, use: WorkspaceUse, cues: FalseCueUse | None,
+               envelope: EnvelopeCertificate | None = None) -> tuple[float, float]:
     """(penalty, constraint violation) of the workspace and false-cue rules, each a
-    penalty, a constraint or off (``[workspace]``, ``[false_cues]``)."""
+    penalty, a constraint or off (``[workspace]``, ``[false_cues]``); the envelope
+    certificate's violation is part of the workspace rule (its mode, its weight)."""
     penalty, violation = setup.workspace.terms(use)
+    if envelope is not None and envelope.violation > 0:
+        if setup.workspace.mode == "constraint":
+            violation += envelope.violation
+        elif setup.workspace.mode == "penalty":
+            penalty += setup.workspace.weight * envelope.violation
     if cues is not None:
         cue_penalty, cue_violation = setup.false_cues.fitness_term(cues)
         penalty, violation = penalty + cue_penalty, violation + cue_violation
@@ -624,11 +642,12 @@ def rule_terms(setup: EvaluationSetup, use: WorkspaceUse, cues: FalseCueUse | No
 
 
 def set_fitness(setup: EvaluationSetup, objective: float, use: WorkspaceUse,
-                cues: FalseCueUse | None) -> float:
+                cues: FalseCueUse | None, envelope: EnvelopeCertificate | None = None
+                ) -> float:
     """What the optimizer minimises: ``objective`` (fidelity and OMCT terms) with the
     rules of :func:`rule_terms` (:func:`mcatune.workspace.constrained_fitness`: a set
     violating a constraint ranks behind every set violating none)."""
-    penalty, violation = rule_terms(setup, use, cues)
+    penalty, violation = rule_terms(setup, use, cues, envelope)
     return constrained_fitness(objective + penalty, violation)
 
 
@@ -654,7 +673,8 @@ def combine_traces(setup: EvaluationSetup, results: Sequence[EvaluationResult],
     fidelity = float(aggregate_values([r.fidelity for r in results], list(weights),
                                       setup.aggregate, setup.quantile))
     use = combine([r.workspace_use for r in results])
-    value = set_fitness(setup, with_omct(setup, fidelity, penalty), use, combine_cues(results))
+    value = set_fitness(setup, with_omct(setup, fidelity, penalty), use, combine_cues(results),
+                        results[0].envelope)
     return fidelity, float(value), use
 
 class Evaluator:
@@ -697,6 +717,7 @@ class Evaluator:
                 self.platform.close()
             raise
         self._check_washout()
+        self._certifier: Any = None
         self.parameter_names = tuple(self.washout.names("parameter"))
         self._wrec = WASHOUT_POSE + WASHOUT_EXTRA
         self._engine = "c" if use_c_loop else "python"
@@ -810,7 +831,27 @@ class Evaluator:
         """One trace (its label or index; default the first) with ``params``."""
         all_params = self._all_parameters(params)
         penalty = self._omct_penalty(all_params) if self._omct is not None else None
-        return self._run(all_params, self._replay(trace), fitness, penalty)
+        return self._run(all_params, self._replay(trace), fitness, penalty,
+                         self.certificate(all_params))
+
+    def certificate(self, params: Mapping[str, float]) -> EnvelopeCertificate | None:
+        """The envelope certificate of a full parameter set (None without ``[envelope]``);
+        the certifier (its linear model, the platform's kinematics) is built on first
+        use, with FMU instances of its own."""
+        if self.setup.envelope is None:
+            return None
+        if self._certifier is None:
+            from mcatune.envelope import EnvelopeCertifier
+
+            self._certifier = EnvelopeCertifier(dataclasses.replace(self.setup, envelope=None),
+                                                self.setup.envelope)
+        return self._certifier.bound(params)
+
+    def confirm_certificate(self, params: Mapping[str, float]) -> EnvelopeCertificate | None:
+        """The certificate with its worst-case input simulated through the FMUs."""
+        if self.certificate(params) is None:
+            return None
+        return self._certifier.confirm(self._all_parameters(params))
 
     def evaluate_traces(self, params: Mapping[str, float], fitness: FitnessSpec | None = None
                         ) -> MultiTraceResult:
@@ -820,10 +861,12 @@ class Evaluator:
         setup = self.setup
         all_params = self._all_parameters(params)
         penalty = self._omct_penalty(all_params) if self._omct is not None else None
+        certificate = self.certificate(all_params)
         results: dict[str, EvaluationResult] = {}
         for replay in self._replays.values():
             try:
-                results[replay.label] = self._run(all_params, replay, fitness, penalty)
+                results[replay.label] = self._run(all_params, replay, fitness, penalty,
+                                                  certificate)
             except McatuneError as exc:
                 raise type(exc)(f"trace {replay.label}: {exc}") from exc
         weights = {spec.label: spec.weight for spec in setup.traces}
@@ -845,10 +888,13 @@ class Evaluator:
             quantile=q, fidelity=float(fidelity), fitness=float(value),
             indicators=pd.DataFrame(cells, index=first.index, columns=first.columns),
             workspace_use=use, timings_s=timings, omct_penalty=penalty,
-            false_cue_use=cues, constraint_violation=rule_terms(setup, use, cues)[1])
+            false_cue_use=cues, constraint_violation=rule_terms(setup, use, cues,
+                                                                 certificate)[1],
+            envelope=certificate)
 
     def _run(self, all_params: dict[str, float], replay: _Replay, fitness: FitnessSpec | None,
-             penalty: float | None) -> EvaluationResult:
+             penalty: float | None, certificate: EnvelopeCertificate | None = None
+             ) -> EvaluationResult:
         setup = self.setup
         time_s, inputs = replay.time, replay.inputs
         t0 = time.perf_counter()
@@ -880,8 +926,8 @@ class Evaluator:
                       limit_flag=rec.limit_flag)
         cues = FalseCueUse((false_cues(time_s, inputs, felt, spec.thresholds),),
                            setup.false_cues.allowed_s)
-        value = set_fitness(setup, self._with_omct(fidelity, penalty), use, cues)
-        violation = rule_terms(setup, use, cues)[1]
+        value = set_fitness(setup, self._with_omct(fidelity, penalty), use, cues, certificate)
+        violation = rule_terms(setup, use, cues, certificate)[1]
         t4 = time.perf_counter()
         return EvaluationResult(
             parameters=dict(all_params),
@@ -907,6 +953,7 @@ class Evaluator:
             perceived_felt=perceived_felt,
             false_cue_use=cues,
             constraint_violation=violation,
+            envelope=certificate,
         )
 
     def _perceiver_instance(self):

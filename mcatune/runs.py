@@ -220,6 +220,10 @@ def resolved_tables(config: Any) -> dict[str, dict[str, Any]]:
             "weight": float(config.omct_weight), "mode": config.omct_mode}
     tables["workspace"] = workspace
     tables["false_cues"] = config.false_cues.model_dump()
+    if config.envelope is not None:
+        tables["envelope"] = {k: [float(v[0]), float(v[1])]
+                              for k, v in config.envelope.model_dump(exclude={"traces"}).items()
+                              if v is not None}
     if config.screening is not None:
         sc = config.screening
         tables["screening"] = {"decimation": int(sc.decimation),

@@ -16,6 +16,7 @@ import pytest
 
 from mcatune.cli import main
 from mcatune.conventions import G
+from mcatune.cues import FalseCueSpec
 from mcatune.errors import ConfigError, TraceError
 from mcatune.evaluate import (
     EvaluationSetup,
@@ -114,9 +115,10 @@ def test_the_aggregate_equals_the_documented_combination_of_single_trace_evaluat
     names = ("gentle", "hard", "harder")
     specs = [TraceSpec(files[n], weight=w) for n, w in zip(names, weights, strict=True)]
     ws = WorkspaceSpec(mode=mode, weight=0.7)
-    singles = [_single(fmus, s, workspace=ws) for s in specs]
+    off = FalseCueSpec(mode="off")  # the workspace rule's combination alone (test_cues.py)
+    singles = [_single(fmus, s, workspace=ws, false_cues=off) for s in specs]
     with Evaluator(_setup(fmus, specs, aggregate=aggregate, quantile=quantile,
-                          workspace=ws)) as ev:
+                          workspace=ws, false_cues=off)) as ev:
         multi = ev({})
     assert isinstance(multi, MultiTraceResult)
     assert multi.labels == names

@@ -161,13 +161,13 @@ def test_bad_workspace_tables_are_one_line_config_errors(trace_path, tmp_path, w
 
 
 def test_the_demo_config_tunes_to_a_set_that_never_reaches_a_stroke_end(tmp_path):
-    """configs/demo.toml on the bundled lap (its washout defaults sit on the stops for most of
+    """configs/lap_gt_car.toml on the bundled lap (its washout defaults sit on the stops for most of
     the lap), CMA-ES at a reduced budget: the best set never reaches a stroke end and keeps
     within max_stroke_fraction, re-evaluated independently of the records."""
     from mcatune.evaluate import Evaluator
     from mcatune.tuning.run import prepare
 
-    cfg = TuneConfig.from_toml(ROOT / "configs" / "demo.toml", name="demo_ws",
+    cfg = TuneConfig.from_toml(ROOT / "configs" / "lap_gt_car.toml", name="demo_ws",
                                output_dir=tmp_path, optimizers=("cmaes",),
                                max_evaluations=60, executor="serial")
     assert cfg.workspace.mode == "constraint" and cfg.workspace.max_stroke_fraction == 0.9

@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 from mcatune import __version__
-from mcatune.baseline import HandBaseline, hand_scaled_baseline, meets_workspace_rule
+from mcatune.baseline import HandBaseline, hand_scaled_baseline, meets_rules
 from mcatune.conventions import MOTION
 from mcatune.errors import McatuneError, RunError
 from mcatune.evaluate import EvaluationResult, EvaluationSetup, Evaluator
@@ -175,6 +175,9 @@ class ReportData:
     baseline: HandBaseline | None = None
     """The hand-scaled baseline on the tuning traces (None: the washout has no scale
     factor, or no scaled set meets the workspace rule); the verdict's gain reference."""
+    envelope_confirmed: Any = None
+    """The tuned set's envelope certificate with its worst-case input simulated
+    (:meth:`mcatune.evaluate.Evaluator.confirm_certificate`; None without ``[envelope]``)."""
 
     @property
     def multi(self) -> bool:
@@ -271,12 +274,13 @@ def collect(run_dir: str | Path) -> ReportData:
         notes.append("the run is not finished (no summary.json): best parameters so far")
     defaults = {p.name: p.default for p in space.parameters}
     defaults.update(space.fixed)
-    per_trace, aggregates, limits, baseline = _re_evaluate(setup, defaults, tuned, "tuning")
+    per_trace, aggregates, limits, baseline, confirmed = _re_evaluate(setup, defaults, tuned,
+                                                                       "tuning")
     before, after = per_trace[0].before, per_trace[0].after
     trace = per_trace[0].trace
     vsetup = validation_setup(cfg, setup)
     if vsetup is not None:
-        v_rows, v_agg, _, _ = _re_evaluate(vsetup, defaults, tuned, "validation")
+        v_rows, v_agg, *_ = _re_evaluate(vsetup, defaults, tuned, "validation")
         per_trace += v_rows
         aggregates.update(v_agg)
     re_evaluated = aggregates["tuning"][1].fitness
@@ -316,7 +320,7 @@ def collect(run_dir: str | Path) -> ReportData:
         delays_before=delays[0], delays_after=delays[1],
         created=datetime.now(UTC).isoformat(timespec="seconds"),
         environment=_environment(), per_trace=per_trace, aggregates=aggregates,
-        warnings=warnings, baseline=baseline,
+        warnings=warnings, baseline=baseline, envelope_confirmed=confirmed,
     )
 
 
@@ -378,17 +382,19 @@ class _ReEvaluator:
         defaults, tuned = dict(self.spec.defaults), dict(self.spec.tuned)
         one = len(setup.traces) == 1
         evaluate = ev.evaluate if one else ev.evaluate_traces
-        baseline = (hand_scaled_baseline(evaluate, defaults, meets_workspace_rule)
+        baseline = (hand_scaled_baseline(evaluate, defaults, meets_rules)
                     if self.spec.baseline else None)
+        confirmed = ev.confirm_certificate(tuned) if self.spec.baseline else None
         if one:
             before, after = ev.evaluate(defaults), ev.evaluate(tuned)
             return {"pairs": [(setup.traces[0].label, ev.trace, before, after)],
                     "aggregate": (before, after), "limits": ev.workspace_limits,
-                    "baseline": baseline}
+                    "baseline": baseline, "confirmed": confirmed}
         mb, ma = ev.evaluate_traces(defaults), ev.evaluate_traces(tuned)
         return {"pairs": [(t.label, ev.traces[t.label], mb.results[t.label],
                            ma.results[t.label]) for t in setup.traces],
-                "aggregate": (mb, ma), "limits": ev.workspace_limits, "baseline": baseline}
+                "aggregate": (mb, ma), "limits": ev.workspace_limits, "baseline": baseline,
+                "confirmed": confirmed}
 
     def close(self) -> None:
         self.evaluator.close()
@@ -396,12 +402,13 @@ class _ReEvaluator:
 
 def _re_evaluate(setup: EvaluationSetup, defaults: dict[str, float], tuned: dict[str, float],
                  role: str) -> tuple[list[TraceResult], dict[str, tuple[Any, Any]], Any,
-                                     HandBaseline | None]:
+                                     HandBaseline | None, Any]:
     """Defaults and tuned set on every trace of ``setup`` (one evaluator, the FMUs loaded
     once), in an isolated worker with a time limit: a vendor FMU that crashes or hangs
     ends the report with one line (RunError) instead of taking the process down. Returns
     the per-trace pairs, ``{role: (defaults, tuned)}`` as the run combines them, the
-    platform's limits and, on the tuning traces, the hand-scaled baseline."""
+    platform's limits and, on the tuning traces, the hand-scaled baseline and the tuned
+    set's envelope certificate confirmed by simulation (None without ``[envelope]``)."""
     from mcatune.isolated import default_timeout_s
     from mcatune.tuning.executors import SerialExecutor
 
@@ -420,7 +427,8 @@ def _re_evaluate(setup: EvaluationSetup, defaults: dict[str, float], tuned: dict
     weights = {t.label: t.weight for t in setup.traces}
     rows = [TraceResult(label, role, trace, weights[label], before, after)
             for label, trace, before, after in value["pairs"]]
-    return rows, {role: tuple(value["aggregate"])}, value["limits"], value["baseline"]
+    return (rows, {role: tuple(value["aggregate"])}, value["limits"], value["baseline"],
+            value["confirmed"])
 
 
 def _pareto(run_dir: Path, summary: dict[str, Any], optimizers: list[OptimizerRun],

@@ -451,7 +451,7 @@ def gain_check(spec, before: pd.DataFrame, after: pd.DataFrame, fidelity_before:
         figures.update(fidelity_baseline=fb, baseline_scale=k, gain_over_baseline=gain)
         text = (f"fidelity {a:.4g} against {fb:.4g} for the hand-scaled baseline (the "
                 f"defaults' scale factors x {k:.3g}, the largest that meets the workspace "
-                f"rule): {_pct(gain) if math.isfinite(gain) else 'n/a'} of its distance to "
+                f"rule and any envelope): {_pct(gain) if math.isfinite(gain) else 'n/a'} of its distance to "
                 f"perfect removed (green from {_pct(REQUIRED_GAIN)}); " + text)
         if not (math.isfinite(gain) and gain >= REQUIRED_GAIN):
             return Check("gain", "fidelity gain", AMBER,
@@ -640,7 +640,10 @@ def verdict(d) -> Verdict:
     else:
         wb, wa = d.before.workspace_use, d.after.workspace_use
         checks.append(limit_check(wb, wa, d.trace.duration_s))
-    for c in (stroke_check(wb, wa, ws.max_stroke_fraction),
+    for c in (envelope_check(getattr(d.after, "envelope", None),
+                             getattr(d, "envelope_confirmed", None),
+                             getattr(d.before, "envelope", None)),
+              stroke_check(wb, wa, ws.max_stroke_fraction),
               velocity_check(wb, wa, d.limits.actuator_velocity_limit_m_s,
                              ws.max_velocity_fraction),
               pose_check(wb, wa, ws.max_stroke_fraction)):
@@ -681,6 +684,32 @@ def verdict(d) -> Verdict:
     if damaged is not None:
         checks.append(damaged)
     return Verdict(tuple(checks))
+
+
+def envelope_check(tuned: Any, confirmed: Any, defaults: Any = None) -> Check | None:
+    """The envelope certificate (``[envelope]``; None when the run declares none): green
+    "certified within the envelope" with the margin, red when the tuned set's worst case
+    over the envelope reaches ``max_stroke_fraction`` of a half stroke. ``tuned`` /
+    ``defaults``: their :class:`~mcatune.envelope.EnvelopeCertificate` (the bound);
+    ``confirmed``: the tuned set's, with its worst-case input simulated."""
+    if tuned is None:
+        return None
+    figures = {"bound_stroke_fraction": tuned.bound_stroke_fraction, "margin": tuned.margin}
+    text = (f"worst case over every input inside the envelope: {_pct(tuned.bound_stroke_fraction)}"
+            f" of the half stroke ({tuned.binding})")
+    sim = getattr(confirmed, "confirmed_stroke_fraction", None)
+    if sim is not None:
+        figures["simulated_stroke_fraction"] = sim
+        text += f"; the worst-case input simulated through the FMUs reaches {_pct(sim)}"
+    if defaults is not None:
+        text += f"; defaults {_pct(defaults.bound_stroke_fraction)}"
+    if tuned.feasible:
+        return Check("envelope", "envelope", GREEN,
+                     f"certified within the envelope (margin {_pct(tuned.margin)}): " + text,
+                     figures)
+    return Check("envelope", "envelope", RED,
+                 "not certified: a manoeuvre inside the envelope can drive the platform "
+                 f"beyond its allowed stroke (margin {_pct(tuned.margin)}): " + text, figures)
 
 
 def records_check(warnings: Sequence[str]) -> Check | None:

@@ -79,6 +79,9 @@ def columns_of(result: TaskResult) -> dict[str, float]:
     cues = get("false_cue_use")
     if cues is not None:
         out.update(cues.to_record())
+    envelope = get("envelope")
+    if envelope is not None:
+        out.update(envelope.to_record())
     violation = get("constraint_violation")
     if violation is not None:
         out[CONSTRAINT_VIOLATION] = float(violation)

@@ -54,6 +54,7 @@ from typing import Any
 
 from mcatune.config import check_tune_config, validate_config
 from mcatune.cues import FalseCueSpec
+from mcatune.envelope import EnvelopeSpec
 from mcatune.errors import ConfigError, RunError
 from mcatune.evaluate import (
     DEFAULT_AGGREGATE,
@@ -314,6 +315,10 @@ class TuneConfig:
     false_cues: FalseCueSpec = field(default_factory=FalseCueSpec)
     """How false cues enter the fitness (``[false_cues]``: :class:`mcatune.cues.FalseCueSpec`,
     the same model the config file is checked with)."""
+    envelope: EnvelopeSpec | None = None
+    """The vehicle's envelope (``[envelope]``, :class:`mcatune.envelope.EnvelopeSpec`, with
+    every channel's range resolved: the ranges of its traces joined in), or None: no
+    envelope certificate."""
     screening: ScreeningSpec | None = None
     """Multi-fidelity screening (``[screening]``, opt-in; :mod:`mcatune.tuning.fidelity`):
     None evaluates every candidate at full fidelity."""
@@ -474,6 +479,8 @@ class TuneConfig:
             workspace=WorkspaceSpec.from_dict(data.get("workspace", {}),
                                               where=f"{where} [workspace]"),
             false_cues=FalseCueSpec.model_validate(data.get("false_cues", {})),
+            envelope=(_resolved_envelope(data["envelope"], base_dir, f"{where} [envelope]")
+                      if "envelope" in data else None),
             screening=(ScreeningSpec.from_table(data["screening"], f"{where} [screening]")
                        if "screening" in data else None),
             base_dir=base_dir,
@@ -495,6 +502,13 @@ class TuneConfig:
             return cls(**kwargs)
         except ConfigError as exc:  # an override the file did not check
             raise ConfigError(f"{where}: {exc}") from None
+
+
+def _resolved_envelope(table: Mapping[str, Any], base_dir: Path, where: str) -> EnvelopeSpec:
+    """An ``[envelope]`` table with its traces' ranges joined in: every channel explicit,
+    so the run's recorded config does not depend on those files any more."""
+    ranges = EnvelopeSpec.from_table(table, where).ranges(base_dir)
+    return EnvelopeSpec(**ranges)
 
 
 def _step(value: Any) -> float | None:
@@ -598,6 +612,7 @@ def prepare(config: TuneConfig) -> tuple[EvaluationSetup, SearchSpace]:
         omct_mode=config.omct_mode,
         workspace=config.workspace,
         false_cues=config.false_cues,
+        envelope=config.envelope,
         traces=traces,
         aggregate=config.aggregate,
         quantile=config.quantile,
