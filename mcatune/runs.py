@@ -464,11 +464,12 @@ class Run:
         return (self.report_dir / REPORT_HTML).exists()
 
     # --- doing ------------------------------------------------------------------------
-    def execute(self, progress: bool = True) -> Any:
+    def execute(self, progress: bool = True, *, verdict: bool = True) -> Any:
         """Run (or go on with) the optimizers to their budgets (a continuation's, when one
         is under way), write the summary, then compute the verdict and add it to the
         summary (:meth:`refresh_verdict`; a failure there is a VerdictWarning, the run is
-        finished all the same)."""
+        finished all the same). ``verdict=False`` leaves it for later (:meth:`verdict`
+        computes it when asked): for batches of runs nobody reads one by one."""
         from mcatune.tuning.continuation import (
             budgets,
             read_warm_start,
@@ -492,6 +493,8 @@ class Run:
                              warm, space.names),
                          extra={"warm_start": warm_start_summary(warm),
                                 "continued": summary_entry(self.directory)})
+        if not verdict:
+            return result
         try:
             self.refresh_verdict()
         except McatuneError as exc:
