@@ -274,12 +274,14 @@ def impulse_norms(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray,
         keep = reach & see
         a, b, c = a[np.ix_(keep, keep)], b[keep], c[:, keep]
     if a.shape[0] == 0:
-        return {"dc": dc, "l1": l1, "dt": IMPULSE_DT_MAX_S, "h": None, "stable": True}
+        return {"dc": dc, "l1": l1, "dt": IMPULSE_DT_MAX_S, "h": None, "stable": True,
+                "sigma": 1.0}
     lam = np.linalg.eigvals(a)
     moving = lam[np.abs(lam) > 1e-8]
     if moving.size and np.max(moving.real) >= -1e-12:
         inf = np.full_like(dc, math.inf)
-        return {"dc": inf, "l1": inf, "dt": IMPULSE_DT_MAX_S, "h": None, "stable": False}
+        return {"dc": inf, "l1": inf, "dt": IMPULSE_DT_MAX_S, "h": None, "stable": False,
+                "sigma": 1.0}
     sigma = float(np.min(-moving.real)) if moving.size else 1.0
     w_max = float(np.max(np.abs(moving))) if moving.size else 1.0
     dt = min(IMPULSE_DT_MAX_S, 1.0 / (IMPULSE_STEPS_PER_RAD * w_max))
@@ -312,7 +314,7 @@ def impulse_norms(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray,
     if not stable:
         l1_h = np.where(absh[-1] <= 1e-3 * peak + 1e-12, l1_h, math.inf)
     out = {"dc": dc + dc_h, "l1": l1 + l1_h + tail, "dt": dt, "stable": stable,
-           "h": h if keep_response else None}
+           "h": h if keep_response else None, "sigma": sigma}
     return out
 
 
@@ -335,6 +337,115 @@ def _lowpass2_l1(zeta: float) -> float:
         return math.inf
     q = math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta * zeta))
     return (1.0 + q) / (1.0 - q)
+
+
+def _lowpass2_rate(zeta: float) -> float:
+    """L1 norm of ``s wn^2/(s^2 + 2 zeta wn s + wn^2)`` over ``wn``: the total variation of
+    the low-pass's impulse response h (``h(0) = 0``), twice the sum of its extrema
+    ``wn exp(-zeta (acos(zeta) + k pi)/sqrt(1 - zeta^2))`` when ``zeta < 1``, twice its one
+    peak otherwise. Bounds ``|dy/dt|`` by this times ``wn`` times the input's half range (the
+    input's midpoint drops out: ``int h' = 0``)."""
+    if zeta <= 0.0:
+        return math.inf
+    if zeta < 1.0:
+        root = math.sqrt(1.0 - zeta * zeta)
+        q = math.exp(-math.pi * zeta / root)
+        return 2.0 * math.exp(-zeta * math.acos(zeta) / root) / (1.0 - q)
+    if zeta == 1.0:
+        return 2.0 / math.e
+    r = math.sqrt(zeta * zeta - 1.0)
+    a1, a2 = zeta - r, zeta + r  # poles over wn; h/wn = (exp(-a1 t) - exp(-a2 t))/(2 r)
+    t = math.log(a2 / a1) / (a2 - a1)
+    return (math.exp(-a1 * t) - math.exp(-a2 * t)) / r
+
+
+@dataclass(frozen=True)
+class TiltPath:
+    """What the envelope lets one tilt path (LPF, TC, RL) do, for any input inside it.
+
+    ``u_max``: bound of |LPF output / g|; ``reach``: of the TC output before its clamp;
+    ``slope``: of the TC output's rate; ``linear``: the TC clamp and the rate limiter are
+    provably never active (``reach < limit``, ``slope <= rate_limit``), so the path is the
+    LPF, the asin and the tracker's lag ``1/(T s + 1)`` exactly; then the tilt is the linear
+    ``-/+ scale LPF/g`` plus a signal of at most ``deviation`` (asin's sector and the lag).
+    Otherwise the tilt is a signal with ``|tilt| <= angle`` and ``|d tilt/dt| <= rate``,
+    starting at 0."""
+
+    linear: bool
+    angle: float
+    rate: float
+    u_max: float
+    reach: float
+    slope: float
+
+    def deviation(self, track_t: float, scale: float) -> float:
+        """Bound of ``tilt - tc_lin`` on the linear path: ``scale (asin(u) - u)`` (asin lies
+        between u and ``u asin(u_max)/u_max``) plus the lag ``T s/(T s + 1)`` of the TC
+        output, at most ``T slope``."""
+        return abs(scale) * (math.asin(self.u_max) - self.u_max) + track_t * self.slope
+
+
+def tilt_path(values: Mapping[str, float], axis: str, mid: float, rad: float) -> TiltPath:
+    """The tilt path of ``axis`` (``x``: f_x -> roll, ``y``: f_y -> pitch) for a force
+    deviation in ``mid +- rad`` (unscaled, m/s^2) and the washout's parameter ``values``.
+
+    The LPF is driven by the TA-scaled force only (no feedback), so over the envelope
+    ``|lpf| <= k (|m| + r ||h||_1)`` and ``|d lpf/dt| <= k r wn TV(h)`` (closed forms); the
+    TC output ``scale asin(lpf/g)`` is then at most ``scale asin(u_max)`` and changes at most
+    ``scale |d lpf/dt| / g / sqrt(1 - u_max^2)`` per second. The tracker (``der(x) =
+    clamp((u - x)/T, +-rate_limit)``) has ``|x| <= limit`` and ``|der x| <= min(rate_limit,
+    max |du/dt|)`` from rest, active or not; it is linear when ``max |du/dt| <= rate_limit``
+    (``1/(T s + 1)`` keeps ``|der x| <= max |du/dt|``: the linear solution never meets the
+    clamp, so it is the solution)."""
+    s_ta = abs(values[f"ta_scale_{axis}"])
+    f_mid, f_rad = s_ta * abs(mid), s_ta * rad
+    gain = abs(values[f"lpf_gain_{axis}"])
+    zeta = float(values[f"lpf_zeta_{axis}"])
+    wn = abs(values[f"lpf_wn_{axis}"])
+    scale = abs(values[f"tc_tilt_scale_{axis}"])
+    limit = max(float(values[f"tc_tilt_limit_{axis}"]), 0.0)
+    rate_limit = max(float(values[f"rl_rate_limit_{axis}"]), 0.0)
+    moving = gain * f_rad
+    u_max = (gain * f_mid + (moving * _lowpass2_l1(zeta) if moving else 0.0)) / G
+    du_max = moving * wn * _lowpass2_rate(zeta) / G if moving and wn else 0.0
+    if u_max < 1.0:
+        reach = scale * math.asin(u_max)
+        slope = scale * du_max / math.sqrt(1.0 - u_max * u_max) if scale and du_max else 0.0
+    else:
+        reach, slope = scale * 0.5 * math.pi, (math.inf if scale and du_max else 0.0)
+    linear = bool(u_max < 1.0 and 0.0 < limit and reach < limit and 0.0 < rate_limit
+                  and slope <= rate_limit)
+    return TiltPath(linear, min(limit, reach), min(rate_limit, slope), u_max, reach, slope)
+
+
+def free_tilt_spread(h: np.ndarray | None, d: np.ndarray, l1: np.ndarray, dt: float,
+                     sigma: float, angle: float, rate: float) -> np.ndarray:
+    """Bound of ``|y(t)|`` for every row of ``y = G x`` over the signals x with ``x(0) = 0``,
+    ``|x| <= angle`` and ``|dx/dt| <= rate``: ``h`` ``(n_t, rows)`` the sampled impulse
+    response of G without its feedthrough ``d``, spaced ``dt`` and decaying at ``sigma``;
+    ``l1`` its L1 norms (with ``|d|``).
+
+    With S the step response of G (``S(0-) = 0``) and any W of bounded variation
+    (``W(0-) = 0``, ``W -> 0``), integration by parts gives ``y(t) = int x d(S - W) -
+    int W x' dtau``, so ``|y| <= angle TV(S - W) + rate ||W||_1``. ``W = 0`` is the angle
+    bound ``angle ||g||_1``; ``W = S - S(inf)`` (for ``tau >= 0``) the rate bound ``angle
+    |G(0)| + rate ||S - G(0)||_1``; the smaller is taken per row. (Clipped ``W`` in between
+    never won on the demo envelope and cost 2 ms a level, so they are not tried.)"""
+    rows = d.shape[0]
+    if angle <= 0.0 or rate <= 0.0:  # the tilt stays at its start, 0
+        return np.zeros(rows)
+    by_angle = angle * l1
+    if h is None:
+        return np.minimum(by_angle, angle * np.abs(d))
+    step = np.cumsum(h, axis=0)
+    step -= 0.5 * (h + h[0])
+    step *= dt
+    step += d  # the step response by the trapezoidal rule
+    final = step[-1] + h[-1] / sigma  # with the exponential tail's area
+    dev = np.abs(step - final)
+    wl1 = dt * (dev.sum(axis=0) - 0.5 * (dev[0] + dev[-1])) + np.abs(h[-1]) / sigma**2
+    by_rate = angle * np.abs(final) + rate * wl1
+    return np.minimum(by_angle, by_rate)
 
 
 # ---------------------------------------------------------------------------- platform
@@ -458,8 +569,10 @@ class _Model:
     l1: np.ndarray
     h: np.ndarray | None
     dt: float
-    tilt_limits: tuple[float, float]
+    tilt_rad: tuple[float, float]  # linear axes: bound of tilt - tc_lin; free axes: 0
+    tilt_spread: np.ndarray  # (6 + N,) the free axes' tilt, bounded per row
     scales: dict[str, float]
+    paths: tuple[TiltPath, TiltPath]
 
 
 class EnvelopeCertifier:
@@ -514,17 +627,28 @@ class EnvelopeCertifier:
             self.platform = measure_platform(ev, setup)
 
     # -- the linear model ---------------------------------------------------------------
-    def _tilt_free(self, parameters: Mapping[str, float]) -> dict[str, float]:
-        """Parameters for the linearisation: the tilt path's at their starts."""
+    def _tilt_free(self, parameters: Mapping[str, float],
+                   linear: tuple[bool, bool] = (False, False)) -> dict[str, float]:
+        """Parameters for the linearisation: the tilt path's at their starts, except on the
+        ``linear`` axes (whose tilt stays in the model)."""
+        kept = tuple(f"_{ax}" for ax, lin in zip(TILT_AXES, linear, strict=True) if lin)
         return {k: float(v) for k, v in parameters.items()
-                if k != "solver_step_s" and not k.startswith(TILT_PATH_PREFIXES)}
+                if k != "solver_step_s" and not (k.startswith(TILT_PATH_PREFIXES)
+                                                 and not (kept and k.endswith(kept)))}
 
     @staticmethod
     def _unit_scales(parameters: Mapping[str, float]) -> dict[str, float]:
         return {**parameters, **{k: 1.0 for k in SCALE_PARAMETERS}}
 
-    def _cut(self, sys: Any) -> dict[str, np.ndarray]:
-        """The tilt states (what ``tilt_roll``/``tilt_pitch`` read) turned into inputs."""
+    def _cut(self, sys: Any, linear: tuple[bool, bool] = (False, False)
+             ) -> dict[str, np.ndarray]:
+        """The tilt states (what ``tilt_roll``/``tilt_pitch`` read) turned into inputs.
+
+        On a ``linear`` axis the tilt state is replaced by the TC's linear output
+        ``tc_lin`` (a row of the LPF states: ``-A[x, :]/A[x, x]``), so the tilt's input
+        column then takes the deviation ``tilt - tc_lin`` only; the LPF states (those the
+        tilt state depends on) are kept out of the injection columns ``b_inj`` (the rotation
+        remainders enter TX's output, not the LPF). ``track_t``: the tracker's ``T``."""
         a, b = np.asarray(sys.A, dtype=float), np.asarray(sys.B, dtype=float)
         c, d = np.asarray(sys.C, dtype=float), np.asarray(sys.D, dtype=float)
         outputs = list(sys.output_labels)
@@ -540,8 +664,30 @@ class EnvelopeCertifier:
         keep = np.ones(a.shape[0], dtype=bool)
         keep[tilt_states] = False
         pose = [outputs.index(p) for p in POSE]
-        return {"a": a[np.ix_(keep, keep)], "b_u": b[keep], "b_t": a[keep][:, tilt_states],
-                "c": c[pose][:, keep], "d_u": d[pose], "d_t": c[pose][:, tilt_states]}
+        a_k, b_t = a[np.ix_(keep, keep)].copy(), a[keep][:, tilt_states]
+        c_k, d_t = c[pose][:, keep].copy(), c[pose][:, tilt_states]
+        b_inj = b[keep].copy()
+        track_t = [math.nan, math.nan]
+        pattern = np.abs(a) > 0
+        for j, (k, lin) in enumerate(zip(tilt_states, linear, strict=True)):
+            if not lin:
+                continue
+            start = np.zeros(a.shape[0], dtype=bool)
+            start[k] = True
+            upstream = _reach(pattern.T, start)
+            upstream[k] = False
+            downstream = _reach(pattern, start)
+            if not (a[k, k] < 0 and np.all(b[k] == 0) and not (upstream & downstream).any()
+                    and not upstream[tilt_states].any()):
+                raise ConfigError(f"{self.setup.washout_fmu.name}: its tilt path is not a "
+                                  f"feed-forward filter ending in a first-order tracker")
+            track_t[j] = -1.0 / a[k, k]
+            tc_row = -a[k, keep] / a[k, k]
+            a_k += np.outer(b_t[:, j], tc_row)
+            c_k += np.outer(d_t[:, j], tc_row)
+            b_inj[upstream[keep]] = 0.0
+        return {"a": a_k, "b_u": b[keep], "b_t": b_t, "c": c_k, "d_u": d[pose],
+                "d_t": d_t, "b_inj": b_inj, "track_t": np.array(track_t)}
 
     def _model(self, parameters: Mapping[str, float], keep_response: bool = False) -> _Model:
         given = {**dict(self.setup.fixed_parameters),
@@ -550,25 +696,38 @@ class EnvelopeCertifier:
         values = {**self._starts, **given}
         from mcatune.frequency.linear import linearise
 
-        cut = self._cut(linearise(self.equations, self._unit_scales(self._tilt_free(given))))
+        paths = [tilt_path(values, axis, self._mid[k], self._rad[k])
+                 for axis, k in zip(TILT_AXES, (0, 1), strict=True)]
+        linear = (paths[0].linear, paths[1].linear)
+        cut = self._cut(linearise(self.equations, self._unit_scales(
+            self._tilt_free(given, linear))), linear)
         kin = self.platform
         scales = np.array([values[k] for k in SCALE_PARAMETERS])
-        b_all = np.hstack([cut["b_u"] * scales, cut["b_t"], cut["b_u"]])
+        b_all = np.hstack([cut["b_u"] * scales, cut["b_t"], cut["b_inj"]])
         d_pose = np.hstack([cut["d_u"] * scales, cut["d_t"], cut["d_u"]])
         c_all = np.vstack([cut["c"], kin.jacobian @ cut["c"]])
         d_all = np.vstack([d_pose, kin.jacobian @ d_pose])
-        norms = impulse_norms(cut["a"], b_all, c_all, d_all, keep_response)
-        tilt = []
-        for axis, k in zip(TILT_AXES, (0, 1), strict=True):
-            limit = max(values[f"tc_tilt_limit_{axis}"], 0.0)
-            force = values[f"ta_scale_{axis}"] * (abs(self._mid[k]) + self._rad[k])
-            lpf = abs(values[f"lpf_gain_{axis}"]) * _lowpass2_l1(values[f"lpf_zeta_{axis}"])
-            reach = abs(values[f"tc_tilt_scale_{axis}"]) * math.asin(
-                min(1.0, lpf * force / G))
-            tilt.append(min(limit, reach))
+        free = not all(linear)
+        norms = impulse_norms(cut["a"], b_all, c_all, d_all, keep_response or free)
+        n_in = len(MOTION)
+        tilt_rad = []
+        spread = np.zeros(d_all.shape[0])
+        for j, (axis, path) in enumerate(zip(TILT_AXES, paths, strict=True)):
+            if path.linear:
+                tilt_rad.append(path.deviation(float(cut["track_t"][j]),
+                                               values[f"tc_tilt_scale_{axis}"]))
+                continue
+            tilt_rad.append(0.0)
+            if not norms["stable"]:
+                spread = spread + math.inf
+                continue
+            h = None if norms["h"] is None else norms["h"][:, :, n_in + j]
+            spread = spread + free_tilt_spread(h, d_all[:, n_in + j], norms["l1"][:, n_in + j],
+                                               norms["dt"], norms["sigma"], path.angle,
+                                               path.rate)
         scales = {k: values[k] for k in SCALE_PARAMETERS}
-        return _Model(norms["dc"], norms["l1"], norms["h"], norms["dt"],
-                      (tilt[0], tilt[1]), scales)
+        return _Model(norms["dc"], norms["l1"], norms["h"] if keep_response else None,
+                      norms["dt"], (tilt_rad[0], tilt_rad[1]), spread, scales, tuple(paths))
 
     def _bounds(self, model: _Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Lower and upper bounds of every row (pose, then platform outputs, as deviations
@@ -582,14 +741,14 @@ class EnvelopeCertifier:
         mid = np.zeros(model.dc.shape[1])
         rad = np.zeros(model.dc.shape[1])
         mid[:n_in], rad[:n_in] = self._mid, self._rad
-        rad[n_in:n_in + 2] = model.tilt_limits
+        rad[n_in:n_in + 2] = model.tilt_rad
         inj = slice(n_in + 2, n_in + 8)
         att_idx = [POSE.index(p) for p in ("roll", "pitch", "yaw")]
         lo = hi = np.zeros(model.dc.shape[0])
         for _ in range(50):
             with np.errstate(invalid="ignore"):
                 centre = model.dc @ mid
-                spread = model.l1 @ rad
+                spread = model.l1 @ rad + model.tilt_spread
             lo, hi = centre - spread, centre + spread
             att = tuple(float(max(abs(lo[i]), abs(hi[i]))) for i in att_idx)
             if not all(math.isfinite(v) for v in att) or att[1] >= 0.5 * math.pi:
