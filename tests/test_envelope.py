@@ -14,6 +14,8 @@ from mcatune.conventions import MOTION, G
 from mcatune.envelope import (
     EnvelopeCertifier,
     EnvelopeSpec,
+    _lowpass2_l1,
+    _lowpass2_rate,
     l1_norm,
     simulated_fraction,
 )
@@ -68,6 +70,16 @@ def test_l1_norm_of_second_order_high_pass_matches_quadrature(zeta: float) -> No
 def test_l1_norm_of_a_low_pass_is_its_dc_gain_without_overshoot() -> None:
     """A low-pass with a non-negative impulse response: ||h||_1 = H(0) exactly."""
     assert l1_norm(control.tf([3.0 * 4.0], [1, 4.0, 4.0])) == pytest.approx(3.0, rel=1e-4)
+
+
+@pytest.mark.parametrize("zeta", [0.15, 0.5, 0.9, 1.0, 1.4])
+def test_low_pass_closed_forms_match_the_numerical_norms(zeta: float) -> None:
+    """The tilt path's LPF: ||h||_1 and ||h'||_1 (its rate) in closed form."""
+    wn = 3.0
+    assert _lowpass2_l1(zeta) == pytest.approx(
+        l1_norm(control.tf([wn**2], [1, 2 * zeta * wn, wn**2])), rel=2e-3)
+    assert wn * _lowpass2_rate(zeta) == pytest.approx(
+        l1_norm(control.tf([wn**2, 0], [1, 2 * zeta * wn, wn**2])), rel=2e-3)
 
 
 # ---------------------------------------------------------------- 2. the worst case
@@ -141,6 +153,79 @@ def test_random_inputs_inside_the_envelope_never_exceed_the_bound(setup, spec, p
                 peaks.append(simulated_fraction(kin, result, i, sign))
     assert max(peaks) > 0.05  # the signals do move the platform
     assert max(peaks) <= bound.bound_stroke_fraction
+
+
+DEMO = EnvelopeSpec(f_x=(-6.0, 6.0), f_y=(-8.0, 5.0), f_z=(4.9, 14.7), w_z=(-0.5, 0.5))
+
+
+def scaled(k: float) -> dict[str, float]:
+    """benchmarks/envelope.py's scaled sets: TA scales and the yaw RA scale 0.5 k, tilt
+    limits 0.02 rad."""
+    p = {n: 0.5 * k for n in ("ta_scale_x", "ta_scale_y", "ta_scale_z", "ra_scale_z")}
+    p.update(tc_tilt_limit_x=0.02, tc_tilt_limit_y=0.02)
+    return p
+
+
+def bang_random(rng: np.random.Generator, t: np.ndarray, lo: float, hi: float,
+                rest: float) -> np.ndarray:
+    """A bang-bang-like signal: at rest, then switching between the ends of [lo, hi] after
+    random dwells (0.05 .. 4 s), now and then at a random level inside."""
+    x = np.full_like(t, rest)
+    i = int(rng.integers(1, 50))
+    while i < len(t):
+        n = max(1, int(rng.exponential(rng.choice([0.3, 1.5])) / 0.01) + 5)
+        level = rng.choice([lo, hi]) if rng.random() < 0.85 else rng.uniform(lo, hi)
+        x[i:i + n] = level
+        i += n
+    return x
+
+
+@pytest.fixture(scope="module")
+def demo(setup) -> EnvelopeCertifier:
+    return EnvelopeCertifier(setup, DEMO)
+
+
+@pytest.mark.parametrize("k, linear", [(0.1, [False, False]), (0.05, [True, False]),
+                                       (0.025, [True, True]), (0.01, [True, True])])
+def test_tilt_regimes_on_the_demo_envelope(demo, k, linear) -> None:
+    """The scaled sets: a tilt path is linear (its clamp and rate limiter provably
+    inactive) once its low-passed force cannot reach the 0.02 rad limit (f_y's -8 m/s^2
+    at k = 0.05 reaches 0.0204 rad), free (angle- or rate-bounded) otherwise."""
+    model = demo._model(scaled(k))
+    assert [p.linear for p in model.paths] == linear
+    for p in model.paths:
+        assert p.angle <= 0.02 and p.rate <= 0.0523599 + 1e-12
+
+
+@pytest.mark.parametrize("label, params", [("defaults", {})] + [
+    (f"k={k:g}", scaled(k)) for k in (0.1, 0.05, 0.025)] + [
+    ("k=0.05 slow tilt", {**scaled(0.05), "lpf_wn_x": 1.0, "lpf_wn_y": 1.0,
+                          "lpf_zeta_x": 0.5, "tc_tilt_scale_y": 1.6}),
+    ("k=0.1 fast tilt", {**scaled(0.1), "rl_rate_limit_x": 0.2, "rl_rate_limit_y": 0.2,
+                         "tc_tilt_limit_x": 0.1, "tc_tilt_limit_y": 0.1})])
+def test_no_input_inside_the_demo_envelope_exceeds_the_bound(setup, demo, label, params
+                                                             ) -> None:
+    """The bound against the simulated bang-bang worst case of its linear model and against
+    eight random inputs (seeded: four smooth, four bang-bang-like) through the real washout
+    and platform FMUs, on every actuator either way, with f_x and f_y in the envelope."""
+    cert = demo.confirm(params)
+    bound = cert.bound_stroke_fraction
+    assert cert.confirmed_stroke_fraction <= bound
+    rng = np.random.default_rng(11)
+    t = np.arange(4001) * 0.01
+    peaks = []
+    for n in range(8):
+        make = smooth_random if n < 4 else bang_random
+        motion = np.column_stack([make(rng, t, *demo.ranges[c], rest)
+                                  for c, rest in zip(MOTION, (0, 0, G, 0, 0, 0),
+                                                     strict=True)])
+        with Evaluator(setup, trace=trace_from_arrays(t, motion, f"r{n}"), quiet=True) as ev:
+            result = ev.evaluate(params)
+        kin = demo.platform
+        peaks += [simulated_fraction(kin, result, i, sign)
+                  for i in range(len(kin.names)) for sign in (0, 1)]
+    assert max(peaks) > 0.02
+    assert max(peaks) <= bound
 
 
 # ---------------------------------------------------------------- 4. the table
