@@ -72,7 +72,9 @@ def main() -> None:
     for label, params in [("defaults", {})] + [(f"scaled k={k:g}", scaled(k))
                                               for k in SCALED_K]:
         c = cert.confirm(params)
+        paths = cert._model(params).paths
         rows.append({"set": label, "parameters": params, "binding": c.binding,
+                     "tilt_linear": [p.linear for p in paths],
                      "bound_stroke_fraction": c.bound_stroke_fraction,
                      "simulated_stroke_fraction": c.confirmed_stroke_fraction,
                      "feasible": c.feasible})
@@ -100,7 +102,7 @@ def main() -> None:
     for r in rows:
         print(f"{r['set']:>16}: bound {r['bound_stroke_fraction']:.3f}, simulated "
               f"{r['simulated_stroke_fraction']:.3f} of the half stroke ({r['binding']}"
-              f"{', feasible' if r['feasible'] else ''})")
+              f"{', feasible' if r['feasible'] else ''}; tilt linear {r['tilt_linear']})")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(out, indent=2) + "\n")
     print(f"written {RESULTS.relative_to(ROOT)}")

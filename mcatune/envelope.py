@@ -13,9 +13,11 @@ The method, in short:
   ``[a, b]`` (``m = (a+b)/2``, ``r = (b-a)/2``) is ``m H(0) + r ||h||_1``; it is reached at
   time T by the bang-bang input ``u(t) = m + r sign(h(T - t))``. Several inputs add.
 - The washout's linear model comes from its FMU's own equations
-  (:mod:`mcatune.frequency.linear`). The tilt coordination (asin, angle and rate limits) is
-  cut out of it: its two outputs become free inputs bounded by their angle limits (tighter
-  where the low-passed force cannot reach the limit). The rotations of TX and RX (the
+  (:mod:`mcatune.frequency.linear`). The tilt coordination (asin, angle and rate limits)
+  stays in it where the envelope provably keeps both limits inactive (the asin's sector and
+  the tracker's lag then enter as a small bounded input); elsewhere it is cut out and its
+  output is a free signal bounded in angle and rate (:func:`free_tilt_spread`). The
+  rotations of TX and RX (the
   commanded attitude turns the force vector and the rate vector) are bounded by interval
   arithmetic on their exact remainders, fed in as further bounded inputs.
 - The platform's inverse kinematics near neutral, ``l = l0 + J q + q'Hq/2``, and its
