@@ -99,7 +99,8 @@ class Job:
     """RK4 sub-step of the platform FMU (None: the evaluator's default)."""
     workspace_mode: str | None = None
     """How workspace use enters the fitness (``mcatune.workspace.WORKSPACE_MODES``; "off":
-    the indicators alone, the paper's objective); None: the evaluator's default."""
+    the indicators alone, the paper's objective, without the false-cue rule either); None:
+    the evaluator's defaults."""
 
     def describe(self) -> str:
         """The job as text: the run record's config (a changed job is a new run).
@@ -148,6 +149,7 @@ def job_config(job: Job) -> Any:
     options and budget, executed serially in this process; ``overrides`` are fixed values
     with the ``[search] outside_range`` opt-in, ``platform_values`` the ``[platform]
     parameters``."""
+    from mcatune.cues import FalseCueSpec
     from mcatune.evaluate import DEFAULT_PLATFORM_SOLVER_STEP_S
     from mcatune.indicators import FitnessSpec
     from mcatune.tuning.run import TuneConfig
@@ -177,6 +179,8 @@ def job_config(job: Job) -> Any:
         in_process=True,
         workspace=WorkspaceSpec() if job.workspace_mode is None
         else WorkspaceSpec(mode=job.workspace_mode),
+        # the paper's objective ("off") has neither rule: no false-cue term either
+        false_cues=FalseCueSpec(mode="off" if job.workspace_mode == "off" else "constraint"),
         base_dir=ROOT,
     )
 
@@ -214,7 +218,7 @@ def run_job(job: Job) -> dict[str, Any]:
     reused = run is not None
     if run is None:
         run = Run.start(job_config(job))
-        run.execute(progress=False)
+        run.execute(progress=False, verdict=False)  # a batch: no report, no verdict
     return job_summary(job, run, reused)
 
 

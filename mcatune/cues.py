@@ -214,8 +214,9 @@ def false_cue_samples(result: Any, thresholds: Mapping[str, float] | None = None
 
 
 RECORD_KEYS = ("false_cue_violation", "false_cue_feasible", "false_cue_time_s",
-               "false_cue_worst_s")
-"""Keys of :meth:`FalseCueUse.to_record` ahead of the per-channel ``false_cue.<dof>_s``."""
+               "false_cue_worst_s", *(f"false_cue.{dof}_s" for dof in CUE_CHANNELS))
+"""Keys of :meth:`FalseCueUse.to_record` (columns of a run's ``evaluations.csv``): the
+set's figures, then the flagged time per channel (summed over the traces)."""
 
 
 @dataclass(frozen=True)
@@ -245,7 +246,7 @@ class FalseCueUse:
         return max((c.duration_s for trace in self.cues for c in trace.values()), default=0.0)
 
     def to_record(self) -> dict[str, float]:
-        """Flat float columns for the records (:data:`RECORD_KEYS`, then per channel)."""
+        """Flat float columns for the records (:data:`RECORD_KEYS`)."""
         out = {"false_cue_violation": self.violation,
                "false_cue_feasible": 1.0 if self.feasible else 0.0,
                "false_cue_time_s": float(sum(self.time_s(d) for d in CUE_CHANNELS)),

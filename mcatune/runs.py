@@ -554,7 +554,11 @@ class Run:
         from mcatune.report import verdict as verdict_of
 
         if data is None:
-            data = collect(self.directory)
+            from mcatune.signals.start import MidManoeuvreWarning
+
+            with warnings.catch_warnings():  # the run warned once already; notes keep it
+                warnings.simplefilter("ignore", MidManoeuvreWarning)
+                data = collect(self.directory)
         result = verdict_of(data).to_dict()
         summary = self.summary
         summary["verdict"] = result

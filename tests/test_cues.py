@@ -25,7 +25,7 @@ from mcatune.evaluate import EvaluationSetup, Evaluator, TraceSpec
 from mcatune.export import ensure_fmu
 from mcatune.indicators import PERCEPTION_THRESHOLDS
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.tuning import records
+from mcatune.tuning import store as records
 from mcatune.tuning.run import TuneConfig, tune
 from mcatune.workspace import WORKSPACE_CONSTRAINT_OFFSET, WorkspaceSpec
 
@@ -199,20 +199,21 @@ def test_several_traces_add_their_violations(fmus, tmp_path):
 
 
 def test_a_tuned_run_ranks_sets_with_more_false_cues_worse(fmus, tmp_path):
-    """A small CMA-ES run on the turn with the tilt rate limits free: every set whose false
-    cues exceed the allowance ranks behind every set within it, the best set is within it
-    (recomputed from a fresh evaluation), and among the rows over the allowance fitness
-    and false-cue time agree in rank."""
+    """A small CMA-ES run on the turn, the scales and a tilt rate limit free (large scales
+    and fast tilts give false cues, small ones none): every set whose false cues exceed the
+    allowance ranks behind every set within it, the best set is within it (recomputed
+    from a fresh evaluation), and among the rows over the allowance the fitness grows with
+    the false-cue violation."""
     path = _trace(tmp_path, "turn")
     data = {
         "run": {"name": "cues", "output_dir": str(tmp_path / "runs"), "seed": 3},
         "trace": {"path": str(path)},
         "washout": {"fmu": str(fmus["washout"])},
         "platform": {"fmu": str(fmus["hexapod"])},
-        "search": {"free": ["rl_rate_limit_x", "rl_rate_limit_y", "tc_tilt_scale_x",
-                            "ta_scale_x"],
-                   "bounds": {"rl_rate_limit_x": [0.02, 0.25],
-                              "rl_rate_limit_y": [0.02, 0.25]}},
+        "search": {"free": ["ta_scale_x", "ta_scale_y", "tc_tilt_scale_x", "tc_tilt_scale_y",
+                            "rl_rate_limit_x"],
+                   "bounds": {"tc_tilt_scale_x": [0.0, 1.0], "tc_tilt_scale_y": [0.0, 1.0],
+                              "rl_rate_limit_x": [0.02, 0.25]}},
         "optimizer": {"names": ["cmaes"], "max_evaluations": 40},
         "execution": {"kind": "serial"},
     }

@@ -168,7 +168,10 @@ def test_a_feasible_mean_does_not_hide_an_infeasible_trace(fmus, files):
     per_trace = [r.fitness for r in multi.results.values()]
     assert per_trace[0] < 2 and per_trace[1] > WORKSPACE_CONSTRAINT_OFFSET
     assert np.average(per_trace, weights=[100, 1]) < WORKSPACE_CONSTRAINT_OFFSET / 50
-    assert multi.fitness == WORKSPACE_CONSTRAINT_OFFSET + multi.workspace_use.violation
+    # the rules' violations over both traces: the workspace's and the false cues'
+    assert multi.constraint_violation == pytest.approx(
+        multi.workspace_use.violation + multi.false_cue_use.violation, rel=1e-12)
+    assert multi.fitness == WORKSPACE_CONSTRAINT_OFFSET + multi.constraint_violation
     assert multi.fidelity < 2  # the fidelity itself is the weighted mean
 
 
@@ -553,7 +556,7 @@ def test_a_multi_objective_run_on_aggregate_and_per_trace_columns(files, tmp_pat
     front = pd.read_csv(tmp_path / "m" / "nsga2" / "front.csv")
     ev = records.read_evaluations(tmp_path / "m" / "nsga2")
     assert list(front.columns[2:5]) == ["fidelity", "hard.peak_stroke_fraction",
-                                        "workspace_violation"]
+                                        "constraint_violation"]
     chosen = front[front["chosen"] == 1].iloc[0]
     row = ev[ev["eval"] == chosen["eval"]].iloc[0]
     assert chosen["hard.peak_stroke_fraction"] == row["hard.peak_stroke_fraction"]

@@ -87,6 +87,8 @@ max_evaluations = 8
 population_size = 4
 [execution]
 kind = "serial"
+[false_cues]
+mode = "off"   # the report's figures against the plain fitness; tests/test_cues.py: the rule
 """)
     result = tune(TuneConfig.from_toml(cfg), progress=False)
     return result.run_dir
@@ -437,12 +439,21 @@ def test_fidelity_gain_shares_add_up_and_a_dominant_cell_is_named(data):
     assert fo < fb
     peak = {"f_x": 1.5, "f_y": 2.0}
     check = gain_check(spec, b, one, fb, fo, peak, {"f_x": 0.17, "f_y": 0.17})
-    assert check.level == AMBER
+    # one cell, on a channel the occupant feels (peak 1.5 m/s^2, 9 thresholds): named, and
+    # green, a real gain where it matters
+    assert check.level == GREEN
     assert "100 % of the gain comes from one cell: f_x AAS" in check.text
     assert "above the perception threshold 0.17 m/s²" in check.text
     # below threshold in the vehicle and in the felt motion: nobody can feel that channel
     quiet = gain_check(spec, b, one, fb, fo, {"f_x": 0.05}, {"f_x": 0.17}, {"f_x": 0.1})
-    assert "a channel nobody can feel" in quiet.text
+    assert quiet.level == AMBER and "a channel nobody can feel" in quiet.text
+    # against the hand-scaled baseline: green from 25 % of its distance to perfect removed
+    fh = 1.0 + (fo - 1.0) / 0.7  # the tuned set removes 30 % of the baseline's distance
+    real = gain_check(spec, b, one, fb, fo, peak, {"f_x": 0.17}, baseline=(fh, 0.4))
+    assert real.level == GREEN and real.figures["gain_over_baseline"] == pytest.approx(0.3)
+    short = gain_check(spec, b, one, fb, fo, peak, {"f_x": 0.17},
+                       baseline=(1.0 + (fo - 1.0) / 0.8, 0.4))  # 20 %
+    assert short.level == AMBER and "not a real gain" in short.text
     # no gain at all is said plainly
     assert gain_check(spec, b, b, fb, fb).level == AMBER
     assert "not better" in gain_check(spec, b, b, fb, fb).text
@@ -467,8 +478,15 @@ def test_omct_points_in_range_against_the_defaults(data):
     n_in = [int((check(r, data.omct.criteria)["in_range"] == True).sum())  # noqa: E712
             for r in (data.omct.defaults, data.omct.tuned)]
     assert f"tuned set {n_in[1]} of" in line.text and f"defaults {n_in[0]} of" in line.text
-    assert line.level == (GREEN if n_in[1] >= n_in[0] else
-                          (RED if n_in[1] < 0.5 * n_in[0] else AMBER))
+    # the shipped criteria are approximate: information, not a warning
+    assert data.omct.criteria.approximate
+    assert line.level == GREY and "information only" in line.text
+    # criteria of known provenance count: fewer points than the defaults is amber / red
+    from mcatune.report.verdict import omct_check
+
+    counted = omct_check((n_in[0], n_in[1], 120), approximate=False)
+    assert counted.level == (GREEN if n_in[1] >= n_in[0] else
+                             (RED if n_in[1] < 0.5 * n_in[0] else AMBER))
 
 
 # ------------------------------------------------------------------------------ figures
@@ -631,7 +649,7 @@ kind = "serial"
     assert star.get_xdata()[0] == chosen["fidelity"]
     assert d.tuned_params["ta_scale_y"] == pytest.approx(chosen["param:ta_scale_y"])
     ev = read_evaluations(run / "nsga2")
-    n_bad = int((ev["workspace_violation"] > 0).sum())
+    n_bad = int((ev["constraint_violation"] > 0).sum())
     bad = [ln for ln in ax.get_lines() if ln.get_label() == "infeasible evaluations"]
     assert sum(len(ln.get_xdata()) for ln in bad) == n_bad
     html = render_html(rep)
@@ -651,6 +669,7 @@ def _pareto_records() -> pd.DataFrame:
         "peak_stroke_fraction": [0.85, 0.6, 0.3, 0.7, 1.0, 0.95, nan, 0.5],
         "limit_time_s": [0.0, 0.0, 0.0, 0.0, 2.5, 0.0, nan, 0.0],
         "workspace_violation": [0.0, 0.0, 0.0, 0.0, 2.6, 0.05, nan, 0.0],
+        "constraint_violation": [0.0, 0.0, 0.0, 0.0, 2.6, 0.05, nan, 0.0],
         "param:ta_scale_y": np.linspace(0.2, 0.9, 8),
     })
 

@@ -224,14 +224,17 @@ def test_bad_objectives_and_select_are_one_line_config_errors(trace_path, tmp_pa
 def test_objectives_select_and_violation_column_from_the_config(trace_path, tmp_path):
     cfg = TuneConfig.from_dict(_config(trace_path, tmp_path, optimizer={"names": ["nsga2"]}))
     assert cfg.objectives == ("fidelity", "peak_stroke_fraction")
-    assert cfg.select == "best_feasible" and cfg.violation_column == "workspace_violation"
-    cfg = TuneConfig.from_dict(_config(
-        trace_path, tmp_path, workspace={"mode": "penalty"},
-        optimizer={"names": ["nsga2"], "objectives": ["fitness", "limit_time_s",
-                                                      "peak_velocity_fraction"],
-                   "select": "knee"}))
+    assert cfg.select == "best_feasible" and cfg.violation_column == "constraint_violation"
+    penalty = {"names": ["nsga2"], "objectives": ["fitness", "limit_time_s",
+                                                  "peak_velocity_fraction"], "select": "knee"}
+    cfg = TuneConfig.from_dict(_config(trace_path, tmp_path, workspace={"mode": "penalty"},
+                                       optimizer=penalty))
     assert cfg.objectives == ("fitness", "limit_time_s", "peak_velocity_fraction")
-    assert cfg.select == "knee" and cfg.violation_column is None
+    # the false-cue rule is still a constraint (its default)
+    assert cfg.select == "knee" and cfg.violation_column == "constraint_violation"
+    cfg = TuneConfig.from_dict(_config(trace_path, tmp_path, workspace={"mode": "penalty"},
+                                       false_cues={"mode": "penalty"}, optimizer=penalty))
+    assert cfg.violation_column is None  # no rule is a constraint: every row feasible
 
 
 # ------------------------------------------------------------- failed evaluations (part C)

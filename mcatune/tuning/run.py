@@ -719,7 +719,8 @@ def validation_setup(config: TuneConfig, setup: EvaluationSetup) -> EvaluationSe
     return dataclasses.replace(setup, trace_path=traces[0].path, traces=traces)
 
 
-KEEP = ("fitness", "fidelity", "indicators", "workspace_use", "per_trace")
+KEEP = ("fitness", "fidelity", "indicators", "workspace_use", "per_trace", "false_cue_use",
+        "constraint_violation", "envelope")
 """What a worker sends back per evaluation: the figures, no time signals."""
 
 

@@ -115,9 +115,12 @@ FIDELITY = "fidelity"
 CONSTRAINT_VIOLATION = "constraint_violation"
 """The record column of the summed violations of the rules in constraint mode (workspace,
 false cues, envelope): what a multi-objective run treats as its constraint."""
-FIGURE_COLUMNS = (FIDELITY, *WORKSPACE_KEYS, CONSTRAINT_VIOLATION, *CUE_KEYS)
+FIGURE_COLUMNS = (FIDELITY, *WORKSPACE_KEYS)
 """Per-evaluation figures recorded ahead of the indicator cells."""
-OBJECTIVE_COLUMNS = ("fitness", *(c for c in FIGURE_COLUMNS
+RULE_COLUMNS = (CONSTRAINT_VIOLATION, *CUE_KEYS)
+"""The summed violation and the false-cue figures, recorded after the workspace figures
+where the value has them (an :class:`~mcatune.evaluate.EvaluationResult` does)."""
+OBJECTIVE_COLUMNS = ("fitness", *(c for c in (*FIGURE_COLUMNS, *RULE_COLUMNS)
                                   if c not in ("workspace_feasible", "false_cue_feasible")))
 """Record columns a multi-objective run may minimise: the fitness and the figures, less
 ``workspace_feasible`` (a 0/1 flag where 1 is good: minimising it would seek the stops)."""
@@ -339,7 +342,8 @@ class Evaluation:
     def indicator_cells(self) -> dict[str, float]:
         """The indicator columns alone ("<dof>.<metric>"; of a multi-trace run, the
         aggregate ones: see :meth:`cells`)."""
-        return {k: v for k, v in self.indicators.items() if k not in FIGURE_COLUMNS}
+        return {k: v for k, v in self.indicators.items()
+                if k not in FIGURE_COLUMNS and k not in RULE_COLUMNS}
 
     def cells(self, labels: Sequence[str] = ()) -> dict[str, float]:
         """The indicator columns less the per-trace ones of ``labels``."""
@@ -361,7 +365,8 @@ class Evaluation:
             out[label] = {
                 "fidelity": mine.get(FIDELITY, math.nan),
                 "workspace": {k: mine[k] for k in WORKSPACE_KEYS if k in mine},
-                "indicators": {k: v for k, v in mine.items() if k not in FIGURE_COLUMNS},
+                "indicators": {k: v for k, v in mine.items()
+                               if k not in FIGURE_COLUMNS and k not in RULE_COLUMNS},
             }
         return out
 
