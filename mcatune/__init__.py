@@ -29,7 +29,7 @@ _API = {
     "simulator": "mcatune.api", "tune": "mcatune.api", "open_run": "mcatune.api",
     "build": "mcatune.api", "fmu_dir": "mcatune.api", "as_trace": "mcatune.api",
     "Evaluation": "mcatune.api", "Simulator": "mcatune.api", "Run": "mcatune.runs",
-    "Best": "mcatune.runs",
+    "Best": "mcatune.runs", "continue_run": "mcatune.api", "verdict": "mcatune.api",
     "TuneConfig": "mcatune.tuning.run", "FitnessSpec": "mcatune.indicators",
     "WorkspaceSpec": "mcatune.workspace", "DEFAULT_WASHOUT": "mcatune.models",
     "DEFAULT_PLATFORM": "mcatune.models",

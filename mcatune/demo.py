@@ -71,6 +71,9 @@ def run_demo(config: Path = DEMO_CONFIG, reports_dir: Path | None = None,
     t2 = time.perf_counter()
     _log(f"best fitness {result.best_fitness:.5g} ({result.best_optimizer}) in {t2 - t1:.1f} s;"
          " writing the report ...")
+    level = run.summary.get("verdict", {}).get("level")
+    if level:
+        _log(f"verdict: {level} (mcatune verdict {run.directory.resolve()} for its lines)")
     out = (Path(reports_dir) if reports_dir is not None else run.report_dir).resolve()
     html, pdf = run.report(out)
     t3 = time.perf_counter()

@@ -562,6 +562,8 @@ class Run:
         result = verdict_of(data).to_dict()
         summary = self.summary
         summary["verdict"] = result
+        baseline = getattr(data, "baseline", None)
+        summary["baseline"] = None if baseline is None else baseline.to_dict()
         write_json(self.directory / SUMMARY_FILE, summary)
         self._collected = data
         return result
@@ -630,17 +632,10 @@ def _warm_start_record(source: str | Path | None, space: Any, config: Any
 
 
 def _write_report(data: Any, out: Path) -> tuple[Path, Path]:
-    """``report.html`` and ``report.pdf`` of collected report data in ``out`` (what
-    :func:`mcatune.report.build_report` does after collecting)."""
-    from mcatune.pages import write_pdf
-    from mcatune.report import HTML_NAME, PDF_NAME, make_report, render_html
+    """``report.html`` and ``report.pdf`` of collected report data in ``out``."""
+    from mcatune.report.build import write_report
 
-    html = render_html(make_report(data))
-    out.mkdir(parents=True, exist_ok=True)
-    html_path, pdf_path = out / HTML_NAME, out / PDF_NAME
-    html_path.write_text(html, encoding="utf-8")
-    write_pdf(html, pdf_path)
-    return html_path, pdf_path
+    return write_report(data, out)
 
 
 def _exists_error(directory: Path, config: Any) -> RunError:

@@ -119,12 +119,14 @@ def test_export_command_and_its_bad_inputs(run, tmp_path, capsys, monkeypatch):
     before = default_out.read_bytes()
     assert main(["export", str(run_dir), "--format", "json"]) == 2
     assert "exists" in error_line(capsys) and default_out.read_bytes() == before
-    assert main(["export", str(run_dir), "--format", "json", "--optimizer", "montecarlo"]) == 0
-    assert (tmp_path / "ClassicalWashout_deliv_montecarlo.json").is_file()
-    assert main(["export", str(run_dir), "--format", "json", "--optimizer", "montecarlo",
+    # the optimizer that did not give the run's set: its export gets a name of its own
+    other = next(o for o in ("montecarlo", "cmaes") if o != summary["best_optimizer"])
+    assert main(["export", str(run_dir), "--format", "json", "--optimizer", other]) == 0
+    assert (tmp_path / f"ClassicalWashout_deliv_{other}.json").is_file()
+    assert main(["export", str(run_dir), "--format", "json", "--optimizer", other,
                  "--out", str(default_out), "--force"]) == 0
     capsys.readouterr()
-    mc = json.loads((run_dir / "montecarlo" / "best.json").read_text())["params"]
+    mc = json.loads((run_dir / other / "best.json").read_text())["params"]
     assert {r["name"]: r["value"] for r in
             json.loads(default_out.read_text())["parameters"]} == mc
     cases = [
@@ -138,7 +140,7 @@ def test_export_command_and_its_bad_inputs(run, tmp_path, capsys, monkeypatch):
         assert main(argv) == 2, argv
         assert message in error_line(capsys)
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "ClassicalWashout_deliv.json", "ClassicalWashout_deliv_montecarlo.json"]
+        "ClassicalWashout_deliv.json", f"ClassicalWashout_deliv_{other}.json"]
 
 
 def test_simulate_run_reproduces_the_recorded_fitness(run, tmp_path, capsys):

@@ -11,6 +11,7 @@ import pytest
 from manoeuvres import smooth_manoeuvre
 
 from mcatune.conventions import MOTION, POSE, G
+from mcatune.cues import FalseCueSpec
 from mcatune.errors import ConfigError, FmuError
 from mcatune.evaluate import EvaluationSetup, Evaluator, evaluate
 from mcatune.export import ensure_fmu
@@ -189,11 +190,12 @@ def test_omct_ranges_as_a_penalty_or_a_constraint(fmus, trace_path):
     expected = criteria_penalty(omct_model(params, defaults=washout_defaults(fmus["washout"])),
                                 load_criteria())
     assert expected > 0  # the default washout is outside the approximate default ranges
-    with Evaluator(_setup(fmus, trace_path)) as plain:
+    off = FalseCueSpec(mode="off")  # the OMCT terms alone (this set's tilt gives false cues)
+    with Evaluator(_setup(fmus, trace_path, false_cues=off)) as plain:
         base = plain.evaluate(params)
-    with Evaluator(_setup(fmus, trace_path, omct_weight=0.5)) as ev:
+    with Evaluator(_setup(fmus, trace_path, omct_weight=0.5, false_cues=off)) as ev:
         penalised = ev.evaluate(params)
-    with Evaluator(_setup(fmus, trace_path, omct_mode="constraint")) as ev:
+    with Evaluator(_setup(fmus, trace_path, omct_mode="constraint", false_cues=off)) as ev:
         constrained = ev.evaluate(params)
     assert base.omct_penalty is None
     assert penalised.omct_penalty == pytest.approx(expected)

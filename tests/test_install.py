@@ -102,7 +102,10 @@ def test_a_wheel_installed_elsewhere_builds_its_fmus_and_evaluates_like_the_chec
     trace = _trace(work / "install.csv")
     env = {k: v for k, v in os.environ.items()
            if k not in ("PYTHONPATH", "MCATUNE_FMU_DIR", "VIRTUAL_ENV")}
-    env.update(HOME=str(home), XDG_CACHE_HOME=str(cache), OPENBLAS_NUM_THREADS="1")
+    # matplotlib (imported by python-control when the run's verdict runs the OMCT tests)
+    # creates its config folder; a user's XDG_CONFIG_HOME says where, as here
+    env.update(HOME=str(home), XDG_CACHE_HOME=str(cache), OPENBLAS_NUM_THREADS="1",
+               XDG_CONFIG_HOME=str(cache.parent / "config"))
     installed, repo_fmus = _snapshot(site), _snapshot(ROOT / "fmus")
     proc = subprocess.run([str(python), "-c", SCRIPT, str(trace), str(out)], cwd=work,
                           env=env, capture_output=True, text=True, timeout=240)

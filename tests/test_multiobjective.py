@@ -407,13 +407,13 @@ def test_a_real_nsga2_run_reports_its_front_and_the_best_feasible_set(pareto_run
 
     cfg, result = pareto_run
     assert cfg.objectives == ("fidelity", "peak_stroke_fraction")
-    assert cfg.select == "best_feasible" and cfg.violation_column == "workspace_violation"
+    assert cfg.select == "best_feasible" and cfg.violation_column == "constraint_violation"
     sub = cfg.run_dir / "nsga2"
     df = read_evaluations(sub)
     state = json.loads((sub / "state.json").read_text())
     assert state["n_evaluations"] == RUN_EVALUATIONS and 0 < len(df) <= RUN_EVALUATIONS
     ok = df["error"].isna()
-    feasible = df[ok & (df["workspace_violation"] == 0.0)]
+    feasible = df[ok & (df["constraint_violation"] == 0.0)]
     assert 3 <= len(feasible) < ok.sum()  # the search met both kinds
     assert (feasible["limit_time_s"] == 0.0).all()
     assert (feasible["peak_stroke_fraction"] <= cfg.workspace.max_stroke_fraction).all()
@@ -509,7 +509,7 @@ def test_the_report_of_a_real_nsga2_run_shows_the_front_and_the_chosen_set(paret
     assert step.get_drawstyle() == "steps-post"
     np.testing.assert_array_equal(step.get_xdata(), np.sort(front["fidelity"]))
     ev = read_evaluations(sub)
-    infeasible = (ev["workspace_violation"] > 0) & ev["error"].isna()
+    infeasible = (ev["constraint_violation"] > 0) & ev["error"].isna()
     assert len(lines["infeasible evaluations"].get_xdata()) == infeasible.sum() > 0
     assert len(lines["evaluations"].get_xdata()) == (~infeasible & ev["error"].isna()).sum()
     limit = lines["allowed peak_stroke_fraction (0.9)"]

@@ -51,6 +51,8 @@ names = ["montecarlo"]
 max_evaluations = 3
 [execution]
 kind = "serial"
+[false_cues]
+mode = "off"   # a feasible best to combine as a mean; tests/test_cues.py has the rule
 """)
     return path
 

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from mcatune.conventions import MOTION, G
-from mcatune.indicators import PERCEPTION_THRESHOLDS
 from mcatune.cues import FalseCue, cue_thresholds, false_cue, false_cue_samples
 from mcatune.cues import false_cues_of as false_cues
+from mcatune.indicators import PERCEPTION_THRESHOLDS
 from mcatune.report.verdict import (
     AMBER,
     FALSE_CUE_AMBER_S,

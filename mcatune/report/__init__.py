@@ -5,20 +5,32 @@
 ``mcatune.pages.write_pdf``) are exposed for scripts. The report opens with the verdict
 (:mod:`mcatune.report.verdict`): one green/amber/red line per check a platform operator
 needs, before any headline number.
+
+The builder's names are resolved on first use (PEP 562): a run that computes its verdict
+imports ``mcatune.report.data`` and ``mcatune.report.verdict`` only, not matplotlib and the
+PDF writer of ``mcatune.report.build`` (0.14 s of imports, and matplotlib's config folder in
+the user's home).
 """
 
-from mcatune.report.build import (
-    HTML_NAME,
-    PDF_NAME,
-    Report,
-    build_report,
-    make_report,
-    render_html,
-)
+from __future__ import annotations
+
+from typing import Any
+
 from mcatune.report.data import ReportData, collect
 from mcatune.report.verdict import Check, Verdict, verdict
 
-__all__ = [
+_BUILD = ("HTML_NAME", "PDF_NAME", "Report", "build_report", "make_report", "render_html",
+          "write_report")
+
+__all__ = [  # the builder's names are resolved by __getattr__
     "HTML_NAME", "PDF_NAME", "Check", "Report", "ReportData", "Verdict", "build_report",
-    "collect", "make_report", "render_html", "verdict",
+    "collect", "make_report", "render_html", "verdict", "write_report",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _BUILD:
+        raise AttributeError(f"module 'mcatune.report' has no attribute {name!r}")
+    from mcatune.report import build
+
+    return getattr(build, name)

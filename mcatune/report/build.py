@@ -110,6 +110,9 @@ def _settings(d: ReportData) -> list[tuple[str, str]]:
                     f"{', '.join(spec.dofs)}; weights {weights}"),
         ("comparison", _comparison(spec)["setting"]),
         ("workspace", _workspace_setting(cfg.workspace)),
+        ("false cues", _false_cue_setting(cfg.false_cues)),
+        ("envelope", "none declared" if cfg.envelope is None else ", ".join(
+            f"{k} [{fmt(lo)}, {fmt(hi)}]" for k, (lo, hi) in cfg.envelope.ranges().items())),
         ("head offset", "(" + ", ".join(fmt(v) for v in cfg.head_offset_m) + ") m"),
         ("RK4 sub-steps", f"washout {fmt(cfg.washout_solver_step_s)} s, platform "
                           f"{fmt(cfg.platform_solver_step_s)} s"),
@@ -125,10 +128,10 @@ def _settings(d: ReportData) -> list[tuple[str, str]]:
     return rows
 
 
-CUE_CAPTION = (" Shaded red: the false cues of the verdict (roll and pitch rate felt above "
-               "the rotation threshold while the vehicle's stays below it; sway and surge "
-               "force felt above the force threshold against the vehicle's or without one); "
-               "dotted: those thresholds.")
+CUE_CAPTION = (" Shaded red: the false cues of the verdict and the objective (roll, pitch "
+               "and yaw rate felt above the rotation threshold while the vehicle's stays "
+               "below it; sway, surge and heave force felt above the force threshold against "
+               "the vehicle's or without one); dotted: those thresholds.")
 
 
 PERCEIVED_LABELS = ("perceived vehicle", "perceived seat")
@@ -227,6 +230,18 @@ def _per_trace(d: ReportData) -> dict[str, Any] | None:
             "stroke and velocity used (shares of the half-stroke and of the velocity limit); "
             "the combination row is what the run optimised.")
     return dict(groups=groups, text=text)
+
+
+def _false_cue_setting(spec: Any) -> str:
+    """The ``[false_cues]`` rule in words (``docs/false-cues.md``)."""
+    if spec.mode == "off":
+        return "off: not in the fitness (the paper's objective); the verdict still judges them"
+    what = (f"constraint (a set with more than {fmt(spec.allowed_s)} s of false cue on any "
+            "channel of any trace ranks behind every set within it)"
+            if spec.mode == "constraint" else
+            f"penalty (weight {fmt(spec.weight)} x the time beyond {fmt(spec.allowed_s)} s, "
+            "weighted by the size of the cue)")
+    return what
 
 
 def _workspace_setting(ws) -> str:
@@ -617,6 +632,8 @@ def make_report(d: ReportData) -> Report:
     captions = {key: cap for key, cap, _ in figs}
     b, a = agg_before.fitness, agg_after.fitness
     fb, fa = agg_before.fidelity, agg_after.fidelity
+    base = d.baseline
+    ref = base.fidelity if base is not None else fb  # the gain's reference (the verdict's)
     v = verdict(d)
     rep.context = dict(
         title=f"mcatune tuning report: {d.name}",
@@ -627,8 +644,11 @@ def make_report(d: ReportData) -> Report:
         fidelity_before=fmt(fb, 5), fidelity_after=fmt(fa, 5),
         fitness_differs=not (math.isclose(b, fb) and math.isclose(a, fa)),
         recorded_best=fitness_text(d.recorded_best_fitness, 6),
-        improvement=fmt(100 * (fb - fa) / (fb - 1), 3) if fb > 1 else "-",
-        success=v.overall != RED and fa < fb,
+        improvement=fmt(100 * (ref - fa) / (ref - 1), 3) if ref > 1 else "-",
+        improvement_of="the hand-scaled baseline's" if base is not None else "the defaults'",
+        baseline_fidelity=None if base is None else fmt(base.fidelity, 5),
+        baseline_scale=None if base is None else fmt(base.scale, 3),
+        success=v.overall != RED and fa < ref,
         best_optimizer=d.best_optimizer,
         n_evaluations=sum(o.n_recorded for o in d.optimizers),
         settings=_settings(d),
@@ -683,7 +703,11 @@ def build_report(run_dir: str | Path, out_dir: str | Path) -> tuple[Path, Path]:
     """Write ``report.html`` and ``report.pdf`` for the run in ``run_dir`` into ``out_dir``.
 
     Re-evaluates the defaults and the best parameters once each (in an isolated worker)."""
-    data = collect(run_dir)
+    return write_report(collect(run_dir), out_dir)
+
+
+def write_report(data: ReportData, out_dir: str | Path) -> tuple[Path, Path]:
+    """Write ``report.html`` and ``report.pdf`` of already collected report data."""
     rep = make_report(data)
     html = render_html(rep)
     out = Path(out_dir)

@@ -45,6 +45,7 @@ import numpy as np
 from mcatune.errors import ConfigError
 from mcatune.evaluate import EvaluationSetup, Evaluator
 from mcatune.signals.traces import MIN_SAMPLES, Trace, trace_from_arrays
+from mcatune.workspace import WORKSPACE_CONSTRAINT_OFFSET
 
 POLICIES = ("improving", "top_k")
 DEFAULT_DECIMATION = 4
@@ -157,7 +158,10 @@ def select_full(cheap_f: np.ndarray, best_full_f: float, spec: ScreeningSpec) ->
         ok = np.flatnonzero(~failed)
         chosen = ok[np.argsort(f[ok], kind="stable")[: spec.top_k]]
     elif math.isfinite(best_full_f):
-        bar = best_full_f + spec.margin * abs(best_full_f)
+        # an infeasible best is offset + violation: the margin applies to the violation,
+        # not to the offset (else every infeasible candidate would pass the bar)
+        base = WORKSPACE_CONSTRAINT_OFFSET if best_full_f >= WORKSPACE_CONSTRAINT_OFFSET else 0.0
+        bar = best_full_f + spec.margin * abs(best_full_f - base)
         chosen = np.flatnonzero(~failed & (f <= bar))
     else:
         chosen = np.flatnonzero(~failed)
