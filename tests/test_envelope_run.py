@@ -1,0 +1,84 @@
+"""The envelope certificate through a whole run: tuned on a gentle manoeuvre with
+``[envelope]`` set to a hard one's ranges, the tuned set keeps the hard manoeuvre off the
+end stops (re-simulated here through the FMUs), where the same tuning without the envelope
+does not."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mcatune.conventions import G
+from mcatune.evaluate import Evaluator
+from mcatune.signals.traces import save_trace, trace_from_arrays
+from mcatune.tuning.run import TuneConfig, prepare, tune
+
+FREE = ["ta_scale_x", "ta_scale_y", "ta_scale_z", "tc_tilt_scale_x", "tc_tilt_scale_y",
+        "ra_scale_z"]
+
+
+def _manoeuvre(path: Path, scale: float) -> Path:
+    """12 s of braking, cornering and a heave bump, all channels scaled by ``scale``."""
+    t = np.arange(1201) * 0.01
+    ramp = np.clip(t / 1.0, 0, 1) * np.clip((12.0 - t) / 1.0, 0, 1)
+    m = np.zeros((t.size, 6))
+    m[:, 0] = -2.0 * scale * ramp * np.sin(0.8 * t)
+    m[:, 1] = 1.5 * scale * ramp * np.sin(1.3 * t + 0.4)
+    m[:, 2] = G + 0.5 * scale * ramp * np.sin(2.0 * t)
+    m[:, 5] = 0.2 * scale * ramp * np.sin(0.5 * t)
+    return save_trace(trace_from_arrays(t, m, path.stem), path)
+
+
+@pytest.fixture(scope="module")
+def traces(tmp_path_factory) -> tuple[Path, Path]:
+    tmp = tmp_path_factory.mktemp("envelope_run")
+    return _manoeuvre(tmp / "gentle.csv", 0.4), _manoeuvre(tmp / "hard.csv", 1.5)
+
+
+def _tuned(traces, tmp: Path, name: str, envelope: bool):
+    gentle, hard = traces
+    data = {
+        "run": {"name": name, "output_dir": str(tmp), "seed": 2},
+        "trace": {"path": str(gentle)},
+        "search": {"free": FREE, "bounds": {n: [0.0, 1.0] for n in FREE}},
+        "optimizer": {"names": ["cmaes"], "max_evaluations": 150},
+        "execution": {"kind": "serial"},
+        "false_cues": {"mode": "off"},  # the workspace and the envelope alone
+    }
+    if envelope:
+        data["envelope"] = {"traces": [str(hard)]}
+    cfg = TuneConfig.from_dict(data, base_dir=tmp)
+    result = tune(cfg, progress=False)
+    setup, _ = prepare(cfg)
+    on_hard = replace(setup, trace_path=hard, traces=(), envelope=None)
+    with Evaluator(on_hard, quiet=True) as ev:
+        return cfg, result, ev.evaluate(result.best_parameters)
+
+
+def test_a_set_certified_for_a_hard_manoeuvre_keeps_it_off_the_stops(traces, tmp_path):
+    cfg, result, hard = _tuned(traces, tmp_path, "enveloped", envelope=True)
+    # the envelope is the hard trace's ranges, recorded explicitly in the run's config
+    assert cfg.envelope is not None and cfg.envelope.f_x[0] < -2.5
+    assert "[envelope]" in (cfg.run_dir / "config.toml").read_text()
+    assert result.best_fitness < 1e6  # a certified set was found
+    use = hard.workspace_use
+    assert use.limit_time_s == 0.0
+    assert use.peak_stroke_fraction <= cfg.workspace.max_stroke_fraction
+    summary = json.loads((cfg.run_dir / "summary.json").read_text())
+    line = next(c for c in summary["verdict"]["lines"] if c["key"] == "envelope")
+    assert line["level"] == "green" and line["text"].startswith("certified")
+    # the simulated worst case stays within the bound
+    assert line["figures"]["simulated_stroke_fraction"] <= \
+        line["figures"]["bound_stroke_fraction"] + 1e-9
+    # the bound covers what the hard trace itself does
+    assert use.peak_stroke_fraction <= line["figures"]["bound_stroke_fraction"] + 1e-9
+
+
+def test_without_the_envelope_the_same_tuning_drives_the_hard_manoeuvre_onto_the_stops(
+        traces, tmp_path):
+    _, _, hard = _tuned(traces, tmp_path, "plain", envelope=False)
+    assert hard.workspace_use.limit_time_s > 0.0
