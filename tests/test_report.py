@@ -487,6 +487,23 @@ def test_omct_points_in_range_against_the_defaults(data):
     counted = omct_check((n_in[0], n_in[1], 120), approximate=False)
     assert counted.level == (GREEN if n_in[1] >= n_in[0] else
                              (RED if n_in[1] < 0.5 * n_in[0] else AMBER))
+    assert omct_check((5, 2, 120), approximate=False, unsourced=True).level == GREY
+
+
+def test_criteria_count_only_with_a_reference_and_not_approximate(tmp_path):
+    from mcatune.frequency.criteria import DEFAULT_CRITERIA_PATH, load_criteria
+
+    text = DEFAULT_CRITERIA_PATH.read_text()
+    assert "approximate = true" in text
+    assert not load_criteria().counts  # the shipped placeholders
+    exact = tmp_path / "exact.toml"
+    exact.write_text(text.replace("approximate = true", "approximate = false", 1))
+    assert not load_criteria(exact).counts  # no reference: unknown provenance
+    named = tmp_path / "named.toml"
+    named.write_text(text.replace("approximate = true", "approximate = false\n"
+                                  'reference = "acceptance test of platform 7, table 2"', 1))
+    crit = load_criteria(named)
+    assert crit.counts and crit.reference.startswith("acceptance test")
 
 
 # ------------------------------------------------------------------------------ figures

@@ -83,6 +83,15 @@ class Criteria:
     approximate: bool = True
     note: str = ""
     source: Path | None = None
+    reference: str = ""
+    """Where the ranges come from (a publication, a standard and its table, a vendor's
+    acceptance test): the file's ``[criteria] reference``. Empty: unknown provenance."""
+
+    @property
+    def counts(self) -> bool:
+        """Whether the verdict may judge against these ranges: not marked approximate, and
+        of named provenance (a ``reference``). Otherwise the OMCT line is information."""
+        return not self.approximate and bool(self.reference.strip())
 
     def bounds(self, test: str, omega_rad_s: np.ndarray) -> dict[str, np.ndarray]:
         """Bounds of ``test`` at ``omega_rad_s`` (all NaN for a test without a range)."""
@@ -99,6 +108,7 @@ class _Strict(BaseModel):
 class _CriteriaHead(_Strict):
     name: str | None = None
     approximate: bool = False
+    reference: str = ""
     note: str = ""
     frequencies_rad_s: list[float] | None = None
 
@@ -175,6 +185,7 @@ def load_criteria(path: Path | str | None = None) -> Criteria:
         approximate=bool(head.get("approximate", False)),
         note=str(head.get("note", "")),
         source=path,
+        reference=str(head.get("reference", "")),
     )
 
 

@@ -285,7 +285,7 @@ def pose_check(before, after, max_stroke_fraction: float) -> Check | None:
 
 
 def omct_check(in_range: tuple[int, int, int] | None, reason: str = "",
-               approximate: bool = False) -> Check:
+               approximate: bool = False, unsourced: bool = False) -> Check:
     """OMCT points in range: ``in_range = (defaults in, tuned in, points checked)``."""
     if in_range is None:
         return Check("omct", "OMCT points in range", GREY,
@@ -293,11 +293,13 @@ def omct_check(in_range: tuple[int, int, int] | None, reason: str = "",
     n_b, n_a, n = in_range
     figures = {"tuned_in_range": n_a, "defaults_in_range": n_b, "points": n}
     text = f"tuned set {n_a} of {n}, defaults {n_b} of {n}"
-    if approximate:
+    if approximate or unsourced:
+        why = ("the criteria are marked approximate" if approximate
+               else "the criteria file names no reference")
         return Check("omct", "OMCT points in range", GREY,
-                     text + " (information only: the criteria are marked approximate; a "
-                     "criteria file that names its source and sets approximate = false makes "
-                     "this line count)", figures)
+                     text + f" (information only: {why}; a criteria file with [criteria] "
+                     "reference = \"<its source>\" and approximate = false makes this line "
+                     "count)", figures)
     level = GREEN
     if n_a < n_b:
         level = RED if n_a < 0.5 * n_b else AMBER
@@ -650,8 +652,10 @@ def verdict(d) -> Verdict:
               pose_check(wb, wa, ws.max_stroke_fraction)):
         if c is not None:
             checks.append(c)
-    approximate = bool(d.omct is not None and getattr(d.omct.criteria, "approximate", False))
-    checks.append(omct_check(omct_in_range(d), d.omct_error, approximate))
+    crit = d.omct.criteria if d.omct is not None else None
+    approximate = bool(crit is not None and getattr(crit, "approximate", False))
+    unsourced = bool(crit is not None and not getattr(crit, "reference", "").strip())
+    checks.append(omct_check(omct_in_range(d), d.omct_error, approximate, unsourced))
     checks.append(bound_check(d.space.parameters, d.tuned_params))
     checks.append(improving_check([(o.name, o.evaluations) for o in d.optimizers],
                                   run_dir=str(d.run_dir)))
