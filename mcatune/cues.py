@@ -38,6 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from mcatune.conventions import MOTION
 from mcatune.indicators import PERCEPTION_THRESHOLDS, REST_VALUES
+from mcatune.workspace import rule_terms
 
 ROTATION_CUES: dict[str, tuple[str, int | None]] = {
     "w_y": ("roll", 3), "w_x": ("pitch", 4), "w_z": ("yaw", None)}
@@ -83,11 +84,7 @@ class FalseCueSpec(BaseModel):
 
     def fitness_term(self, use: FalseCueUse) -> tuple[float, float]:
         """(penalty added to the objective, constraint violation) of ``use``."""
-        if self.mode == "off":
-            return 0.0, 0.0
-        if self.mode == "penalty":
-            return self.weight * use.violation, 0.0
-        return 0.0, use.violation
+        return rule_terms(self.mode, self.weight, use.violation)
 
 
 @dataclass(frozen=True)

@@ -624,7 +624,7 @@ def with_omct(setup: EvaluationSetup, fidelity: float, penalty: float | None) ->
     return value
 
 
-def rule_terms(setup: EvaluationSetup, use: WorkspaceUse, cues: FalseCueUse | None,
+def combined_terms(setup: EvaluationSetup, use: WorkspaceUse, cues: FalseCueUse | None,
                envelope: EnvelopeCertificate | None = None) -> tuple[float, float]:
     """(penalty, constraint violation) of the workspace and false-cue rules, each a
     penalty, a constraint or off (``[workspace]``, ``[false_cues]``); the envelope
@@ -645,9 +645,9 @@ def set_fitness(setup: EvaluationSetup, objective: float, use: WorkspaceUse,
                 cues: FalseCueUse | None, envelope: EnvelopeCertificate | None = None
                 ) -> float:
     """What the optimizer minimises: ``objective`` (fidelity and OMCT terms) with the
-    rules of :func:`rule_terms` (:func:`mcatune.workspace.constrained_fitness`: a set
+    rules of :func:`combined_terms` (:func:`mcatune.workspace.constrained_fitness`: a set
     violating a constraint ranks behind every set violating none)."""
-    penalty, violation = rule_terms(setup, use, cues, envelope)
+    penalty, violation = combined_terms(setup, use, cues, envelope)
     return constrained_fitness(objective + penalty, violation)
 
 
@@ -888,7 +888,7 @@ class Evaluator:
             quantile=q, fidelity=float(fidelity), fitness=float(value),
             indicators=pd.DataFrame(cells, index=first.index, columns=first.columns),
             workspace_use=use, timings_s=timings, omct_penalty=penalty,
-            false_cue_use=cues, constraint_violation=rule_terms(setup, use, cues,
+            false_cue_use=cues, constraint_violation=combined_terms(setup, use, cues,
                                                                  certificate)[1],
             envelope=certificate)
 
@@ -927,7 +927,7 @@ class Evaluator:
         cues = FalseCueUse((false_cues(time_s, inputs, felt, spec.thresholds),),
                            setup.false_cues.allowed_s)
         value = set_fitness(setup, self._with_omct(fidelity, penalty), use, cues, certificate)
-        violation = rule_terms(setup, use, cues, certificate)[1]
+        violation = combined_terms(setup, use, cues, certificate)[1]
         t4 = time.perf_counter()
         return EvaluationResult(
             parameters=dict(all_params),

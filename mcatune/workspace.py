@@ -185,11 +185,18 @@ class WorkspaceSpec:
 
     def terms(self, use: WorkspaceUse) -> tuple[float, float]:
         """(penalty added to the objective, constraint violation) of ``use``."""
-        if self.mode == "off":
-            return 0.0, 0.0
-        if self.mode == "penalty":
-            return self.weight * use.violation, 0.0
-        return 0.0, use.violation
+        return rule_terms(self.mode, self.weight, use.violation)
+
+
+def rule_terms(mode: str, weight: float, violation: float) -> tuple[float, float]:
+    """(penalty added to the objective, constraint violation) of a rule's ``violation`` in
+    its ``mode``: ``off`` neither, ``penalty`` weight x violation, ``constraint`` the
+    violation itself (the workspace rule, the false-cue rule)."""
+    if mode == "off":
+        return 0.0, 0.0
+    if mode == "penalty":
+        return weight * violation, 0.0
+    return 0.0, violation
 
 
 def constrained_fitness(objective: float, violation: float) -> float:
