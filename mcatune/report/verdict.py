@@ -17,31 +17,40 @@ tolerances are this project's choices, not published figures):
   lags its command); grey where the limit is unknown;
 - **pose limits** (platforms described in pose space): amber above
   ``max_stroke_fraction`` of a limit (time at a limit is in the end-stops line);
+- **envelope** (only with ``[envelope]``): green "certified within the envelope" with the
+  margin, red when the tuned set's worst case over every input inside the envelope reaches
+  ``max_stroke_fraction`` (``docs/envelope.md``); the worst-case input simulated through
+  the FMUs is quoted;
 - **OMCT points in range**: amber when the tuned set has fewer OMCT points in range than
-  the defaults, red when it has fewer than half as many; grey when not computed (the
-  reason is shown);
+  the defaults, red when it has fewer than half as many; information only (grey) when the
+  criteria are marked approximate or name no ``reference`` (the shipped ones are
+  placeholders); grey when not computed (the reason is shown);
 - **parameters at a bound**: amber when a tuned value lies within :data:`BOUND_TOLERANCE`
   of the search span from a bound (the optimum may lie outside the bounds);
 - **still improving**: amber when an optimizer's best fitness improved by more than
   :data:`IMPROVING_RTOL` (relative) during the last :data:`TAIL_FRACTION` of its
-  evaluations (a larger budget may help);
+  evaluations (a larger budget may help: the line names the ``mcatune continue`` command);
 - **failed evaluations**: amber if any, red if most;
-- **fidelity gain**: stated plainly (fidelity = the indicator combination alone); amber
-  when the tuned set is not better, or when one indicator cell carries most of the gain
-  (more than half, and at least twice its equal share), named, with whether the vehicle's
-  signal on that channel is above the perception threshold;
-- **false rotation cues** (tilt coordination): the felt roll rate (w_y) / pitch rate (w_x)
-  above the rotation perception threshold while the vehicle's own rate on that axis stays
-  at or below it (the tilt felt as a rotation); **false force cues**: the felt f_x / f_y
-  above the force threshold against the vehicle's force (opposite sign, the tilt return
-  or the high-pass overshoot) or without one (the vehicle's below the threshold). The
-  thresholds are the run's perception thresholds, else the defaults of
-  :data:`mcatune.indicators.PERCEPTION_THRESHOLDS` (3 deg/s, 0.17 m/s^2). Per axis and
+- **fidelity gain**: stated plainly (fidelity = the indicator combination alone), against
+  the hand-scaled baseline (:mod:`mcatune.baseline`: the defaults' scale factors times the
+  largest factor that meets the workspace rule and any envelope) where the washout has
+  scale factors: green from :data:`REQUIRED_GAIN` (25 %) of the baseline's distance to
+  perfect removed, amber below ("not a real gain"); without a baseline amber when the
+  tuned set is not better than the defaults. Amber too when one indicator cell carries
+  most of the gain (more than half, and at least twice its equal share) on a channel
+  nobody can feel (the vehicle's signal there below the perception threshold); on a
+  channel the occupant feels the cell is named and the line stays green;
+- **false rotation cues** and **false force cues** (:mod:`mcatune.cues`, the definition
+  the objective's ``[false_cues]`` rule uses too): the felt roll / pitch / yaw rate above
+  the rotation threshold while the vehicle's own rate on that axis stays at or below it;
+  the felt sway / surge / heave force above its threshold against the vehicle's force
+  (opposite sign) or without one. The thresholds are the run's perception thresholds,
+  else the defaults of :data:`mcatune.indicators.PERCEPTION_THRESHOLDS`. Per axis and
   trace: green up to :data:`FALSE_CUE_AMBER_S` (0.5 s) in total, red when longer than
   :data:`FALSE_CUE_RED_SHARE` (25 %) of the trace with a peak above
   :data:`FALSE_CUE_RED_PEAK` (2) thresholds, amber between; each line gives the time, the
   share, the peak (and the tilt coordination's rate there) of the worst trace per axis,
-  and the defaults' figures (``docs/report.md``);
+  and the defaults' figures (``docs/false-cues.md``);
 - **reproduced**: amber when re-evaluating the recorded best set does not reproduce its
   recorded fitness (the FMUs or the trace changed), or when the run is not finished;
 - **records** (only when something is wrong): amber when a record has damaged rows (a
