@@ -30,6 +30,7 @@ from mcatune.report.verdict import (
     verdict,
 )
 from mcatune.vestibular import VESTIBULAR_MODEL
+from mcatune.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
 from mcatune.workspace import WORKSPACE_CONSTRAINT_OFFSET
 
 TEMPLATE = "report.html"
@@ -455,7 +456,15 @@ def _pareto(d: ReportData) -> dict[str, Any] | None:
     a, b = p.objectives[:2]
     base = d.aggregates.get("tuning", (d.before, d.after))[0]
     defaults = {"fidelity": base.fidelity, "fitness": base.fitness,
-                **base.workspace_use.to_record()}
+                **base.workspace_use.to_record(),
+                **(base.false_cue_use.to_record() if base.false_cue_use is not None else {})}
+
+    def what(column: str) -> str:
+        if column.startswith("false_cue"):
+            return "false cues"
+        return "workspace use" if column in WORKSPACE_RECORD_KEYS else column
+
+    heading = f"Trade-off: {what(a)} against {what(b)}"
     n_ok = int(p.evaluations["error"].isna().sum()) if "error" in p.evaluations else \
         len(p.evaluations)
     text = (("Provisional (the run is not finished): " if p.provisional else "")
@@ -499,7 +508,8 @@ def _pareto(d: ReportData) -> dict[str, Any] | None:
                    cells=[fmt(r[c], 5) for c in cols]) for _, r in shown.iterrows()],
         more=len(p.front) - len(shown),
     )
-    return dict(text=text, figure=fig, caption=caption, key="pareto", table=table)
+    return dict(text=text, figure=fig, caption=caption, key="pareto", table=table,
+                heading=heading)
 
 
 def _convergence(d: ReportData) -> list[dict[str, Any]]:
