@@ -82,3 +82,33 @@ def test_without_the_envelope_the_same_tuning_drives_the_hard_manoeuvre_onto_the
         traces, tmp_path):
     _, _, hard = _tuned(traces, tmp_path, "plain", envelope=False)
     assert hard.workspace_use.limit_time_s > 0.0
+
+
+def test_an_envelope_the_certificate_cannot_handle_is_one_line_before_the_run(traces, tmp_path,
+                                                                             capsys):
+    from mcatune.cli import main
+
+    gentle, hard = traces
+    cfg = tmp_path / "adaptive.toml"
+    cfg.write_text(f"""
+[run]
+name = "adaptive_env"
+output_dir = "{tmp_path / 'runs'}"
+[trace]
+path = "{gentle}"
+[washout]
+fmu = "MCATune.AdaptiveWashout"
+[search]
+free = ["ta_scale_y"]
+[optimizer]
+names = ["cmaes"]
+max_evaluations = 4
+[execution]
+kind = "serial"
+[envelope]
+traces = ["{hard}"]
+""")
+    assert main(["tune", str(cfg), "--no-report", "--no-progress"]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("mcatune: error")]
+    assert len(err) == 1 and "[envelope]" in err[0] and "classical washout only" in err[0]
+    assert not (tmp_path / "runs").exists()  # nothing written

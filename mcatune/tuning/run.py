@@ -55,7 +55,7 @@ from typing import Any
 from mcatune.config import check_tune_config, validate_config
 from mcatune.cues import FalseCueSpec
 from mcatune.envelope import EnvelopeSpec
-from mcatune.errors import ConfigError, RunError
+from mcatune.errors import ConfigError, McatuneError, RunError
 from mcatune.evaluate import (
     DEFAULT_AGGREGATE,
     DEFAULT_PLATFORM_SOLVER_STEP_S,
@@ -618,7 +618,23 @@ def prepare(config: TuneConfig) -> tuple[EvaluationSetup, SearchSpace]:
         quantile=config.quantile,
         platform_parameters=tuple(sorted(platform_parameters.items())),
     )
+    if config.envelope is not None:
+        _check_envelope(setup)
     return setup, space
+
+
+def _check_envelope(setup: EvaluationSetup) -> None:
+    """Build the envelope certifier once, here, so that a washout or platform it cannot
+    certify (a washout other than the classical one, a platform without actuator outputs
+    or pose limits) is one line before the run starts, not a failure of every evaluation
+    in the workers."""
+    from mcatune.envelope import EnvelopeCertifier  # brings the linear model: only if asked
+
+    try:
+        EnvelopeCertifier(dataclasses.replace(setup, envelope=None), setup.envelope)
+    except McatuneError as exc:
+        raise ConfigError(f"[envelope]: {exc}".replace("[envelope]: [envelope]: ",
+                                                        "[envelope]: ")) from None
 
 
 def _checked_platform_parameters(config: TuneConfig, platform: Path) -> dict[str, float]:
