@@ -81,9 +81,9 @@ WORST_CASE_HOLD_S = 2.0
 def _pair_message(channel: str, pair: tuple[float, float]) -> str | None:
     lo, hi = pair
     if not (math.isfinite(lo) and math.isfinite(hi)):
-        return f"{channel} must be two finite numbers [min, max], got [{lo}, {hi}]"
+        return "two finite numbers [min, max]"
     if lo > hi:
-        return f"{channel} needs min <= max, got [{lo:g}, {hi:g}]"
+        return "[min, max] with min <= max"
     return None
 
 
