@@ -426,6 +426,18 @@ def test_parameters_at_a_bound_are_flagged_from_the_run(stops, run_dir, data):
         assert name not in check.text
 
 
+def test_a_scale_factor_at_zero_is_named_as_a_channel_switched_off():
+    from mcatune.tuning.space import Parameter
+
+    params = [Parameter("ta_scale_z", 0.0, 1.0, 0.5), Parameter("thpf_wn_z", 0.0, 10.0, 2.5)]
+    check = bound_check(params, {"ta_scale_z": 0.0004, "thpf_wn_z": 2.0})
+    assert check.level == AMBER
+    assert "scale factors at 0, their channel switched off: ta_scale_z = 0.0004" in check.text
+    assert "lower bound" not in check.text  # not "the optimum may lie below 0"
+    low = bound_check(params, {"ta_scale_z": 0.3, "thpf_wn_z": 0.01})
+    assert "thpf_wn_z = 0.01 (lower bound 0)" in low.text and "switched off" not in low.text
+
+
 def test_fidelity_gain_shares_add_up_and_a_dominant_cell_is_named(data):
     spec = data.config.fitness
     b, a = data.indicators_before, data.indicators_after

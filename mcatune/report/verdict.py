@@ -68,6 +68,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from mcatune.baseline import SCALE_MARK
 from mcatune.conventions import MOTION
 from mcatune.cues import (
     FALSE_CUE_ALLOWED_S,
@@ -322,23 +323,32 @@ def bound_check(parameters: Sequence, tuned: Mapping[str, float],
                 tolerance: float = BOUND_TOLERANCE) -> Check:
     """Tuned values within ``tolerance`` of the span from a bound (``parameters``: the
     search space's :class:`~mcatune.tuning.space.Parameter` objects)."""
-    hits = []
+    hits, off = [], []
     for p in parameters:
         v = float(tuned.get(p.name, math.nan))
         span = p.upper - p.lower
         if not math.isfinite(v) or span <= 0:
             continue
         if v - p.lower <= tolerance * span:
-            hits.append(f"{p.name} = {v:.4g} (lower bound {p.lower:.4g})")
+            if p.lower == 0.0 and SCALE_MARK in p.name.lower():
+                off.append(f"{p.name} = {v:.4g}")  # a scale factor at 0: its channel is off
+            else:
+                hits.append(f"{p.name} = {v:.4g} (lower bound {p.lower:.4g})")
         elif p.upper - v <= tolerance * span:
             hits.append(f"{p.name} = {v:.4g} (upper bound {p.upper:.4g})")
-    if not hits:
+    if not hits and not off:
         return Check("bounds", "parameters at a bound", GREEN,
                      f"none of {len(parameters)} within {_pct(tolerance)} of the span from "
                      "a bound")
-    return Check("bounds", "parameters at a bound", AMBER,
-                 f"{len(hits)} of {len(parameters)} at a bound: " + "; ".join(hits)
-                 + " (the optimum may lie outside the bounds)")
+    parts = []
+    if hits:
+        parts.append(f"{len(hits)} of {len(parameters)} at a bound: " + "; ".join(hits)
+                     + " (the optimum may lie outside the bounds)")
+    if off:
+        parts.append("scale factors at 0, their channel switched off: " + "; ".join(off)
+                     + " (the motion there is not cued at all: is that what the "
+                     "simulator should do?)")
+    return Check("bounds", "parameters at a bound", AMBER, "; ".join(parts))
 
 
 def _tail_start(n: int, tail: float) -> int:
