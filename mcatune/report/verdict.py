@@ -725,6 +725,9 @@ def envelope_check(tuned: Any, confirmed: Any, defaults: Any = None) -> Check | 
     if sim is not None:
         figures["simulated_stroke_fraction"] = sim
         text += f"; the worst-case input simulated through the FMUs reaches {_pct(sim)}"
+        if sim < 0.5 * tuned.bound_stroke_fraction:
+            text += (" (the bound is conservative here: where the tilt coordination can "
+                     "reach its limits, its worst case is bounded by them, not simulated)")
     if defaults is not None:
         text += f"; defaults {_pct(defaults.bound_stroke_fraction)}"
     if tuned.feasible:
