@@ -298,10 +298,16 @@ def summarise_new(cfg: dict[str, Any], p: dict[str, Any], jobs: list[Job],
     winners = []
     for b in p["budgets"]:
         wins = {o: 0 for o in p["optimizers"]}
+        none = 0
         for pset in p["parameter_sets"]:
-            wins[min(p["optimizers"], key=lambda o, b=b, s=pset: ranks[(s, o, b)])] += 1
-        winners.append(", ".join(f"{OPTIMIZER_LABELS.get(o, o)} {k}" for o, k in wins.items()
-                                 if k))
+            w = min(p["optimizers"], key=lambda o, b=b, s=pset: ranks[(s, o, b)])
+            if ranks[(pset, w, b)][0] == 0:
+                none += 1  # no optimizer has a feasible set there
+            else:
+                wins[w] += 1
+        winners.append(", ".join([f"{OPTIMIZER_LABELS.get(o, o)} {k}"
+                                  for o, k in wins.items() if k]
+                                 + ([f"no feasible set {none}"] if none else [])))
     md = (markdown_table(header, body) + "\n"
           "Cells of the new objective: seeds with a feasible set by that budget / seeds, "
           "then mean ± std of those seeds' best NPC (feasible sets only). Rows 'paper': "
