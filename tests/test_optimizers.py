@@ -451,3 +451,18 @@ def test_default_options_of_every_optimizer_are_accepted():
                                         "elitism_rate": 0.2, "survival_rate": 0.4}
     with pytest.raises(ConfigError, match="unknown optimizer 'gaa'"):
         default_options("gaa", 3)
+
+
+@pytest.mark.parametrize("name, options, words", [
+    ("cmaes", {"population_size": "big"}, "population_size must be an integer, got 'big'"),
+    ("cmaes", {"restarts": [0.5, 0.5, 0.5]}, "restarts must be an integer"),
+    ("cmaes", {"population_size": 1e9}, "population_size must be an integer, got 1000000000.0"),
+    ("ga", {"mutation_probability": "0.2"}, "mutation_probability must be a number"),
+])
+def test_option_values_of_the_wrong_type_are_one_line_before_the_optimizer_is_built(
+        name, options, words):
+    # the fuzzed configs of a reliability review: each was a traceback, the float 1e9 a
+    # 60 GiB allocation attempt
+    with pytest.raises(ConfigError, match=words) as info:
+        make_optimizer(name, [0.0, 0.0], [1.0, 1.0], **options)
+    assert "\n" not in str(info.value)

@@ -11,6 +11,7 @@ are the single-objective ones (told a fitness per vector);
 from __future__ import annotations
 
 import inspect
+import typing
 from typing import Any
 
 from numpy.typing import ArrayLike
@@ -121,7 +122,41 @@ def make_optimizer(
             f"unknown option(s) {', '.join(unknown)} for optimizer {name!r}; "
             f"it accepts {', '.join(accepted)}"
         )
-    return cls(lower, upper, seed=seed, **options)
+    _check_option_types(cls, name, options)
+    try:
+        return cls(lower, upper, seed=seed, **options)
+    except (TypeError, ValueError) as exc:  # a value the optimizer itself refuses
+        raise ConfigError(f"optimizer {name!r}: {exc}") from None
+
+
+_EXPECTED_TYPE = {"int": "an integer", "float": "a number", "bool": "true or false",
+                  "string": "a string", "list": "a list", "dict": "a table",
+                  "int_from_float": "an integer", "literal_error": "one of its named values"}
+
+
+def _check_option_types(cls: type[Optimizer], name: str, options: dict[str, Any]) -> None:
+    """Each option against the type its optimizer declares (strict: ``"big"`` is not an
+    integer, nor is ``1e9``, and a list is not a number), so that a bad value is one line
+    naming the option before the optimizer is built (and before it allocates anything)."""
+    from pydantic import TypeAdapter, ValidationError
+
+    try:
+        hints = typing.get_type_hints(cls.__init__)
+    except Exception:  # noqa: BLE001 (annotations that do not resolve: the optimizer checks)
+        return
+    for key, value in options.items():
+        hint = hints.get(key)
+        if hint is None or hint is Any:
+            continue
+        try:
+            TypeAdapter(hint).validate_python(value, strict=True)
+        except ValidationError as exc:
+            kind = str(exc.errors(include_url=False)[0]["type"])
+            expected = _EXPECTED_TYPE.get(kind.removesuffix("_type"), kind.replace("_", " "))
+            raise ConfigError(f"optimizer {name!r}: {key} must be {expected}, got "
+                              f"{value!r}") from None
+        except Exception:  # noqa: BLE001 (a type pydantic cannot check: left to the optimizer)
+            continue
 
 
 __all__ = [
