@@ -116,6 +116,20 @@ Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Count = Annotated[int, Field(ge=1)]
 Text = Annotated[str, Field(min_length=1)]
+
+SCHEDULER_PATTERN = re.compile(
+    r"^(?:[a-z][a-z0-9+]*://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):\d{1,5}$")
+"""A dask scheduler address: an optional protocol, a host (name, IPv4 or [IPv6]) and a
+port, e.g. ``tcp://10.0.0.5:8786`` or ``localhost:8786``."""
+
+
+def _scheduler_address(value: str) -> str:
+    if not SCHEDULER_PATTERN.match(value):
+        raise ValueError("a dask scheduler address such as tcp://host:8786")
+    return value
+
+
+SchedulerAddress = Annotated[Text, AfterValidator(_scheduler_address)]
 RunName = Annotated[str, AfterValidator(check_run_name)]
 Pair = Annotated[list[Finite], Field(min_length=2, max_length=2), AfterValidator(_pair)]
 OptimizerNames = Annotated[Text | list[Text], AfterValidator(_optimizer_names)]
@@ -214,7 +228,8 @@ class ExecutionTable(_Table):
     kind: Literal["serial", "process", "dask"] | None = _desc(
         'one of "serial", "process", "dask"')
     n_workers: Count | None = _desc("an integer >= 1 (leave it out for one worker per CPU)")
-    scheduler: Text | None = _desc("a dask scheduler address")
+    scheduler: SchedulerAddress | None = _desc(
+        "a dask scheduler address such as tcp://host:8786")
     max_tasks_per_child: Count | None = _desc("an integer >= 1")
     timeout_s: Positive | None = _desc("a number of seconds > 0")
     first_timeout_s: Positive | None = _desc("a number of seconds > 0")
@@ -380,6 +395,7 @@ FIELD_KEYS: dict[str, str] = {
     "max_time_s": "[optimizer] max_time_s",
     "executor": "[execution] kind",
     "n_workers": "[execution] n_workers",
+    "scheduler": "[execution] scheduler",
     "max_tasks_per_child": "[execution] max_tasks_per_child",
     "timeout_s": "[execution] timeout_s",
     "first_timeout_s": "[execution] first_timeout_s",
@@ -417,6 +433,8 @@ class TuneConfigFields(BaseModel):
         description='one of "serial", "process", "dask"')
     n_workers: Count | None = Field(
         description="an integer >= 1 (None for one worker per CPU)")
+    scheduler: SchedulerAddress | None = Field(
+        description="a dask scheduler address such as tcp://host:8786")
     max_tasks_per_child: Count | None = Field(description="an integer >= 1")
     timeout_s: Positive | None = Field(description="a number of seconds > 0")
     first_timeout_s: Positive | None = Field(description="a number of seconds > 0")

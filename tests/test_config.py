@@ -58,6 +58,16 @@ CASES = [
      "[search] bounds.ta_scale_y: expected [lower, upper] with lower < upper, got [0.8, 0.2]"),
     ("search", 'values = { lpf_wn_y = "big" }',
      '[search] values.lpf_wn_y: expected a number per parameter, got "big"'),
+    ("execution", 'scheduler = "../../etc"',
+     '[execution] scheduler: expected a dask scheduler address such as tcp://host:8786, got '
+     '"../../etc"'),
+    ("false_cues", 'mode = "sometimes"',
+     '[false_cues] mode: expected "constraint" (default), "penalty" or "off", got '
+     '"sometimes"'),
+    ("false_cues", "allowed_s = -0.5",
+     "[false_cues] allowed_s: expected a number of seconds >= 0, got -0.5"),
+    ("envelope", "f_x = [3.0, -3.0]",
+     "[envelope] f_x: expected [min, max] with min <= max, got [3.0, -3.0]"),
     ("search", 'free = "some"', '[search] free: expected "all" or a list of parameter names'),
     ("platform", 'head_offset_m = "up"',
      '[platform] head_offset_m: expected [x, y, z]: three numbers in m, got "up"'),
@@ -166,6 +176,8 @@ PYTHON_CASES = [
                        "separator"),
     ({"name": ""}, "name ([run] name): expected a run name, not an empty string"),
     ({"executor": "mpi"}, "executor ([execution] kind): expected one of"),
+    ({"scheduler": "../x"}, "scheduler ([execution] scheduler): expected a dask scheduler "
+                            'address such as tcp://host:8786, got "../x"'),
     ({"max_evaluations": None}, "TuneConfig: [optimizer] needs max_evaluations or max_time_s"),
     ({"platform_parameters": {"stroke": "long"}},
      'platform_parameters ([platform] parameters.stroke): expected a number per platform '
