@@ -39,13 +39,14 @@ from pydantic import BaseModel, ConfigDict, ValidationError, field_validator
 
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.errors import ConfigError
+from mcatune.indicators import REST_VALUES as REST_OF
 
 if TYPE_CHECKING:
     from mcatune.evaluate import EvaluationSetup
     from mcatune.frequency.linear import Equations
     from mcatune.signals.traces import Trace
 
-REST_VALUES: dict[str, float] = dict(zip(MOTION, (0.0, 0.0, G, 0.0, 0.0, 0.0), strict=True))
+REST_VALUES: dict[str, float] = {n: REST_OF.get(n, 0.0) for n in MOTION}
 """Each motion channel at rest: level and still, gravity in f_z."""
 
 ENVELOPE_KEYS = (*MOTION, "traces")
@@ -78,7 +79,7 @@ WORST_CASE_HOLD_S = 2.0
 # ---------------------------------------------------------------------------- the table
 
 
-def _pair_message(channel: str, pair: tuple[float, float]) -> str | None:
+def _pair_message(pair: tuple[float, float]) -> str | None:
     lo, hi = pair
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return "two finite numbers [min, max]"
@@ -109,7 +110,7 @@ class EnvelopeSpec(BaseModel):
                     ) -> tuple[float, float] | None:
         if value is None:
             return None
-        problem = _pair_message(info.field_name, value)
+        problem = _pair_message(value)
         if problem:
             raise ValueError(problem)
         return (float(value[0]), float(value[1]))

@@ -643,12 +643,13 @@ def combined_terms(setup: EvaluationSetup, use: WorkspaceUse, cues: FalseCueUse 
 
 def set_fitness(setup: EvaluationSetup, objective: float, use: WorkspaceUse,
                 cues: FalseCueUse | None, envelope: EnvelopeCertificate | None = None
-                ) -> float:
-    """What the optimizer minimises: ``objective`` (fidelity and OMCT terms) with the
-    rules of :func:`combined_terms` (:func:`mcatune.workspace.constrained_fitness`: a set
-    violating a constraint ranks behind every set violating none)."""
+                ) -> tuple[float, float]:
+    """(what the optimizer minimises, the summed constraint violation): ``objective``
+    (fidelity and OMCT terms) with the rules of :func:`combined_terms`
+    (:func:`mcatune.workspace.constrained_fitness`: a set violating a constraint ranks
+    behind every set violating none)."""
     penalty, violation = combined_terms(setup, use, cues, envelope)
-    return constrained_fitness(objective + penalty, violation)
+    return constrained_fitness(objective + penalty, violation), violation
 
 
 def combine_cues(results: Sequence[EvaluationResult]) -> FalseCueUse | None:
@@ -662,9 +663,18 @@ def combine_cues(results: Sequence[EvaluationResult]) -> FalseCueUse | None:
 def combine_traces(setup: EvaluationSetup, results: Sequence[EvaluationResult],
                    weights: Sequence[float] | None = None, penalty: float | None = None
                    ) -> tuple[float, float, WorkspaceUse]:
-    """(fidelity, fitness, workspace use) of one parameter set's results on several traces,
-    combined as a run combines them (``docs/multitrace.md``): the aggregate of the
-    fidelities, the OMCT terms, the workspace rule on the combined use. ``weights``: the
+    """(fidelity, fitness, workspace use) of one set's results on several traces:
+    :func:`combine_results` without the false cues and the violation."""
+    return combine_results(setup, results, weights, penalty)[:3]
+
+
+def combine_results(setup: EvaluationSetup, results: Sequence[EvaluationResult],
+                    weights: Sequence[float] | None = None, penalty: float | None = None
+                    ) -> tuple[float, float, WorkspaceUse, FalseCueUse | None, float]:
+    """(fidelity, fitness, workspace use, false cues, constraint violation) of one parameter
+    set's results on several traces, combined as a run combines them
+    (``docs/multitrace.md``): the aggregate of the fidelities, the OMCT terms, the rules on
+    the combined use and every trace's false cues. ``weights``: the
     setup's trace weights; ``penalty``: the results' OMCT penalty (one per set)."""
     if weights is None:
         weights = [spec.weight for spec in setup.traces]
@@ -673,9 +683,10 @@ def combine_traces(setup: EvaluationSetup, results: Sequence[EvaluationResult],
     fidelity = float(aggregate_values([r.fidelity for r in results], list(weights),
                                       setup.aggregate, setup.quantile))
     use = combine([r.workspace_use for r in results])
-    value = set_fitness(setup, with_omct(setup, fidelity, penalty), use, combine_cues(results),
-                        results[0].envelope)
-    return fidelity, float(value), use
+    cues = combine_cues(results)
+    value, violation = set_fitness(setup, with_omct(setup, fidelity, penalty), use, cues,
+                                   results[0].envelope)
+    return fidelity, float(value), use, cues, violation
 
 class Evaluator:
     """Holds one instance of each FMU for the life of a process; call it per candidate.
@@ -874,8 +885,8 @@ class Evaluator:
             weights = {label: 1.0 for label in results}
         w = [weights[label] for label in results]
         how, q = setup.aggregate, setup.quantile
-        fidelity, value, use = combine_traces(setup, list(results.values()), w, penalty)
-        cues = combine_cues(list(results.values()))
+        fidelity, value, use, cues, violation = combine_results(
+            setup, list(results.values()), w, penalty)
         first = next(iter(results.values())).indicators
         cells = aggregate_values(np.stack([r.indicators.to_numpy(dtype=float)
                                            for r in results.values()]), w, how, q)
@@ -888,9 +899,7 @@ class Evaluator:
             quantile=q, fidelity=float(fidelity), fitness=float(value),
             indicators=pd.DataFrame(cells, index=first.index, columns=first.columns),
             workspace_use=use, timings_s=timings, omct_penalty=penalty,
-            false_cue_use=cues, constraint_violation=combined_terms(setup, use, cues,
-                                                                 certificate)[1],
-            envelope=certificate)
+            false_cue_use=cues, constraint_violation=violation, envelope=certificate)
 
     def _run(self, all_params: dict[str, float], replay: _Replay, fitness: FitnessSpec | None,
              penalty: float | None, certificate: EnvelopeCertificate | None = None
@@ -926,8 +935,8 @@ class Evaluator:
                       limit_flag=rec.limit_flag)
         cues = FalseCueUse((false_cues(time_s, inputs, felt, spec.thresholds),),
                            setup.false_cues.allowed_s)
-        value = set_fitness(setup, self._with_omct(fidelity, penalty), use, cues, certificate)
-        violation = combined_terms(setup, use, cues, certificate)[1]
+        value, violation = set_fitness(setup, self._with_omct(fidelity, penalty), use, cues,
+                                       certificate)
         t4 = time.perf_counter()
         return EvaluationResult(
             parameters=dict(all_params),
