@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mcatune.evaluate import EvaluationResult, EvaluationSetup, Evaluator
-from mcatune.export import DEFAULT_BUILD, LEGACY_BUILD, BuildOptions, build_fmu
-from mcatune.export.build import DEFAULT_MODELICA_DIR
+from mcatune.build import DEFAULT_BUILD, LEGACY_BUILD, BuildOptions, build_fmu
+from mcatune.build.build import DEFAULT_MODELICA_DIR
+from mcatune.evaluation.evaluate import EvaluationResult, EvaluationSetup, Evaluator
 from mcatune.signals.traces import Trace, load_trace, save_trace, trace_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]

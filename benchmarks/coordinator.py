@@ -53,7 +53,7 @@ t_wrapper = time.perf_counter()
 code, out_file, argv = sys.argv[1], sys.argv[2], sys.argv[3:]
 sys.path.insert(0, code)
 marks = {}
-import mcatune.tuning.run as run
+import mcatune.runs.tune as run
 import mcatune.tuning.store as store
 _minimize, _append = run.minimize, store.SearchRecord.append
 def minimize(*a, **k):

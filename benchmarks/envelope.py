@@ -21,9 +21,9 @@ import statistics
 import time
 from pathlib import Path
 
-from mcatune.envelope import EnvelopeCertifier, EnvelopeSpec
-from mcatune.evaluate import EvaluationSetup, Evaluator
-from mcatune.export import ensure_fmu
+from mcatune.build import ensure_fmu
+from mcatune.evaluation.envelope import EnvelopeCertifier, EnvelopeSpec
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.frequency.linear import linearise
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -45,7 +45,7 @@ from _setups import (  # noqa: E402
     trace_90s,
 )
 
-from mcatune.evaluate import Evaluator  # noqa: E402
+from mcatune.evaluation.evaluate import Evaluator  # noqa: E402
 from mcatune.signals.traces import trace_from_arrays  # noqa: E402
 
 GOAL_MS = 15.0

@@ -1,4 +1,4 @@
-"""Benchmark: what the false-cue terms (mcatune.cues) cost per evaluation.
+"""Benchmark: what the false-cue terms (mcatune.evaluation.cues) cost per evaluation.
 
 For the GT lap (107 s, false cues on most channels with the defaults) and the C172 flight
 (100 s), through the classical washout and the hexapod: the CPU time of one whole
@@ -19,9 +19,9 @@ import statistics
 import time
 from pathlib import Path
 
-from mcatune.cues import FalseCueUse, false_cues
-from mcatune.evaluate import EvaluationSetup, Evaluator
-from mcatune.export import ensure_fmu
+from mcatune.build import ensure_fmu
+from mcatune.evaluation.cues import FalseCueUse, false_cues
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "false_cues.json"

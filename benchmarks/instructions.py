@@ -105,13 +105,13 @@ def _trace(fmu_dir: Path):
 def _install_phase_marks(mark) -> None:
     """Wrap what ``Evaluator._run`` calls so that every entry and exit dumps the counters
     under the phase that was running (module docstring)."""
-    import mcatune.evaluate as evaluate
+    import mcatune.evaluation.evaluate as evaluate
     import mcatune.fmu.contract as contract
     import mcatune.fmu.master as master
+    from mcatune.evaluation.indicators import FitnessSpec
+    from mcatune.evaluation.workspace import WorkspaceSpec
     from mcatune.fmu.contract import PlatformBinding
     from mcatune.fmu.instance import FmuInstance
-    from mcatune.indicators import FitnessSpec
-    from mcatune.workspace import WorkspaceSpec
 
     stack: list[str] = []
 

@@ -46,7 +46,7 @@ OUT_FILE = RESULTS / "multi_fidelity.json"
 BEST_FILE = RESULTS / "best_known.json"
 
 from mcatune.errors import McatuneError  # noqa: E402
-from mcatune.evaluate import Evaluator  # noqa: E402
+from mcatune.evaluation.evaluate import Evaluator  # noqa: E402
 from mcatune.signals.traces import Trace, trace_from_arrays  # noqa: E402
 
 FIDELITIES: dict[str, dict[str, Any]] = {
@@ -100,7 +100,8 @@ def fidelity_trace(trace: Trace, factor: int, how: str, part: float) -> Trace:
 def evaluators(problem: str, names: list[str] | None = None
                ) -> tuple[dict[str, Evaluator], Any]:
     """Per fidelity, an evaluator of the problem (same FMUs, its own trace and steps)."""
-    from mcatune.tuning.run import TuneConfig, prepare
+    from mcatune.runs.tune import prepare
+    from mcatune.runs.tune_config import TuneConfig
 
     cfg = TuneConfig.from_toml(PROBLEMS_DIR / f"{problem}.toml")
     setup, space = prepare(cfg)
@@ -323,7 +324,8 @@ _SCREEN_EVS: dict[str, Any] = {}
 
 def _screen_objectives(problem: str) -> tuple[dict[str, Any], Any]:
     if problem not in _SCREEN_EVS:
-        from mcatune.tuning.run import TuneConfig, prepare
+        from mcatune.runs.tune import prepare
+        from mcatune.runs.tune_config import TuneConfig
 
         cfg = TuneConfig.from_toml(PROBLEMS_DIR / f"{problem}.toml")
         setup, space = prepare(cfg)

@@ -3,7 +3,7 @@ lap against an option-A one (``compare = "felt"``), the goal being at most 1.5x.
 
 Measured as a user runs it: the project's FMUs as ``mcatune`` builds them (``fmus/``), the
 default sub-steps, the hexapod, the tuned (feasible) parameter set of ``_setups.py``, one
-:class:`~mcatune.evaluate.Evaluator` per comparison. CPU time of the evaluating thread,
+:class:`~mcatune.evaluation.evaluate.Evaluator` per comparison. CPU time of the evaluating thread,
 medians over ``--repeats`` evaluations, the two evaluators taking turns, then each
 ``--repeats`` times in a row (as a tuning worker runs; the ratio is checked on this one).
 Also: what loading the perceived evaluator costs once (the trace's perceived motion), the
@@ -29,11 +29,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _setups import RESULTS, TUNED, interleaved, machine, scratch, trace_90s  # noqa: E402
 
-from mcatune.evaluate import EvaluationSetup, Evaluator  # noqa: E402
-from mcatune.export import ensure_fmu  # noqa: E402
-from mcatune.indicators import FitnessSpec  # noqa: E402
+from mcatune.build import ensure_fmu  # noqa: E402
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator  # noqa: E402
+from mcatune.evaluation.indicators import FitnessSpec  # noqa: E402
+from mcatune.evaluation.vestibular import Perceiver  # noqa: E402
 from mcatune.models import DEFAULT_PLATFORM, DEFAULT_WASHOUT  # noqa: E402
-from mcatune.vestibular import Perceiver  # noqa: E402
 
 GOAL_RATIO = 1.5
 

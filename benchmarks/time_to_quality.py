@@ -113,8 +113,9 @@ _EVALUATOR: dict[str, Any] = {}
 def _objective(problem: str) -> Any:
     """The problem's vector objective in this process (FMUs loaded once per process)."""
     if problem not in _EVALUATOR:
+        from mcatune.runs.tune import prepare
+        from mcatune.runs.tune_config import TuneConfig
         from mcatune.tuning.executors import VectorSpec
-        from mcatune.tuning.run import TuneConfig, prepare
 
         cfg = TuneConfig.from_toml(PROBLEMS_DIR / f"{problem}.toml")
         setup, space = prepare(cfg)

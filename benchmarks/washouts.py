@@ -4,7 +4,7 @@
 
 Measured as a user runs it (CLI-like: nothing exported, no environment variable set): the
 project's FMUs as ``mcatune`` builds them (``fmus/``), the default sub-steps, one
-:class:`~mcatune.evaluate.Evaluator` per washout. CPU time of the evaluating thread, medians
+:class:`~mcatune.evaluation.evaluate.Evaluator` per washout. CPU time of the evaluating thread, medians
 over ``--repeats`` (default 20) evaluations, the two evaluators taking turns, then each
 ``--repeats`` times in a row (as a tuning worker runs them). Timed parameter sets: the
 washouts' defaults, and the tuned set of ``_setups.py`` (the classical's feasible demo set)
@@ -27,8 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _setups import RESULTS, TUNED, interleaved, machine, scratch, trace_90s  # noqa: E402
 
-from mcatune.evaluate import EvaluationSetup, Evaluator  # noqa: E402
-from mcatune.export import ensure_fmu  # noqa: E402
+from mcatune.build import ensure_fmu  # noqa: E402
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator  # noqa: E402
 from mcatune.models import DEFAULT_PLATFORM  # noqa: E402
 
 WASHOUTS = {"classical": "MCATune.ClassicalWashout", "adaptive": "MCATune.AdaptiveWashout"}

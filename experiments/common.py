@@ -3,7 +3,7 @@ the paper's time budgets as evaluation counts, and the tables written to reports
 
 A job is one optimizer run (optimizer, its options, free parameters, seed, evaluation
 budget, fixed washout values, platform parameter values) as a run
-(:class:`mcatune.runs.Run`, the same as ``mcatune tune`` makes, docs/runs.md) in
+(:class:`mcatune.runs.run.Run`, the same as ``mcatune tune`` makes, docs/runs.md) in
 ``runs/experiments/<experiment>/<name>-<digest>/``, the digest that of the job's
 description, so a changed job is a new run. Fixed values outside the washout FMU's declared
 range (``overrides``) go in with the run config's ``[search] outside_range`` opt-in, the
@@ -98,7 +98,7 @@ class Job:
     platform_solver_step_s: float | None = None
     """RK4 sub-step of the platform FMU (None: the evaluator's default)."""
     workspace_mode: str | None = None
-    """How workspace use enters the fitness (``mcatune.workspace.WORKSPACE_MODES``; "off":
+    """How workspace use enters the fitness (``mcatune.evaluation.workspace.WORKSPACE_MODES``; "off":
     the indicators alone, the paper's objective, without the false-cue rule either); None:
     the evaluator's defaults."""
 
@@ -137,23 +137,23 @@ _FMUS: dict[str, Path] = {}
 def fmu_path(model: str) -> Path:
     """The FMU of a Modelica class of ``mcatune/modelica/`` (built on first use)."""
     if model not in _FMUS:
-        from mcatune.export import ensure_fmu
+        from mcatune.build import ensure_fmu
 
         _FMUS[model] = Path(ensure_fmu(model))
     return _FMUS[model]
 
 
 def job_config(job: Job) -> Any:
-    """The job as a run config (:class:`~mcatune.tuning.run.TuneConfig`): run
+    """The job as a run config (:class:`~mcatune.runs.tune.TuneConfig`): run
     ``<name>-<digest>`` under ``<runs_dir>/<experiment>/``, its one optimizer with its
     options and budget, executed serially in this process; ``overrides`` are fixed values
     with the ``[search] outside_range`` opt-in, ``platform_values`` the ``[platform]
     parameters``."""
-    from mcatune.cues import FalseCueSpec
-    from mcatune.evaluate import DEFAULT_PLATFORM_SOLVER_STEP_S
-    from mcatune.indicators import FitnessSpec
-    from mcatune.tuning.run import TuneConfig
-    from mcatune.workspace import WorkspaceSpec
+    from mcatune.evaluation.cues import FalseCueSpec
+    from mcatune.evaluation.evaluate import DEFAULT_PLATFORM_SOLVER_STEP_S
+    from mcatune.evaluation.indicators import FitnessSpec
+    from mcatune.evaluation.workspace import WorkspaceSpec
+    from mcatune.runs.tune_config import TuneConfig
 
     run_dir = job.run_dir
     overrides = dict(job.overrides)
@@ -187,9 +187,9 @@ def job_config(job: Job) -> Any:
 
 def job_space_and_spec(job: Job) -> tuple[Any, Any]:
     """The job's search space and a task spec of its evaluation setup (the run's own,
-    :func:`mcatune.tuning.run.prepare`) that returns the fitness of a vector."""
+    :func:`mcatune.runs.tune.prepare`) that returns the fitness of a vector."""
+    from mcatune.runs.tune import prepare
     from mcatune.tuning.executors import VectorSpec
-    from mcatune.tuning.run import prepare
 
     setup, space = prepare(job_config(job))
     return space, VectorSpec(setup, space, keep=("fitness",))
@@ -201,10 +201,10 @@ itself); a finished job of that kind is reused as it is."""
 
 
 def run_job(job: Job) -> dict[str, Any]:
-    """Run one job to its budget as a :class:`~mcatune.runs.Run` (a finished run is reused,
+    """Run one job to its budget as a :class:`~mcatune.runs.run.Run` (a finished run is reused,
     an interrupted one resumed); return its summary."""
     from mcatune.errors import RunError
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     legacy = job.run_dir / LEGACY_RESULT
     if legacy.exists():
@@ -256,7 +256,7 @@ def job_evaluations(job: Job) -> Any:
     ``param:<name>`` ...), from its run, or from a job record from before jobs were runs."""
     import pandas as pd
 
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     if (job.run_dir / LEGACY_RESULT).exists():
         return pd.read_csv(job.run_dir / "evaluations.csv")

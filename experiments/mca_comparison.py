@@ -108,7 +108,7 @@ def tune(trace: str, washout: str, seed: int, budget: int, workers: int, report:
          long: bool = False) -> dict[str, Any]:
     """One ``mcatune tune`` (reused when its summary exists); its summary and wall time."""
     from mcatune.cli import main
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     name = run_name(trace, washout, seed, long)
     run_dir = RUNS / "runs" / name
@@ -136,7 +136,7 @@ def tune(trace: str, washout: str, seed: int, budget: int, workers: int, report:
 def convergence(run_dir: Path, checkpoints: list[int]) -> dict[str, Any]:
     """Best fitness after n evaluations (from the CMA-ES record) and the median wall time
     of one evaluation in its worker."""
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     frame, _ = Run.open(run_dir).records()["cmaes"]
     rec = frame.sort_values("eval")
@@ -152,9 +152,9 @@ def evaluator(run_dir: Path, trace: str | None = None):
     """An Evaluator with the run's own settings (optionally on another trace)."""
     import dataclasses
 
-    from mcatune.evaluate import Evaluator, TraceSpec
-    from mcatune.runs import Run
-    from mcatune.tuning.run import prepare
+    from mcatune.evaluation.evaluate import Evaluator, TraceSpec
+    from mcatune.runs.run import Run
+    from mcatune.runs.tune import prepare
 
     setup, _ = prepare(Run.open(run_dir).config)
     if trace is not None:
@@ -287,7 +287,7 @@ def main() -> None:
         out_json.write_text(json.dumps(data, indent=1) + "\n")
         write_markdown(data)
         return
-    from mcatune.export import ensure_fmu
+    from mcatune.build import ensure_fmu
 
     fmus = {w: ensure_fmu(m) for w, (m, _) in WASHOUTS.items()}
     runs: dict[str, dict[str, list[dict[str, Any]]]] = {}
@@ -366,7 +366,7 @@ def main() -> None:
 
 
 def add_omct(data: dict[str, Any]) -> None:
-    from mcatune.export import ensure_fmu
+    from mcatune.build import ensure_fmu
 
     for per_washout in data["results"].values():
         for washout, entry in per_washout.items():

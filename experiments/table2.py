@@ -203,9 +203,9 @@ def landscape_facts(land) -> dict[str, Any]:
 
 
 def npc_reading() -> str:
-    """Which NPC formula ``mcatune.indicators.npc`` implements, told apart on two signals
+    """Which NPC formula ``mcatune.evaluation.indicators.npc`` implements, told apart on two signals
     whose Pearson correlation is cos(1 rad) = 0.54."""
-    from mcatune.indicators import npc
+    from mcatune.evaluation.indicators import npc
 
     t = np.linspace(0.0, 20 * math.pi, 4001)
     x, y = np.sin(t), np.sin(t + 1.0)

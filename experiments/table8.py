@@ -53,7 +53,7 @@ OBJECTIVES = {
 }
 FEASIBLE_BELOW = 1.0e6
 """A fitness at or above this is an infeasible set in constraint mode
-(:data:`mcatune.workspace.WORKSPACE_CONSTRAINT_OFFSET` + its violation)."""
+(:data:`mcatune.evaluation.workspace.WORKSPACE_CONSTRAINT_OFFSET` + its violation)."""
 
 
 def plan(cfg: dict[str, Any], quick: bool, n_seeds: int | None, objective: str = "paper",

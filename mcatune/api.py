@@ -11,7 +11,7 @@ defaults as a run config:
 - FMUs are named like in a config: a Modelica class of the package's library
   (``"MCATune.ClassicalWashout"``, built on first use into :func:`fmu_dir`) or a path to a
   ``.fmu`` file (relative to the current directory); one resolver,
-  :func:`mcatune.tuning.run.resolve_fmu`, for both.
+  :func:`mcatune.runs.tune.resolve_fmu`, for both.
 - A trace is a file (our CSV/Parquet, or a JSBSim/X-Plane recording, detected), a
   :class:`~mcatune.signals.traces.Trace`, or a pandas DataFrame with the six MOTION
   columns and a ``time`` column (or a time index, as :attr:`Evaluation.vehicle` has).
@@ -20,8 +20,8 @@ defaults as a run config:
   ``limit_time_s`` is per actuator wherever it appears here (the time at any stroke end
   is :attr:`Evaluation.any_limit_time_s`).
 - :func:`tune` runs a config (a TOML path, a dict of its tables or a
-  :class:`~mcatune.tuning.run.TuneConfig`) with overrides (and a ``warm_start`` from
-  another run), and returns the :class:`~mcatune.runs.Run` it wrote; :func:`open_run`
+  :class:`~mcatune.runs.tune.TuneConfig`) with overrides (and a ``warm_start`` from
+  another run), and returns the :class:`~mcatune.runs.run.Run` it wrote; :func:`open_run`
   opens one from its folder; :func:`continue_run` extends a finished run; :func:`verdict`
   gives a run's verdict.
 """
@@ -39,20 +39,20 @@ from mcatune.models import DEFAULT_PLATFORM, DEFAULT_WASHOUT
 if TYPE_CHECKING:
     import pandas as pd
 
-    from mcatune.evaluate import EvaluationResult, Evaluator
-    from mcatune.indicators import FitnessSpec
-    from mcatune.runs import Run
+    from mcatune.evaluation.evaluate import EvaluationResult, Evaluator
+    from mcatune.evaluation.indicators import FitnessSpec
+    from mcatune.evaluation.workspace import WorkspaceLimits, WorkspaceSpec, WorkspaceUse
+    from mcatune.runs.run import Run
+    from mcatune.runs.tune_config import TuneConfig
     from mcatune.signals.traces import Trace
-    from mcatune.tuning.run import TuneConfig
-    from mcatune.workspace import WorkspaceLimits, WorkspaceSpec, WorkspaceUse
 
 TIME_INDEX = "time_s"
 """The name of every time index here (seconds from the trace's start)."""
 
 
 def fmu_dir() -> Path:
-    """Where the project's FMUs are built (:func:`mcatune.export.build.default_fmu_dir`)."""
-    from mcatune.export.build import DEFAULT_FMU_DIR
+    """Where the project's FMUs are built (:func:`mcatune.build.build.default_fmu_dir`)."""
+    from mcatune.build.build import DEFAULT_FMU_DIR
 
     return DEFAULT_FMU_DIR
 
@@ -66,7 +66,7 @@ def build(model: str = DEFAULT_WASHOUT, *, force: bool = False,
     >>> mt.build("MCAPlatforms.Rig3DOF").name  # doctest: +SKIP
     'Rig3DOF.fmu'
     """
-    from mcatune.export import build_fmu
+    from mcatune.build import build_fmu
 
     return build_fmu(model, out_dir=out_dir, force=force)
 
@@ -75,7 +75,7 @@ def resolve_fmu(spec: str | Path) -> Path:
     """An FMU from a Modelica class name (built on first use) or a ``.fmu`` path (relative
     to the current directory), the way a config names it."""
     from mcatune.errors import ConfigError
-    from mcatune.tuning.run import resolve_fmu as resolve
+    from mcatune.runs.tune_config import resolve_fmu as resolve
 
     text = str(spec)
     if isinstance(spec, Path) and not text.endswith(".fmu"):
@@ -131,7 +131,7 @@ class Evaluation:
     x y z in m, roll pitch yaw in rad), :attr:`washout_signals`, :attr:`actuator_length_m`
     and :attr:`actuator_velocity_m_s` (columns ``actuator 1``...). Per actuator (Series):
     :attr:`limit_time_s`, :attr:`stroke_fraction`; all of them in :attr:`workspace`.
-    :attr:`raw` is the underlying :class:`~mcatune.evaluate.EvaluationResult`.
+    :attr:`raw` is the underlying :class:`~mcatune.evaluation.evaluate.EvaluationResult`.
     """
 
     def __init__(self, raw: EvaluationResult, limits: WorkspaceLimits | None = None) -> None:
@@ -225,7 +225,7 @@ class Evaluation:
     @cached_property
     def washout_signals(self) -> pd.DataFrame:
         """The washout's other outputs: translational acceleration and tilt commands."""
-        from mcatune.evaluate import WASHOUT_EXTRA
+        from mcatune.evaluation.evaluate import WASHOUT_EXTRA
 
         return self._frame(self.raw.washout_extra, WASHOUT_EXTRA, "signal")
 
@@ -324,14 +324,14 @@ def simulator(trace: Any, washout: str | Path = DEFAULT_WASHOUT,
               platform_parameters: Mapping[str, float] | None = None,
               outside_range: Sequence[str] = ()) -> Simulator:
     """A :class:`Simulator` for ``trace`` (arguments as :func:`evaluate`)."""
-    from mcatune.evaluate import (
+    from mcatune.evaluation.evaluate import (
         DEFAULT_PLATFORM_SOLVER_STEP_S,
         DEFAULT_WASHOUT_SOLVER_STEP_S,
         EvaluationSetup,
         Evaluator,
     )
-    from mcatune.indicators import FitnessSpec
-    from mcatune.workspace import WorkspaceSpec
+    from mcatune.evaluation.indicators import FitnessSpec
+    from mcatune.evaluation.workspace import WorkspaceSpec
 
     trace_obj = as_trace(trace)
     setup = EvaluationSetup(
@@ -367,7 +367,7 @@ def evaluate(params: Mapping[str, float] | None, trace: Any,
     ``washout``/``platform``: a Modelica class name or a ``.fmu`` path; ``mapping``: the
     vendor mapping TOML of a platform FMU with other names or units; ``fitness`` and
     ``workspace``: a config's ``[fitness]`` and ``[workspace]``
-    (:class:`~mcatune.indicators.FitnessSpec`, :class:`~mcatune.workspace.WorkspaceSpec`);
+    (:class:`~mcatune.evaluation.indicators.FitnessSpec`, :class:`~mcatune.evaluation.workspace.WorkspaceSpec`);
     solver steps default to one RK4 sub-step per 10 ms, as in a run;
     ``platform_parameters``: platform FMU parameter values (a config's ``[platform]
     parameters``); ``outside_range``: washout parameters that may lie outside their declared
@@ -387,27 +387,27 @@ def evaluate(params: Mapping[str, float] | None, trace: Any,
 
 # -- runs ------------------------------------------------------------------------------------
 def open_run(path: str | Path) -> Run:
-    """The run in folder ``path`` (:meth:`mcatune.runs.Run.open`: its config, records,
+    """The run in folder ``path`` (:meth:`mcatune.runs.run.Run.open`: its config, records,
     ``evaluations``, ``best``, ``report()``).
 
     >>> import mcatune as mt
     >>> run = mt.open_run("runs/demo")  # doctest: +SKIP
     >>> run.best.fitness, len(run.evaluations)  # doctest: +SKIP
     """
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     return Run.open(path)
 
 
 def tune(config: str | Path | Mapping[str, Any] | TuneConfig, *, progress: bool = True,
          warm_start: str | Path | None = None, **overrides: Any) -> Run:
-    """Run (or resume) a tuning and return its :class:`~mcatune.runs.Run`
-    (:func:`mcatune.tuning.run.tune`: everything checked before the folder exists; a
+    """Run (or resume) a tuning and return its :class:`~mcatune.runs.run.Run`
+    (:func:`mcatune.runs.tune.tune`: everything checked before the folder exists; a
     finished run is never overwritten). Its ``summary.json`` holds the verdict
     (``run.verdict()``).
 
     ``config``: a TOML file, a dict of its tables (paths relative to the current
-    directory) or a :class:`~mcatune.tuning.run.TuneConfig`; ``overrides``: TuneConfig
+    directory) or a :class:`~mcatune.runs.tune.TuneConfig`; ``overrides``: TuneConfig
     fields (``name``, ``max_evaluations``, ``output_dir``, ``n_workers``, ``executor``...);
     ``warm_start``: another run's folder, whose best feasible sets the optimizers start
     from (``docs/runs.md``; recorded in the new run, which resumes with the same sets).
@@ -417,8 +417,8 @@ def tune(config: str | Path | Mapping[str, Any] | TuneConfig, *, progress: bool 
     >>> run.best.parameters  # doctest: +SKIP
     """
     from mcatune.errors import ConfigError
-    from mcatune.runs import Run
-    from mcatune.tuning.run import TuneConfig
+    from mcatune.runs.run import Run
+    from mcatune.runs.tune_config import TuneConfig
 
     if isinstance(config, TuneConfig):
         fields = {f.name for f in dataclasses.fields(TuneConfig)}
@@ -448,7 +448,7 @@ def tune(config: str | Path | Mapping[str, Any] | TuneConfig, *, progress: bool 
 def continue_run(path: str | Path, evaluations: int, *, progress: bool = True,
                  report: bool | None = None, **execution: Any) -> Run:
     """Extend the finished run in ``path`` by ``evaluations`` per optimizer from each
-    optimizer's state (:meth:`mcatune.runs.Run.continue_by`): records appended, summary and
+    optimizer's state (:meth:`mcatune.runs.run.Run.continue_by`): records appended, summary and
     verdict written anew, the report rebuilt if the run had one (``report``: True always,
     False never). Called again with the same number, an interrupted continuation goes on
     without repeating evaluations; a run that did not finish is a RunError (resume it with
@@ -458,7 +458,7 @@ def continue_run(path: str | Path, evaluations: int, *, progress: bool = True,
     >>> run = mt.api.continue_run("runs/demo", 200)  # doctest: +SKIP
     >>> run.summary["best_fitness"], run.verdict()["level"]  # doctest: +SKIP
     """
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     run = Run.open(path)
     run.continue_by(evaluations, progress=progress, report=report, **execution)
@@ -466,10 +466,10 @@ def continue_run(path: str | Path, evaluations: int, *, progress: bool = True,
 
 
 def verdict(path: str | Path) -> dict[str, Any]:
-    """The verdict of the finished run in ``path`` (:meth:`mcatune.runs.Run.verdict`:
+    """The verdict of the finished run in ``path`` (:meth:`mcatune.runs.run.Run.verdict`:
     ``{"level": "green"|"amber"|"red", "lines": [...]}``, computed and stored in its
     ``summary.json`` if missing)."""
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     return Run.open(path).verdict()
 

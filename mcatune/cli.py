@@ -19,8 +19,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from mcatune import __version__
 from mcatune.errors import ConfigError, McatuneError, RunError
+from mcatune.version import __version__
 
 EPILOG = ("Exit codes: 0 ok, 1 inspect: contract not fulfilled, 2 bad input or a failed "
           "simulation, 130 interrupted (verdict: 0 green, 1 amber, 2 red, 3 no verdict). "
@@ -63,8 +63,8 @@ def parse_sets(items: Sequence[str] | None) -> dict[str, float]:
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    from mcatune.export import build_fmu
-    from mcatune.export.build import is_up_to_date
+    from mcatune.build import build_fmu
+    from mcatune.build.build import is_up_to_date
 
     for model in args.models:
         fresh = not args.force and is_up_to_date(model, args.modelica, args.out_dir)
@@ -77,7 +77,7 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 def _config_for(args: argparse.Namespace, **overrides: Any):
     """The run config of ``--config`` (with overrides), or one built from the options."""
-    from mcatune.tuning.run import TuneConfig
+    from mcatune.runs.tune_config import TuneConfig
 
     given = {k: v for k, v in overrides.items() if v is not None}
     if getattr(args, "config", None):
@@ -90,7 +90,7 @@ def _config_for(args: argparse.Namespace, **overrides: Any):
 def _fixed_setup(cfg, sets: dict[str, float]):
     """Setup and space with every parameter fixed: config values plus ``--set`` (checked
     against the FMU's parameter names and ranges)."""
-    from mcatune.tuning.run import prepare
+    from mcatune.runs.tune import prepare
 
     values = {**dict(cfg.values), **sets}
     return prepare(dataclasses.replace(cfg, free=(), bounds={}, values=values))
@@ -133,7 +133,7 @@ def _simulation_config(args: argparse.Namespace):
         )
     if args.params:
         from mcatune.delivery import load_parameter_file
-        from mcatune.tuning.run import resolve_fmu
+        from mcatune.runs.tune_config import resolve_fmu
 
         given = load_parameter_file(args.params, resolve_fmu(cfg.washout_fmu, cfg.base_dir))
         cfg = dataclasses.replace(cfg, values={**dict(cfg.values), **given.values})
@@ -177,7 +177,7 @@ def _simulation_traces(args: argparse.Namespace, cfg, setup) -> list[tuple[str, 
     """What ``simulate`` replays, as (role, trace spec, one-trace setup): every tuning trace
     and then every validation trace of the config or run (``--trace``: that file only;
     ``--label``: the trace of that label)."""
-    from mcatune.tuning.run import validation_setup
+    from mcatune.runs.tune import validation_setup
 
     def one(s, spec):
         return dataclasses.replace(s, trace_path=spec.path, traces=(spec,))
@@ -234,14 +234,14 @@ def _write_simulation(out: Path, res: Any, setup: Any) -> None:
 def cmd_simulate(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from mcatune.isolated import simulate_isolated
+    from mcatune.evaluation.isolated import simulate_isolated
 
     out = Path(args.out) if args.out else None
     if out is not None and out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise RunError(f"--out {out} exists and is not empty; choose another directory")
     plot = Path(args.plot) if args.plot else None
     if plot is not None:
-        from mcatune.result_view import check_plot_path
+        from mcatune.report.result_view import check_plot_path
 
         check_plot_path(plot, args.force)
     cfg, recorded = _simulation_config(args)
@@ -252,7 +252,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     plots = {spec.label: (plot.with_name(f"{plot.stem}-{spec.label}{plot.suffix}")
                           if several else plot) for _, spec, _ in targets} if plot else {}
     if several:
-        from mcatune.result_view import check_plot_path
+        from mcatune.report.result_view import check_plot_path
 
         for p in plots.values():
             check_plot_path(p, args.force)
@@ -295,7 +295,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             _write_simulation(where, res, one)
             print(f"wrote {where}/signals.csv, indicators.csv, result.json")
         if plot is not None:
-            from mcatune.result_view import save_plot
+            from mcatune.report.result_view import save_plot
 
             save_plot(res, plots[spec.label], title=f"{spec.label}: {one.washout_fmu.stem}",
                       limits=limits)
@@ -303,7 +303,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     fitness = tuning_results[0].fitness if len(tuning_results) == 1 else None
     every_tuning = len(tuning_results) == len(setup.traces)
     if len(tuning_results) > 1 and every_tuning:
-        from mcatune.evaluate import combine_traces
+        from mcatune.evaluation.evaluate import combine_traces
 
         fidelity, fitness, use = combine_traces(setup, tuning_results)
         print(f"\ntuning traces combined ({setup.aggregate} of {len(tuning_results)}): "
@@ -331,16 +331,16 @@ def cmd_export(args: argparse.Namespace) -> int:
 def default_report_dir(run_dir: Path) -> Path:
     """Where a run's report goes by default: inside the run folder (``<run>/report/``), so
     runs of the same name in different output folders never share one."""
-    from mcatune.runs import REPORT_DIR
+    from mcatune.runs.run import REPORT_DIR
 
     return Path(run_dir).resolve() / REPORT_DIR
 
 
 def _check_name_option(name: str | None) -> None:
-    """``--name`` is a plain run name (:func:`mcatune.config.check_run_name`)."""
+    """``--name`` is a plain run name (:func:`mcatune.runs.config.check_run_name`)."""
     if name is None:
         return
-    from mcatune.config import check_run_name, show
+    from mcatune.runs.config import check_run_name, show
 
     try:
         check_run_name(name)
@@ -349,8 +349,8 @@ def _check_name_option(name: str | None) -> None:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    from mcatune.runs import Run
-    from mcatune.tuning.run import TuneConfig
+    from mcatune.runs.run import Run
+    from mcatune.runs.tune_config import TuneConfig
 
     _check_name_option(args.name)
     cfg = TuneConfig.from_toml(
@@ -394,7 +394,7 @@ def _warm_start_line(warm: dict[str, Any]) -> str:
 
 
 def cmd_continue(args: argparse.Namespace) -> int:
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     run = Run.open(args.run_dir)
     t0 = time.perf_counter()
@@ -429,7 +429,7 @@ def cmd_verdict(args: argparse.Namespace) -> int:
     :data:`VERDICT_NONE` when there is none."""
     import json
 
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     try:
         run = Run.open(args.run_dir)
@@ -455,7 +455,7 @@ def cmd_verdict(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     run = Run.open(args.run_dir)
     html, pdf = run.report(Path(args.out) if args.out else None)
@@ -468,7 +468,7 @@ def _washout_parameters(cfg, sets: dict[str, float]) -> tuple[Path, dict[str, fl
     ``--set`` (names and ranges checked against the FMU)."""
     import numpy as np
 
-    from mcatune.tuning.run import resolve_fmu
+    from mcatune.runs.tune_config import resolve_fmu
     from mcatune.tuning.space import search_space_from_fmu
 
     washout = resolve_fmu(cfg.washout_fmu, cfg.base_dir)
@@ -478,13 +478,13 @@ def _washout_parameters(cfg, sets: dict[str, float]) -> tuple[Path, dict[str, fl
 
 def cmd_bode(args: argparse.Namespace) -> int:
     from mcatune.frequency import bode_text, load_criteria, omct_fmu, omct_model
-    from mcatune.tuning.run import resolve_fmu
+    from mcatune.runs.tune_config import resolve_fmu
 
     if args.run and args.config:
         raise ConfigError("give --config or --run, not both")
     sets = parse_sets(args.set)
     if args.run:
-        from mcatune.report.data import load_run_config
+        from mcatune.runs.results import load_run_config
 
         run_dir = Path(args.run)
         if not run_dir.is_dir():
@@ -556,8 +556,8 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from mcatune.compare import compare, comparison_text, write_comparison_page
-    from mcatune.pages import prepare_out_dir
+    from mcatune.delivery.compare import compare, comparison_text, write_comparison_page
+    from mcatune.report.pages import prepare_out_dir
 
     out = Path(args.out) if args.out else Path.cwd() / "compare"
     if out.exists() and not args.force:
@@ -572,13 +572,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_sensitivity(args: argparse.Namespace) -> int:
-    from mcatune.sensitivity import (
+    from mcatune.delivery.sensitivity import (
         check_out,
         ranking_text,
         run_sensitivity,
         write_sensitivity_page,
     )
-    from mcatune.tuning.run import TuneConfig
+    from mcatune.runs.tune_config import TuneConfig
 
     _check_name_option(args.name)
     cfg = TuneConfig.from_toml(args.config, n_workers=args.workers, executor=args.executor)

@@ -14,7 +14,7 @@ from datetime import datetime
 from pathlib import Path
 
 from mcatune.models import PROJECT_MODELS
-from mcatune.tuning.run import PROJECT_ROOT, TuneConfig
+from mcatune.runs.tune_config import PROJECT_ROOT, TuneConfig
 
 DEMO_CONFIG = PROJECT_ROOT / "configs" / "demo.toml"
 
@@ -25,8 +25,8 @@ def _log(msg: str) -> None:
 
 def build_project_fmus(models: tuple[str, ...] = PROJECT_MODELS) -> list[Path]:
     """Build the project's FMUs that are missing or stale (cached otherwise)."""
-    from mcatune.export import ensure_fmu
-    from mcatune.export.build import is_up_to_date
+    from mcatune.build import ensure_fmu
+    from mcatune.build.build import is_up_to_date
 
     paths = []
     for model in models:
@@ -53,7 +53,7 @@ def run_demo(config: Path = DEMO_CONFIG, reports_dir: Path | None = None,
     Returns the report directory (``<run>/report/`` unless ``reports_dir`` is given,
     holding ``report.html`` and ``report.pdf``), resolved: the paths printed are absolute
     and normalised (no ``configs/../runs``), so they can be pasted into a browser."""
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     t0 = time.perf_counter()
     probe = TuneConfig.from_toml(config)

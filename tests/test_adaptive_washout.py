@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
+from mcatune.build import ensure_fmu
 from mcatune.cli import main
 from mcatune.conventions import MOTION, G, body_rates_to_euler_rates, body_to_inertial
-from mcatune.export import ensure_fmu
 from mcatune.fmu.instance import FmuInstance
 from mcatune.fmu.master import run_single
 from mcatune.fmu.washout_info import WASHOUT_OUTPUTS_EXTRA, describe_washout, is_washout

@@ -16,10 +16,10 @@ import pandas as pd
 import pytest
 
 import mcatune as mt
+from mcatune.build import ensure_fmu
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.errors import ConfigError, RunError, TraceError
-from mcatune.evaluate import WASHOUT_EXTRA, EvaluationSetup, Evaluator
-from mcatune.export import ensure_fmu
+from mcatune.evaluation.evaluate import WASHOUT_EXTRA, EvaluationSetup, Evaluator
 from mcatune.signals.traces import load_trace, save_trace, trace_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -58,7 +58,7 @@ def defaults(trace_path) -> mt.Evaluation:
 
 def test_import_mcatune_loads_no_numerical_library():
     code = ("import sys, mcatune; print(sorted(m for m in ('numpy', 'pandas', 'fmpy', 'casadi',"
-            " 'mcatune.evaluate', 'mcatune.api') if m in sys.modules))")
+            " 'mcatune.evaluation.evaluate', 'mcatune.api') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=ROOT)
     assert out.stdout.strip() == "[]"
@@ -178,15 +178,15 @@ def test_the_module_mcatune_evaluate_is_callable_in_any_import_order():
 import sys
 first = sys.argv[1]
 if first == "module":
-    from mcatune.evaluate import Evaluator
+    from mcatune.evaluation.evaluate import Evaluator
     import mcatune as mt
 else:
     import mcatune as mt
     f = mt.evaluate
-    from mcatune.evaluate import Evaluator
-import mcatune.evaluate
+    from mcatune.evaluation.evaluate import Evaluator
+import mcatune.evaluation.evaluate
 print(callable(mt.evaluate), mt.evaluate.Evaluator is Evaluator,
-      mt.evaluate is sys.modules["mcatune.evaluate"])
+      mt.evaluate is sys.modules["mcatune.evaluation.evaluate"])
 """
     for first in ("module", "package"):
         out = subprocess.run([sys.executable, "-c", code, first], capture_output=True,

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import mcatune as mt
+from mcatune.build import ensure_fmu
 from mcatune.conventions import G
 from mcatune.errors import ConfigError
-from mcatune.evaluate import EvaluationSetup, Evaluator
-from mcatune.export import ensure_fmu
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
 

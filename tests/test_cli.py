@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mcatune.build import ensure_fmu
 from mcatune.cli import main, one_line, parse_sets
 from mcatune.conventions import G
 from mcatune.errors import ConfigError
-from mcatune.export import ensure_fmu
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -10,12 +10,12 @@ import pytest
 from test_cli import EXTERNAL, error_line, tiny_config, tiny_trace
 
 from mcatune.cli import main
-from mcatune.compare import compare
 from mcatune.delivery import defaults_set, export_parameter_set, run_best_set
-from mcatune.evaluate import Evaluator
-from mcatune.report.data import load_run_config
-from mcatune.result_view import plot_result, result_html
-from mcatune.tuning.run import prepare
+from mcatune.delivery.compare import compare
+from mcatune.evaluation.evaluate import Evaluator
+from mcatune.report.result_view import plot_result, result_html
+from mcatune.runs.results import load_run_config
+from mcatune.runs.tune import prepare
 
 
 @pytest.fixture(scope="module")

@@ -9,11 +9,11 @@ from pathlib import Path
 import pytest
 
 from mcatune.cli import main
-from mcatune.config import check_run_name, table_keys
 from mcatune.errors import ConfigError
-from mcatune.indicators import FITNESS_CONFIG_KEYS
-from mcatune.tuning.run import TuneConfig
-from mcatune.workspace import WORKSPACE_CONFIG_KEYS
+from mcatune.evaluation.indicators import FITNESS_CONFIG_KEYS
+from mcatune.evaluation.workspace import WORKSPACE_CONFIG_KEYS
+from mcatune.runs.config import check_run_name, table_keys
+from mcatune.runs.tune_config import TuneConfig
 
 TABLES = {
     "run": ['name = "c"', 'output_dir = "{out}"', "seed = 3"],
@@ -255,7 +255,7 @@ def test_the_dask_settings_reach_the_executor(tmp_path, trace):
     import tomllib
 
     from mcatune.errors import ConfigError
-    from mcatune.tuning.run import executor_for
+    from mcatune.runs.tune import executor_for
 
     text = config_text(tmp_path / "o", trace, "execution", 'kind = "dask"')
     data = tomllib.loads(text.replace('kind = "dask"', 'kind = "dask"\nn_workers = 1\n'
@@ -319,7 +319,7 @@ def test_platform_parameters_and_an_outside_value_are_run_recorded_and_resumed(
     import tomllib
 
     from mcatune.errors import RunError
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     text = config_text(tmp_path / "out", long_trace, "platform",
                        "parameters = { stroke = 0.5, v_max = 1.0 }")
@@ -338,7 +338,7 @@ def test_platform_parameters_and_an_outside_value_are_run_recorded_and_resumed(
     assert (back.platform_parameters, back.outside_range, back.values) == \
         (cfg.platform_parameters, cfg.outside_range, cfg.values)
     # started: one evaluation recorded by hand, as an interrupted run leaves it
-    from mcatune.tuning.run import prepare
+    from mcatune.runs.tune import prepare
     from mcatune.tuning.store import SearchRecord
 
     _, space = prepare(cfg)

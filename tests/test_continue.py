@@ -14,7 +14,7 @@ import pytest
 
 from mcatune.cli import main
 from mcatune.conventions import G
-from mcatune.runs import Run
+from mcatune.runs.run import Run
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning.store import SearchRecord
 
@@ -163,7 +163,7 @@ def test_an_interrupted_continuation_resumes_without_repeating_evaluations(
 
 def test_a_pending_continuation_is_not_resumed_as_a_plain_run(finished, tmp_path):
     from mcatune.errors import RunError
-    from mcatune.tuning.continuation import begin
+    from mcatune.runs.continuation import begin
 
     run = Run.open(_copy(finished, tmp_path))
     setup, _, _ = Run.check(run.config)

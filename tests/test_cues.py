@@ -1,4 +1,4 @@
-"""False cues (mcatune.cues): the definition on signals whose answer is known by
+"""False cues (mcatune.evaluation.cues): the definition on signals whose answer is known by
 construction, and the false-cue rule in the fitness through real evaluations of the built
 FMUs, each figure recomputed here in plain numpy from the simulated signals."""
 
@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
+from mcatune.build import ensure_fmu
 from mcatune.conventions import MOTION, G
-from mcatune.cues import (
+from mcatune.evaluation.cues import (
     CUE_CHANNELS,
     FALSE_CUE_ALLOWED_S,
     FalseCue,
@@ -21,13 +22,13 @@ from mcatune.cues import (
     false_cue,
     false_cues,
 )
-from mcatune.evaluate import EvaluationSetup, Evaluator, TraceSpec
-from mcatune.export import ensure_fmu
-from mcatune.indicators import PERCEPTION_THRESHOLDS
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator, TraceSpec
+from mcatune.evaluation.indicators import PERCEPTION_THRESHOLDS
+from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET, WorkspaceSpec
+from mcatune.runs.tune import tune
+from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning import store as records
-from mcatune.tuning.run import TuneConfig, tune
-from mcatune.workspace import WORKSPACE_CONSTRAINT_OFFSET, WorkspaceSpec
 
 DEG = math.pi / 180.0
 DT = 0.01

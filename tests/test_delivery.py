@@ -21,9 +21,9 @@ from mcatune.delivery import (
     parameter_set,
     run_best_set,
 )
-from mcatune.evaluate import Evaluator
-from mcatune.report.data import load_run_config
-from mcatune.tuning.run import prepare
+from mcatune.evaluation.evaluate import Evaluator
+from mcatune.runs.results import load_run_config
+from mcatune.runs.tune import prepare
 
 
 @pytest.fixture(scope="module")

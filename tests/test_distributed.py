@@ -29,8 +29,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from mcatune.build import ensure_fmu
 from mcatune.conventions import G
-from mcatune.export import ensure_fmu
 from mcatune.fmu.instance import pid_alive
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning.executors import SHIPPED_DIR, AnalyticSpec, DaskExecutor, spec_paths

@@ -1,4 +1,4 @@
-"""The envelope certificate (mcatune/envelope.py) against closed forms and the real FMUs."""
+"""The envelope certificate (mcatune/evaluation/envelope.py) against closed forms and the real FMUs."""
 
 from __future__ import annotations
 
@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
+from mcatune.build import ensure_fmu
 from mcatune.conventions import MOTION, G
-from mcatune.envelope import (
+from mcatune.errors import ConfigError
+from mcatune.evaluation.envelope import (
     EnvelopeCertifier,
     EnvelopeSpec,
     _lowpass2_l1,
@@ -19,9 +21,7 @@ from mcatune.envelope import (
     l1_norm,
     simulated_fraction,
 )
-from mcatune.errors import ConfigError
-from mcatune.evaluate import EvaluationSetup, Evaluator
-from mcatune.export import ensure_fmu
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
 

@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 
 from mcatune.conventions import G
-from mcatune.evaluate import Evaluator
+from mcatune.evaluation.evaluate import Evaluator
+from mcatune.runs.tune import prepare, tune
+from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.tuning.run import TuneConfig, prepare, tune
 
 FREE = ["ta_scale_x", "ta_scale_y", "ta_scale_z", "tc_tilt_scale_x", "tc_tilt_scale_y",
         "ra_scale_z"]

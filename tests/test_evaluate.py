@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 from manoeuvres import smooth_manoeuvre
 
+from mcatune.build import ensure_fmu
 from mcatune.conventions import MOTION, POSE, G
-from mcatune.cues import FalseCueSpec
 from mcatune.errors import ConfigError, FmuError
-from mcatune.evaluate import EvaluationSetup, Evaluator, evaluate
-from mcatune.export import ensure_fmu
+from mcatune.evaluation.cues import FalseCueSpec
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator, evaluate
+from mcatune.evaluation.indicators import FitnessSpec
 from mcatune.fmu.contract import bind_platform
 from mcatune.fmu.instance import FmuInstance
 from mcatune.fmu.master import Link, run_coupled
-from mcatune.indicators import FitnessSpec
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -278,7 +278,7 @@ def test_omct_in_the_fitness_without_a_linear_model_fails_once_at_setup(fmus, tr
     ConfigError when the evaluator is built, not an inf fitness on every evaluation."""
     import zipfile
 
-    from mcatune.export import build
+    from mcatune.build import build
 
     bare = tmp_path / "NoEquations.fmu"
     with zipfile.ZipFile(fmus["washout"]) as src, zipfile.ZipFile(bare, "w") as dst:
@@ -316,8 +316,8 @@ def test_the_default_build_flags_change_no_number_of_an_evaluation(fmus, trace_p
     """The default build (-funroll-loops, and -flto with GCC) against the flags before them
     (-O2 -fno-math-errno, no LTO): the same washout and hexapod FMU outputs, felt motion and
     fitness, bit for bit (neither flag lets the compiler reassociate or contract)."""
-    from mcatune.export import DEFAULT_BUILD, BuildOptions, build_fmu
-    from mcatune.export.build import DEFAULT_MODELICA_DIR
+    from mcatune.build import DEFAULT_BUILD, BuildOptions, build_fmu
+    from mcatune.build.build import DEFAULT_MODELICA_DIR
 
     before = BuildOptions(cflags=("-O2", "-fno-math-errno"), lto=False)
     assert before != DEFAULT_BUILD

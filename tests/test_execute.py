@@ -376,7 +376,7 @@ def test_spec_paths_and_relocation_cover_every_file_of_an_evaluation_setup(tmp_p
     """The FMUs, the platform mapping, the OMCT criteria and every trace (and its import
     mapping) are found; relocated, the setup names the new paths, stays consistent (the
     first trace is trace_path) and keeps what it does not relocate."""
-    from mcatune.evaluate import EvaluationSetup, TraceSpec
+    from mcatune.evaluation.evaluate import EvaluationSetup, TraceSpec
     from mcatune.tuning.executors import relocate_spec, spec_paths
 
     a, b = tmp_path / "a.csv", tmp_path / "b.txt"
@@ -478,9 +478,10 @@ def test_a_tuning_through_workers_records_what_direct_evaluation_gives_bit_for_b
     reading its full result (the indicator DataFrame, the WorkspaceUse): the same history,
     best vector and fitness, and each recorded row's figures equal, bit for bit, to those
     of the direct evaluation of its vector."""
+    from mcatune.runs.tune import KEEP, prepare
+    from mcatune.runs.tune_config import TuneConfig
     from mcatune.tuning.objective import batch_objective, columns_of
     from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
-    from mcatune.tuning.run import KEEP, TuneConfig, prepare
     from mcatune.tuning.store import SearchRecord, read_evaluations
 
     root = Path(__file__).resolve().parents[1]

@@ -205,11 +205,11 @@ def _direct_minimize(job: Job):
     """The job's search without a run: the search space from the washout FMU (the override
     added to its fixed values by hand), an Evaluator on a setup built here, the optimizer
     told the fitness of each vector by a plain function."""
-    from mcatune.evaluate import EvaluationSetup, Evaluator
-    from mcatune.indicators import FitnessSpec
+    from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+    from mcatune.evaluation.indicators import FitnessSpec
+    from mcatune.evaluation.workspace import WorkspaceSpec
     from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
     from mcatune.tuning.space import SearchSpace, search_space_from_fmu
-    from mcatune.workspace import WorkspaceSpec
 
     root = Path(__file__).resolve().parents[1]
     washout = fmu_path(job.washout)
@@ -266,7 +266,7 @@ def test_a_job_run_gives_the_best_and_history_of_a_direct_search(small_runs, kin
 def test_a_job_is_a_run_that_records_its_settings(small_runs):
     import tomllib
 
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
 
     jobs, results = small_runs
     job = jobs["neutral"]

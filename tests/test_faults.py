@@ -23,10 +23,10 @@ import numpy as np
 import pytest
 from faulty_fmu import build_faulty_fmu
 
+from mcatune.build import ensure_fmu
 from mcatune.conventions import G
 from mcatune.errors import FmuError
-from mcatune.evaluate import EvaluationSetup, Evaluator
-from mcatune.export import ensure_fmu
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.fmu.instance import (
     FmuInstance,
     extraction_folders,
@@ -285,7 +285,7 @@ def test_a_failing_step_through_the_instance_is_an_fmu_error(faulty):
 _INTERRUPT_SCRIPT = """
 import os, signal, sys, threading, time
 from pathlib import Path
-from mcatune.evaluate import EvaluationSetup
+from mcatune.evaluation.evaluate import EvaluationSetup
 from mcatune.tuning.executors import VectorSpec, executor_from_config
 from mcatune.tuning.space import Parameter, SearchSpace
 

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from manoeuvres import smooth_manoeuvre
 
+from mcatune.build import ensure_fmu
 from mcatune.errors import ConfigError
-from mcatune.evaluate import EvaluationSetup, Evaluator, TraceSpec
-from mcatune.export import ensure_fmu
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator, TraceSpec
 from mcatune.signals.traces import save_trace
 from mcatune.tuning.executors import SerialExecutor, VectorSpec
 from mcatune.tuning.fidelity import (
@@ -253,7 +253,8 @@ def test_an_interrupted_screened_run_resumes_to_the_same_records(setup, tmp_path
                                                                  monkeypatch):
     """The cheap values are not recorded: a resumed run recomputes them (deterministic) and
     takes the full ones from the records, so it ends as the uninterrupted run does."""
-    from mcatune.tuning.run import TuneConfig, tune
+    from mcatune.runs.tune import tune
+    from mcatune.runs.tune_config import TuneConfig
     from mcatune.tuning.store import read_evaluations
 
     def config(folder: Path) -> TuneConfig:

@@ -13,9 +13,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from mcatune.build import build_fmu, ensure_fmu
 from mcatune.conventions import G
 from mcatune.errors import ConfigError
-from mcatune.export import build_fmu, ensure_fmu
 from mcatune.frequency import (
     OMCT_FREQUENCIES_RAD_S,
     OmctResult,
@@ -370,7 +370,7 @@ def test_the_same_three_dof_mapping_with_offsets_through_evaluate_and_inspect(tm
     without it once the rig has settled on its offset neutral), and inspect, which steps the
     binary with the same mapping's scales and offsets, passes the plain mapping and names
     the offset one's start off its neutral."""
-    from mcatune.evaluate import evaluate
+    from mcatune.evaluation.evaluate import evaluate
     from mcatune.fmu.contract import inspect_platform, load_mapping
     from mcatune.signals.traces import save_trace, trace_from_arrays
 

@@ -11,7 +11,7 @@ import pytest
 
 from mcatune.conventions import MOTION, G
 from mcatune.errors import ConfigError
-from mcatune.indicators import (
+from mcatune.evaluation.indicators import (
     AAS_CAP,
     ED_MIN_CORRELATION,
     METRICS,

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 import washout_reference as ref
 
+from mcatune.build import build, ensure_fmu
 from mcatune.conventions import MOTION, G
 from mcatune.errors import ConfigError
-from mcatune.export import build, ensure_fmu
 from mcatune.frequency import (
     OMCT_TESTS,
     ActiveLimitError,

@@ -381,7 +381,7 @@ RUN_EVALUATIONS = 80
 
 
 def _pareto_config(out, name="pareto"):
-    from mcatune.tuning.run import TuneConfig
+    from mcatune.runs.tune_config import TuneConfig
 
     return TuneConfig.from_toml(ROOT / "configs" / "demo_pareto.toml", name=name,
                                 output_dir=out, max_evaluations=RUN_EVALUATIONS,
@@ -392,7 +392,7 @@ def _pareto_config(out, name="pareto"):
 def pareto_run(tmp_path_factory):
     """configs/demo_pareto.toml (NSGA-II, fidelity against peak stroke fraction, the
     workspace violation as constraint) on the bundled lap, at a reduced budget."""
-    from mcatune.tuning.run import tune
+    from mcatune.runs.tune import tune
 
     cfg = _pareto_config(tmp_path_factory.mktemp("runs"))
     result = tune(cfg, progress=False)
@@ -401,8 +401,8 @@ def pareto_run(tmp_path_factory):
 
 def test_a_real_nsga2_run_reports_its_front_and_the_best_feasible_set(pareto_run):
     from mcatune.delivery import run_best_set
-    from mcatune.evaluate import Evaluator
-    from mcatune.tuning.run import prepare
+    from mcatune.evaluation.evaluate import Evaluator
+    from mcatune.runs.tune import prepare
     from mcatune.tuning.store import read_evaluations
 
     cfg, result = pareto_run
@@ -454,8 +454,8 @@ def test_a_real_nsga2_run_reports_its_front_and_the_best_feasible_set(pareto_run
 def test_an_interrupted_real_nsga2_run_resumes_without_repeating_anything(
     pareto_run, tmp_path, monkeypatch
 ):
+    from mcatune.runs.tune import tune
     from mcatune.tuning import store
-    from mcatune.tuning.run import tune
 
     cfg, _ = pareto_run
     calls = {"n": 0}

@@ -14,24 +14,25 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from mcatune.build import ensure_fmu
 from mcatune.cli import main
 from mcatune.conventions import G
-from mcatune.cues import FalseCueSpec
 from mcatune.errors import ConfigError, TraceError
-from mcatune.evaluate import (
+from mcatune.evaluation.cues import FalseCueSpec
+from mcatune.evaluation.evaluate import (
     EvaluationSetup,
     Evaluator,
     MultiTraceResult,
     TraceSpec,
     aggregate_values,
 )
-from mcatune.export import ensure_fmu
+from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET, WorkspaceSpec
+from mcatune.runs.tune import KEEP, prepare, tune
+from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.start import MidManoeuvreWarning, fade_in
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning import store as records
 from mcatune.tuning.executors import SerialExecutor, VectorSpec
-from mcatune.tuning.run import KEEP, TuneConfig, prepare, tune
-from mcatune.workspace import WORKSPACE_CONSTRAINT_OFFSET, WorkspaceSpec
 
 
 def _motion(t: np.ndarray, amp: float, freq_hz: float) -> np.ndarray:
@@ -176,7 +177,7 @@ def test_a_feasible_mean_does_not_hide_an_infeasible_trace(fmus, files):
 
 
 def test_the_fmus_are_loaded_once_for_all_traces_and_evaluations(fmus, files, monkeypatch):
-    import mcatune.evaluate as evaluate_module
+    import mcatune.evaluation.evaluate as evaluate_module
 
     made = []
     base = evaluate_module.FmuInstance
@@ -591,7 +592,7 @@ def test_the_bundled_multi_trace_config(fmus):
     """configs/aircraft_multi.toml: two tuning traces (one JSBSim CSV read as it is), one
     validation trace, windows and fade-ins as documented; the defaults reach an end stop on
     the doublet only (docs/multitrace.md)."""
-    from mcatune.tuning.run import validation_setup
+    from mcatune.runs.tune import validation_setup
 
     root = Path(__file__).resolve().parents[1]
     cfg = TuneConfig.from_toml(root / "configs" / "aircraft_multi.toml")

@@ -12,8 +12,8 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
+from mcatune.build import ensure_fmu
 from mcatune.conventions import POSE, body_to_inertial
-from mcatune.export import ensure_fmu
 
 H = 0.01  # communication step, s
 CMD = tuple("cmd_" + d for d in POSE)

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from mcatune.errors import RunError
+from mcatune.evaluation.workspace import RECORD_KEYS, WorkspaceLimits, WorkspaceSpec, measure
 from mcatune.tuning import pareto
 from mcatune.tuning.executors import AnalyticSpec, SerialExecutor, TaskResult
 from mcatune.tuning.objective import batch_objective, columns_of, fitness_of, indicators_of
@@ -25,7 +26,6 @@ from mcatune.tuning.store import (
     read_evaluations,
     read_records,
 )
-from mcatune.workspace import RECORD_KEYS, WorkspaceLimits, WorkspaceSpec, measure
 
 SPACE = SearchSpace(
     (Parameter("tilt", 0.0, 0.35, 0.17, "rad"), Parameter("lpf_wn", 0.0, 62.8, 3.0, "rad/s")),

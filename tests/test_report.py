@@ -16,10 +16,9 @@ import pandas as pd
 import pytest
 
 from mcatune.conventions import MOTION, POSE, G
-from mcatune.indicators import estimated_delay_s
+from mcatune.evaluation.indicators import estimated_delay_s
 from mcatune.report import build_report, collect, make_report, render_html
 from mcatune.report.build import NO_CLEAR_DELAY, _indicators, _settings, _workspace
-from mcatune.report.data import _optimizer_runs
 from mcatune.report.plots import (
     actuator_figure,
     envelope,
@@ -28,7 +27,10 @@ from mcatune.report.plots import (
     signals_figure,
     to_svg,
 )
-from mcatune.report.verdict import (
+from mcatune.runs.results import _optimizer_runs
+from mcatune.runs.tune import tune
+from mcatune.runs.tune_config import TuneConfig
+from mcatune.runs.verdict import (
     AMBER,
     GREEN,
     GREY,
@@ -44,7 +46,6 @@ from mcatune.report.verdict import (
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning.executors import AnalyticSpec, SerialExecutor
 from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
-from mcatune.tuning.run import TuneConfig, tune
 from mcatune.tuning.space import Parameter, SearchSpace
 from mcatune.tuning.store import RunRecord, read_evaluations
 
@@ -200,7 +201,7 @@ def test_build_report_writes_a_pdf(built):
 def test_the_one_pdf_writer_is_weasyprint_and_without_it_writes_nothing(tmp_path,
                                                                         monkeypatch):
     from mcatune.errors import McatuneError
-    from mcatune.pages import page_html, write_pdf
+    from mcatune.report.pages import page_html, write_pdf
 
     html = page_html("A page", "sub", "<p>" + "text " * 2000 + "</p>")
     path = tmp_path / "page.pdf"
@@ -494,7 +495,7 @@ def test_omct_points_in_range_against_the_defaults(data):
     assert data.omct.criteria.approximate
     assert line.level == GREY and "information only" in line.text
     # criteria of known provenance count: fewer points than the defaults is amber / red
-    from mcatune.report.verdict import omct_check
+    from mcatune.runs.verdict import omct_check
 
     counted = omct_check((n_in[0], n_in[1], 120), approximate=False)
     assert counted.level == (GREEN if n_in[1] >= n_in[0] else
@@ -618,8 +619,8 @@ def _pdf_objects(pdf: bytes) -> bytes:
 
 
 def test_convergence_marks_infeasible_candidates_without_stretching_the_axis(data):
+    from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET
     from mcatune.report.plots import convergence_figure
-    from mcatune.workspace import WORKSPACE_CONSTRAINT_OFFSET
 
     ev = data.optimizers[0].evaluations.copy()
     bad = WORKSPACE_CONSTRAINT_OFFSET + 3.0  # what the constraint gives an infeasible set
@@ -733,8 +734,8 @@ def test_pareto_figure_leaves_failed_rows_out_and_says_which_objectives_it_shows
 
 
 def test_an_unfinished_multi_objective_run_gets_a_provisional_front():
-    from mcatune.report.data import OptimizerRun, _pareto
-    from mcatune.tuning.run import TuneConfig
+    from mcatune.runs.results import OptimizerRun, _pareto
+    from mcatune.runs.tune_config import TuneConfig
 
     cfg = TuneConfig.from_dict({"trace": {"path": "x.csv"},
                                 "optimizer": {"names": ["nsga2"], "select": "knee"}})

@@ -12,8 +12,9 @@ import pytest
 
 from mcatune.conventions import G
 from mcatune.report import collect, make_report, render_html
+from mcatune.runs.tune import tune
+from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.tuning.run import TuneConfig, tune
 
 
 @pytest.fixture(scope="module")

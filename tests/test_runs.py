@@ -1,4 +1,4 @@
-"""The run folder (mcatune.runs.Run): nothing written before the config is valid, names
+"""The run folder (mcatune.runs.run.Run): nothing written before the config is valid, names
 stay inside the output folder, the resolved config read back, records and best, the report
 inside the run, damaged records reported."""
 
@@ -15,9 +15,10 @@ import pytest
 from mcatune.cli import main
 from mcatune.conventions import G
 from mcatune.errors import McatuneError, RunError
-from mcatune.runs import RESOLVED_HEADER, Run, resolved_toml
+from mcatune.runs.run import RESOLVED_HEADER, Run, resolved_toml
+from mcatune.runs.tune import tune
+from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.tuning.run import TuneConfig, tune
 from mcatune.tuning.space import Parameter, SearchSpace
 from mcatune.tuning.store import SearchRecord, read_evaluations
 
@@ -195,8 +196,8 @@ def test_reports_stay_inside_their_run_folder(trace_path, tmp_path, capsys):
 
 
 def test_a_report_of_a_damaged_record_says_so(finished, tmp_path):
-    from mcatune.report.data import collect
-    from mcatune.report.verdict import AMBER, verdict
+    from mcatune.runs.results import collect
+    from mcatune.runs.verdict import AMBER, verdict
 
     copy = tmp_path / "runs" / "py"
     shutil.copytree(finished, copy)

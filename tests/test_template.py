@@ -6,8 +6,8 @@ from pathlib import Path
 
 from test_cli import error_line
 
+from mcatune.build import ensure_fmu
 from mcatune.cli import main
-from mcatune.export import ensure_fmu
 from mcatune.fmu.contract import check_platform_fmu, load_mapping
 from mcatune.fmu.template import mapping_template, words
 from mcatune.tuning.space import search_space_from_fmu

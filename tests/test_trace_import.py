@@ -619,7 +619,7 @@ def test_fade_in_removes_the_false_cue_through_the_fmus():
     # a trace that starts mid-braking: the washout starts from neutral, so t = 0 is a step
     # for its filters; faded in over 3 s, the felt force has no jolt and the platform's
     # surge in the first 3 s is smaller (measured: jerk 19.7 -> 0.5 m/s^3, 0.18 -> 0.10 m)
-    from mcatune.evaluate import evaluate
+    from mcatune.evaluation.evaluate import evaluate
 
     raw = _trace(-3.0, n=1001)
     out = {}

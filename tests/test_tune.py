@@ -12,9 +12,10 @@ import pytest
 
 from mcatune.conventions import G
 from mcatune.errors import ConfigError, RunError, TraceError
+from mcatune.runs.tune import tune
+from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning import store as records
-from mcatune.tuning.run import TuneConfig, tune
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,8 +46,8 @@ def _config(trace_path: Path, out: Path, **changes) -> dict:
 
 
 def test_a_run_records_every_evaluation_and_improves_on_the_defaults(trace_path, tmp_path):
-    from mcatune.evaluate import Evaluator
-    from mcatune.tuning.run import prepare
+    from mcatune.evaluation.evaluate import Evaluator
+    from mcatune.runs.tune import prepare
 
     cfg = TuneConfig.from_dict(_config(trace_path, tmp_path), config_text="x")
     result = tune(cfg, progress=False)
@@ -164,8 +165,8 @@ def test_the_demo_config_tunes_to_a_set_that_never_reaches_a_stroke_end(tmp_path
     """configs/lap_gt_car.toml on the bundled lap (its washout defaults sit on the stops for most of
     the lap), CMA-ES at a reduced budget: the best set never reaches a stroke end and keeps
     within max_stroke_fraction, re-evaluated independently of the records."""
-    from mcatune.evaluate import Evaluator
-    from mcatune.tuning.run import prepare
+    from mcatune.evaluation.evaluate import Evaluator
+    from mcatune.runs.tune import prepare
 
     cfg = TuneConfig.from_toml(ROOT / "configs" / "lap_gt_car.toml", name="demo_ws",
                                output_dir=tmp_path, optimizers=("cmaes",),
@@ -250,7 +251,7 @@ def broken_platforms(tmp_path_factory) -> dict[str, Path]:
     sys.path.insert(0, str(ROOT / "tests"))
     from faulty_fmu import build_faulty_fmu
 
-    from mcatune.export import ensure_fmu
+    from mcatune.build import ensure_fmu
 
     d = tmp_path_factory.mktemp("broken")
     source = shutil.copy(ensure_fmu("MCAPlatforms.Hexapod6DOF"), d / "Hexapod6DOF.fmu")

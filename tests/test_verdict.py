@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from mcatune.conventions import MOTION, G
-from mcatune.cues import FalseCue, cue_thresholds, false_cue, false_cue_samples
-from mcatune.cues import false_cues_of as false_cues
-from mcatune.indicators import PERCEPTION_THRESHOLDS
-from mcatune.report.verdict import (
+from mcatune.evaluation.cues import FalseCue, cue_thresholds, false_cue, false_cue_samples
+from mcatune.evaluation.cues import false_cues_of as false_cues
+from mcatune.evaluation.indicators import PERCEPTION_THRESHOLDS
+from mcatune.runs.verdict import (
     AMBER,
     FALSE_CUE_AMBER_S,
     GREEN,
@@ -132,7 +132,8 @@ def step_run(tmp_path_factory) -> Path:
     """A 2.5 m/s^2 surge step (1 to 5 s) tuned briefly, with the pitch tilt's rate limit
     raised to 0.1 rad/s (5.7 deg/s): the tilt coordination pitches the cabin faster than the
     3 deg/s rotation threshold while the vehicle does not rotate."""
-    from mcatune.tuning.run import TuneConfig, tune
+    from mcatune.runs.tune import tune
+    from mcatune.runs.tune_config import TuneConfig
 
     tmp = tmp_path_factory.mktemp("verdict_run")
     t = np.arange(0.0, 12.0 + 1e-9, 0.01)

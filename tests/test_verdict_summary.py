@@ -14,7 +14,7 @@ import pytest
 
 from mcatune.cli import VERDICT_EXIT, VERDICT_NONE, main
 from mcatune.conventions import G
-from mcatune.runs import Run
+from mcatune.runs.run import Run
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
 LEVELS = {"green", "amber", "red"}
@@ -106,7 +106,7 @@ def test_a_run_without_a_verdict_gets_it_computed_and_stored(tuned, tmp_path, ca
 def test_report_refreshes_the_verdict_from_the_data_it_collected_once(tuned, tmp_path,
                                                                      monkeypatch, capsys):
     import mcatune.report as report
-    import mcatune.runs as runs
+    import mcatune.runs.run as runs
 
     old = tmp_path / "old"
     shutil.copytree(tuned, old)

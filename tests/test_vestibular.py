@@ -11,15 +11,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from mcatune.build import ensure_fmu
 from mcatune.conventions import MOTION, G, gravity_in_body
 from mcatune.errors import ConfigError
-from mcatune.evaluate import EvaluationSetup, Evaluator
-from mcatune.export import ensure_fmu
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.indicators import FitnessSpec
+from mcatune.evaluation.vestibular import VESTIBULAR_MODEL, Perceiver
 from mcatune.fmu.instance import load_model_description
-from mcatune.indicators import FitnessSpec
 from mcatune.signals.kinematics import felt_motion
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.vestibular import VESTIBULAR_MODEL, Perceiver
 
 DT = 0.01
 # The literature values the model cites (Reid & Nahon 1985; Young & Meiry 1968), written
@@ -285,7 +285,8 @@ def test_a_perceived_run_report_says_so_and_plots_the_perceived_signals(tmp_path
 
     from mcatune.report import collect, make_report, render_html
     from mcatune.report.plots import envelope
-    from mcatune.tuning.run import TuneConfig, tune
+    from mcatune.runs.tune import tune
+    from mcatune.runs.tune_config import TuneConfig
 
     t = _grid(3.0)
     m = _rest(t)
@@ -320,7 +321,7 @@ kind = "serial"
     _, y = fig.axes[2 * j + 1].lines[1].get_data()  # tuned column, seat line
     np.testing.assert_array_equal(y, envelope(d.after.time_s, d.after.perceived_felt[:, j])[1])
     assert not np.allclose(d.after.perceived_felt, d.after.felt)
-    from mcatune.indicators import METRICS, indicator_table
+    from mcatune.evaluation.indicators import METRICS, indicator_table
 
     perceived_table = indicator_table(d.after.perceived_vehicle, d.after.perceived_felt,
                                       t[1] - t[0], MOTION, METRICS, d.config.fitness.ed_window_s,

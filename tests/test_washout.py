@@ -14,6 +14,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from washout_reference import CHANNELS, washout_transfer_functions
 
+from mcatune.build import ensure_fmu
 from mcatune.conventions import (
     ANGULAR_VELOCITY,
     MOTION,
@@ -23,7 +24,6 @@ from mcatune.conventions import (
     body_to_inertial,
     gravity_in_body,
 )
-from mcatune.export import ensure_fmu
 from mcatune.frequency import washout_defaults
 
 H = 0.01  # communication step, s

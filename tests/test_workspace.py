@@ -1,4 +1,4 @@
-"""Workspace figures and the workspace rule in the fitness (mcatune.workspace), through real
+"""Workspace figures and the workspace rule in the fitness (mcatune.evaluation.workspace), through real
 evaluations of the built FMUs; each figure is recomputed independently in numpy from the
 recorded signals, the FMU's own parameters (read from its model description) and the
 formulas of docs/workspace.md."""
@@ -14,13 +14,12 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
+from mcatune.build import ensure_fmu
 from mcatune.conventions import POSE, G
-from mcatune.cues import FalseCueSpec
 from mcatune.errors import ConfigError
-from mcatune.evaluate import EvaluationSetup, Evaluator
-from mcatune.export import ensure_fmu
-from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.workspace import (
+from mcatune.evaluation.cues import FalseCueSpec
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.workspace import (
     POSE_LIMIT_TOLERANCE,
     RECORD_KEYS,
     WORKSPACE_CONSTRAINT_OFFSET,
@@ -28,6 +27,7 @@ from mcatune.workspace import (
     WorkspaceSpec,
     measure,
 )
+from mcatune.signals.traces import save_trace, trace_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]
 VENDOR_TOML = ROOT / "fmus" / "vendor_example.toml"

@@ -1,7 +1,7 @@
 """From a tuned run to the simulator: named parameter sets (a run's best, a file, the
 defaults) and their export as JSON, CSV, a Modelica model or a washout FMU."""
 
-from mcatune.delivery.export import FORMATS, export_parameter_set, export_run, modelica_text
+from mcatune.delivery.deliver import FORMATS, export_parameter_set, export_run, modelica_text
 from mcatune.delivery.parameter_sets import (
     DEFAULTS,
     ParameterSet,

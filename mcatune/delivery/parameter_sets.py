@@ -83,7 +83,7 @@ def washout_parameters(washout_fmu: Path) -> tuple[Parameter, ...]:
 
 def default_washout_fmu() -> Path:
     """The project's washout FMU (built from mcatune/modelica/ if missing)."""
-    from mcatune.export import ensure_fmu
+    from mcatune.build import ensure_fmu
     from mcatune.models import DEFAULT_WASHOUT
 
     return ensure_fmu(DEFAULT_WASHOUT)
@@ -194,8 +194,8 @@ def _best_of(run_dir: Path, optimizer: str) -> dict[str, Any]:
 def run_best_set(run_dir: str | Path, optimizer: str | None = None) -> ParameterSet:
     """The best set of a run (``summary.json``; of an unfinished run, the best optimizer's
     ``best.json``), or of one of its optimizers. The run's config comes with it."""
-    from mcatune.report.data import load_run_config
-    from mcatune.tuning.run import resolve_fmu
+    from mcatune.runs.results import load_run_config
+    from mcatune.runs.tune_config import resolve_fmu
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():

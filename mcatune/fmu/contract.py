@@ -11,7 +11,7 @@ the platform's neutral position, in the inertial frame):
 - optional output ``limit_flag``: 0/1, 1 while the platform is at a limit (vendor FMUs
   often expose such a "limit active" signal).
 
-The platform's limits, for the workspace figures (:mod:`mcatune.workspace`): the actuator
+The platform's limits, for the workspace figures (:mod:`mcatune.evaluation.workspace`): the actuator
 range and velocity limit and the margin within which an actuator counts as at its end
 (from the mapping, else from our FMUs' parameters ``l_min``/``l_max``, ``v_max``,
 ``limit_margin``), and pose limits per DoF (from the mapping's ``[limits]``).

@@ -9,7 +9,7 @@ from typing import Any
 from mcatune.conventions import MOTION, POSE
 
 WASHOUT_OUTPUTS_EXTRA = ("a_x", "a_y", "a_z", "tilt_roll", "tilt_pitch")
-"""Outputs a washout has besides the commanded pose (mcatune.evaluate.WASHOUT_EXTRA)."""
+"""Outputs a washout has besides the commanded pose (mcatune.evaluation.evaluate.WASHOUT_EXTRA)."""
 
 
 def is_washout(model_description: Any) -> bool:

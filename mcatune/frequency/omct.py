@@ -90,7 +90,7 @@ def washout_fmu_path(fmu_path: Path | str | None = None,
     source = getattr(defaults, "fmu_path", None)
     if source is not None:
         return Path(source)
-    from mcatune.export import ensure_fmu
+    from mcatune.build import ensure_fmu
     from mcatune.models import DEFAULT_WASHOUT
 
     return ensure_fmu(DEFAULT_WASHOUT)

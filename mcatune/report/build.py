@@ -1,7 +1,7 @@
 """Build a run's report: one self-contained HTML file (inline SVG, no network needed) and
 the same content as PDF.
 
-The PDF is WeasyPrint's rendering of the HTML (:func:`mcatune.pages.write_pdf`: a
+The PDF is WeasyPrint's rendering of the HTML (:func:`mcatune.report.pages.write_pdf`: a
 WeasyPrint that does not load or fails is a one-line error, no PDF is left behind), so the
 verdict box, its false-cue lines and the shaded figures are the same in both.
 """
@@ -18,20 +18,20 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from mcatune.conventions import MOTION, POSE, ROTATIONS
-from mcatune.cues import cue_thresholds, false_cue_samples
-from mcatune.indicators import METRICS
+from mcatune.evaluation.cues import cue_thresholds, false_cue_samples
+from mcatune.evaluation.indicators import METRICS
+from mcatune.evaluation.vestibular import VESTIBULAR_MODEL
+from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
+from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET
 from mcatune.report import plots
-from mcatune.report.data import ReportData, collect, sha256_of
-from mcatune.report.verdict import (
+from mcatune.runs.results import ReportData, collect, sha256_of
+from mcatune.runs.verdict import (
     BOUND_TOLERANCE,
     RED,
     Verdict,
     fitness_text,
     verdict,
 )
-from mcatune.vestibular import VESTIBULAR_MODEL
-from mcatune.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
-from mcatune.workspace import WORKSPACE_CONSTRAINT_OFFSET
 
 TEMPLATE = "report.html"
 HTML_NAME = "report.html"
@@ -304,7 +304,7 @@ def _declared_ranges(fmu: Path, names: Sequence[str]) -> dict[str, tuple[float, 
         return {}
     import fmpy
 
-    from mcatune.evaluate import declared_range
+    from mcatune.evaluation.evaluate import declared_range
 
     variables = {v.name: v for v in fmpy.read_model_description(str(fmu)).modelVariables}
     return {n: declared_range(variables[n]) for n in names if n in variables}
@@ -724,7 +724,7 @@ def write_report(data: ReportData, out_dir: str | Path) -> tuple[Path, Path]:
     out.mkdir(parents=True, exist_ok=True)
     html_path, pdf_path = out / HTML_NAME, out / PDF_NAME
     html_path.write_text(html, encoding="utf-8")
-    from mcatune.pages import write_pdf  # pages draws with report.plots: imported here
+    from mcatune.report.pages import write_pdf  # pages draws with report.plots: imported here
 
     write_pdf(html, pdf_path)
     return html_path, pdf_path

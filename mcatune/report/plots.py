@@ -21,7 +21,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from mcatune.conventions import MOTION, POSE, ROTATIONS
-from mcatune.indicators import REST_VALUES
+from mcatune.evaluation.indicators import REST_VALUES
 
 WIDTH_IN = 7.0
 """Width of every figure (in): the text width of an A4 page with 15 mm margins."""
@@ -163,7 +163,7 @@ def signals_figure(time_s: np.ndarray, vehicle: np.ndarray, felt_before: np.ndar
     signals are called in the legend (the perceived signals of ``compare = "perceived"``:
     ``("perceived vehicle", "perceived seat")``); ``cues``: (defaults, tuned) boolean
     samples per DoF shaded red (the verdict's false cues,
-    :func:`mcatune.cues.false_cue_samples`), with ``thresholds`` (SI) drawn as
+    :func:`mcatune.evaluation.cues.false_cue_samples`), with ``thresholds`` (SI) drawn as
     dotted lines on those DoFs."""
     with matplotlib.rc_context(RC):
         fig = new_figure(1.45 * len(dofs) + 0.4)

@@ -20,8 +20,8 @@ false cue. Two treatments were considered:
 :func:`starts_mid_manoeuvre` says whether a trace needs it: the initial value of each
 channel (the intercept of a straight-line fit over the first ``window_s``, so a sine that
 starts at 0 with its full slope is "at rest", and sample noise averages out) is compared
-with rest, per DoF, against the perception thresholds of :mod:`mcatune.indicators`
-(:data:`~mcatune.indicators.PERCEPTION_THRESHOLDS`): an initial deviation a person would
+with rest, per DoF, against the perception thresholds of :mod:`mcatune.evaluation.indicators`
+(:data:`~mcatune.evaluation.indicators.PERCEPTION_THRESHOLDS`): an initial deviation a person would
 feel is a false cue when the washout turns it into a transient.
 """
 
@@ -78,10 +78,10 @@ def starts_mid_manoeuvre(
 
     A channel counts when its initial value (:func:`initial_values`) differs from rest by
     more than its threshold (default: the perception thresholds of
-    :mod:`mcatune.indicators`). The reason names each such channel with its value, rest and
+    :mod:`mcatune.evaluation.indicators`). The reason names each such channel with its value, rest and
     threshold, and the remedy.
     """
-    from mcatune.indicators import PERCEPTION_THRESHOLDS
+    from mcatune.evaluation.indicators import PERCEPTION_THRESHOLDS
 
     th = {**PERCEPTION_THRESHOLDS, **dict(thresholds or {})}
     x0 = initial_values(trace, window_s)

@@ -132,7 +132,7 @@ def plot_trace(trace: Trace, original: Trace | None = None, title: str = ""):
     (rest +- threshold) shaded; ``original`` (e.g. before a fade-in) dashed behind."""
     from matplotlib.figure import Figure
 
-    from mcatune.indicators import PERCEPTION_THRESHOLDS
+    from mcatune.evaluation.indicators import PERCEPTION_THRESHOLDS
 
     fig = Figure(figsize=(11, 6), layout="constrained")
     axes = fig.subplots(2, 3, sharex=True)

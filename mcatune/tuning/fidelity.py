@@ -43,9 +43,9 @@ from typing import Any
 import numpy as np
 
 from mcatune.errors import ConfigError
-from mcatune.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET
 from mcatune.signals.traces import MIN_SAMPLES, Trace, trace_from_arrays
-from mcatune.workspace import WORKSPACE_CONSTRAINT_OFFSET
 
 POLICIES = ("improving", "top_k")
 DEFAULT_DECIMATION = 4

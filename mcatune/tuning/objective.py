@@ -3,7 +3,7 @@ an executor, each result recorded as it arrives.
 
 This is where execution meets storage: the record (:class:`~mcatune.tuning.store.SearchRecord`)
 only writes and reads rows of plain numbers; what a worker's result looks like (a number, a
-mapping, an :class:`~mcatune.evaluate.EvaluationResult`) is read here
+mapping, an :class:`~mcatune.evaluation.evaluate.EvaluationResult`) is read here
 (:func:`fitness_of`, :func:`columns_of`), and the executor is bound here
 (:func:`batch_objective`).
 """
@@ -50,7 +50,7 @@ def indicators_of(result: TaskResult) -> dict[str, float]:
     """Indicator columns of a task's value: its ``indicators`` (key or attribute), flat.
 
     A mapping is flattened ("a.b" keys); a DataFrame (rows DoF, columns metric, as
-    ``mcatune.evaluate`` returns) gives one "<dof>.<metric>" column per cell.
+    ``mcatune.evaluation.evaluate`` returns) gives one "<dof>.<metric>" column per cell.
     """
     v = result.value
     ind = v.get("indicators") if isinstance(v, Mapping) else getattr(v, "indicators", None)
@@ -63,7 +63,7 @@ def columns_of(result: TaskResult) -> dict[str, float]:
     """The recorded columns of a task's value: ``fidelity`` and the workspace figures
     (``workspace_use.to_record()``) where the value has them, then :func:`indicators_of`,
     then, for a multi-trace evaluation, its ``per_trace`` figures as ``<label>.<figure>``
-    (:attr:`mcatune.evaluate.MultiTraceResult.per_trace`)."""
+    (:attr:`mcatune.evaluation.evaluate.MultiTraceResult.per_trace`)."""
     v = result.value
 
     def get(name: str) -> Any:

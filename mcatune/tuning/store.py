@@ -1,7 +1,7 @@
 """One optimizer's search record: every evaluation appended as it happens, best so far,
 resume. Storage only: rows of plain numbers in, rows out; binding an executor to the
 optimizer's batches is :mod:`mcatune.tuning.objective`'s, the run folder around the
-records is :class:`mcatune.runs.Run`'s.
+records is :class:`mcatune.runs.run.Run`'s.
 
 A record lives in ``<run>/<optimizer>/``:
 
@@ -14,7 +14,7 @@ A record lives in ``<run>/<optimizer>/``:
   the figure columns: ``fidelity`` (the indicators' combination alone) and the workspace
   figures (``workspace_violation``, ``workspace_feasible``, ``limit_time_s``,
   ``peak_stroke_fraction``, ``peak_velocity_fraction``, ``peak_pose_fraction``: see
-  :mod:`mcatune.workspace`), then the indicator cells ("<dof>.<metric>"; a flat dict per
+  :mod:`mcatune.evaluation.workspace`), then the indicator cells ("<dof>.<metric>"; a flat dict per
   evaluation, nested dicts joined with "."); in a multi-trace run these are the
   aggregates over the traces, followed per trace by ``<label>.fidelity``,
   ``<label>.<workspace figure>`` and ``<label>.<dof>.<metric>`` (``docs/multitrace.md``;
@@ -79,12 +79,12 @@ from typing import Any
 
 import numpy as np
 
-from mcatune.cues import RECORD_KEYS as CUE_KEYS
 from mcatune.errors import ConfigError, RunError
+from mcatune.evaluation.cues import RECORD_KEYS as CUE_KEYS
+from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_KEYS
 from mcatune.tuning import pareto
 from mcatune.tuning.optimizers.base import OptimizeResult
 from mcatune.tuning.space import SearchSpace
-from mcatune.workspace import RECORD_KEYS as WORKSPACE_KEYS
 
 RUNNING = "running"
 FINISHED = "finished"
@@ -119,7 +119,7 @@ FIGURE_COLUMNS = (FIDELITY, *WORKSPACE_KEYS)
 """Per-evaluation figures recorded ahead of the indicator cells."""
 RULE_COLUMNS = (CONSTRAINT_VIOLATION, *CUE_KEYS)
 """The summed violation and the false-cue figures, recorded after the workspace figures
-where the value has them (an :class:`~mcatune.evaluate.EvaluationResult` does)."""
+where the value has them (an :class:`~mcatune.evaluation.evaluate.EvaluationResult` does)."""
 OBJECTIVE_COLUMNS = ("fitness", *(c for c in (*FIGURE_COLUMNS, *RULE_COLUMNS)
                                   if c not in ("workspace_feasible", "false_cue_feasible")))
 """Record columns a multi-objective run may minimise: the fitness and the figures, less
@@ -335,7 +335,7 @@ class Evaluation:
 
     @property
     def workspace(self) -> dict[str, float]:
-        """The workspace figures recorded (:data:`mcatune.workspace.RECORD_KEYS`)."""
+        """The workspace figures recorded (:data:`mcatune.evaluation.workspace.RECORD_KEYS`)."""
         return {k: self.indicators[k] for k in WORKSPACE_KEYS if k in self.indicators}
 
     @property
@@ -353,7 +353,7 @@ class Evaluation:
 
     def per_trace(self, labels: Sequence[str]) -> dict[str, dict[str, Any]]:
         """Per trace label, its recorded figures: ``fidelity``, ``workspace`` (the
-        :data:`~mcatune.workspace.RECORD_KEYS` recorded) and ``indicators`` (its cells),
+        :data:`~mcatune.evaluation.workspace.RECORD_KEYS` recorded) and ``indicators`` (its cells),
         from the ``<label>.<figure>`` columns of a multi-trace run."""
         out: dict[str, dict[str, Any]] = {}
         for label in labels:
@@ -625,7 +625,7 @@ class SearchRecord:
         self._save_state()
 
     def objective(self, executor: Any, spec: Any, **options: Any) -> Any:
-        """Kept for callers of the old API (``mcatune.sensitivity``): the same as
+        """Kept for callers of the old API (``mcatune.delivery.sensitivity``): the same as
         :func:`mcatune.tuning.objective.batch_objective` on this record."""
         from mcatune.tuning.objective import batch_objective
 
@@ -905,7 +905,7 @@ class SearchRecord:
 
 def reopen_finished(directory: str | Path) -> bool:
     """Mark a finished record running again, for a continuation
-    (:mod:`mcatune.tuning.continuation`): its rows stay as they are and are replayed from
+    (:mod:`mcatune.runs.continuation`): its rows stay as they are and are replayed from
     the cache when it is resumed with a larger budget; only the continuation does this (a
     finished record is otherwise never appended to). False when it was not finished."""
     d = Path(directory)
@@ -1103,4 +1103,4 @@ def read_evaluations(directory: str | Path) -> Any:
 
 RunRecord = SearchRecord
 """The former name of :class:`SearchRecord` (a "run" is now the whole run folder,
-:class:`mcatune.runs.Run`); kept for callers not yet renamed."""
+:class:`mcatune.runs.run.Run`); kept for callers not yet renamed."""

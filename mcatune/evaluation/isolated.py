@@ -78,12 +78,12 @@ class SimulationSpec:
     """One evaluation of ``setup`` with ``parameters``; with ``progress`` (a marker file)
     the master loop runs in Python with every FMU call marked."""
 
-    setup: Any  # mcatune.evaluate.EvaluationSetup
+    setup: Any  # mcatune.evaluation.evaluate.EvaluationSetup
     parameters: tuple[tuple[str, float], ...]
     progress: str | None = None
 
     def load(self) -> Callable[[np.ndarray], dict[str, Any]]:
-        from mcatune.evaluate import Evaluator
+        from mcatune.evaluation.evaluate import Evaluator
 
         return _Simulation(Evaluator(self.setup, use_c_loop=self.progress is None), self)
 
@@ -147,7 +147,7 @@ def simulate_isolated(setup: Any, parameters: Mapping[str, float],
                       timeout_s: float | None = None, parameter_text: str = "",
                       locate: bool = True) -> tuple[Any, Any]:
     """Evaluate ``parameters`` on ``setup`` in an isolated worker; returns the
-    :class:`~mcatune.evaluate.EvaluationResult` and the workspace limits used. A crash, a
+    :class:`~mcatune.evaluation.evaluate.EvaluationResult` and the workspace limits used. A crash, a
     hang or an FMU error raises :class:`SimulationFailed`, one line naming the FMUs, the
     failure (located when ``locate``, module docstring) and ``parameter_text``; a problem
     while loading the FMUs raises as it would in this process."""

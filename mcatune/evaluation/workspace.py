@@ -77,7 +77,7 @@ NPC's worst (2)."""
 WORKSPACE_CONSTRAINT_OFFSET = 1.0e6
 """An infeasible candidate's fitness in ``constraint`` mode is this plus its violation, far
 above any feasible fitness (fidelity + OMCT penalty + the OMCT constraint offset of 1000 of
-:mod:`mcatune.evaluate`): feasible candidates rank first, infeasible ones follow in the
+:mod:`mcatune.evaluation.evaluate`): feasible candidates rank first, infeasible ones follow in the
 order of their violation."""
 
 POSE_LIMIT_TOLERANCE = 0.01

@@ -39,10 +39,10 @@ from pydantic import BaseModel, ConfigDict, ValidationError, field_validator
 
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.errors import ConfigError
-from mcatune.indicators import REST_VALUES as REST_OF
+from mcatune.evaluation.indicators import REST_VALUES as REST_OF
 
 if TYPE_CHECKING:
-    from mcatune.evaluate import EvaluationSetup
+    from mcatune.evaluation.evaluate import EvaluationSetup
     from mcatune.frequency.linear import Equations
     from mcatune.signals.traces import Trace
 
@@ -142,7 +142,7 @@ class EnvelopeSpec(BaseModel):
             pair = getattr(self, name)
             out[name] = pair if pair is not None else None  # type: ignore[assignment]
         for text in self.traces:
-            from mcatune.evaluate import TraceSpec
+            from mcatune.evaluation.evaluate import TraceSpec
 
             path = Path(text)
             if base_dir is not None and not path.is_absolute():
@@ -491,7 +491,7 @@ def measure_platform(evaluator: Any, setup: EvaluationSetup) -> PlatformKinemati
     """Drive the platform FMU alone with small constant poses (each held until settled) and
     read its actuator lengths (or its pose): J by central differences, H by second
     differences, the servo's overshoot from the first steps."""
-    from mcatune.evaluate import check_platform_parameters
+    from mcatune.evaluation.evaluate import check_platform_parameters
 
     binding = evaluator.binding
     limits = evaluator.workspace_limits
@@ -585,7 +585,7 @@ class EnvelopeCertifier:
 
     def __init__(self, setup: EvaluationSetup, spec: EnvelopeSpec,
                  base_dir: Path | None = None) -> None:
-        from mcatune.evaluate import Evaluator
+        from mcatune.evaluation.evaluate import Evaluator
         from mcatune.signals.traces import trace_from_arrays
 
         self.setup = setup
@@ -862,7 +862,7 @@ class EnvelopeCertifier:
     def confirm(self, parameters: Mapping[str, float]) -> EnvelopeCertificate:
         """:meth:`bound`, with the peak the worst-case trace reaches on the binding actuator
         (and sign) when simulated through the real washout and platform FMUs."""
-        from mcatune.evaluate import Evaluator
+        from mcatune.evaluation.evaluate import Evaluator
 
         trace, i, sign_idx, up, down = self._worst(parameters)
         with warnings.catch_warnings():

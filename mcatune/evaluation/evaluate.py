@@ -4,7 +4,7 @@ and the platform FMU, felt at the occupant's head and scored by the paper's indi
 Two numbers come out: ``fidelity``, the indicators' combination alone (the paper's
 objective), and ``fitness``, what the optimizer minimises: fidelity, plus the OMCT terms
 (``[frequency]``), with the workspace rule applied last (``[workspace]``,
-:mod:`mcatune.workspace`): a set that parks the platform on its stops does not win.
+:mod:`mcatune.evaluation.workspace`): a set that parks the platform on its stops does not win.
 
 :class:`Evaluator` loads the FMUs once and resets them per call (the fast path a worker
 keeps); :func:`evaluate` is the one-shot convenience for scripts.
@@ -19,7 +19,7 @@ a good mean cannot hide a bad trace:
   per-trace fidelities (:func:`aggregate_values`); the indicator table cell by cell the same
   way;
 - the workspace figures: violation and time at a limit summed over the traces, peak
-  fractions the maximum over them (:func:`mcatune.workspace.combine`); feasible only if
+  fractions the maximum over them (:func:`mcatune.evaluation.workspace.combine`); feasible only if
   every trace is;
 - ``fitness`` = the aggregate fidelity + the OMCT terms (the parameters', computed once),
   with the workspace rule applied to the combined figures: in ``constraint`` mode a set
@@ -28,7 +28,7 @@ a good mean cannot hide a bad trace:
 What the indicators compare (``FitnessSpec.compare``, ``docs/perception.md``): ``"felt"``
 (default, the paper's option A), the felt motion at the head against the trace;
 ``"perceived"`` (option B), both passed through the vestibular models first
-(:mod:`mcatune.vestibular`): the trace's perceived motion is computed once per trace and
+(:mod:`mcatune.evaluation.vestibular`): the trace's perceived motion is computed once per trace and
 kept, the felt motion's per evaluation (one run of the vestibular FMU in a C loop). The
 result then carries both perceived signals (``perceived_vehicle``, ``perceived_felt``) and
 ``comparison = "perceived"``; the perception thresholds apply to the perceived signals.
@@ -50,12 +50,20 @@ import numpy as np
 import pandas as pd
 
 from mcatune.conventions import MOTION, POSE
-from mcatune.cues import FalseCueSpec, FalseCueUse, false_cues
-from mcatune.envelope import EnvelopeCertificate, EnvelopeSpec
 from mcatune.errors import ConfigError, McatuneError, TraceError
+from mcatune.evaluation.cues import FalseCueSpec, FalseCueUse, false_cues
+from mcatune.evaluation.envelope import EnvelopeCertificate, EnvelopeSpec
+from mcatune.evaluation.indicators import FitnessSpec
+from mcatune.evaluation.workspace import (
+    WorkspaceLimits,
+    WorkspaceSpec,
+    WorkspaceUse,
+    combine,
+    constrained_fitness,
+    measure,
+)
 from mcatune.fmu.contract import PlatformBinding, bind_platform
 from mcatune.fmu.instance import FmuInstance
-from mcatune.indicators import FitnessSpec
 from mcatune.models import DEFAULT_PLATFORM, DEFAULT_WASHOUT
 from mcatune.signals.kinematics import felt_motion
 from mcatune.signals.traces import (
@@ -64,14 +72,6 @@ from mcatune.signals.traces import (
     TraceWarning,
     load_trace,
     trace_from_arrays,
-)
-from mcatune.workspace import (
-    WorkspaceLimits,
-    WorkspaceSpec,
-    WorkspaceUse,
-    combine,
-    constrained_fitness,
-    measure,
 )
 
 WASHOUT_INPUTS = MOTION
@@ -82,7 +82,7 @@ OMCT_MODES = ("penalty", "constraint")
 OMCT_CONSTRAINT_OFFSET = 1000.0
 """Added to the fitness of a candidate outside the OMCT ranges in "constraint" mode, so
 every candidate inside them ranks first while the outside ones stay ordered (below the
-workspace constraint's offset, :data:`mcatune.workspace.WORKSPACE_CONSTRAINT_OFFSET`)."""
+workspace constraint's offset, :data:`mcatune.evaluation.workspace.WORKSPACE_CONSTRAINT_OFFSET`)."""
 DEFAULT_WASHOUT_SOLVER_STEP_S = 0.01
 DEFAULT_PLATFORM_SOLVER_STEP_S = 0.01
 """RK4 sub-steps inside the FMUs (``solver_step_s``) for tuning: one per 10 ms trace sample.
@@ -298,11 +298,11 @@ class EvaluationSetup:
     omct_mode: str = "penalty"
     workspace: WorkspaceSpec = field(default_factory=WorkspaceSpec)
     false_cues: FalseCueSpec = field(default_factory=FalseCueSpec)
-    """How false cues enter the fitness (``[false_cues]``, :mod:`mcatune.cues`)."""
+    """How false cues enter the fitness (``[false_cues]``, :mod:`mcatune.evaluation.cues`)."""
     envelope: EnvelopeSpec | None = None
     """The vehicle's envelope (``[envelope]``, every channel's range resolved; None: no
     certificate): each set's worst case over it joins the workspace rule
-    (:mod:`mcatune.envelope`)."""
+    (:mod:`mcatune.evaluation.envelope`)."""
     traces: tuple[TraceSpec, ...] = ()
     aggregate: str = DEFAULT_AGGREGATE
     quantile: float = DEFAULT_QUANTILE
@@ -311,7 +311,7 @@ class EvaluationSetup:
     every reset; the workspace figures use the limits they give (:class:`Evaluator`)."""
     vestibular_fmu: Path | None = None
     """The vestibular FMU of ``fitness.compare = "perceived"`` (None: the project's
-    :data:`mcatune.vestibular.VESTIBULAR_MODEL`, built here, on the coordinator, if missing,
+    :data:`mcatune.evaluation.vestibular.VESTIBULAR_MODEL`, built here, on the coordinator, if missing,
     so that worker processes only load it)."""
 
     def __post_init__(self) -> None:
@@ -330,8 +330,8 @@ class EvaluationSetup:
         if self.vestibular_fmu is not None:
             object.__setattr__(self, "vestibular_fmu", Path(self.vestibular_fmu))
         elif self.fitness.compare == "perceived":
-            from mcatune.export import ensure_fmu
-            from mcatune.vestibular import VESTIBULAR_MODEL
+            from mcatune.build import ensure_fmu
+            from mcatune.evaluation.vestibular import VESTIBULAR_MODEL
 
             object.__setattr__(self, "vestibular_fmu", ensure_fmu(VESTIBULAR_MODEL))
 
@@ -383,7 +383,7 @@ class EvaluationResult:
     perceived_vehicle: np.ndarray | None = None  # (n, 6) MOTION order, "perceived" only
     perceived_felt: np.ndarray | None = None  # (n, 6) MOTION order, "perceived" only
     false_cue_use: FalseCueUse | None = None
-    """The false cues felt (:mod:`mcatune.cues`), as the fitness saw them."""
+    """The false cues felt (:mod:`mcatune.evaluation.cues`), as the fitness saw them."""
     constraint_violation: float = 0.0
     """The sum of the violations of the rules in constraint mode (0: feasible)."""
     envelope: EnvelopeCertificate | None = None
@@ -456,14 +456,14 @@ class EvaluationResult:
 
     def plot(self, limits: WorkspaceLimits | None = None):
         """Felt vs vehicle per DoF, pose and actuator lengths on one figure
-        (:func:`mcatune.result_view.plot_result`; ``limits``: the platform's, e.g.
+        (:func:`mcatune.report.result_view.plot_result`; ``limits``: the platform's, e.g.
         ``Evaluator.workspace_limits``, to draw the stroke ends)."""
-        from mcatune.result_view import plot_result
+        from mcatune.report.result_view import plot_result
 
         return plot_result(self, limits)
 
     def _repr_html_(self) -> str:
-        from mcatune.result_view import result_html
+        from mcatune.report.result_view import result_html
 
         return result_html(self)
 
@@ -489,7 +489,7 @@ class MultiTraceResult:
     timings_s: dict[str, float]
     omct_penalty: float | None = None
     false_cue_use: FalseCueUse | None = None
-    """Every trace's false cues, against the allowance per trace (:mod:`mcatune.cues`)."""
+    """Every trace's false cues, against the allowance per trace (:mod:`mcatune.evaluation.cues`)."""
     constraint_violation: float = 0.0
     """The sum of the violations of the rules in constraint mode (0: feasible)."""
     envelope: EnvelopeCertificate | None = None
@@ -646,7 +646,7 @@ def set_fitness(setup: EvaluationSetup, objective: float, use: WorkspaceUse,
                 ) -> tuple[float, float]:
     """(what the optimizer minimises, the summed constraint violation): ``objective``
     (fidelity and OMCT terms) with the rules of :func:`combined_terms`
-    (:func:`mcatune.workspace.constrained_fitness`: a set violating a constraint ranks
+    (:func:`mcatune.evaluation.workspace.constrained_fitness`: a set violating a constraint ranks
     behind every set violating none)."""
     penalty, violation = combined_terms(setup, use, cues, envelope)
     return constrained_fitness(objective + penalty, violation), violation
@@ -852,7 +852,7 @@ class Evaluator:
         if self.setup.envelope is None:
             return None
         if self._certifier is None:
-            from mcatune.envelope import EnvelopeCertifier
+            from mcatune.evaluation.envelope import EnvelopeCertifier
 
             self._certifier = EnvelopeCertifier(dataclasses.replace(self.setup, envelope=None),
                                                 self.setup.envelope)
@@ -968,7 +968,7 @@ class Evaluator:
     def _perceiver_instance(self):
         """The vestibular FMU, loaded on first use (option B)."""
         if self._perceiver is None:
-            from mcatune.vestibular import Perceiver
+            from mcatune.evaluation.vestibular import Perceiver
 
             self._perceiver = Perceiver(self.setup.vestibular_fmu)
         return self._perceiver
@@ -1013,7 +1013,7 @@ def evaluate(
     workspace: WorkspaceSpec | None = None,
 ) -> EvaluationResult:
     """Evaluate one parameter set (builds our FMUs first if they are missing)."""
-    from mcatune.export import ensure_fmu
+    from mcatune.build import ensure_fmu
 
     washout_fmu = Path(washout_fmu) if washout_fmu else ensure_fmu(DEFAULT_WASHOUT)
     platform_fmu = Path(platform_fmu) if platform_fmu else ensure_fmu(DEFAULT_PLATFORM)

@@ -8,7 +8,7 @@ thresholds), ED's delays and workspace use before and after tuning, with the pla
 limits; computes the OMCT-style tests of both from the linear model (or says why not);
 and reads the Pareto front of a multi-objective run.
 
-The run folder is read through :class:`mcatune.runs.Run` (its resolved config: no guessing
+The run folder is read through :class:`mcatune.runs.run.Run` (its resolved config: no guessing
 where the config's relative paths started). An unfinished run (no ``summary.json``) is
 reported from each optimizer's ``best.json``. Damaged record rows (a torn last line) are
 left out and listed in ``warnings``, which the verdict shows.
@@ -32,18 +32,19 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from mcatune import __version__
-from mcatune.baseline import HandBaseline, hand_scaled_baseline, meets_rules
 from mcatune.conventions import MOTION
 from mcatune.errors import McatuneError, RunError
-from mcatune.evaluate import EvaluationResult, EvaluationSetup, Evaluator
-from mcatune.indicators import METRICS, delay_table, indicator_table
-from mcatune.runs import SUMMARY_FILE, Run
+from mcatune.evaluation.baseline import HandBaseline, hand_scaled_baseline, meets_rules
+from mcatune.evaluation.evaluate import EvaluationResult, EvaluationSetup, Evaluator
+from mcatune.evaluation.indicators import METRICS, delay_table, indicator_table
+from mcatune.evaluation.workspace import WorkspaceLimits
+from mcatune.runs.run import SUMMARY_FILE, Run
+from mcatune.runs.tune import prepare, validation_setup
+from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import Trace
-from mcatune.tuning.run import TuneConfig, prepare, validation_setup
 from mcatune.tuning.space import SearchSpace
 from mcatune.tuning.store import BEST_FILE, FRONT_FILE, STATE_FILE, read_records, sha256_of
-from mcatune.workspace import WorkspaceLimits
+from mcatune.version import __version__
 
 __all__ = ["SUMMARY_FILE", "ReportData", "collect", "load_run_config", "sha256_of"]
 
@@ -177,7 +178,7 @@ class ReportData:
     factor, or no scaled set meets the workspace rule); the verdict's gain reference."""
     envelope_confirmed: Any = None
     """The tuned set's envelope certificate with its worst-case input simulated
-    (:meth:`mcatune.evaluate.Evaluator.confirm_certificate`; None without ``[envelope]``)."""
+    (:meth:`mcatune.evaluation.evaluate.Evaluator.confirm_certificate`; None without ``[envelope]``)."""
 
     @property
     def multi(self) -> bool:
@@ -199,7 +200,7 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 def load_run_config(run_dir: Path) -> tuple[TuneConfig, str, dict[str, Any]]:
     """The run's config (paths resolved as when it ran), its ``config.toml`` text and its
-    summary (``{}`` if none): :meth:`mcatune.runs.Run.open`."""
+    summary (``{}`` if none): :meth:`mcatune.runs.run.Run.open`."""
     run = Run.open(run_dir)
     return run.config, run.config_text, run.summary
 
@@ -330,7 +331,7 @@ def _indicator_tables(rows: list[TraceResult], spec: Any, aggregate: str, quanti
     one tuning trace, or combined over the tuning traces like the run's fidelity (the
     aggregate cell by cell; a delay is NaN, "no clear delay", only where it is on every
     trace, else the traces' mean finite delay)."""
-    from mcatune.evaluate import aggregate_values
+    from mcatune.evaluation.evaluate import aggregate_values
 
     tables, delays = [], []
     for which in ("before", "after"):
@@ -356,7 +357,7 @@ def _indicator_tables(rows: list[TraceResult], spec: Any, aggregate: str, quanti
 REPORT_TIMEOUT_FACTOR = 4.0
 """The report's re-evaluation of one role (defaults and tuned set on its traces) may take
 this many times the isolated simulation's default limit for those traces
-(:func:`mcatune.isolated.default_timeout_s`)."""
+(:func:`mcatune.evaluation.isolated.default_timeout_s`)."""
 
 
 @dataclass(frozen=True)
@@ -367,7 +368,7 @@ class _ReEvaluation:
     defaults: tuple[tuple[str, float], ...]
     tuned: tuple[tuple[str, float], ...]
     baseline: bool = False
-    """Whether to find the hand-scaled baseline too (:mod:`mcatune.baseline`)."""
+    """Whether to find the hand-scaled baseline too (:mod:`mcatune.evaluation.baseline`)."""
 
     def load(self) -> Any:
         return _ReEvaluator(Evaluator(self.setup), self)
@@ -409,7 +410,7 @@ def _re_evaluate(setup: EvaluationSetup, defaults: dict[str, float], tuned: dict
     the per-trace pairs, ``{role: (defaults, tuned)}`` as the run combines them, the
     platform's limits and, on the tuning traces, the hand-scaled baseline and the tuned
     set's envelope certificate confirmed by simulation (None without ``[envelope]``)."""
-    from mcatune.isolated import default_timeout_s
+    from mcatune.evaluation.isolated import default_timeout_s
     from mcatune.tuning.executors import SerialExecutor
 
     duration_s = sum(t.load(quiet=True).duration_s for t in setup.traces)

@@ -22,9 +22,9 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from mcatune import __version__
 from mcatune.delivery.parameter_sets import ParameterSet
 from mcatune.errors import ConfigError, ExportError, RunError
+from mcatune.version import __version__
 
 FORMATS: dict[str, str] = {"json": ".json", "csv": ".csv", "modelica": ".mo", "fmu": ".fmu"}
 """Export format -> file suffix."""
@@ -144,11 +144,11 @@ def build_tuned_fmu(pset: ParameterSet, model: str, name: str, out: Path,
                     modelica_dir: Path | None = None) -> Path:
     """Rebuild the washout with the set's values as start values: the Modelica model of
     :func:`modelica_text`, next to a copy of the Modelica library, through
-    :func:`mcatune.export.build_fmu`; checked with ``fmpy.validation.validate_fmu``."""
+    :func:`mcatune.build.build_fmu`; checked with ``fmpy.validation.validate_fmu``."""
     from fmpy.validation import validate_fmu
 
-    from mcatune.export import build_fmu
-    from mcatune.export.build import DEFAULT_MODELICA_DIR, source_hash
+    from mcatune.build import build_fmu
+    from mcatune.build.build import DEFAULT_MODELICA_DIR, source_hash
 
     lib = Path(modelica_dir or DEFAULT_MODELICA_DIR)
     info = _build_info(pset.washout_fmu)

@@ -89,7 +89,7 @@ class SensitivityResult:
 def screening_space(cfg, parameters: Sequence[str] | None = None):
     """The config with every screened parameter free (declared ranges narrowed by the
     config's bounds); the names screened."""
-    from mcatune.tuning.run import resolve_fmu
+    from mcatune.runs.tune_config import resolve_fmu
     from mcatune.tuning.space import search_space_from_fmu
 
     washout = resolve_fmu(cfg.washout_fmu, cfg.base_dir)
@@ -147,10 +147,10 @@ def run_sensitivity(cfg, method: str = "morris", *, trajectories: int = DEFAULT_
                     output: str = "fidelity", progress: bool = False) -> SensitivityResult:
     """Screen the washout parameters of ``cfg`` (a TuneConfig) for its trace, platform
     and fitness; evaluations recorded under ``<output_dir>/<name>/<method>/``."""
+    from mcatune.runs.tune import executor_for, prepare
     from mcatune.tuning.executors import VectorSpec
     from mcatune.tuning.objective import batch_objective
     from mcatune.tuning.optimizers.base import OptimizeResult
-    from mcatune.tuning.run import executor_for, prepare
     from mcatune.tuning.store import SearchRecord
 
     if method not in METHODS:
@@ -202,7 +202,7 @@ def run_sensitivity(cfg, method: str = "morris", *, trajectories: int = DEFAULT_
         notes.append(f"{int(bad.sum())} of {len(Y)} evaluations failed; counted at the worst "
                      "fitness seen")
         Y = np.where(bad, np.nanmax(np.where(bad, np.nan, Y)), Y)
-    from mcatune.evaluate import OMCT_CONSTRAINT_OFFSET
+    from mcatune.evaluation.evaluate import OMCT_CONSTRAINT_OFFSET
 
     n_offset = int(np.sum(Y >= OMCT_CONSTRAINT_OFFSET))
     if n_offset and output == "fitness":
@@ -274,7 +274,8 @@ def write_sensitivity_page(result: SensitivityResult, out: Path, force: bool = F
                            ) -> tuple[Path, Path]:
     """``sensitivity.html`` and ``sensitivity.pdf`` in ``out``: the ranked table, the
     figure and the suggested ``[search] free`` line."""
-    from mcatune.pages import (
+    from mcatune.report.build import fmt
+    from mcatune.report.pages import (
         esc,
         figure_html,
         page_html,
@@ -282,7 +283,6 @@ def write_sensitivity_page(result: SensitivityResult, out: Path, force: bool = F
         table_html,
         write_page,
     )
-    from mcatune.report.build import fmt
 
     prepare_out_dir(out, force)
     fig = sensitivity_figure(result)
@@ -336,7 +336,7 @@ def ranking_text(result: SensitivityResult, top: int | None = None) -> str:
 
 def check_out(out: Path) -> None:
     """An output directory that already holds files is refused (before any evaluation);
-    the same rule and message as :func:`mcatune.pages.check_out_dir`."""
-    from mcatune.pages import check_out_dir
+    the same rule and message as :func:`mcatune.report.pages.check_out_dir`."""
+    from mcatune.report.pages import check_out_dir
 
     check_out_dir(out, force=False)

@@ -18,7 +18,7 @@ and the discussion):
 evaluation's FMUs) and runs it over a (n, 6) motion array in a small C loop
 (``single_run`` of ``mcatune/fmu/cosim_loop.c``, beside the co-simulation loop): what an
 option-B evaluation adds per candidate is one such run over the felt motion; the vehicle's
-perceived motion is computed once per trace (:class:`mcatune.evaluate.Evaluator` caches it).
+perceived motion is computed once per trace (:class:`mcatune.evaluation.evaluate.Evaluator` caches it).
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ class Perceiver:
                  parameters: Mapping[str, float] | None = None,
                  solver_step_s: float | None = DEFAULT_VESTIBULAR_SOLVER_STEP_S) -> None:
         if fmu is None:
-            from mcatune.export import ensure_fmu
+            from mcatune.build import ensure_fmu
 
             fmu = ensure_fmu(VESTIBULAR_MODEL)
         self.instance = FmuInstance(fmu, "vestibular")

@@ -151,7 +151,7 @@ def _legend(fig: Any, curves: Sequence[Curve]) -> None:
 
 def figures(curves: Sequence[Curve], limits: Any = None) -> list[tuple[str, Figure]]:
     """The three figures (felt, pose, actuators) with captions; ``limits``: a
-    :class:`~mcatune.workspace.WorkspaceLimits` (stroke ends, pose limits) or None."""
+    :class:`~mcatune.evaluation.workspace.WorkspaceLimits` (stroke ends, pose limits) or None."""
     range_m = getattr(limits, "actuator_range_m", None)
     pose_limits = dict(getattr(limits, "pose_limits", ()) or ())
     out = []
@@ -207,7 +207,7 @@ def save_plot(result: Any, path: Path, title: str = "", limits: Any = None) -> P
             fig.suptitle(title, fontsize=8)
         fig.savefig(path, dpi=130)
         return path
-    from mcatune.pages import figure_html, page_html
+    from mcatune.report.pages import figure_html, page_html
 
     figs = figures([Curve("felt", result)], limits)
     body = result_html(result) + "\n" + "\n".join(
@@ -246,4 +246,4 @@ def result_html(result: Any) -> str:
                  for k, v in facts)
     return (f"<div><table>{kv}</table><table><tr><th>DoF</th>{head}</tr>{rows}</table>"
             "<p style='font-size:0.85em;color:#555'>indicators per DoF "
-            "(mcatune.indicators)</p></div>")
+            "(mcatune.evaluation.indicators)</p></div>")

@@ -15,7 +15,7 @@ apply to a continuation (its budget is in evaluations).
 
 The run folder records it in ``continued.json``: one entry per continuation (evaluations
 added, the budgets per optimizer, the best and counts before, ``status`` running or
-finished); :meth:`mcatune.runs.Run.open` applies the last budgets to the run's config
+finished); :meth:`mcatune.runs.run.Run.open` applies the last budgets to the run's config
 (``config.toml`` keeps the config the run started with). While a continuation runs the run
 is not finished: ``summary.json`` is moved to ``summary.before-continue-<n>.json`` and
 written anew at the end, with ``continued``; an interrupted continuation goes on when the
@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from mcatune.errors import ConfigError, RunError
-from mcatune.runs import CONTINUED_FILE, WARM_START_FILE
+from mcatune.runs.run import CONTINUED_FILE, WARM_START_FILE
 
 WARM_START_SETS = 10
 """How many best sets of the other run a warm start keeps."""
@@ -126,7 +126,7 @@ def begin(run: Any, evaluations: int, setup: Any) -> tuple[dict[str, Any], bool]
     Returns (entry, done): ``done`` when an earlier call had already written the continued
     summary (only the entry was left to close). ``setup`` is the run's checked
     EvaluationSetup (to check that its FMUs and traces are those of the records)."""
-    from mcatune.runs import SUMMARY_FILE
+    from mcatune.runs.run import SUMMARY_FILE
     from mcatune.tuning.store import STATE_FILE, reopen_finished
 
     k = check_evaluations(evaluations)
@@ -210,7 +210,7 @@ def warm_start_record(source: str | Path, space: Any, optimizers: Sequence[str],
     run in ``source``: its best distinct feasible sets mapped onto ``space``. One line
     (RunError/ConfigError) when the folder holds no run, the run has no feasible set, its
     free parameters share none with ``space``, or an optimizer takes no warm start."""
-    from mcatune.runs import Run
+    from mcatune.runs.run import Run
     from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS, make_optimizer
 
     for name in optimizers:

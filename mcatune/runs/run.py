@@ -30,8 +30,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mcatune.config import check_run_name
 from mcatune.errors import ConfigError, McatuneError, RunError
+from mcatune.runs.config import check_run_name
 
 CONFIG_FILE = "config.toml"
 TRACES_FILE = "traces.json"
@@ -42,9 +42,9 @@ RESOLVED_HEADER = "# mcatune run config, resolved: every setting explicit, paths
 IDENTITY_EXCLUDED = ("execution",)
 """Tables that may differ when a run is resumed (how it runs, not what it computes)."""
 CONTINUED_FILE = "continued.json"
-"""A continued run's continuations (:mod:`mcatune.tuning.continuation`)."""
+"""A continued run's continuations (:mod:`mcatune.runs.continuation`)."""
 WARM_START_FILE = "warm_start.json"
-"""A warm-started run's sets from the other run (:mod:`mcatune.tuning.continuation`)."""
+"""A warm-started run's sets from the other run (:mod:`mcatune.runs.continuation`)."""
 REPORT_HTML = "report.html"
 
 
@@ -275,7 +275,7 @@ class Run:
         FMUs (built if needed) and the platform contract, the traces, the parameters, the
         optimizers with their options, the executor settings. Returns (setup, space,
         config with ``names = "auto"`` resolved to the measured optimizer)."""
-        from mcatune.tuning.run import check_optimizers, prepare, with_measured_optimizer
+        from mcatune.runs.tune import check_optimizers, prepare, with_measured_optimizer
 
         check_run_name_of(config)
         setup, space = prepare(config)
@@ -313,7 +313,7 @@ class Run:
         if (directory / SUMMARY_FILE).exists():
             raise RunError(f"run {config.name} finished ({directory / SUMMARY_FILE}); choose "
                            "another name (a finished run is never overwritten)")
-        from mcatune.tuning.continuation import pending, read_warm_start, same_source
+        from mcatune.runs.continuation import pending, read_warm_start, same_source
 
         under_way = pending(directory)
         if under_way is not None:
@@ -328,7 +328,7 @@ class Run:
             raise RunError(f"run {config.name} was warm-started from {recorded['source']}, "
                            f"not {Path(warm_start).resolve()}; resume it with that run or "
                            "choose another name")
-        from mcatune.tuning.run import traces_record
+        from mcatune.runs.tune import traces_record
 
         traces_file = directory / TRACES_FILE
         if traces_file.exists() and json.loads(traces_file.read_text()) != traces_record(config):
@@ -353,7 +353,7 @@ class Run:
             raise RunError(f"run directory not found: {directory}")
         if not (directory / CONFIG_FILE).exists():
             raise RunError(f"{directory}: not a run directory (no {CONFIG_FILE})")
-        from mcatune.tuning.continuation import with_budgets
+        from mcatune.runs.continuation import with_budgets
 
         return cls(directory, with_budgets(_read_config(directory), directory))
 
@@ -439,14 +439,14 @@ class Run:
     def warm_start(self) -> dict[str, Any] | None:
         """Where the run was warm-started from (``warm_start.json``: the other run, the
         sets taken from it), or None."""
-        from mcatune.tuning.continuation import read_warm_start
+        from mcatune.runs.continuation import read_warm_start
 
         return read_warm_start(self.directory)
 
     @property
     def continuations(self) -> list[dict[str, Any]]:
         """The run's continuations (``continued.json``), oldest first; [] if none."""
-        from mcatune.tuning.continuation import continuations
+        from mcatune.runs.continuation import continuations
 
         return continuations(self.directory)
 
@@ -454,7 +454,7 @@ class Run:
     def budgets(self) -> dict[str, int] | None:
         """Per optimizer, the evaluation budget its continuations gave it (None: the
         config's)."""
-        from mcatune.tuning.continuation import budgets
+        from mcatune.runs.continuation import budgets
 
         return budgets(self.directory)
 
@@ -470,14 +470,14 @@ class Run:
         summary (:meth:`refresh_verdict`; a failure there is a VerdictWarning, the run is
         finished all the same). ``verdict=False`` leaves it for later (:meth:`verdict`
         computes it when asked): for batches of runs nobody reads one by one."""
-        from mcatune.tuning.continuation import (
+        from mcatune.runs.continuation import (
             budgets,
             read_warm_start,
             summary_entry,
             warm_start_summary,
             warm_start_vectors,
         )
-        from mcatune.tuning.run import execute
+        from mcatune.runs.tune import execute
 
         if self.finished:
             raise RunError(f"run {self.name} finished ({self.directory / SUMMARY_FILE}); "
@@ -506,7 +506,7 @@ class Run:
     def resume(self, progress: bool = True) -> Any:
         """Go on with an unfinished run from its own config (recorded evaluations are not
         repeated), or with its continuation if one was interrupted; a TuneResult."""
-        from mcatune.tuning.continuation import pending
+        from mcatune.runs.continuation import pending
 
         under_way = pending(self.directory)
         if under_way is not None and not self.finished:
@@ -517,7 +517,7 @@ class Run:
     def continue_by(self, evaluations: int, *, progress: bool = True,
                     report: bool | None = None, **execution: Any) -> Any:
         """Extend this finished run by ``evaluations`` per optimizer from where each
-        optimizer stood (:mod:`mcatune.tuning.continuation`): records appended, summary
+        optimizer stood (:mod:`mcatune.runs.continuation`): records appended, summary
         and verdict written anew, the report rebuilt if the run had one (``report``: True
         always, False never). An interrupted continuation goes on when called again with
         the same number. ``execution``: TuneConfig ``[execution]`` fields for this session
@@ -525,7 +525,7 @@ class Run:
         closing of an already complete continuation was left)."""
         import dataclasses
 
-        from mcatune.tuning.continuation import begin, finish
+        from mcatune.runs.continuation import begin, finish
 
         setup, space, _ = self.check(self.config)
         entry, done = begin(self, evaluations, setup)
@@ -543,15 +543,15 @@ class Run:
 
     def refresh_verdict(self, data: Any = None) -> dict[str, Any]:
         """Compute the verdict of this finished run (from ``data``, an already collected
-        :class:`~mcatune.report.data.ReportData`, else collected now) and store it in
+        :class:`~mcatune.runs.results.ReportData`, else collected now) and store it in
         ``summary.json`` as ``verdict`` (rewritten atomically); the verdict's dict."""
         from mcatune.tuning.store import write_json
 
         if not self.finished:
             raise RunError(f"run {self.name} is not finished ({self.directory}, no "
                            f"{SUMMARY_FILE}): it has no verdict yet")
-        from mcatune.report import collect
-        from mcatune.report import verdict as verdict_of
+        from mcatune.runs.results import collect
+        from mcatune.runs.verdict import verdict as verdict_of
 
         if data is None:
             from mcatune.signals.start import MidManoeuvreWarning
@@ -582,7 +582,7 @@ class Run:
         """Write the run's report (default ``<run>/report/``); (html, pdf). The data the
         verdict was just computed from is reused (not collected twice); a finished run's
         verdict in ``summary.json`` is refreshed from the data the report shows."""
-        from mcatune.report import collect
+        from mcatune.runs.results import collect
 
         data, fresh = self._collected, False
         if data is None:
@@ -625,7 +625,7 @@ def _warm_start_record(source: str | Path | None, space: Any, config: Any
     start); one-line errors before anything is written."""
     if source is None:
         return None
-    from mcatune.tuning.continuation import warm_start_record
+    from mcatune.runs.continuation import warm_start_record
 
     return warm_start_record(source, space, config.optimizers, config.optimizer_options,
                              config.seed)
@@ -653,7 +653,7 @@ def _make_folder(directory: Path, config: Any, warm_start: Mapping[str, Any] | N
     """The run folder with ``config.toml`` and ``traces.json`` (and ``warm_start.json``),
     written under a temporary name in the output folder and renamed into place (all or
     nothing)."""
-    from mcatune.tuning.run import traces_record
+    from mcatune.runs.tune import traces_record
     from mcatune.tuning.store import write_json
 
     directory.parent.mkdir(parents=True, exist_ok=True)
@@ -685,7 +685,7 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 def _read_config(directory: Path) -> Any:
     """The config of the run in ``directory``, named and placed as the folder is."""
-    from mcatune.tuning.run import TuneConfig
+    from mcatune.runs.tune_config import TuneConfig
 
     path = directory / CONFIG_FILE
     text = path.read_text(encoding="utf-8")
@@ -700,7 +700,7 @@ def _legacy_config(directory: Path, text: str, place: dict[str, Any]) -> Any:
     given, its relative paths resolved from the directory recorded in ``summary.json``
     (``config_dir``), else the first candidate under which the trace path leads to the
     recorded trace; the traces and FMUs as the run recorded them."""
-    from mcatune.tuning.run import TuneConfig
+    from mcatune.runs.tune_config import TuneConfig
 
     path = directory / CONFIG_FILE
     try:
@@ -729,7 +729,7 @@ def _legacy_config(directory: Path, text: str, place: dict[str, Any]) -> Any:
 def _guess_base_dir(data: Mapping[str, Any], summary: Mapping[str, Any], run_dir: Path
                     ) -> Path:
     """The directory an old run's config was read from (its relative paths start there)."""
-    from mcatune.tuning.run import PROJECT_ROOT
+    from mcatune.runs.tune_config import PROJECT_ROOT
 
     for key in ("config_dir", "base_dir"):
         if summary.get(key):

@@ -32,7 +32,7 @@ tolerances are this project's choices, not published figures):
   evaluations (a larger budget may help: the line names the ``mcatune continue`` command);
 - **failed evaluations**: amber if any, red if most;
 - **fidelity gain**: stated plainly (fidelity = the indicator combination alone), against
-  the hand-scaled baseline (:mod:`mcatune.baseline`: the defaults' scale factors times the
+  the hand-scaled baseline (:mod:`mcatune.evaluation.baseline`: the defaults' scale factors times the
   largest factor that meets the workspace rule and any envelope) where the washout has
   scale factors: green from :data:`REQUIRED_GAIN` (25 %) of the baseline's distance to
   perfect removed, amber below ("not a real gain"); without a baseline amber when the
@@ -40,12 +40,12 @@ tolerances are this project's choices, not published figures):
   most of the gain (more than half, and at least twice its equal share) on a channel
   nobody can feel (the vehicle's signal there below the perception threshold); on a
   channel the occupant feels the cell is named and the line stays green;
-- **false rotation cues** and **false force cues** (:mod:`mcatune.cues`, the definition
+- **false rotation cues** and **false force cues** (:mod:`mcatune.evaluation.cues`, the definition
   the objective's ``[false_cues]`` rule uses too): the felt roll / pitch / yaw rate above
   the rotation threshold while the vehicle's own rate on that axis stays at or below it;
   the felt sway / surge / heave force above its threshold against the vehicle's force
   (opposite sign) or without one. The thresholds are the run's perception thresholds,
-  else the defaults of :data:`mcatune.indicators.PERCEPTION_THRESHOLDS`. Per axis and
+  else the defaults of :data:`mcatune.evaluation.indicators.PERCEPTION_THRESHOLDS`. Per axis and
   trace: green up to :data:`FALSE_CUE_AMBER_S` (0.5 s) in total, red when longer than
   :data:`FALSE_CUE_RED_SHARE` (25 %) of the trace with a peak above
   :data:`FALSE_CUE_RED_PEAK` (2) thresholds, amber between; each line gives the time, the
@@ -68,9 +68,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from mcatune.baseline import SCALE_MARK
 from mcatune.conventions import MOTION
-from mcatune.cues import (
+from mcatune.evaluation.baseline import SCALE_MARK
+from mcatune.evaluation.cues import (
     FALSE_CUE_ALLOWED_S,
     FORCE_CUES,
     ROTATION_CUES,
@@ -166,7 +166,7 @@ def _json_number(value: Any) -> float | None:
 def fitness_text(v: float, digits: int = 5) -> str:
     """A fitness for people: an infeasible one (``constraint`` mode: offset + violation)
     is shown as such, not as "1e+06"."""
-    from mcatune.workspace import WORKSPACE_CONSTRAINT_OFFSET
+    from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET
 
     if math.isfinite(v) and v >= WORKSPACE_CONSTRAINT_OFFSET:
         return f"infeasible (1e6 + violation {v - WORKSPACE_CONSTRAINT_OFFSET:.3g})"
@@ -199,7 +199,7 @@ def limit_check(before, after, duration_s: float) -> Check:
     """Time at a limit (any actuator at a stroke end, the platform's limit flag, a DoF at
     its pose limit) of the tuned set against the defaults', on the run's trace.
 
-    ``before`` / ``after``: the :class:`mcatune.workspace.WorkspaceUse` of the defaults and
+    ``before`` / ``after``: the :class:`mcatune.evaluation.workspace.WorkspaceUse` of the defaults and
     of the tuned set; ``duration_s``: the trace's length."""
     if not after.measured:
         return Check("limits", "end stops", GREY, "the platform reports no actuator lengths "
@@ -216,7 +216,7 @@ def limit_check(before, after, duration_s: float) -> Check:
 
 
 def limit_check_traces(rows: Sequence[Any]) -> Check:
-    """The end-stops line over several traces (``rows``: :class:`mcatune.report.data.
+    """The end-stops line over several traces (``rows``: :class:`mcatune.runs.results.
     TraceResult`): red when the tuned set is at a limit on any of them, naming each such
     trace with its time; the defaults' total for comparison."""
     if not any(t.after.workspace_use.measured for t in rows):
@@ -454,7 +454,7 @@ def gain_check(spec, before: pd.DataFrame, after: pd.DataFrame, fidelity_before:
     the defaults' felt motion (SI); ``thresholds``: perception threshold per DoF (SI, 0 =
     none), when the fitness has them; ``defaults_limit_time_s``: the defaults' time at a
     limit (their fidelity is then not a reference the platform can deliver);
-    ``baseline``: (fidelity, scale) of the hand-scaled baseline (:mod:`mcatune.baseline`),
+    ``baseline``: (fidelity, scale) of the hand-scaled baseline (:mod:`mcatune.evaluation.baseline`),
     the reference when given: green asks for :data:`REQUIRED_GAIN` of its distance to
     perfect removed."""
     b, a = float(fidelity_before), float(fidelity_after)
@@ -536,14 +536,14 @@ def reproduced_check(finished: bool, recorded: float, re_evaluated: float,
 
 FALSE_CUE_AMBER_S = FALSE_CUE_ALLOWED_S
 """A false cue lasting more than this in total on one axis of one trace is amber
-(:data:`mcatune.cues.FALSE_CUE_ALLOWED_S`, the objective's default allowance)."""
+(:data:`mcatune.evaluation.cues.FALSE_CUE_ALLOWED_S`, the objective's default allowance)."""
 
 FALSE_CUE_RED_SHARE = 0.25
 """A false cue is red when it lasts more than this share of the trace ..."""
 
 FALSE_CUE_RED_PEAK = 2.0
 """... and peaks above this many perception thresholds (where the indicators'
-perceptibility, :func:`mcatune.indicators.perceptibility`, counts a signal in full). Both
+perceptibility, :func:`mcatune.evaluation.indicators.perceptibility`, counts a signal in full). Both
 are this project's choices: a quarter of the ride felt wrong, and clearly felt."""
 
 
@@ -648,13 +648,13 @@ def omct_in_range(d) -> tuple[int, int, int] | None:
 
 
 def verdict(d) -> Verdict:
-    """The verdict of a collected run (:class:`mcatune.report.data.ReportData`)."""
+    """The verdict of a collected run (:class:`mcatune.runs.results.ReportData`)."""
     spec = d.config.fitness
     checks: list[Check] = []
     ws = d.config.workspace
     rows = getattr(d, "per_trace", [])
     if len(rows) > 1:
-        from mcatune.workspace import combine
+        from mcatune.evaluation.workspace import combine
 
         wb = combine([t.before.workspace_use for t in rows])
         wa = combine([t.after.workspace_use for t in rows])
@@ -679,7 +679,7 @@ def verdict(d) -> Verdict:
     checks.append(improving_check([(o.name, o.evaluations) for o in d.optimizers],
                                   run_dir=str(d.run_dir)))
     checks.append(failed_check([(o.name, o.n_recorded, o.n_failed) for o in d.optimizers]))
-    from mcatune.indicators import REST_VALUES
+    from mcatune.evaluation.indicators import REST_VALUES
 
     def peaks(which: str, attr: str) -> dict[str, float]:
         tuning = [t for t in rows if t.role == "tuning"] or None
@@ -714,7 +714,7 @@ def envelope_check(tuned: Any, confirmed: Any, defaults: Any = None) -> Check | 
     """The envelope certificate (``[envelope]``; None when the run declares none): green
     "certified within the envelope" with the margin, red when the tuned set's worst case
     over the envelope reaches ``max_stroke_fraction`` of a half stroke. ``tuned`` /
-    ``defaults``: their :class:`~mcatune.envelope.EnvelopeCertificate` (the bound);
+    ``defaults``: their :class:`~mcatune.evaluation.envelope.EnvelopeCertificate` (the bound);
     ``confirmed``: the tuned set's, with its worst-case input simulated."""
     if tuned is None:
         return None

@@ -3,7 +3,7 @@ and range, checked by pydantic v2 before anything else reads the file (``docs/ru
 
 One formatter turns pydantic's errors into one line naming the file, the key path and what
 was expected, e.g. ``configs/x.toml: [optimizer] max_evaluations: expected an integer >= 1,
-got "ten"``. The same field types check a :class:`~mcatune.tuning.run.TuneConfig` built in
+got "ten"``. The same field types check a :class:`~mcatune.runs.tune.TuneConfig` built in
 Python (:func:`check_tune_config`, called from its ``__post_init__``), so the two paths
 cannot disagree.
 
@@ -12,9 +12,9 @@ and ``"10"`` is not a number; an integer is accepted where a number is expected)
 (budgets >= 1, steps and timeouts > 0, weights >= 0, bounds lower < upper) and plain run
 names (:func:`check_run_name`). What it leaves to the specs that own the meaning, which give
 one-line errors of their own: the trace tables' forms (``[trace]``, ``[validation]``:
-:func:`mcatune.tuning.run.trace_specs`), the ``[workspace]`` values
-(:class:`~mcatune.workspace.WorkspaceSpec`), metric and DoF names
-(:class:`~mcatune.indicators.FitnessSpec`), multi-objective columns and rules, optimizer
+:func:`mcatune.runs.tune.trace_specs`), the ``[workspace]`` values
+(:class:`~mcatune.evaluation.workspace.WorkspaceSpec`), metric and DoF names
+(:class:`~mcatune.evaluation.indicators.FitnessSpec`), multi-objective columns and rules, optimizer
 options (checked by building each optimizer before the run folder exists), parameter
 names (checked against the washout FMU by ``prepare``) and ``[platform] parameters``
 (names and declared ranges, checked against the platform FMU by ``prepare``).
@@ -36,9 +36,9 @@ from pydantic import (
     model_validator,
 )
 
-from mcatune.cues import FalseCueSpec
-from mcatune.envelope import EnvelopeSpec
 from mcatune.errors import ConfigError
+from mcatune.evaluation.cues import FalseCueSpec
+from mcatune.evaluation.envelope import EnvelopeSpec
 
 RUN_NAME_PATTERN = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9._-]*$")
 """A plain run name: letters, digits, ``-``, ``_`` and ``.``, not starting with a dot."""

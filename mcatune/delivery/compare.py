@@ -38,7 +38,7 @@ class Comparison:
     """Per trace, its name on the page: ``<label> (<role>)`` for a config's own traces,
     the file name for ``--trace`` files (empty: the file names)."""
     combined: dict[int, Any] = field(default_factory=dict)
-    """Set index -> its :class:`~mcatune.evaluate.MultiTraceResult` over the config's tuning
+    """Set index -> its :class:`~mcatune.evaluation.evaluate.MultiTraceResult` over the config's tuning
     traces, when there are several (the fitness the run scores)."""
 
     def trace_name(self, trace_index: int) -> str:
@@ -111,7 +111,7 @@ def compare(specs: Sequence[str | Path], traces: Sequence[str | Path] | None = N
     set's combination over them is kept too (:attr:`Comparison.combined`)."""
     from mcatune.delivery import DEFAULTS, parameter_set
     from mcatune.delivery.parameter_sets import run_best_set
-    from mcatune.tuning.run import TuneConfig, resolve_fmu
+    from mcatune.runs.tune_config import TuneConfig, resolve_fmu
 
     if not specs:
         raise ConfigError("compare needs at least one parameter set (a run, a parameter file "
@@ -147,8 +147,8 @@ def compare(specs: Sequence[str | Path], traces: Sequence[str | Path] | None = N
 def _on_files(sets: list[Any], labels: list[str], trace_paths: list[Path], base: Any
               ) -> Comparison:
     """Every set on each trace file, one setup per file (``--trace``)."""
-    from mcatune.evaluate import Evaluator, same_path
-    from mcatune.tuning.run import prepare
+    from mcatune.evaluation.evaluate import Evaluator, same_path
+    from mcatune.runs.tune import prepare
 
     results: dict[tuple[int, int], Any] = {}
     limits = []
@@ -185,8 +185,8 @@ def _on_config_traces(sets: list[Any], labels: list[str], base: Any, label: str 
                       ) -> Comparison:
     """Every set on every trace of the config (tuning, then validation), one evaluator per
     role; each trace named ``<label> (<role>)``."""
-    from mcatune.evaluate import Evaluator
-    from mcatune.tuning.run import prepare, validation_setup
+    from mcatune.evaluation.evaluate import Evaluator
+    from mcatune.runs.tune import prepare, validation_setup
 
     setup, _ = prepare(base)
     roles = [("tuning", setup)]
@@ -268,9 +268,16 @@ def _table_rows(df: pd.DataFrame) -> list[list[str]]:
 def write_comparison_page(c: Comparison, out: Path, force: bool = False
                           ) -> tuple[Path, Path]:
     """``compare.html`` and ``compare.pdf`` in ``out``."""
-    from mcatune.pages import esc, figure_html, page_html, prepare_out_dir, table_html, write_page
     from mcatune.report.build import fmt
-    from mcatune.result_view import Curve, figures
+    from mcatune.report.pages import (
+        esc,
+        figure_html,
+        page_html,
+        prepare_out_dir,
+        table_html,
+        write_page,
+    )
+    from mcatune.report.result_view import Curve, figures
 
     prepare_out_dir(out, force)
     spec = c.config.fitness

@@ -2,7 +2,7 @@
 objective and the verdict (``docs/false-cues.md``).
 
 Per channel, with the run's perception threshold ``th`` (``[fitness] thresholds``, else the
-defaults of :data:`mcatune.indicators.PERCEPTION_THRESHOLDS`), signals taken relative to
+defaults of :data:`mcatune.evaluation.indicators.PERCEPTION_THRESHOLDS`), signals taken relative to
 their rest value (f_z - g):
 
 - **rotation** (w_x pitch, w_y roll, w_z yaw): the felt rate above ``th`` while the
@@ -37,13 +37,13 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from mcatune.conventions import MOTION
-from mcatune.indicators import PERCEPTION_THRESHOLDS, REST_VALUES
-from mcatune.workspace import rule_terms
+from mcatune.evaluation.indicators import PERCEPTION_THRESHOLDS, REST_VALUES
+from mcatune.evaluation.workspace import rule_terms
 
 ROTATION_CUES: dict[str, tuple[str, int | None]] = {
     "w_y": ("roll", 3), "w_x": ("pitch", 4), "w_z": ("yaw", None)}
 """Rotation channels: MOTION channel -> (its name, the washout output column of its tilt
-angle in :data:`mcatune.evaluate.WASHOUT_EXTRA`, None where no tilt drives it)."""
+angle in :data:`mcatune.evaluation.evaluate.WASHOUT_EXTRA`, None where no tilt drives it)."""
 
 FORCE_CUES: dict[str, str] = {"f_x": "sway", "f_y": "surge", "f_z": "heave"}
 """Specific-force channels: MOTION channel -> its name."""
@@ -123,7 +123,7 @@ class FalseCue:
 def cue_thresholds(thresholds: Mapping[str, float] | None = None) -> dict[str, float]:
     """The perception threshold of each cue channel: the run's (``[fitness]
     thresholds``) where positive, else the default of
-    :data:`mcatune.indicators.PERCEPTION_THRESHOLDS` (a fitness without thresholds does
+    :data:`mcatune.evaluation.indicators.PERCEPTION_THRESHOLDS` (a fitness without thresholds does
     not make a false cue imperceptible)."""
     given = thresholds or {}
     return {dof: float(given[dof]) if float(given.get(dof, 0.0)) > 0
@@ -195,7 +195,7 @@ def false_cues(time_s: np.ndarray, vehicle: np.ndarray, felt: np.ndarray,
 
 def false_cues_of(result: Any, thresholds: Mapping[str, float] | None = None
                   ) -> dict[str, FalseCue]:
-    """:func:`false_cues` of an :class:`~mcatune.evaluate.EvaluationResult`."""
+    """:func:`false_cues` of an :class:`~mcatune.evaluation.evaluate.EvaluationResult`."""
     return false_cues(result.time_s, result.vehicle, result.felt, thresholds,
                       getattr(result, "washout_extra", None))
 

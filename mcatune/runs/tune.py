@@ -1,0 +1,561 @@
+"""A tuning run: read the TOML config, build the FMUs if needed, search the washout's
+parameters with one or more optimizers, record every evaluation, resume when interrupted.
+
+Run directory ``<output_dir>/<name>/``: ``config.toml`` (the config as given),
+``traces.json`` (the traces as the run started; a resume must use the same), one
+sub-directory per optimizer (a :class:`~mcatune.tuning.store.RunRecord`: ``evaluations.csv``,
+``state.json``, ``best.json``) and ``summary.json`` (the best of all optimizers, with its
+fidelity and workspace figures, the traces, and the defaults and the tuned set re-run per
+trace).
+
+Traces (``docs/multitrace.md``): ``[trace] path = "..."``, or ``paths = [...]`` (with
+``weights``), or ``[[trace.files]]`` tables (``label``, ``weight``, ``mapping``,
+``start_s``, ``end_s``, ``fade_in_s``, ``prepend``); ``aggregate`` (``mean``, ``max``,
+``quantile`` with ``quantile``) says how the tuning traces combine into one fitness
+(:meth:`mcatune.evaluation.evaluate.Evaluator.evaluate_traces`). ``[validation]`` lists traces not
+tuned on, on which the defaults and the tuned set are re-run at the end.
+
+``[execution]``: ``kind`` (serial, process, dask), ``n_workers``, ``scheduler``,
+``max_tasks_per_child`` (default none: workers are replaced on memory growth), and the
+isolation settings of :func:`~mcatune.tuning.executors.executor_from_config`:
+``timeout_s`` (per evaluation; default derived from the first evaluations),
+``first_timeout_s``, ``in_process`` (serial only, for debugging) and
+``max_memory_growth_mib``. A run in which no evaluation succeeded (or a budget of 0) ends
+with a one-line RunError, the failures counted by kind in each optimizer's ``state.json``,
+and no ``best.json``.
+
+``[platform] parameters`` sets platform FMU parameters (e.g. its stroke; the workspace
+figures use the limits they give); ``[search] outside_range`` lets the listed
+``[search] values`` lie outside the washout FMU's declared range (an explicit opt-in,
+listed in the summary). Both: ``docs/runs.md``.
+
+The ``[workspace]`` table (:class:`~mcatune.evaluation.workspace.WorkspaceSpec`, ``docs/workspace.md``)
+says how the platform's workspace use enters the fitness; by default a candidate that
+reaches a stroke end or uses more than 90 % of the stroke ranks behind every one that does
+not (``mode = "constraint"``).
+
+A multi-objective optimizer (``nsga2``, ``docs/multiobjective.md``) minimises the record
+columns ``[optimizer] objectives`` (default fidelity and peak stroke fraction) with the
+workspace violation as its constraint when ``[workspace] mode = "constraint"``; the rule
+``[optimizer] select`` (``best_feasible`` or ``knee``) then picks the one set the run
+reports, from the records; the optimizer's sub-directory gets a ``front.csv``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mcatune.errors import ConfigError, McatuneError, RunError
+from mcatune.evaluation.evaluate import (
+    EvaluationSetup,
+    TraceSpec,
+)
+from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
+from mcatune.runs.tune_config import AUTO_OPTIMIZER, TuneConfig, resolve_fmu
+from mcatune.tuning.executors import VectorSpec, executor_from_config
+from mcatune.tuning.fidelity import screening_objective
+from mcatune.tuning.objective import batch_objective, columns_of
+from mcatune.tuning.optimizers import (
+    MULTI_OBJECTIVE_OPTIMIZERS,
+    Budget,
+    default_method,
+    default_options,
+    make_optimizer,
+    minimize,
+)
+from mcatune.tuning.optimizers.progress import ProgressBar
+from mcatune.tuning.space import SearchSpace, search_space_from_fmu
+from mcatune.tuning.store import (
+    STATE_FILE,
+    SearchRecord,
+    sha256_of,
+    write_json,
+)
+
+
+@dataclass
+class TuneResult:
+    """What a run found, per optimizer and overall."""
+
+    run_dir: Path
+    space: SearchSpace
+    best_parameters: dict[str, float]
+    best_fitness: float
+    best_optimizer: str
+    per_optimizer: dict[str, dict[str, Any]]
+
+
+def _resolved(spec: TraceSpec) -> TraceSpec:
+    """The spec with absolute paths (workers may run elsewhere)."""
+    return dataclasses.replace(spec, path=spec.path.resolve(),
+                               mapping=None if spec.mapping is None else spec.mapping.resolve())
+
+
+def prepare(config: TuneConfig) -> tuple[EvaluationSetup, SearchSpace]:
+    """Build or locate the FMUs, check every trace (tuning and validation: a bad file is a
+    TraceError naming file, column and row; a trace that starts mid-manoeuvre without a
+    fade-in warns here, once) and the search space."""
+    traces = tuple(_resolved(t) for t in config.traces)
+    for spec in (*traces, *config.validation):
+        spec.load()  # fail early, with the trace's own message
+    washout = resolve_fmu(config.washout_fmu, config.base_dir)
+    platform = resolve_fmu(config.platform_fmu, config.base_dir)
+    _check_platform(platform, config.platform_mapping)
+    platform_parameters = _checked_platform_parameters(config, platform)
+    space = _search_space(config, washout)
+    setup = EvaluationSetup(
+        washout_fmu=washout,
+        platform_fmu=platform,
+        trace_path=traces[0].path,
+        platform_mapping=config.platform_mapping,
+        fitness=config.fitness,
+        head_offset_m=config.head_offset_m,
+        washout_solver_step_s=config.washout_solver_step_s,
+        platform_solver_step_s=config.platform_solver_step_s,
+        fixed_parameters=tuple(sorted(space.fixed.items())),
+        omct_criteria=config.omct_criteria,
+        omct_weight=config.omct_weight,
+        omct_mode=config.omct_mode,
+        workspace=config.workspace,
+        false_cues=config.false_cues,
+        envelope=config.envelope,
+        traces=traces,
+        aggregate=config.aggregate,
+        quantile=config.quantile,
+        platform_parameters=tuple(sorted(platform_parameters.items())),
+    )
+    if config.envelope is not None:
+        _check_envelope(setup)
+    return setup, space
+
+
+def _check_envelope(setup: EvaluationSetup) -> None:
+    """Build the envelope certifier once, here, so that a washout or platform it cannot
+    certify (a washout other than the classical one, a platform without actuator outputs
+    or pose limits) is one line before the run starts, not a failure of every evaluation
+    in the workers."""
+    from mcatune.evaluation.envelope import (
+        EnvelopeCertifier,  # brings the linear model: only if asked
+    )
+
+    try:
+        EnvelopeCertifier(dataclasses.replace(setup, envelope=None), setup.envelope)
+    except McatuneError as exc:
+        raise ConfigError(f"[envelope]: {exc}".replace("[envelope]: [envelope]: ",
+                                                        "[envelope]: ")) from None
+
+
+def _checked_platform_parameters(config: TuneConfig, platform: Path) -> dict[str, float]:
+    """``[platform] parameters`` checked against the platform FMU: each a settable Real
+    parameter of it, inside its declared range (one ConfigError naming key and FMU)."""
+    if not config.platform_parameters:
+        return {}
+    from mcatune.evaluation.evaluate import check_platform_parameters
+    from mcatune.fmu.instance import load_model_description
+
+    md = load_model_description(platform)
+    return check_platform_parameters({v.name: v for v in md.modelVariables},
+                                     config.platform_parameters, platform.name)
+
+
+def _search_space(config: TuneConfig, washout: Path) -> SearchSpace:
+    """The search space of the config on the washout FMU; the values of
+    ``[search] outside_range`` are fixed as given, whatever the declared range (each must
+    be a fixed tunable parameter of the FMU)."""
+    outside = {n: float(config.values[n]) for n in config.outside_range}
+    inside = {k: v for k, v in config.values.items() if k not in outside}
+    space = search_space_from_fmu(washout, free=config.free, bounds=config.bounds,
+                                  values=inside)
+    for name in outside:
+        if name in space.names:
+            raise ConfigError(f"[search] outside_range: {name!r} is a free parameter (a "
+                              "fixed value goes outside its range, not a search)")
+        if name not in space.fixed:
+            import difflib
+
+            close = difflib.get_close_matches(name, list(space.fixed))
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            raise ConfigError(f"[search] outside_range: {name!r} is not a tunable parameter "
+                              f"of {washout.name}{hint}")
+    if not outside:
+        return space
+    return SearchSpace(space.parameters, {**space.fixed, **outside})
+
+
+def outside_range_facts(config: TuneConfig, washout: Path) -> dict[str, dict[str, Any]]:
+    """Per ``[search] outside_range`` name: the value fixed, the FMU's declared range and
+    whether the value lies outside it (the summary's ``outside_range``)."""
+    if not config.outside_range:
+        return {}
+    from mcatune.fmu.instance import load_model_description
+    from mcatune.tuning.space import tunable_parameters
+
+    declared = {p.name: p for p in tunable_parameters(load_model_description(washout))}
+    out = {}
+    for name in config.outside_range:
+        p, v = declared[name], float(config.values[name])
+        out[name] = {"value": v, "declared_range": [p.lower, p.upper],
+                     "outside": not p.lower <= v <= p.upper}
+    return out
+
+
+def _check_platform(platform: Path, mapping: Path | None) -> None:
+    """The platform FMU against the platform contract under the config's mapping (read
+    here: a missing or bad mapping file is named now, not in a worker)."""
+    from mcatune.fmu.contract import load_mapping, require_platform_fmu
+
+    require_platform_fmu(platform, load_mapping(mapping) if mapping is not None else None)
+
+
+def with_measured_optimizer(config: TuneConfig, space: SearchSpace) -> TuneConfig:
+    """``config`` with ``[optimizer] names = "auto"`` (the default) replaced by the optimizer
+    and options the time-to-quality benchmark found best for this many free parameters and
+    this budget (:func:`~mcatune.tuning.optimizers.default_method`, docs/optimizers.md); the
+    config's own options for that optimizer win key by key. Other configs are unchanged."""
+    if tuple(config.optimizers) != (AUTO_OPTIMIZER,):
+        return config
+    budget = config.max_evaluations if config.max_time_s is None else None
+    method = default_method(space.dim, budget)
+    options = {**default_options(method, space.dim),
+               **config.optimizer_options.get(method, {})}
+    return dataclasses.replace(config, optimizers=(method,),
+                               optimizer_options={method: options})
+
+
+def check_optimizers(config: TuneConfig, space: SearchSpace) -> None:
+    """Build each optimizer of the run once, as the run will (its options checked)."""
+    for name in config.optimizers:
+        options = dict(config.optimizer_options.get(name, {}))
+        if name in MULTI_OBJECTIVE_OPTIMIZERS:
+            options["n_objectives"] = len(config.objectives)
+        try:
+            make_optimizer(name, space.lower, space.upper, seed=config.seed, **options)
+        except ConfigError as exc:
+            raise ConfigError(f"[optimizer.options.{name}]: {exc}") from None
+
+
+def validation_setup(config: TuneConfig, setup: EvaluationSetup) -> EvaluationSetup | None:
+    """``setup`` on the config's validation traces instead of its tuning traces (None when
+    the config has none)."""
+    if not config.validation:
+        return None
+    traces = tuple(_resolved(t) for t in config.validation)
+    return dataclasses.replace(setup, trace_path=traces[0].path, traces=traces)
+
+
+KEEP = ("fitness", "fidelity", "indicators", "workspace_use", "per_trace", "false_cue_use",
+        "constraint_violation", "envelope")
+"""What a worker sends back per evaluation: the figures, no time signals."""
+
+
+def executor_for(config: TuneConfig) -> Any:
+    """The executor of a run's ``[execution]`` table, isolation settings included."""
+    options = {k: getattr(config, k) for k in ("first_timeout_s", "max_memory_growth_mib")
+               if getattr(config, k) is not None}
+    return executor_from_config(config.executor, config.n_workers, config.scheduler,
+                                config.max_tasks_per_child, timeout_s=config.timeout_s,
+                                in_process=bool(config.in_process),
+                                ship_files=config.ship_files,
+                                allowed_failures=config.allowed_failures, **options)
+
+
+def traces_record(config: TuneConfig) -> dict[str, Any]:
+    """The run's traces as plain values (``traces.json``; a resume must match it)."""
+    return {"traces": [_resolved(t).describe() for t in config.traces],
+            "validation": [_resolved(t).describe() for t in config.validation],
+            "aggregate": config.aggregate, "quantile": config.quantile}
+
+
+def _trace_info(specs: Sequence[TraceSpec]) -> list[dict[str, Any]]:
+    """Per trace: its spec, file hash, duration, samples and notes (as replayed)."""
+    out = []
+    for spec in specs:
+        spec = _resolved(spec)
+        trace = spec.load(quiet=True)
+        out.append({**spec.describe(), "sha256": sha256_of(spec.path),
+                    "duration_s": trace.duration_s, "n_samples": trace.n_samples,
+                    "dt_s": trace.dt_s, "notes": list(trace.notes)})
+    return out
+
+
+def tune(config: TuneConfig, progress: bool = True) -> TuneResult:
+    """Run (or resume) the tuning described by ``config``.
+
+    Everything is checked before the run folder exists (:meth:`mcatune.runs.run.Run.start`);
+    each optimizer runs to its budget; an interrupted run is resumed by running the same
+    config again (recorded evaluations are not repeated); a finished run is never
+    overwritten. At the end the washout defaults and the run's set are re-run on every
+    tuning and validation trace (``summary.json`` ``per_trace``).
+    """
+    from mcatune.runs.run import Run
+
+    return Run.start(config).execute(progress)
+
+
+def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: SearchSpace,
+            progress: bool = True, *, budgets: Mapping[str, int] | None = None,
+            warm_start: Any = None, extra: Mapping[str, Any] | None = None) -> TuneResult:
+    """The optimizers of a checked run whose folder exists (:class:`mcatune.runs.run.Run`),
+    then ``summary.json``. ``budgets``: per optimizer, an evaluation budget that replaces
+    the config's (a continuation, :mod:`mcatune.runs.continuation`); ``warm_start``: a
+    (k, dim) array of sets every optimizer starts from; ``extra``: more summary entries
+    (``warm_start``, ``continued``)."""
+    from mcatune.runs.run import SUMMARY_FILE, resolved_toml
+
+    summary_path = run_dir / SUMMARY_FILE
+    info = {"traces": _trace_info(config.traces), "validation": _trace_info(config.validation)}
+    spec = VectorSpec(setup, space, KEEP)
+    text = resolved_toml(config)
+    per_optimizer: dict[str, dict[str, Any]] = {}
+    with executor_for(config) as executor:
+        for name in config.optimizers:
+            budget = (Budget(int(budgets[name]), None) if budgets and name in budgets
+                      else Budget(config.max_evaluations, config.max_time_s))
+            per_optimizer[name] = _run_one(config, run_dir, name, space, spec, executor,
+                                           progress, text, budget, warm_start)
+        ok = {n: o for n, o in per_optimizer.items() if o.get("parameters")}
+        if not ok:
+            raise RunError(_no_success_message(config, per_optimizer))
+        best_name = min(ok, key=lambda n: ok[n]["fitness"])
+        best = per_optimizer[best_name]
+        final = _final_evaluations(config, setup, space, executor, best["parameters"])
+    notes = _final_notes(final, best["fitness"])
+    summary = {
+        "name": config.name,
+        "best_optimizer": best_name,
+        "best_fitness": best["fitness"],
+        "best_fidelity": best.get("fidelity"),
+        "best_workspace": best.get("workspace"),
+        "workspace": {"mode": config.workspace.mode,
+                      "max_stroke_fraction": config.workspace.max_stroke_fraction,
+                      "max_velocity_fraction": config.workspace.max_velocity_fraction,
+                      "weight": config.workspace.weight},
+        "best_parameters": best["parameters"],
+        "optimizers": per_optimizer,
+        **_pareto_summary(per_optimizer, best_name),
+        "washout_fmu": str(setup.washout_fmu),
+        "platform_fmu": str(setup.platform_fmu),
+        "platform_parameters": dict(setup.platform_parameters),
+        "outside_range": outside_range_facts(config, setup.washout_fmu),
+        "trace": str(setup.trace_path),
+        "traces": info["traces"],
+        "validation": info["validation"],
+        "aggregate": {"rule": config.aggregate, "quantile": config.quantile},
+        "per_trace": final,
+        "notes": notes,
+        "seed": config.seed,
+        "config_dir": str(config.base_dir),
+        "sha256": {
+            "washout_fmu": sha256_of(setup.washout_fmu),
+            "platform_fmu": sha256_of(setup.platform_fmu),
+            "trace": sha256_of(setup.trace_path),
+        },
+        **{k: v for k, v in (extra or {}).items() if v is not None},
+    }
+    write_json(summary_path, summary)
+    return TuneResult(run_dir, space, best["parameters"], best["fitness"], best_name,
+                      per_optimizer)
+
+
+def _none_if_nan(v: Any) -> Any:
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
+def _figures(result: Any, labels: Sequence[str]) -> dict[str, Any]:
+    """One final evaluation (a TaskResult) as summary figures: fitness, fidelity, workspace
+    and indicators of the aggregate, and the same per trace."""
+    if result.error is not None:
+        return {"error": result.error, "failure": result.failure}
+    cols = columns_of(result)
+    value = result.value
+
+    def split(flat: Mapping[str, float]) -> dict[str, Any]:
+        return {"fidelity": _none_if_nan(flat.get("fidelity", math.nan)),
+                "workspace": {k: _none_if_nan(flat[k]) for k in WORKSPACE_RECORD_KEYS
+                              if k in flat},
+                "indicators": {k: _none_if_nan(v) for k, v in flat.items()
+                               if k not in ("fidelity", *WORKSPACE_RECORD_KEYS)}}
+
+    per = value.get("per_trace")
+    if per is None:  # one trace: its figures are the aggregate's
+        per = {labels[0]: {k: v for k, v in cols.items()}}
+    prefixes = tuple(f"{label}." for label in labels)
+    aggregate = split({k: v for k, v in cols.items() if not k.startswith(prefixes)})
+    return {"fitness": _none_if_nan(float(value["fitness"])), **aggregate,
+            "per_trace": {label: split(figures) for label, figures in per.items()}}
+
+
+def _final_evaluations(config: TuneConfig, setup: EvaluationSetup, space: SearchSpace,
+                       executor: Any, tuned: Mapping[str, float]) -> dict[str, Any]:
+    """The washout defaults (free parameters at their defaults, the others as the config
+    fixes them) and the tuned set, re-run on the tuning traces and on the validation
+    traces through the run's executor: ``{"tuning"|"validation": {"defaults"|"tuned":
+    figures}}``."""
+    import numpy as np
+
+    X = np.array([[p.default for p in space.parameters],
+                  [float(tuned[n]) for n in space.names]], dtype=float).reshape(2, space.dim)
+    out: dict[str, Any] = {}
+    for role, s in (("tuning", setup), ("validation", validation_setup(config, setup))):
+        if s is None:
+            continue
+        results = executor.map(VectorSpec(s, space, KEEP), X)
+        out[role] = {which: _figures(r, s.labels)
+                     for which, r in zip(("defaults", "tuned"), results, strict=True)}
+    return out
+
+
+def _final_notes(final: Mapping[str, Any], best_fitness: float) -> list[str]:
+    """Facts from the final re-runs worth a line in the report."""
+    notes = []
+    tuned = final.get("tuning", {}).get("tuned", {})
+    if "error" in tuned:
+        notes.append(f"re-running the tuned set on the tuning traces failed: {tuned['error']}")
+    elif tuned.get("fitness") is not None and not math.isclose(
+            tuned["fitness"], best_fitness, rel_tol=1e-9, abs_tol=1e-12):
+        notes.append(f"the tuned set re-run gives fitness {tuned['fitness']:.9g}, the records "
+                     f"{best_fitness:.9g}")
+    for role in ("tuning", "validation"):
+        for which, figures in final.get(role, {}).items():
+            if "error" in figures and not (role == "tuning" and which == "tuned"):
+                notes.append(f"the {which} on the {role} traces failed: {figures['error']}")
+    return notes
+
+
+def _no_success_message(config: TuneConfig, per_optimizer: Mapping[str, Mapping[str, Any]]
+                        ) -> str:
+    """One line: no optimizer has a successful evaluation, with failure counts by reason."""
+    parts = []
+    for name, o in per_optimizer.items():
+        counts = o.get("failures") or {}
+        n = int(o.get("n_evaluations", 0) or 0)
+        detail = ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "none evaluated"
+        parts.append(f"{name}: {n} evaluation(s), failures {detail}")
+    return (f"run {config.name}: no successful evaluation ({'; '.join(parts)}); see "
+            f"{config.run_dir}/<optimizer>/evaluations.csv (error, failure columns)")
+
+
+def _pareto_summary(per_optimizer: Mapping[str, Mapping[str, Any]], best_name: str
+                    ) -> dict[str, Any]:
+    """``{"pareto": ...}`` of the multi-objective optimizer that gave the run's set (else the
+    first one run), or nothing when none ran."""
+    multi = [n for n, o in per_optimizer.items() if "pareto" in o]
+    if not multi:
+        return {}
+    name = best_name if best_name in multi else multi[0]
+    return {"pareto": {"optimizer": name, **per_optimizer[name]["pareto"]}}
+
+
+def _run_one(config: TuneConfig, run_dir: Path, name: str, space: SearchSpace,
+             spec: VectorSpec, executor: Any, progress: bool, config_text: str,
+             budget: Budget | None = None, warm_start: Any = None) -> dict[str, Any]:
+    sub = run_dir / name
+    options = dict(config.optimizer_options.get(name, {}))
+    seed = config.seed
+    multi = name in MULTI_OBJECTIVE_OPTIMIZERS
+    violation = config.violation_column
+    state = sub / STATE_FILE
+    if state.exists() and json.loads(state.read_text()).get("status") == "finished":
+        best_file = sub / "best.json"
+        best = json.loads(best_file.read_text()) if best_file.exists() else {}
+        finished_state = json.loads(state.read_text())
+        out = {"fitness": best.get("fitness", math.inf), "parameters": best.get("params", {}),
+               "fidelity": best.get("fidelity"), "workspace": best.get("workspace"),
+               "n_evaluations": int(finished_state.get("n_evaluations", 0)),
+               "failures": finished_state.get("failures", {}), "resumed": "finished",
+               **_read_history(sub)}
+        selection = finished_state.get("selection")
+        if multi and selection is not None:
+            out.update(_selection_entries(selection))
+        return out
+    meta: dict[str, Any] = {"optimizer_options": options, "run": config.name}
+    if len(config.traces) > 1:
+        meta["traces"] = list(config.labels)
+    if multi:
+        options["n_objectives"] = len(config.objectives)
+        meta.update(objectives=list(config.objectives), select=config.select,
+                    violation=violation)
+    record_config = sub / "config.toml"
+    if record_config.exists():  # the run's identity was checked by Run.start
+        config_text = record_config.read_text()
+    with SearchRecord.open(sub, config_text, space, optimizer=name, seed=seed,
+                           meta=meta) as rec:
+        optimizer = make_optimizer(name, space.lower, space.upper, seed=rec.seed, **options)
+        if warm_start is not None:
+            optimizer.warm_start(warm_start)
+        if budget is None:
+            budget = Budget(config.max_evaluations, config.max_time_s)
+        bar = ProgressBar(total=budget.max_evaluations, desc=name) if progress else None
+        objective = (batch_objective(rec, executor, spec, objectives=config.objectives,
+                                     violation=violation)
+                     if multi else batch_objective(rec, executor, spec))
+        screening = None
+        if config.screening is not None and not multi:
+            screening = screening_objective(objective, executor, spec, config.screening)
+            objective = screening
+        try:
+            result = minimize(objective, optimizer, budget, bar,
+                              time_spent_s=rec.elapsed_before_s)
+        finally:
+            if bar is not None:
+                bar.close()
+        # the search's own course first: the record's state marks it finished next
+        history = {"history": [[int(n), float(f)] for n, f in result.history],
+                   "info": json.loads(json.dumps(result.info, default=str))}
+        write_json(sub / HISTORY_FILE, history)
+        selection = (rec.finish(result, objectives=config.objectives, rule=config.select,
+                                violation=violation)
+                     if multi else rec.finish(result))
+    # The set and fitness from the records (best.json: the best row, or the row a
+    # multi-objective rule chose), so optimizers are compared like with like; none when no
+    # evaluation succeeded.
+    best_file = sub / "best.json"
+    best = json.loads(best_file.read_text()) if best_file.exists() else {}
+    out = {
+        "fitness": float(best["fitness"]) if best else math.inf,
+        "parameters": best.get("params", {}),
+        "fidelity": best.get("fidelity"),
+        "workspace": best.get("workspace"),
+        "n_evaluations": int(result.n_evaluations),
+        **({"screening": screening.counts()} if screening is not None else {}),
+        "failures": rec.failure_counts(),
+        "elapsed_s": float(result.elapsed_s),
+        "stop_reasons": {k: str(v) for k, v in dict(result.stop_reasons).items()},
+        **history,
+    }
+    if selection is not None:
+        out.update(_selection_entries(selection))
+    return out
+
+
+HISTORY_FILE = "history.json"
+"""``<run>/<optimizer>/history.json``: the search's best-so-far course, (evaluations told,
+best fitness) at each improvement, and the optimizer's own facts (``info``), written as the
+search finishes."""
+
+
+def _read_history(sub: Path) -> dict[str, Any]:
+    """The ``history`` and ``info`` of a finished search (empty lists/dicts when it
+    finished before ``history.json`` was written)."""
+    path = sub / HISTORY_FILE
+    data = json.loads(path.read_text()) if path.exists() else {}
+    return {"history": data.get("history", []), "info": data.get("info", {})}
+
+
+def _selection_entries(selection: Mapping[str, Any]) -> dict[str, Any]:
+    """Per-optimizer summary entries of a multi-objective run's selection."""
+    return {
+        "selection": {k: selection.get(k) for k in ("rule", "eval", "feasible", "note")},
+        "front_size": int(selection.get("front_size", 0)),
+        "pareto": {"objectives": list(selection.get("objectives", [])),
+                   "violation": selection.get("violation"),
+                   "select": selection.get("rule"),
+                   "front": list(selection.get("front", [])),
+                   "chosen": selection.get("eval")},
+    }
