@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mcatune.build import DEFAULT_BUILD, LEGACY_BUILD, BuildOptions, build_fmu
-from mcatune.build.build import DEFAULT_MODELICA_DIR
+from mcatune.builder import DEFAULT_BUILD, LEGACY_BUILD, BuildOptions, build_fmu
+from mcatune.builder.build import DEFAULT_MODELICA_DIR
 from mcatune.evaluation.evaluate import EvaluationResult, EvaluationSetup, Evaluator
 from mcatune.signals.traces import Trace, load_trace, save_trace, trace_from_arrays
 

@@ -21,7 +21,7 @@ import statistics
 import time
 from pathlib import Path
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.evaluation.envelope import EnvelopeCertifier, EnvelopeSpec
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.frequency.linear import linearise

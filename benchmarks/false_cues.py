@@ -19,7 +19,7 @@ import statistics
 import time
 from pathlib import Path
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.evaluation.cues import FalseCueUse, false_cues
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 

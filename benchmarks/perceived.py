@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _setups import RESULTS, TUNED, interleaved, machine, scratch, trace_90s  # noqa: E402
 
-from mcatune.build import ensure_fmu  # noqa: E402
+from mcatune.builder import ensure_fmu  # noqa: E402
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator  # noqa: E402
 from mcatune.evaluation.indicators import FitnessSpec  # noqa: E402
 from mcatune.evaluation.vestibular import Perceiver  # noqa: E402

@@ -34,7 +34,7 @@ from _setups import (  # noqa: E402
     trace_90s,
 )
 
-from mcatune.build import BuildOptions  # noqa: E402
+from mcatune.builder import BuildOptions  # noqa: E402
 
 STEPS_S = (0.01, 0.005, 0.0025)
 RK2_STEPS_S = (0.01, 0.005)

@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _setups import RESULTS, TUNED, interleaved, machine, scratch, trace_90s  # noqa: E402
 
-from mcatune.build import ensure_fmu  # noqa: E402
+from mcatune.builder import ensure_fmu  # noqa: E402
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator  # noqa: E402
 from mcatune.models import DEFAULT_PLATFORM  # noqa: E402
 

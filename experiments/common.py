@@ -137,7 +137,7 @@ _FMUS: dict[str, Path] = {}
 def fmu_path(model: str) -> Path:
     """The FMU of a Modelica class of ``mcatune/modelica/`` (built on first use)."""
     if model not in _FMUS:
-        from mcatune.build import ensure_fmu
+        from mcatune.builder import ensure_fmu
 
         _FMUS[model] = Path(ensure_fmu(model))
     return _FMUS[model]

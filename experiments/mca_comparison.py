@@ -287,7 +287,7 @@ def main() -> None:
         out_json.write_text(json.dumps(data, indent=1) + "\n")
         write_markdown(data)
         return
-    from mcatune.build import ensure_fmu
+    from mcatune.builder import ensure_fmu
 
     fmus = {w: ensure_fmu(m) for w, (m, _) in WASHOUTS.items()}
     runs: dict[str, dict[str, list[dict[str, Any]]]] = {}
@@ -366,7 +366,7 @@ def main() -> None:
 
 
 def add_omct(data: dict[str, Any]) -> None:
-    from mcatune.build import ensure_fmu
+    from mcatune.builder import ensure_fmu
 
     for per_washout in data["results"].values():
         for washout, entry in per_washout.items():

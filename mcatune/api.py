@@ -51,8 +51,8 @@ TIME_INDEX = "time_s"
 
 
 def fmu_dir() -> Path:
-    """Where the project's FMUs are built (:func:`mcatune.build.build.default_fmu_dir`)."""
-    from mcatune.build.build import DEFAULT_FMU_DIR
+    """Where the project's FMUs are built (:func:`mcatune.builder.build.default_fmu_dir`)."""
+    from mcatune.builder.build import DEFAULT_FMU_DIR
 
     return DEFAULT_FMU_DIR
 
@@ -66,7 +66,7 @@ def build(model: str = DEFAULT_WASHOUT, *, force: bool = False,
     >>> mt.build("MCAPlatforms.Rig3DOF").name  # doctest: +SKIP
     'Rig3DOF.fmu'
     """
-    from mcatune.build import build_fmu
+    from mcatune.builder import build_fmu
 
     return build_fmu(model, out_dir=out_dir, force=force)
 

@@ -63,8 +63,8 @@ def parse_sets(items: Sequence[str] | None) -> dict[str, float]:
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    from mcatune.build import build_fmu
-    from mcatune.build.build import is_up_to_date
+    from mcatune.builder import build_fmu
+    from mcatune.builder.build import is_up_to_date
 
     for model in args.models:
         fresh = not args.force and is_up_to_date(model, args.modelica, args.out_dir)
@@ -477,7 +477,7 @@ def _washout_parameters(cfg, sets: dict[str, float]) -> tuple[Path, dict[str, fl
 
 
 def cmd_bode(args: argparse.Namespace) -> int:
-    from mcatune.frequency import bode_text, load_criteria, omct_fmu, omct_model
+    from mcatune.frequency import bode_text, load_criteria, omct_fmu, omct_model, plot_omct
     from mcatune.runs.tune_config import resolve_fmu
 
     if args.run and args.config:
@@ -515,7 +515,7 @@ def cmd_bode(args: argparse.Namespace) -> int:
         fmt = path.suffix.lstrip(".").lower()
         if fmt not in ("svg", "png", "pdf"):
             raise ConfigError(f"--plot {path}: use a .svg, .png or .pdf file name")
-        result.plot(criteria).savefig(path, format=fmt)
+        plot_omct(result, criteria).savefig(path, format=fmt)
         print(f"plot: {path}")
     return 0
 

@@ -25,8 +25,8 @@ def _log(msg: str) -> None:
 
 def build_project_fmus(models: tuple[str, ...] = PROJECT_MODELS) -> list[Path]:
     """Build the project's FMUs that are missing or stale (cached otherwise)."""
-    from mcatune.build import ensure_fmu
-    from mcatune.build.build import is_up_to_date
+    from mcatune.builder import ensure_fmu
+    from mcatune.builder.build import is_up_to_date
 
     paths = []
     for model in models:

@@ -30,7 +30,7 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     """Build the shared FMUs in the controlling process (not again in each xdist worker)."""
     if hasattr(session.config, "workerinput"):  # an xdist worker: the controller built them
         return
-    from mcatune.build import ensure_fmu
+    from mcatune.builder import ensure_fmu
 
     for model in SHARED_MODELS:
         ensure_fmu(model)

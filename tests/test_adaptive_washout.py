@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.cli import main
 from mcatune.conventions import MOTION, G, body_rates_to_euler_rates, body_to_inertial
 from mcatune.fmu.instance import FmuInstance

@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 
 import mcatune as mt
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.errors import ConfigError, RunError, TraceError
 from mcatune.evaluation.evaluate import WASHOUT_EXTRA, EvaluationSetup, Evaluator

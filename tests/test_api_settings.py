@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import mcatune as mt
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.conventions import G
 from mcatune.errors import ConfigError
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.cli import main, one_line, parse_sets
 from mcatune.conventions import G
 from mcatune.errors import ConfigError

@@ -14,7 +14,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.cli import main
 from mcatune.errors import ConfigError, FmuError
 from mcatune.fmu.contract import (
@@ -485,7 +485,7 @@ def test_unit_definitions_give_the_scale_and_the_dimension():
 def _blowup_fmu(tmp_path: Path) -> Path:
     """A 'platform' whose state leaves to infinity at t = pi/2 (y' = y^2 + 1, y(0) = 0:
     y = tan t); our FMI shell then refuses the step and logs why."""
-    from mcatune.build import build_fmu
+    from mcatune.builder import build_fmu
 
     root = tmp_path / "lib"
     (root / "BlowupLib").mkdir(parents=True)

@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.conventions import G
 from mcatune.fmu.instance import pid_alive
 from mcatune.signals.traces import save_trace, trace_from_arrays

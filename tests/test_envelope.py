@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.conventions import MOTION, G
 from mcatune.errors import ConfigError
 from mcatune.evaluation.envelope import (

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from manoeuvres import smooth_manoeuvre
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.errors import ConfigError, FmuError
 from mcatune.evaluation.cues import FalseCueSpec
@@ -278,7 +278,7 @@ def test_omct_in_the_fitness_without_a_linear_model_fails_once_at_setup(fmus, tr
     ConfigError when the evaluator is built, not an inf fitness on every evaluation."""
     import zipfile
 
-    from mcatune.build import build
+    from mcatune.builder import build
 
     bare = tmp_path / "NoEquations.fmu"
     with zipfile.ZipFile(fmus["washout"]) as src, zipfile.ZipFile(bare, "w") as dst:
@@ -316,8 +316,8 @@ def test_the_default_build_flags_change_no_number_of_an_evaluation(fmus, trace_p
     """The default build (-funroll-loops, and -flto with GCC) against the flags before them
     (-O2 -fno-math-errno, no LTO): the same washout and hexapod FMU outputs, felt motion and
     fitness, bit for bit (neither flag lets the compiler reassociate or contract)."""
-    from mcatune.build import DEFAULT_BUILD, BuildOptions, build_fmu
-    from mcatune.build.build import DEFAULT_MODELICA_DIR
+    from mcatune.builder import DEFAULT_BUILD, BuildOptions, build_fmu
+    from mcatune.builder.build import DEFAULT_MODELICA_DIR
 
     before = BuildOptions(cflags=("-O2", "-fno-math-errno"), lto=False)
     assert before != DEFAULT_BUILD

@@ -11,7 +11,7 @@ import pytest
 from fmpy.validation import validate_fmu
 from scipy import signal
 
-from mcatune.build import build_fmu, find_c_compiler, is_up_to_date
+from mcatune.builder import build_fmu, find_c_compiler, is_up_to_date
 from mcatune.errors import CompilerNotFoundError, ExportError, UnsupportedConstructError
 from mcatune.fmu.instance import FmuInstance, load_model_description
 from mcatune.fmu.master import run_single
@@ -220,7 +220,7 @@ def loop_library(tmp_path_factory) -> Path:
 def test_nonlinear_output_loop_is_torn_and_solved_by_newton(loop_library, fmu_dir):
     """y^3 + a y + 0.1 sin(y) = x(t), x' = u - x: the FMU's y solves it at every step
     (Newton from the previous solutions; x analytic), s = sin(y) is torn out of the loop."""
-    from mcatune.build.model import solve_model
+    from mcatune.builder.model import solve_model
 
     solved = solve_model(loop_library, "LoopTests.CubicOutput")
     assert [v.name for v in solved.loop_variables] == ["yy"]  # s was eliminated by tearing
@@ -276,7 +276,7 @@ def test_build_options_keep_results_and_the_legacy_build_stays_available(tmp_pat
     """The default build (comparisons instead of libm fmin/fmax, -fno-math-errno) gives the
     same numbers as the legacy one, bit for bit; the explicit midpoint option (rk_order=2)
     is second-order accurate; non-default builds cannot overwrite the project's FMUs."""
-    from mcatune.build import DEFAULT_BUILD, LEGACY_BUILD, BuildOptions
+    from mcatune.builder import DEFAULT_BUILD, LEGACY_BUILD, BuildOptions
 
     lib = tmp_path / "lib"
     (lib / "ClampTests").mkdir(parents=True)

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from faulty_fmu import build_faulty_fmu
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.conventions import G
 from mcatune.errors import FmuError
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator

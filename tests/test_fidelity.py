@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from manoeuvres import smooth_manoeuvre
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.errors import ConfigError
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator, TraceSpec
 from mcatune.signals.traces import save_trace

@@ -1,4 +1,4 @@
-"""The FMI 2.0 shell of exported FMUs (mcatune/build/fmi2_shell.c): its state machine,
+"""The FMI 2.0 shell of exported FMUs (mcatune/builder/fmi2_shell.c): its state machine,
 argument checks, memory and CasADi failures, FMU state and log categories, driven through
 fmpy's low-level FMU2Slave in legal and illegal orders (FMI 2.0.4, section 4.2.4)."""
 
@@ -26,8 +26,8 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-from mcatune.build import build_fmu, find_c_compiler
-from mcatune.build.model import shell_config_lines, solve_model
+from mcatune.builder import build_fmu, find_c_compiler
+from mcatune.builder.model import shell_config_lines, solve_model
 from mcatune.fmu.instance import load_model_description
 
 LIBRARY = Path(__file__).parent / "modelica"

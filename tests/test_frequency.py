@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mcatune.build import build_fmu, ensure_fmu
+from mcatune.builder import build_fmu, ensure_fmu
 from mcatune.conventions import G
 from mcatune.errors import ConfigError
 from mcatune.frequency import (
@@ -26,8 +26,10 @@ from mcatune.frequency import (
     fit_sine,
     load_criteria,
     omct_fmu,
+    omct_frame,
     omct_model,
     omct_responses,
+    plot_omct,
     sinacori_fidelity,
     washout_defaults,
     washout_linear_model,
@@ -245,12 +247,12 @@ def test_parameter_set_outside_a_range_is_reported_out(defaults):
     np.testing.assert_allclose(hi["distance"], (hi["gain_min"] - hi["gain"]) / hi["gain_min"])
     assert criteria_penalty(bad, crit) == pytest.approx(chk["distance"].sum())
     assert criteria_penalty(bad, crit) > 0
-    frame = bad.to_frame(crit)
+    frame = omct_frame(bad, crit)
     assert list(frame.columns[:7]) == ["test", "number", "label", "unit", "frequency_rad_s",
                                        "gain", "phase_deg"]
     assert (frame["in_range"] == chk["in_range"]).all()
     assert "OUT" in bode_text(bad, crit)
-    assert bad.to_frame()["in_range"].isna().all()
+    assert omct_frame(bad)["in_range"].isna().all()
 
 
 def test_criteria_file_interpolates_in_log_frequency_and_checks_its_input(tmp_path):
@@ -299,7 +301,7 @@ def test_sinacori_bands():
 def test_plot_marks_points_in_and_out(defaults):
     crit = load_criteria()
     res = omct_model({"ra_scale_x": 0.1}, tests=["pitch", "surge", "heave"], defaults=defaults)
-    fig = res.plot(crit)
+    fig = plot_omct(res, crit)
     visible = [ax for ax in fig.axes if ax.get_visible()]
     assert len(visible) == 6
     n_out = int((check(res, crit)["in_range"] == False).sum())  # noqa: E712

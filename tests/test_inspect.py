@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from faulty_fmu import build_faulty_fmu, declare_unit, define_unit
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.cli import main
 from mcatune.conventions import POSE
 from mcatune.errors import FmuError
@@ -155,7 +155,7 @@ offset, the setpoint and the feedback of heave about different references)."""
 def servos(tmp_path_factory) -> dict[str, Path]:
     """One dynamics twice (tests/modelica/MappingTests): PoseServo with the contract's
     names, ScaledPoseServo in a vendor's scales, offsets and signs; and the mapping."""
-    from mcatune.build import build_fmu
+    from mcatune.builder import build_fmu
 
     folder = tmp_path_factory.mktemp("servos")
     out = {m: build_fmu(f"MappingTests.{m}", ROOT / "tests" / "modelica", folder)

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 import mcatune as mt
-from mcatune.build import build
+from mcatune.builder import build
 
 trace, out = Path(sys.argv[1]), Path(sys.argv[2])
 washout = mt.build("MCATune.ClassicalWashout")  # from the package's Modelica sources
@@ -144,7 +144,7 @@ def test_a_wheel_installed_elsewhere_builds_its_fmus_and_evaluates_like_the_chec
     ({"HOME": "{tmp}"}, "{tmp}/.cache/mcatune/fmus"),
 ])
 def test_the_fmu_folder_outside_a_checkout(tmp_path, monkeypatch, setting, expected):
-    from mcatune.build import build
+    from mcatune.builder import build
 
     for key in ("MCATUNE_FMU_DIR", "XDG_CACHE_HOME"):
         monkeypatch.delenv(key, raising=False)
@@ -155,7 +155,7 @@ def test_the_fmu_folder_outside_a_checkout(tmp_path, monkeypatch, setting, expec
 
 
 def test_in_a_checkout_the_fmus_stay_in_its_fmus_folder(monkeypatch):
-    from mcatune.build import build
+    from mcatune.builder import build
 
     monkeypatch.delenv("MCATUNE_FMU_DIR", raising=False)
     assert build.in_source_checkout(ROOT)

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import washout_reference as ref
 
-from mcatune.build import build, ensure_fmu
+from mcatune.builder import build, ensure_fmu
 from mcatune.conventions import MOTION, G
 from mcatune.errors import ConfigError
 from mcatune.frequency import (

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.cli import main
 from mcatune.conventions import G
 from mcatune.errors import ConfigError, TraceError

@@ -126,7 +126,7 @@ def test_space_is_hashable_and_equal_by_value():
 
 
 def test_real_washout_fmu():
-    from mcatune.build import ensure_fmu
+    from mcatune.builder import ensure_fmu
 
     fmu = ensure_fmu("MCATune.ClassicalWashout")
     space = search_space_from_fmu(fmu, free=["tc_tilt_limit_y", "lpf_wn_y"])

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from test_cli import error_line
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.cli import main
 from mcatune.fmu.contract import check_platform_fmu, load_mapping
 from mcatune.fmu.template import mapping_template, words

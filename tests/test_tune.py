@@ -251,7 +251,7 @@ def broken_platforms(tmp_path_factory) -> dict[str, Path]:
     sys.path.insert(0, str(ROOT / "tests"))
     from faulty_fmu import build_faulty_fmu
 
-    from mcatune.build import ensure_fmu
+    from mcatune.builder import ensure_fmu
 
     d = tmp_path_factory.mktemp("broken")
     source = shutil.copy(ensure_fmu("MCAPlatforms.Hexapod6DOF"), d / "Hexapod6DOF.fmu")

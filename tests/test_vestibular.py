@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.conventions import MOTION, G, gravity_in_body
 from mcatune.errors import ConfigError
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator

@@ -14,7 +14,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from washout_reference import CHANNELS, washout_transfer_functions
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.conventions import (
     ANGULAR_VELOCITY,
     MOTION,

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from mcatune.build import ensure_fmu
+from mcatune.builder import ensure_fmu
 from mcatune.conventions import POSE, G
 from mcatune.errors import ConfigError
 from mcatune.evaluation.cues import FalseCueSpec

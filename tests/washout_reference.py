@@ -69,7 +69,7 @@ def washout_defaults(fmu_path: Path | str | None = None) -> dict[str, float]:
     ----------
     fmu_path
         The washout FMU. ``None``: the project's ``fmus/ClassicalWashout.fmu``, built from
-        ``mcatune/modelica/`` first if missing or stale (``mcatune.build.ensure_fmu``).
+        ``mcatune/modelica/`` first if missing or stale (``mcatune.builder.ensure_fmu``).
 
     Returns
     -------
@@ -79,7 +79,7 @@ def washout_defaults(fmu_path: Path | str | None = None) -> dict[str, float]:
     from fmpy import read_model_description
 
     if fmu_path is None:
-        from mcatune.build import ensure_fmu
+        from mcatune.builder import ensure_fmu
 
         fmu_path = ensure_fmu(WASHOUT_MODEL)
     fmu_path = Path(fmu_path)

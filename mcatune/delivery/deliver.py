@@ -144,11 +144,11 @@ def build_tuned_fmu(pset: ParameterSet, model: str, name: str, out: Path,
                     modelica_dir: Path | None = None) -> Path:
     """Rebuild the washout with the set's values as start values: the Modelica model of
     :func:`modelica_text`, next to a copy of the Modelica library, through
-    :func:`mcatune.build.build_fmu`; checked with ``fmpy.validation.validate_fmu``."""
+    :func:`mcatune.builder.build_fmu`; checked with ``fmpy.validation.validate_fmu``."""
     from fmpy.validation import validate_fmu
 
-    from mcatune.build import build_fmu
-    from mcatune.build.build import DEFAULT_MODELICA_DIR, source_hash
+    from mcatune.builder import build_fmu
+    from mcatune.builder.build import DEFAULT_MODELICA_DIR, source_hash
 
     lib = Path(modelica_dir or DEFAULT_MODELICA_DIR)
     info = _build_info(pset.washout_fmu)

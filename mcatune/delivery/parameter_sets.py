@@ -83,7 +83,7 @@ def washout_parameters(washout_fmu: Path) -> tuple[Parameter, ...]:
 
 def default_washout_fmu() -> Path:
     """The project's washout FMU (built from mcatune/modelica/ if missing)."""
-    from mcatune.build import ensure_fmu
+    from mcatune.builder import ensure_fmu
     from mcatune.models import DEFAULT_WASHOUT
 
     return ensure_fmu(DEFAULT_WASHOUT)

@@ -330,7 +330,7 @@ class EvaluationSetup:
         if self.vestibular_fmu is not None:
             object.__setattr__(self, "vestibular_fmu", Path(self.vestibular_fmu))
         elif self.fitness.compare == "perceived":
-            from mcatune.build import ensure_fmu
+            from mcatune.builder import ensure_fmu
             from mcatune.evaluation.vestibular import VESTIBULAR_MODEL
 
             object.__setattr__(self, "vestibular_fmu", ensure_fmu(VESTIBULAR_MODEL))
@@ -1013,7 +1013,7 @@ def evaluate(
     workspace: WorkspaceSpec | None = None,
 ) -> EvaluationResult:
     """Evaluate one parameter set (builds our FMUs first if they are missing)."""
-    from mcatune.build import ensure_fmu
+    from mcatune.builder import ensure_fmu
 
     washout_fmu = Path(washout_fmu) if washout_fmu else ensure_fmu(DEFAULT_WASHOUT)
     platform_fmu = Path(platform_fmu) if platform_fmu else ensure_fmu(DEFAULT_PLATFORM)

@@ -89,7 +89,7 @@ class Perceiver:
                  parameters: Mapping[str, float] | None = None,
                  solver_step_s: float | None = DEFAULT_VESTIBULAR_SOLVER_STEP_S) -> None:
         if fmu is None:
-            from mcatune.build import ensure_fmu
+            from mcatune.builder import ensure_fmu
 
             fmu = ensure_fmu(VESTIBULAR_MODEL)
         self.instance = FmuInstance(fmu, "vestibular")

@@ -98,7 +98,7 @@ def compiled_library(source: Path, what: str) -> ctypes.CDLL:
         if not target.exists():
             # the exporter (CasADi, pymoca) is imported only to compile: a cached loop
             # loads without it (~0.2 s of each worker's start-up)
-            from mcatune.build.build import _fmi_headers, find_c_compiler
+            from mcatune.builder.build import _fmi_headers, find_c_compiler
 
             target.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)

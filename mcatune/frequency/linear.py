@@ -1,7 +1,7 @@
 """The linear model of a washout FMU, derived from the FMU's own equations.
 
 Every FMU built by mcatune's exporter carries its equations as serialised CasADi functions
-(``resources/mcatune_linear.json``, written by :func:`mcatune.build.build.linear_resource`):
+(``resources/mcatune_linear.json``, written by :func:`mcatune.builder.build.linear_resource`):
 ``x' = f(x, u, p, t)``, ``y = g(x, u, p, t, z)`` and, for a model with an output loop,
 ``0 = r(z, x, u, p, t)``. :func:`linear_model` linearises them with CasADi's automatic
 differentiation (exact Jacobians, no finite differences) at the rest point the FMU starts
@@ -39,7 +39,7 @@ from mcatune.conventions import MOTION, G
 from mcatune.errors import ConfigError, FmuError
 
 RESOURCE = "resources/mcatune_linear.json"
-"""Member of the FMU zip with the equations (``mcatune.build.build.LINEAR_RESOURCE``)."""
+"""Member of the FMU zip with the equations (``mcatune.builder.build.LINEAR_RESOURCE``)."""
 FORMAT = 1
 REST_INPUTS: dict[str, float] = dict(zip(MOTION, (0.0, 0.0, G, 0.0, 0.0, 0.0), strict=True))
 """A washout's inputs at rest (MOTION names): level and still, gravity in the force."""
@@ -422,11 +422,11 @@ def washout_defaults(fmu_path: Path | str | None = None) -> WashoutDefaults:
     from its model description (so a vendor's FMU has them too).
 
     ``fmu_path=None``: the project's default washout, built from ``mcatune/modelica/`` first
-    if missing or stale (``mcatune.build.ensure_fmu``)."""
+    if missing or stale (``mcatune.builder.ensure_fmu``)."""
     from fmpy import read_model_description
 
     if fmu_path is None:
-        from mcatune.build import ensure_fmu
+        from mcatune.builder import ensure_fmu
         from mcatune.models import DEFAULT_WASHOUT
 
         fmu_path = ensure_fmu(DEFAULT_WASHOUT)

@@ -43,9 +43,7 @@ channel that is improper, like the lever arm of the angular acceleration, is no 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import control
 import numpy as np
@@ -53,19 +51,14 @@ import pandas as pd
 
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.errors import ConfigError
-from mcatune.frequency.criteria import Criteria, check
 from mcatune.frequency.linear import frequency_response, linear_model
 from mcatune.frequency.omct_catalog import (
     GRAVITY_COUPLING,
     OMCT_FREQUENCIES_RAD_S,
-    OMCT_TESTS,
     OmctTest,
     select_tests,
 )
-from mcatune.frequency.omct_report import plot_omct
-
-if TYPE_CHECKING:
-    from matplotlib.figure import Figure
+from mcatune.frequency.omct_result import OmctResult
 
 PHASE_POINTS_PER_DECADE = 40
 """Density of the grid the phase is unwrapped on: a step of 6 % in frequency, so even a
@@ -90,7 +83,7 @@ def washout_fmu_path(fmu_path: Path | str | None = None,
     source = getattr(defaults, "fmu_path", None)
     if source is not None:
         return Path(source)
-    from mcatune.build import ensure_fmu
+    from mcatune.builder import ensure_fmu
     from mcatune.models import DEFAULT_WASHOUT
 
     return ensure_fmu(DEFAULT_WASHOUT)
@@ -231,50 +224,6 @@ def nearest_branch_deg(phase_deg: np.ndarray | float, reference_deg: np.ndarray 
     return p - 360.0 * np.round((p - ref) / 360.0)
 
 
-# -- results ------------------------------------------------------------------------------
-
-
-@dataclass
-class OmctResult:
-    """Gain and phase of OMCT tests at their frequencies, from the model or from the FMUs.
-
-    ``points`` has one row per (test, frequency): ``test`` (id), ``number``, ``label``,
-    ``unit``, ``frequency_rad_s``, ``gain``, ``phase_deg`` and, for FMU runs, the diagnosis
-    columns of :func:`~mcatune.frequency.sine_runs.omct_fmu`. ``curves`` holds the linear
-    model on a dense grid (same first columns) for plotting.
-    """
-
-    points: pd.DataFrame
-    source: str
-    parameters: dict[str, float]
-    curves: pd.DataFrame | None = None
-    notes: tuple[str, ...] = field(default_factory=tuple)
-
-    @property
-    def tests(self) -> tuple[OmctTest, ...]:
-        """The tests present, in OMCT order."""
-        ids = set(self.points["test"])
-        return tuple(t for t in OMCT_TESTS if t.id in ids)
-
-    def to_frame(self, criteria: Criteria | None = None) -> pd.DataFrame:
-        """``points`` plus ``in_range`` (True/False; NA where ``criteria`` is None or has no
-        range at that point) and, with criteria, the bounds."""
-        df = self.points.copy()
-        if criteria is None:
-            df["in_range"] = pd.array([pd.NA] * len(df), dtype="boolean")
-            return df
-        chk = check(self, criteria)
-        for col in ("gain_min", "gain_max", "phase_min_deg", "phase_max_deg", "in_range"):
-            df[col] = chk[col].to_numpy()
-        df["in_range"] = df["in_range"].astype("boolean")
-        return df
-
-    def plot(self, criteria: Criteria | None = None) -> Figure:
-        """Bode-style figure: gain and phase vs frequency per test, ranges shaded, points
-        marked in (green) or out (red). A :class:`matplotlib.figure.Figure` (Agg, no GUI)."""
-        return plot_omct(self, criteria)
-
-
 def omct_model(
     params: Mapping[str, float] | None = None,
     *,
@@ -337,8 +286,8 @@ def _notes(head_offset_m: Sequence[float], gravity: bool) -> tuple[str, ...]:
 
 
 __all__ = [
-    "LOW_FREQUENCY_FACTOR", "ORIGIN_POLE_RAD_S", "PHASE_POINTS_PER_DECADE", "OmctResult",
-    "bode_data", "bode_points", "felt_responses", "natural_phase_deg", "nearest_branch_deg",
-    "omct_model", "omct_responses", "omct_test_response", "phase_grid", "washout_fmu_path",
+    "LOW_FREQUENCY_FACTOR", "ORIGIN_POLE_RAD_S", "PHASE_POINTS_PER_DECADE", "bode_data",
+    "bode_points", "felt_responses", "natural_phase_deg", "nearest_branch_deg", "omct_model",
+    "omct_responses", "omct_test_response", "phase_grid", "washout_fmu_path",
     "washout_linear_model",
 ]

@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 from mcatune.errors import McatuneError, RunError
 from mcatune.report import plots
 
-REPORT_TEMPLATE = Path(__file__).parent / "report" / "report.html"
+REPORT_TEMPLATE = Path(__file__).parent / "report.html"
 
 
 def report_css(footer: str) -> str:

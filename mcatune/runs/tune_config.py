@@ -69,17 +69,17 @@ def resolve_fmu(spec: str, base: Path) -> Path:
         path = path if path.is_absolute() else (base / path)
         if not path.exists():
             hint = ""
-            from mcatune.build.build import DEFAULT_MODELICA_DIR
+            from mcatune.builder.build import DEFAULT_MODELICA_DIR
 
             if DEFAULT_MODELICA_DIR.is_dir():
-                from mcatune.build.model import mo_files
+                from mcatune.builder.model import mo_files
 
                 if any(f.stem == path.stem for f in mo_files(DEFAULT_MODELICA_DIR)):
                     hint = (f" (it is one of ours: build it with "
                             f"`mcatune build <Package>.{path.stem}`)")
             raise ConfigError(f"FMU not found: {path}{hint}")
         return path.resolve()
-    from mcatune.build import ensure_fmu
+    from mcatune.builder import ensure_fmu
 
     return ensure_fmu(spec)
 

@@ -39,7 +39,7 @@ EM_X86_64, EM_AARCH64 = 62, 183
 
 def source_fmu() -> Path:
     """Our built hexapod FMU (built on first use)."""
-    from mcatune.build import ensure_fmu
+    from mcatune.builder import ensure_fmu
 
     return Path(ensure_fmu(MODEL))
 

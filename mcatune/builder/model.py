@@ -26,7 +26,8 @@ from scipy.sparse.csgraph import maximum_bipartite_matching
 
 from mcatune.errors import ExportError, UnsupportedConstructError
 
-from . import pymoca_compat
+from .pymoca_compat import PARSE_CACHE_DB, TRANSFER_OPTIONS
+from .pymoca_compat import install as install_pymoca_patches
 
 SOLVER_STEP_NAME = "solver_step_s"
 SOLVER_STEP_DEFAULT_S = 1e-3
@@ -174,7 +175,7 @@ def parse_library(modelica_dir: Path):
     """Parse every ``.mo`` file below ``modelica_dir`` into one pymoca AST tree."""
     from pymoca import parser
 
-    pymoca_compat.install()  # the parser patch must be in place before parsing
+    install_pymoca_patches()  # the parser patch must be in place before parsing
     tree = None
     files = mo_files(modelica_dir)
     if not files:
@@ -183,7 +184,7 @@ def parse_library(modelica_dir: Path):
     for path in files:
         try:
             parsed = parser.parse(path.read_text(encoding="utf-8"),
-                                  cache_db=pymoca_compat.PARSE_CACHE_DB)
+                                  cache_db=PARSE_CACHE_DB)
         except Exception as exc:  # the ANTLR parser raises bare exceptions
             raise ExportError(f"{path}: Modelica syntax error: {exc}") from exc
         if parsed is None:
@@ -225,7 +226,7 @@ def flatten_model(modelica_dir: Path, model: str):
     from pymoca.backends.casadi.api import generate_model
     from pymoca.tree import flatten
 
-    pymoca_compat.install()
+    install_pymoca_patches()
     tree = parse_library(modelica_dir)
     if not _class_exists(tree, model):
         available = ", ".join(_available_models(tree)) or "none"
@@ -233,7 +234,7 @@ def flatten_model(modelica_dir: Path, model: str):
     try:
         flat = flatten(tree, ast.ComponentRef.from_string(model))
         symbols = dict(next(iter(flat.classes.values())).symbols)
-        casadi_model = generate_model(tree, model, dict(pymoca_compat.TRANSFER_OPTIONS))
+        casadi_model = generate_model(tree, model, dict(TRANSFER_OPTIONS))
     except ExportError:
         raise
     except Exception as exc:

@@ -18,7 +18,14 @@ import casadi as ca
 
 from mcatune.errors import CompilerNotFoundError, ExportError
 
-from .model import SolvedModel, mo_files, shell_config_lines, solve_model
+from .model import (
+    SOLVER_STEP_DEFAULT_S,
+    SolvedModel,
+    mo_files,
+    shell_config_lines,
+    solve_model,
+)
+from .model_description import model_description_xml
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 """The folder above the package: the source checkout when mcatune runs from one (from an
@@ -284,8 +291,6 @@ _LIBM_MIN_MAX = {"return fmax(x, y);": "return x>y ? x : y;",
 
 def _write_sources(solved: SolvedModel, guid: str, src: Path,
                    options: BuildOptions = DEFAULT_BUILD) -> list[str]:
-    from .model import SOLVER_STEP_DEFAULT_S
-
     cg = ca.CodeGenerator("model_funcs.c", {"with_header": True, "with_mem": False})
     for f in (solved.ode, solved.ode_pre, solved.out, solved.derive, solved.init, solved.loop,
               solved.residual):
@@ -329,8 +334,6 @@ def _write_sources(solved: SolvedModel, guid: str, src: Path,
 
 def _package(solved: SolvedModel, ident: str, guid: str, digest: str, compiler: str,
              tmp: Path, fmu_path: Path, options: BuildOptions = DEFAULT_BUILD) -> None:
-    from .model_description import model_description_xml
-
     root = tmp / "fmu"
     src = root / "sources"
     binary_dir = root / "binaries" / "linux64"
