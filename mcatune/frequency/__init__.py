@@ -4,7 +4,8 @@ criteria and presentation.
 
 Modules, each importing only those before it (docs/frequency.md)::
 
-    linear, omct_catalog -> criteria -> omct_report -> omct -> sine_runs
+    omct_catalog -> omct_result -> criteria -> omct_report
+    linear, omct_result -> omct -> sine_runs
 """
 
 from .criteria import (
@@ -13,6 +14,7 @@ from .criteria import (
     check,
     criteria_penalty,
     load_criteria,
+    omct_frame,
     sinacori_fidelity,
 )
 from .linear import (
@@ -24,7 +26,6 @@ from .linear import (
     washout_defaults,
 )
 from .omct import (
-    OmctResult,
     bode_data,
     felt_responses,
     omct_model,
@@ -33,13 +34,14 @@ from .omct import (
 )
 from .omct_catalog import OMCT_FREQUENCIES_RAD_S, OMCT_TESTS, OmctTest
 from .omct_report import bode_text, plot_omct
+from .omct_result import OmctResult
 from .sine_runs import Agreement, RunSettings, SmallSignal, fit_sine, omct_fmu
 
 __all__ = [
     "DEFAULT_CRITERIA_PATH", "Criteria", "check", "criteria_penalty", "load_criteria",
-    "sinacori_fidelity", "ActiveLimitError", "LinearModelUnavailable", "frequency_response",
-    "has_linear_model", "linear_model", "washout_defaults", "OmctResult", "bode_data",
-    "felt_responses", "omct_model", "omct_responses", "washout_linear_model",
+    "omct_frame", "sinacori_fidelity", "ActiveLimitError", "LinearModelUnavailable",
+    "frequency_response", "has_linear_model", "linear_model", "washout_defaults", "OmctResult",
+    "bode_data", "felt_responses", "omct_model", "omct_responses", "washout_linear_model",
     "OMCT_FREQUENCIES_RAD_S", "OMCT_TESTS", "OmctTest", "bode_text", "plot_omct",
     "Agreement", "RunSettings", "SmallSignal", "fit_sine", "omct_fmu",
 ]

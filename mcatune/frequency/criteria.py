@@ -1,5 +1,5 @@
 """OMCT-style criteria as data: gain and phase ranges per test and frequency, the check of an
-:class:`~mcatune.frequency.omct.OmctResult` against them, a penalty the tuner can add to the
+:class:`~mcatune.frequency.omct_result.OmctResult` against them, a penalty the tuner can add to the
 fitness, and Sinacori-style fidelity at 1 rad/s.
 
 The ranges are supplied by the user in a TOML file (format in ``default_criteria.toml``,
@@ -14,7 +14,6 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -22,9 +21,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from mcatune.errors import ConfigError
 from mcatune.frequency.omct_catalog import TESTS_BY_ID, select_tests
-
-if TYPE_CHECKING:  # the result type only; omct imports this module, not the reverse
-    from mcatune.frequency.omct import OmctResult
+from mcatune.frequency.omct_result import OmctResult
 
 DEFAULT_CRITERIA_PATH = Path(__file__).resolve().parent / "default_criteria.toml"
 """The shipped default ranges (approximate; see the file's header)."""
@@ -248,6 +245,21 @@ def check(result: OmctResult, criteria: Criteria) -> pd.DataFrame:
     if not frames:
         return pd.DataFrame()
     return pd.concat(frames).loc[pts.index]
+
+
+def omct_frame(result: OmctResult, criteria: Criteria | None = None) -> pd.DataFrame:
+    """``result.points`` (every column, FMU diagnosis included) plus ``in_range`` (True/False;
+    NA where ``criteria`` is None or has no range at that point) and, with criteria, the four
+    bounds of :func:`check`."""
+    df = result.points.copy()
+    if criteria is None:
+        df["in_range"] = pd.array([pd.NA] * len(df), dtype="boolean")
+        return df
+    chk = check(result, criteria)
+    for col in (*BOUNDS, "in_range"):
+        df[col] = chk[col].to_numpy()
+    df["in_range"] = df["in_range"].astype("boolean")
+    return df
 
 
 def _gain_distance(g: np.ndarray, gmin: np.ndarray, gmax: np.ndarray

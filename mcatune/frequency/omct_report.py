@@ -7,7 +7,6 @@ renders with Agg on ``savefig``).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -17,12 +16,11 @@ from mcatune.frequency.criteria import (
     Criteria,
     check,
     criteria_penalty,
+    omct_frame,
     phase_distortion_deg,
     sinacori_fidelity,
 )
-
-if TYPE_CHECKING:  # the result type only; omct imports this module, not the reverse
-    from mcatune.frequency.omct import OmctResult
+from mcatune.frequency.omct_result import OmctResult
 
 APPROXIMATE_NOTE = (
     "ranges are APPROXIMATE placeholders, not the ICAO 9625 OMCT envelopes (not public here)"
@@ -136,7 +134,7 @@ def bode_text(result: OmctResult, criteria: Criteria | None = None) -> str:
                      + (f" [{criteria.source}]" if criteria.source else ""))
         if criteria.approximate:
             lines.append(f"NOTE: {APPROXIMATE_NOTE}.")
-    df = result.to_frame(criteria)
+    df = omct_frame(result, criteria)
     fmu = "gain_model" in df.columns
     for test in result.tests:
         grp = df[df["test"] == test.id]

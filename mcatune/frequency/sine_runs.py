@@ -24,7 +24,7 @@ washout's tilt limit and tilt-rate limit, and a small platform motion (0.05 m, 0
 which keeps every limit inactive and the small-angle linearisation accurate (< 0.05 %).
 
 Platform. The platform FMU is driven through its contract binding
-(:meth:`mcatune.fmu.contract.PlatformBinding.run`, the same code as ``evaluate()``): only the
+(:meth:`mcatune.fmu.binding.PlatformBinding.run`, the same code as ``evaluate()``): only the
 mapping's commanded DoFs are sent, with its scales and offsets, the platform starts at the
 FMU values of the neutral pose, and its outputs are decoded back to the contract pose (a DoF
 the platform does not produce reads 0).
@@ -54,7 +54,7 @@ import numpy as np
 import pandas as pd
 
 from mcatune.conventions import MOTION, POSE, G, gravity_in_body
-from mcatune.fmu.contract import PlatformBinding, bind_platform
+from mcatune.fmu.binding import PlatformBinding, bind_platform
 from mcatune.fmu.instance import FmuInstance
 from mcatune.fmu.master import run_single
 from mcatune.frequency.linear import (
@@ -63,18 +63,14 @@ from mcatune.frequency.linear import (
     frequency_response,
     washout_defaults,
 )
-from mcatune.frequency.omct import (
-    OmctResult,
-    nearest_branch_deg,
-    omct_model,
-    washout_linear_model,
-)
+from mcatune.frequency.omct import nearest_branch_deg, omct_model, washout_linear_model
 from mcatune.frequency.omct_catalog import (
     GRAVITY_COUPLING,
     OMCT_FREQUENCIES_RAD_S,
     OmctTest,
     select_tests,
 )
+from mcatune.frequency.omct_result import OmctResult
 from mcatune.signals.kinematics import felt_motion
 
 TILTS = ("tilt_roll", "tilt_pitch")
@@ -175,7 +171,7 @@ def omct_fmu(
 
     ``platform_fmu=None``: washout alone, platform ideal (felt from the commanded pose).
     ``platform_mapping``: the platform's contract mapping (TOML path; None: our names), used
-    through :meth:`~mcatune.fmu.contract.PlatformBinding.run` like ``evaluate()``.
+    through :meth:`~mcatune.fmu.binding.PlatformBinding.run` like ``evaluate()``.
     ``platform_parameters`` are set on the platform FMU after the mapping's own ones.
     ``head_offset_m``: the head relative to the platform's reference point (platform frame,
     m). Columns added to :class:`OmctResult` ``points``: ``gain_model phase_model_deg``

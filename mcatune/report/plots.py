@@ -22,6 +22,8 @@ from matplotlib.patches import Patch
 
 from mcatune.conventions import MOTION, POSE, ROTATIONS
 from mcatune.evaluation.indicators import REST_VALUES
+from mcatune.frequency.omct_report import plot_omct
+from mcatune.frequency.omct_result import OmctResult
 
 WIDTH_IN = 7.0
 """Width of every figure (in): the text width of an A4 page with 15 mm margins."""
@@ -536,10 +538,8 @@ def workspace_figure(before: pd.DataFrame, after: pd.DataFrame) -> Figure:
     return fig
 
 
-def omct_figures(result, criteria) -> list[tuple[str, Figure]]:
-    """The OMCT-style Bode plots of ``result`` (an OmctResult), two tests per figure."""
-    from mcatune.frequency.omct import OmctResult
-
+def omct_figures(result: OmctResult, criteria) -> list[tuple[str, Figure]]:
+    """The OMCT-style Bode plots of ``result``, two tests per figure."""
     out = []
     for group in OMCT_GROUPS:
         pts = result.points[result.points["test"].isin(group)]
@@ -553,7 +553,7 @@ def omct_figures(result, criteria) -> list[tuple[str, Figure]]:
                          curves=None if cur is None else cur.reset_index(drop=True),
                          notes=result.notes)
         with matplotlib.rc_context(RC):
-            fig = sub.plot(criteria)
+            fig = plot_omct(sub, criteria)
             fig.set_size_inches(WIDTH_IN, 3.6)
             for ax in fig.axes:
                 ax.grid(False, which="minor")
