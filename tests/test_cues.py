@@ -23,8 +23,8 @@ from mcatune.evaluation.cues import (
     false_cues,
 )
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator, TraceSpec
-from mcatune.evaluation.indicators import PERCEPTION_THRESHOLDS
 from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET, WorkspaceSpec
+from mcatune.perception import PERCEPTION_THRESHOLDS
 from mcatune.runs.tune import tune
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays

@@ -16,7 +16,6 @@ from mcatune.evaluation.indicators import (
     ED_MIN_CORRELATION,
     METRICS,
     NPC_CAP,
-    PERCEPTION_THRESHOLDS,
     ZERO_ATOL,
     FitnessSpec,
     aas,
@@ -34,6 +33,7 @@ from mcatune.evaluation.indicators import (
     perceptibility,
     resolve_thresholds,
 )
+from mcatune.perception import PERCEPTION_THRESHOLDS
 
 DT = 0.01
 T = np.arange(1000) * DT

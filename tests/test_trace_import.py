@@ -31,7 +31,8 @@ from mcatune.conventions import (
 )
 from mcatune.errors import ConfigError, TraceError
 from mcatune.signals import units
-from mcatune.signals.importers import import_trace, load_import_spec, spec_from_dict
+from mcatune.signals.import_spec import load_import_spec, spec_from_dict
+from mcatune.signals.importers import import_trace
 from mcatune.signals.readers import detect_format
 from mcatune.signals.start import (
     REST,

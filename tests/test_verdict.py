@@ -16,7 +16,7 @@ import pytest
 from mcatune.conventions import MOTION, G
 from mcatune.evaluation.cues import FalseCue, cue_thresholds, false_cue, false_cue_samples
 from mcatune.evaluation.cues import false_cues_of as false_cues
-from mcatune.evaluation.indicators import PERCEPTION_THRESHOLDS
+from mcatune.perception import PERCEPTION_THRESHOLDS
 from mcatune.runs.verdict import (
     AMBER,
     FALSE_CUE_AMBER_S,

@@ -2,7 +2,7 @@
 objective and the verdict (``docs/false-cues.md``).
 
 Per channel, with the run's perception threshold ``th`` (``[fitness] thresholds``, else the
-defaults of :data:`mcatune.evaluation.indicators.PERCEPTION_THRESHOLDS`), signals taken relative to
+defaults of :data:`mcatune.perception.PERCEPTION_THRESHOLDS`), signals taken relative to
 their rest value (f_z - g):
 
 - **rotation** (w_x pitch, w_y roll, w_z yaw): the felt rate above ``th`` while the
@@ -37,8 +37,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from mcatune.conventions import MOTION
-from mcatune.evaluation.indicators import PERCEPTION_THRESHOLDS, REST_VALUES
+from mcatune.evaluation.indicators import REST_VALUES
 from mcatune.evaluation.workspace import rule_terms
+from mcatune.perception import PERCEPTION_THRESHOLDS
 
 ROTATION_CUES: dict[str, tuple[str, int | None]] = {
     "w_y": ("roll", 3), "w_x": ("pitch", 4), "w_z": ("yaw", None)}
@@ -123,7 +124,7 @@ class FalseCue:
 def cue_thresholds(thresholds: Mapping[str, float] | None = None) -> dict[str, float]:
     """The perception threshold of each cue channel: the run's (``[fitness]
     thresholds``) where positive, else the default of
-    :data:`mcatune.evaluation.indicators.PERCEPTION_THRESHOLDS` (a fitness without thresholds does
+    :data:`mcatune.perception.PERCEPTION_THRESHOLDS` (a fitness without thresholds does
     not make a false cue imperceptible)."""
     given = thresholds or {}
     return {dof: float(given[dof]) if float(given.get(dof, 0.0)) > 0

@@ -36,17 +36,30 @@ equally weighted additive combination of NPC, NAAD and AAS: :class:`FitnessSpec`
 from __future__ import annotations
 
 import functools
+import json
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
 from scipy import fft
 
 from mcatune.conventions import MOTION, G
 from mcatune.errors import ConfigError
+from mcatune.perception import PERCEPTION_THRESHOLDS
 
 METRICS = ("NAAD", "AAS", "NPC", "ED")
 """The indicators, in table column order."""
@@ -86,38 +99,6 @@ on the bundled Table 2 sine); ED takes the one with the smallest |shift|."""
 
 PERCEPTION_OFF = "off"
 """``FitnessSpec(thresholds="off")``: the plain paper indicators (every threshold 0)."""
-
-_DEG = math.pi / 180.0
-
-PERCEPTION_THRESHOLDS: dict[str, float] = {
-    "f_x": 0.17,
-    "f_y": 0.17,
-    "f_z": 0.28,
-    "w_x": 3.0 * _DEG,
-    "w_y": 3.0 * _DEG,
-    "w_z": 3.0 * _DEG,
-}
-"""Default perception thresholds per DoF: specific force (m/s^2), angular rate (rad/s).
-
-- Rotation, 3 deg/s (0.0524 rad/s) about every axis: Groen & Bles (2004), "How to use body
-  tilt for the simulation of linear self motion", J. Vestib. Res. 14(5): tilt stays
-  unnoticed while its rate is under a detection threshold of about 3 deg/s, in agreement
-  with the tilt-rate limit used in flight simulation. This is the simulator setting (with
-  visual motion) the fitness is about. Lab detection in darkness is lower: Benson, Hutt &
-  Brown (1989), Aviat. Space Environ. Med. 60: 205-213, found 1.5 deg/s for yaw and
-  2.04 / 2.07 deg/s for roll / pitch (3.3 s cosine-bell stimuli, 75 % correct). The same
-  3 deg/s is kept for yaw (no simulator-context yaw value was found); override it with
-  ``thresholds = { w_z = 0.026 }`` for the lab value.
-- Specific force, 0.17 m/s^2 horizontal (f_x, f_y) and 0.28 m/s^2 vertical (f_z): the
-  otolith thresholds commonly used in motion cueing (as in Telban & Cardullo 2005, NASA
-  CR-2005-213747; quoted from the project's design notes, NOT verified: the report could
-  not be read here). Verified lab values are lower: Benson, Spencer & Stott (1986), Aviat.
-  Space Environ. Med. 57: 1088-1096, 0.063 (fore-aft), 0.057 (lateral) and 0.154 m/s^2
-  (vertical), 3 s cosine-bell motions in darkness, 67 % correct. The higher, simulator
-  values are kept for consistency with the rotational choice (thresholds rise with a
-  task and visuals: Valente Pais et al., "Pitch motion perception thresholds during
-  passive and active tasks", AIAA 2010, found the active-task threshold above the passive).
-"""
 
 REST_VALUES: dict[str, float] = {"f_z": G}
 """The value of a DoF at rest (0 when absent): perceptibility measures |signal - rest|, so
@@ -679,10 +660,6 @@ def _check_names(names: Iterable[str], known: tuple[str, ...], what: str) -> tup
     return names
 
 
-FITNESS_CONFIG_KEYS = ("metrics", "dofs", "weights", "mode", "ed_window_s", "thresholds",
-                       "compare")
-"""Keys of a run config's ``[fitness]`` table (:meth:`FitnessSpec.from_dict`)."""
-
 COMPARISONS = ("felt", "perceived")
 """What the indicators compare (``FitnessSpec.compare``, ``[fitness] compare``): ``felt``,
 the motion at the occupant's head against the vehicle's (the paper's option A, its Fig. 4);
@@ -690,60 +667,139 @@ the motion at the occupant's head against the vehicle's (the paper's option A, i
 ``docs/perception.md``)."""
 
 
-@dataclass(frozen=True)
-class FitnessSpec:
-    """What the fitness is: which metrics over which DoFs, weighted and combined how, with
-    which perception thresholds.
+def config_problem(exc: Exception) -> PydanticCustomError:
+    """A spec's own ConfigError as a pydantic error: its message is said as is, after the
+    key path (``[fitness] metrics: unknown metric 'RMS' ...``)."""
+    return PydanticCustomError("config_problem", "{problem}", {"problem": str(exc)})
+
+
+def first_error(exc: ValidationError, table: str, model: type[BaseModel]) -> str:
+    """The first of pydantic's errors of a spec built in Python, as one line naming the key:
+    ``[fitness] compare: expected "felt" or "perceived", got null``."""
+    err = exc.errors(include_url=False)[0]
+    loc = [str(p) for p in err["loc"]]
+    path = ".".join(loc) or "(table)"
+    if err["type"] == "config_problem":
+        return f"[{table}] {path}: {err['msg']}"
+    if err["type"] == "extra_forbidden":
+        return f"[{table}] {path}: unknown key (known: {', '.join(model.model_fields)})"
+    info = model.model_fields.get(loc[0]) if loc else None
+    expected = info.description if info is not None and info.description else \
+        err["msg"].lower()
+    try:
+        given = json.dumps(err.get("input"), default=str)
+    except (TypeError, ValueError):
+        given = repr(err.get("input"))
+    return f"[{table}] {path}: expected {expected}, got {given}"
+
+
+def _as_names(value: Any) -> Any:
+    """A name or a list of names as a tuple (a TOML list, a Python tuple)."""
+    if isinstance(value, str):
+        return (value,)
+    return tuple(value) if isinstance(value, list) else value
+
+
+class FitnessSpec(BaseModel):
+    """What the fitness is, and the ``[fitness]`` table of a run config (this model is the
+    config's field, its keys declared here only): which metrics over which DoFs, weighted
+    and combined how, with which perception thresholds.
 
     The default is the paper's final test: NPC, NAAD and AAS, equally weighted, additive,
     over all six DoFs, with the default perception thresholds. ``weights`` as in
     :func:`combine`; ``thresholds`` as in :func:`resolve_thresholds` (stored resolved, all
     six DoFs; ``"off"`` for the plain indicators); ``compare`` one of :data:`COMPARISONS`
-    (what the indicators compare: felt or perceived motion). Picklable (worker processes).
+    (what the indicators compare: felt or perceived motion). Picklable (worker processes),
+    hashable; a bad value built in Python is a one-line ConfigError naming the key.
     """
 
-    metrics: tuple[str, ...] = ("NPC", "NAAD", "AAS")
-    dofs: tuple[str, ...] = MOTION
-    weights: Mapping[str, float] | None = field(default=None, hash=False)
-    mode: str = "additive"
-    ed_window_s: float = DEFAULT_ED_WINDOW_S
-    thresholds: Mapping[str, float] | str | None = field(default=None, hash=False)
-    compare: str = "felt"
-    _weight_grid: np.ndarray = field(init=False, repr=False, compare=False)
-    _thresholds: np.ndarray = field(init=False, repr=False, compare=False)
-    _rests: np.ndarray = field(init=False, repr=False, compare=False)
+    model_config = ConfigDict(frozen=True, strict=True, extra="forbid")
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "metrics", _check_names(self.metrics, METRICS, "metric"))
-        object.__setattr__(self, "dofs", _check_names(self.dofs, MOTION, "DoF"))
-        if self.mode not in MODES:
-            raise ConfigError(
-                f"unknown combination mode '{self.mode}' (use one of {', '.join(MODES)})"
-            )
-        if not (np.isfinite(self.ed_window_s) and self.ed_window_s > 0):
-            raise ConfigError(f"ed_window_s must be > 0 s, got {self.ed_window_s!r}")
-        if not isinstance(self.compare, str) or self.compare not in COMPARISONS:
-            raise ConfigError(f"fitness compare must be one of "
-                              f"{', '.join(repr(c) for c in COMPARISONS)}, got {self.compare!r}")
-        if self.weights is not None:
-            _check_weights(self.weights)
-            object.__setattr__(self, "weights", {k: float(v) for k, v in self.weights.items()})
-        object.__setattr__(self, "thresholds", resolve_thresholds(self.thresholds))
-        object.__setattr__(
-            self, "_weight_grid", _weight_grid(self.weights, self.dofs, self.metrics)
-        )
-        th, rest = _threshold_arrays(self.thresholds, self.dofs)
-        object.__setattr__(self, "_thresholds", th)
-        object.__setattr__(self, "_rests", rest)
+    metrics: Annotated[tuple[str, ...], BeforeValidator(_as_names)] = Field(
+        ("NPC", "NAAD", "AAS"), description=f"a list of metric names ({', '.join(METRICS)})")
+    dofs: Annotated[tuple[str, ...], BeforeValidator(_as_names)] = Field(
+        MOTION, description=f"a list of DoF names ({', '.join(MOTION)})")
+    weights: dict[str, float] | None = Field(
+        None, description="a number >= 0 per DoF, metric or 'dof.metric'")
+    mode: str = Field("additive", description=f"a combination mode ({', '.join(MODES)})")
+    ed_window_s: float = Field(DEFAULT_ED_WINDOW_S, gt=0, le=1e6, allow_inf_nan=False,
+                               description="a number of seconds > 0")
+    thresholds: Any = Field(None, description='"off" or a number >= 0 per DoF (m/s^2 for '
+                                              'f_*, rad/s for w_*)')
+    compare: Literal["felt", "perceived"] = Field("felt",
+                                                  description='"felt" or "perceived"')
+    _weight_grid: np.ndarray = PrivateAttr()
+    _thresholds: np.ndarray = PrivateAttr()
+    _rests: np.ndarray = PrivateAttr()
 
+    def __init__(self, **data: Any) -> None:
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise ConfigError(first_error(exc, "fitness", type(self))) from None
+
+    @field_validator("metrics")
     @classmethod
-    def from_dict(cls, config: Mapping[str, object]) -> FitnessSpec:
-        """From a config table (e.g. TOML ``[fitness]``); unknown keys are a ConfigError."""
-        known = FITNESS_CONFIG_KEYS
-        for key in config:
-            if key not in known:
-                raise ConfigError(f"unknown fitness setting '{key}' (known: {', '.join(known)})")
-        return cls(**config)  # type: ignore[arg-type]
+    def _known_metrics(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        try:
+            return _check_names(value, METRICS, "metric")
+        except ConfigError as exc:
+            raise config_problem(exc) from None
+
+    @field_validator("dofs")
+    @classmethod
+    def _known_dofs(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        try:
+            return _check_names(value, MOTION, "DoF")
+        except ConfigError as exc:
+            raise config_problem(exc) from None
+
+    @field_validator("mode")
+    @classmethod
+    def _known_mode(cls, value: str) -> str:
+        if value not in MODES:
+            raise config_problem(ConfigError(
+                f"unknown combination mode '{value}' (use one of {', '.join(MODES)})"))
+        return value
+
+    @field_validator("weights")
+    @classmethod
+    def _known_weights(cls, value: dict[str, float] | None) -> dict[str, float] | None:
+        if value is None:
+            return None
+        try:
+            _check_weights(value)
+        except ConfigError as exc:
+            raise config_problem(exc) from None
+        return {k: float(v) for k, v in value.items()}
+
+    @field_validator("thresholds")
+    @classmethod
+    def _resolved_thresholds(cls, value: Any) -> dict[str, float]:
+        try:
+            return resolve_thresholds(value)
+        except ConfigError as exc:
+            raise config_problem(exc) from None
+
+    @model_validator(mode="after")
+    def _arrays(self) -> FitnessSpec:
+        try:
+            self._weight_grid = _weight_grid(self.weights, self.dofs, self.metrics)
+        except ConfigError as exc:
+            raise config_problem(exc) from None
+        self._thresholds, self._rests = _threshold_arrays(self.thresholds, self.dofs)
+        return self
+
+    def _key(self) -> tuple[Any, ...]:
+        return (self.metrics, self.dofs, self.mode, self.ed_window_s, self.compare,
+                tuple(sorted((self.weights or {}).items())) if self.weights is not None
+                else None, tuple(sorted(self.thresholds.items())))
+
+    def __eq__(self, other: object) -> bool:
+        return type(other) is type(self) and self._key() == other._key()  # type: ignore[attr-defined]
+
+    def __hash__(self) -> int:
+        return hash(self._key())
 
     def table(self, vehicle: ArrayLike, felt: ArrayLike, dt_s: float) -> pd.DataFrame:
         """The indicator table of the selected DoFs and metrics (:func:`indicator_table`

@@ -45,7 +45,7 @@ tolerances are this project's choices, not published figures):
   the rotation threshold while the vehicle's own rate on that axis stays at or below it;
   the felt sway / surge / heave force above its threshold against the vehicle's force
   (opposite sign) or without one. The thresholds are the run's perception thresholds,
-  else the defaults of :data:`mcatune.evaluation.indicators.PERCEPTION_THRESHOLDS`. Per axis and
+  else the defaults of :data:`mcatune.perception.PERCEPTION_THRESHOLDS`. Per axis and
   trace: green up to :data:`FALSE_CUE_AMBER_S` (0.5 s) in total, red when longer than
   :data:`FALSE_CUE_RED_SHARE` (25 %) of the trace with a peak above
   :data:`FALSE_CUE_RED_PEAK` (2) thresholds, amber between; each line gives the time, the

@@ -20,9 +20,9 @@ false cue. Two treatments were considered:
 :func:`starts_mid_manoeuvre` says whether a trace needs it: the initial value of each
 channel (the intercept of a straight-line fit over the first ``window_s``, so a sine that
 starts at 0 with its full slope is "at rest", and sample noise averages out) is compared
-with rest, per DoF, against the perception thresholds of :mod:`mcatune.evaluation.indicators`
-(:data:`~mcatune.evaluation.indicators.PERCEPTION_THRESHOLDS`): an initial deviation a person would
-feel is a false cue when the washout turns it into a transient.
+with rest, per DoF, against the perception thresholds
+(:data:`mcatune.perception.PERCEPTION_THRESHOLDS`): an initial deviation a person would feel
+is a false cue when the washout turns it into a transient.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ import numpy as np
 
 from mcatune.conventions import MOTION, G
 from mcatune.errors import ConfigError
+from mcatune.perception import PERCEPTION_THRESHOLDS
 from mcatune.signals.traces import Trace, TraceWarning, trace_from_arrays
 
 REST = np.array([0.0, 0.0, G, 0.0, 0.0, 0.0])
@@ -77,12 +78,9 @@ def starts_mid_manoeuvre(
     """Why the trace starts mid-manoeuvre, or None if it starts at rest.
 
     A channel counts when its initial value (:func:`initial_values`) differs from rest by
-    more than its threshold (default: the perception thresholds of
-    :mod:`mcatune.evaluation.indicators`). The reason names each such channel with its value, rest and
-    threshold, and the remedy.
+    more than its threshold (default: :data:`mcatune.perception.PERCEPTION_THRESHOLDS`).
+    The reason names each such channel with its value, rest and threshold, and the remedy.
     """
-    from mcatune.evaluation.indicators import PERCEPTION_THRESHOLDS
-
     th = {**PERCEPTION_THRESHOLDS, **dict(thresholds or {})}
     x0 = initial_values(trace, window_s)
     found = []

@@ -21,6 +21,7 @@ import numpy as np
 
 from mcatune.conventions import MOTION, SPECIFIC_FORCE, G
 from mcatune.errors import ConfigError, RunError
+from mcatune.perception import PERCEPTION_THRESHOLDS
 from mcatune.signals.start import REST, UNITS, fade_in, initial_values, starts_mid_manoeuvre
 from mcatune.signals.traces import Trace
 
@@ -131,8 +132,6 @@ def plot_trace(trace: Trace, original: Trace | None = None, title: str = ""):
     """A matplotlib Figure: the six channels against time, rest and the perception band
     (rest +- threshold) shaded; ``original`` (e.g. before a fade-in) dashed behind."""
     from matplotlib.figure import Figure
-
-    from mcatune.evaluation.indicators import PERCEPTION_THRESHOLDS
 
     fig = Figure(figsize=(11, 6), layout="constrained")
     axes = fig.subplots(2, 3, sharex=True)

@@ -1,8 +1,8 @@
 """Readers for the files simulator engineers record with, and format detection.
 
-Each reader turns a file into a :class:`~mcatune.signals.importers.RawTable` (columns as
+Each reader turns a file into a :class:`~mcatune.signals.import_spec.RawTable` (columns as
 written, rows labelled for messages) and, where the tool's column names are documented,
-a preset :class:`~mcatune.signals.importers.ImportSpec` (which column is which channel, in
+a preset :class:`~mcatune.signals.import_spec.ImportSpec` (which column is which channel, in
 which unit and axes), so no mapping file is needed:
 
 - :mod:`.jsbsim`: JSBSim's CSV (or tab-separated) output, property names documented;
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mcatune.errors import TraceError
-from mcatune.signals.importers import ImportSpec, RawTable
+from mcatune.signals.import_spec import ImportSpec, RawTable
 from mcatune.signals.readers import delimited, jsbsim, xplane
 
 

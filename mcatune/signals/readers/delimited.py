@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mcatune.signals.importers import RawTable
+from mcatune.signals.import_spec import RawTable
 from mcatune.signals.traces import _csv_row_label, _read_csv
 
 

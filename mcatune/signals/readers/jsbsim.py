@@ -28,7 +28,7 @@ from pathlib import Path
 
 from mcatune.conventions import AXIS_SYSTEMS
 from mcatune.errors import TraceError
-from mcatune.signals.importers import ChannelSpec, ImportSpec, RawTable
+from mcatune.signals.import_spec import ChannelSpec, ImportSpec, RawTable
 from mcatune.signals.traces import _csv_row_label, _read_csv
 
 PREFIX = "/fdm/jsbsim/"

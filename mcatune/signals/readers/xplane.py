@@ -38,8 +38,8 @@ import pandas as pd
 
 from mcatune.conventions import AXIS_SYSTEMS
 from mcatune.errors import TraceError
-from mcatune.signals import units
-from mcatune.signals.importers import ChannelSpec, ImportSpec, RawTable
+from mcatune.signals.import_spec import ChannelSpec, ImportSpec, RawTable
+from mcatune.signals.units import si_factor
 
 TIME_LABELS = ("_totl,_time", "missn,_time", "_real,_time")
 FORCE_LABELS = {"f_x": ("Gload,axial", 1.0), "f_y": ("Gload,_side", 1.0),
@@ -107,7 +107,7 @@ def read(path: Path, delimiter: str = "|") -> RawTable:
     hints = {}
     for c in header:
         unit = c.rsplit(",", 1)[-1].strip("_ ")
-        if units.si_factor(unit, "angular velocity") is not None:
+        if si_factor(unit, "angular velocity") is not None:
             hints[c] = unit
 
     def row_label(i: int) -> str:
