@@ -106,11 +106,11 @@ def _install_phase_marks(mark) -> None:
     """Wrap what ``Evaluator._run`` calls so that every entry and exit dumps the counters
     under the phase that was running (module docstring)."""
     import mcatune.evaluation.evaluate as evaluate
-    import mcatune.fmu.contract as contract
+    import mcatune.fmu.binding as binding
     import mcatune.fmu.master as master
     from mcatune.evaluation.indicators import FitnessSpec
     from mcatune.evaluation.workspace import WorkspaceSpec
-    from mcatune.fmu.contract import PlatformBinding
+    from mcatune.fmu.binding import PlatformBinding
     from mcatune.fmu.instance import FmuInstance
 
     stack: list[str] = []
@@ -128,7 +128,7 @@ def _install_phase_marks(mark) -> None:
 
     evaluate.Evaluator.evaluate = wrap(evaluate.Evaluator.evaluate, "glue")
     FmuInstance.reset_and_initialize = wrap(FmuInstance.reset_and_initialize, "fmu_reset")
-    contract.run_coupled = wrap(master.run_coupled, "master_setup")
+    binding.run_coupled = wrap(master.run_coupled, "master_setup")
     master._loop_c = wrap(master._loop_c, "c_loop")
     PlatformBinding.decode = wrap(PlatformBinding.decode, "decode")
     evaluate.felt_motion = wrap(evaluate.felt_motion, "kinematics")

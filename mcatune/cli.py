@@ -522,7 +522,8 @@ def cmd_bode(args: argparse.Namespace) -> int:
 
 def cmd_inspect(args: argparse.Namespace) -> int:
     from mcatune.errors import FmuError
-    from mcatune.fmu.contract import inspect_platform, load_mapping
+    from mcatune.fmu.inspection import inspect_platform
+    from mcatune.fmu.mapping import load_mapping
 
     path = Path(args.fmu)
     if not path.is_file():
@@ -540,11 +541,11 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         return 0
     mapping = load_mapping(args.mapping) if args.mapping else None
     if mapping is None:
-        from mcatune.fmu.contract import _model_description
+        from mcatune.fmu.mapping import model_description
         from mcatune.fmu.washout_info import describe_washout, is_washout
 
         try:
-            md = _model_description(path)
+            md = model_description(path)
         except FmuError:
             md = None  # not readable: inspect_platform says why, as a contract failure
         if md is not None and is_washout(md):

@@ -17,20 +17,19 @@ from fmpy.fmi2 import FMU2Slave
 from mcatune.builder import ensure_fmu
 from mcatune.cli import main
 from mcatune.errors import ConfigError, FmuError
-from mcatune.fmu.contract import (
+from mcatune.fmu.binding import bind_platform
+from mcatune.fmu.checks import check_platform_fmu, require_platform_fmu
+from mcatune.fmu.inspection import inspect_fmu
+from mcatune.fmu.instance import FmuInstance
+from mcatune.fmu.mapping import (
     CONTRACT_INPUTS,
     CONTRACT_OUTPUTS,
     OUR_PLATFORMS,
     MappedVariable,
-    bind_platform,
-    check_platform_fmu,
     identity_mapping,
-    inspect_fmu,
     load_mapping,
     mapping_from_dict,
-    require_platform_fmu,
 )
-from mcatune.fmu.instance import FmuInstance
 
 VENDOR_TOML = Path(__file__).resolve().parents[1] / "fmus" / "vendor_example.toml"
 
@@ -454,7 +453,7 @@ def test_unit_definitions_give_the_scale_and_the_dimension():
     rad exponent or dimensionless is an angle; a time is not a length."""
     from fmpy.model_description import BaseUnit, ModelDescription, Unit
 
-    from mcatune.fmu.contract import fmu_unit_scale, unit_definitions
+    from mcatune.fmu.units import fmu_unit_scale, unit_definitions
 
     md = ModelDescription()
     md.unitDefinitions = [

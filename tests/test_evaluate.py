@@ -16,7 +16,7 @@ from mcatune.errors import ConfigError, FmuError
 from mcatune.evaluation.cues import FalseCueSpec
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator, evaluate
 from mcatune.evaluation.indicators import FitnessSpec
-from mcatune.fmu.contract import bind_platform
+from mcatune.fmu.binding import bind_platform
 from mcatune.fmu.instance import FmuInstance
 from mcatune.fmu.master import Link, run_coupled
 from mcatune.signals.traces import save_trace, trace_from_arrays

@@ -373,7 +373,8 @@ def test_the_same_three_dof_mapping_with_offsets_through_evaluate_and_inspect(tm
     binary with the same mapping's scales and offsets, passes the plain mapping and names
     the offset one's start off its neutral."""
     from mcatune.evaluation.evaluate import evaluate
-    from mcatune.fmu.contract import inspect_platform, load_mapping
+    from mcatune.fmu.inspection import inspect_platform
+    from mcatune.fmu.mapping import load_mapping
     from mcatune.signals.traces import save_trace, trace_from_arrays
 
     rig = ensure_fmu("MCAPlatforms.Rig3DOF")

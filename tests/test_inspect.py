@@ -25,16 +25,11 @@ from mcatune.cli import main
 from mcatune.conventions import POSE
 from mcatune.errors import FmuError
 from mcatune.fmu import probe
-from mcatune.fmu.contract import (
-    check_platform_fmu,
-    identity_mapping,
-    inspect_platform,
-    load_mapping,
-    mapping_from_dict,
-    require_platform_fmu,
-    unit_definitions,
-)
+from mcatune.fmu.checks import check_platform_fmu, require_platform_fmu
+from mcatune.fmu.inspection import inspect_platform
+from mcatune.fmu.mapping import identity_mapping, load_mapping, mapping_from_dict
 from mcatune.fmu.template import mapping_template
+from mcatune.fmu.units import unit_definitions
 
 ROOT = Path(__file__).resolve().parents[1]
 VENDOR_TOML = ROOT / "fmus" / "vendor_example.toml"

@@ -8,7 +8,8 @@ from test_cli import error_line
 
 from mcatune.builder import ensure_fmu
 from mcatune.cli import main
-from mcatune.fmu.contract import check_platform_fmu, load_mapping
+from mcatune.fmu.checks import check_platform_fmu
+from mcatune.fmu.mapping import load_mapping
 from mcatune.fmu.template import mapping_template, words
 from mcatune.tuning.space import search_space_from_fmu
 

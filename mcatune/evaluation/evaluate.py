@@ -62,7 +62,7 @@ from mcatune.evaluation.workspace import (
     constrained_fitness,
     measure,
 )
-from mcatune.fmu.contract import PlatformBinding, bind_platform
+from mcatune.fmu.binding import PlatformBinding, bind_platform
 from mcatune.fmu.instance import FmuInstance
 from mcatune.models import DEFAULT_PLATFORM, DEFAULT_WASHOUT
 from mcatune.signals.kinematics import felt_motion

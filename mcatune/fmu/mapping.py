@@ -1,5 +1,5 @@
-"""The platform contract: what any platform FMU (ours or a vendor's) offers, vendor name
-mappings (TOML), FMU checks and ``inspect``.
+"""The platform contract and its mappings: what any platform FMU (ours or a vendor's)
+offers, and vendor name mappings (TOML) onto it.
 
 The contract (axes and angles of :mod:`mcatune.conventions`, SI units, the pose relative to
 the platform's neutral position, in the inertial frame):
@@ -55,34 +55,24 @@ that uses other names, units, scales or signs is described by a mapping TOML::
     limit_time = "leg{i}_endstop_s"
 
 Each entry maps ``FMU value = contract value * scale + offset``; ``scale`` defaults to 1 or
-to what ``unit`` implies (:data:`UNIT_SCALES`, e.g. mm -> 1000), ``offset`` to 0. The file
-is checked by a pydantic schema (:class:`MappingFile`: strict types, unknown sections and
-keys refused), then by the contract's meaning (:func:`mapping_from_dict`); each problem is
-one :class:`~mcatune.errors.ConfigError` line naming the file, the table and the key
-(docs/platform-mapping.md says what the schema accepts).
+to what ``unit`` implies (:data:`~mcatune.fmu.units.UNIT_SCALES`, e.g. mm -> 1000),
+``offset`` to 0. The file is checked by a pydantic schema (:class:`MappingFile`: strict
+types, unknown sections and keys refused), then by the contract's meaning
+(:func:`mapping_from_dict`); each problem is one :class:`~mcatune.errors.ConfigError` line
+naming the file, the table and the key (docs/platform-mapping.md says what the schema
+accepts).
 
-:func:`bind_platform` turns a mapping into the :class:`PlatformBinding`, the one place its
-scales and offsets are applied: ``evaluate()``, the OMCT sine runs and ``inspect``'s step
-probe all drive the platform through it.
-
-Units. The checks compare each entry's scale with the unit the FMU declares for the
-variable, read through the FMU's own ``UnitDefinitions`` when it defines that unit with a
-``BaseUnit`` (:func:`unit_definitions`: a unit ``in`` with factor 0.0254 and m = 1 is an
-inch, so a mapping that says ``mm`` for it is an error), else through
-:data:`UNIT_SCALES` (our FMUs name their units without defining them).
-
-The static checks (:func:`check_platform_fmu`) read only the XML; :func:`inspect_platform`
-also runs the binary (:mod:`mcatune.fmu.probe`).
+The stages built on a mapping, lowest first: :mod:`mcatune.fmu.units` (what an FMU's
+units mean), :mod:`mcatune.fmu.checks` (the static checks of an FMU under a mapping: the
+XML only), :mod:`mcatune.fmu.binding` (:func:`~mcatune.fmu.binding.bind_platform`: the one
+place a mapping's scales and offsets are applied), :mod:`mcatune.fmu.probe` (the binary
+stepped in an isolated worker) and :mod:`mcatune.fmu.inspection` (``inspect``).
 """
 
 from __future__ import annotations
 
-import functools
 import json
-import math
 import tomllib
-import zipfile
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -101,7 +91,7 @@ from pydantic import (
 
 from mcatune.conventions import POSE, ROTATIONS, TRANSLATIONS
 from mcatune.errors import ConfigError, FmuError
-from mcatune.fmu.master import Link, run_coupled
+from mcatune.fmu.units import UNIT_SCALES
 
 CMD_PREFIX = "cmd_"
 CONTRACT_INPUTS: tuple[str, ...] = tuple(CMD_PREFIX + d for d in POSE)
@@ -128,28 +118,7 @@ CONTRACT_UNITS: dict[str, str] = {
 }
 """SI unit of each contract variable (actuator outputs by kind)."""
 
-UNIT_SCALES: dict[str, tuple[str, float]] = {
-    "m": ("m", 1.0),
-    "cm": ("m", 100.0),
-    "mm": ("m", 1000.0),
-    "rad": ("rad", 1.0),
-    "deg": ("rad", 180.0 / math.pi),
-    "m/s": ("m/s", 1.0),
-    "mm/s": ("m/s", 1000.0),
-    "s": ("s", 1.0),
-    "ms": ("s", 1000.0),
-}
-"""Unit -> (SI unit, FMU value per SI value): the scale a mapping's ``unit`` implies, and
-the fallback for an FMU unit its ``UnitDefinitions`` do not define (:func:`fmu_unit_scale`)."""
 
-SI_DIMENSIONS: dict[str, dict[str, int]] = {
-    "m": {"m": 1}, "rad": {"rad": 1}, "m/s": {"m": 1, "s": -1}, "s": {"s": 1}, "1": {},
-}
-"""Each contract SI unit as exponents of the FMI 2.0 base units (kg m s A K mol cd rad)."""
-
-BASE_UNIT_EXPONENTS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-
-PLATFORM_BINARY = "binaries/linux64/{}.so"
 
 
 @dataclass(frozen=True)
@@ -255,7 +224,7 @@ class PlatformMapping:
         (``l_3``...); None when not mapped (its contract value is then 0)."""
         if contract_name in CONTRACT_OUTPUTS + OPTIONAL_OUTPUTS:
             return self.outputs.get(contract_name)
-        kind, i = _split_actuator_name(contract_name)
+        kind, i = split_actuator_name(contract_name)
         return self.actuator(kind, i)
 
     def actuator(self, kind: str, i: int) -> MappedVariable | None:
@@ -301,7 +270,8 @@ def _require_known(name: str, known: tuple[str, ...], what: str) -> None:
         raise FmuError(f"unknown contract {what} {name!r} (known: {', '.join(known)})")
 
 
-def _split_actuator_name(name: str) -> tuple[str, int]:
+def split_actuator_name(name: str) -> tuple[str, int]:
+    """An actuator output's contract name -> (kind, 1-based index): ``l_3`` -> (``l``, 3)."""
     kind, _, index = name.rpartition("_")
     if kind not in ACTUATOR_KINDS or not index.isdigit():
         raise FmuError(
@@ -642,7 +612,9 @@ def load_mapping(path: str | Path) -> PlatformMapping:
     return mapping_from_dict(data, source=str(path), base_dir=path.parent)
 
 
-def _model_description(fmu: Any):
+def model_description(fmu: Any) -> Any:
+    """The fmpy ``ModelDescription`` of ``fmu`` (a path to an FMU, or already one); an
+    unreadable archive is an :class:`~mcatune.errors.FmuError` naming the file."""
     from fmpy import read_model_description
 
     if isinstance(fmu, (str, Path)):
@@ -653,15 +625,15 @@ def _model_description(fmu: Any):
     return fmu
 
 
-def identity_mapping(model_description: Any) -> PlatformMapping:
+def identity_mapping(fmu: Any) -> PlatformMapping:
     """The mapping of an FMU that uses the contract's own names (ours do).
 
-    ``model_description`` is an fmpy ``ModelDescription`` or a path to an FMU. Inputs and
+    ``fmu`` is an fmpy ``ModelDescription`` or a path to an FMU. Inputs and
     pose outputs are mapped where the FMU has them; actuators are counted from ``l_1``,
     ``l_2``...; the DoFs are :data:`OUR_PLATFORMS`' for our models, else those with both
     the input and the output present.
     """
-    md = _model_description(model_description)
+    md = model_description(fmu)
     ins = {v.name for v in md.modelVariables if v.causality == "input"}
     outs = {v.name for v in md.modelVariables if v.causality == "output"}
     inputs = {n: MappedVariable(n) for n in CONTRACT_INPUTS if n in ins}
@@ -678,506 +650,3 @@ def identity_mapping(model_description: Any) -> PlatformMapping:
         dofs = tuple(d for d in POSE if CMD_PREFIX + d in inputs and d in outputs)
     return PlatformMapping(inputs=inputs, outputs=outputs, actuators=actuators,
                            n_actuators=n_act, dofs=dofs, name=md.modelName, source="identity")
-
-
-# ---------------------------------------------------------------------------- units
-
-
-@dataclass(frozen=True)
-class UnitDefinition:
-    """A unit an FMU defines in its ``UnitDefinitions``: FMI 2.0 (fmi2Unit.xsd of the FMI
-    2.0.5 standard) defines ``BaseUnit value = factor * Unit value + offset``, the base
-    unit being the product of the SI base units (and rad) to the given exponents."""
-
-    name: str
-    exponents: tuple[tuple[str, int], ...]  # the non-zero exponents, in FMI order
-    factor: float
-    offset: float
-
-    @property
-    def si(self) -> str:
-        """The base unit as text: ``m``, ``m.s-1``, ``rad``, ``1``..."""
-        parts = [b if e == 1 else f"{b}{e}" for b, e in self.exponents]
-        return ".".join(parts) or "1"
-
-    def describe(self) -> str:
-        off = f" {self.offset:+g}" if self.offset else ""
-        return f"1 {self.name} = {self.factor:g}{off} {self.si}"
-
-
-def unit_definitions(model_description: Any) -> dict[str, UnitDefinition]:
-    """The units an FMU defines with a ``BaseUnit`` (name -> definition). A ``<Unit>``
-    without one (ours) is only a name: :data:`UNIT_SCALES` interprets it."""
-    out: dict[str, UnitDefinition] = {}
-    for unit in getattr(model_description, "unitDefinitions", None) or ():
-        base = getattr(unit, "baseUnit", None)
-        if base is None or not unit.name:
-            continue
-        exps = tuple((b, int(getattr(base, b, 0) or 0)) for b in BASE_UNIT_EXPONENTS)
-        out[unit.name] = UnitDefinition(unit.name, tuple(x for x in exps if x[1]),
-                                        float(base.factor), float(base.offset))
-    return out
-
-
-def _same_dimension(definition: UnitDefinition, si_unit: str) -> bool:
-    """Whether a defined unit measures what ``si_unit`` does (an angle may also be
-    defined dimensionless: SI's radian is 1)."""
-    dims = dict(definition.exponents)
-    return dims == SI_DIMENSIONS[si_unit] or (si_unit == "rad" and dims == {})
-
-
-def fmu_unit_scale(fmu_unit: str | None, si_unit: str,
-                   definitions: dict[str, UnitDefinition]) -> tuple[float, str] | str | None:
-    """FMU value per SI value of a variable the FMU declares in ``fmu_unit``, with where
-    it comes from: the FMU's own definition first, else :data:`UNIT_SCALES`. A string is
-    a problem (the unit does not measure ``si_unit``); None: no unit, or one neither
-    defines."""
-    if not fmu_unit:
-        return None
-    definition = definitions.get(fmu_unit)
-    if definition is not None:
-        if not _same_dimension(definition, si_unit) or definition.factor == 0:
-            return (f"the FMU defines its unit {fmu_unit} as {definition.si} "
-                    f"({definition.describe()}), not a unit of {si_unit}")
-        return 1.0 / definition.factor, f"the FMU defines {definition.describe()}"
-    if fmu_unit in UNIT_SCALES:
-        si, scale = UNIT_SCALES[fmu_unit]
-        if si != si_unit:
-            return f"the FMU's unit {fmu_unit} is not a unit of {si_unit}"
-        return scale, f"{fmu_unit} = {1.0 / scale:g} {si}"
-    return None
-
-
-# ---------------------------------------------------------------------------- checks
-
-
-def check_platform_fmu(path: str | Path, mapping: PlatformMapping | None = None) -> list[str]:
-    """Every reason the FMU at ``path`` does not fulfil the platform contract under
-    ``mapping`` (identity when None), one clear message each; empty when it does."""
-    path = Path(path)
-    label = path.name
-    if not path.is_file():
-        return [f"{path}: FMU file not found"]
-    if not zipfile.is_zipfile(path):
-        return [f"{path}: not an FMU (not a zip archive)"]
-    try:
-        md = _model_description(path)
-    except FmuError as exc:
-        return [str(exc)]
-    problems: list[str] = []
-    if md.fmiVersion != "2.0":
-        problems.append(f"{label}: FMI version {md.fmiVersion}, the platform contract needs "
-                        "FMI 2.0")
-    if md.coSimulation is None:
-        problems.append(f"{label}: no Co-Simulation interface (model exchange only); the "
-                        "platform contract needs FMI 2.0 Co-Simulation")
-    else:
-        binary = PLATFORM_BINARY.format(md.coSimulation.modelIdentifier)
-        with zipfile.ZipFile(path) as zf:
-            names = set(zf.namelist())
-        if binary not in names:
-            have = sorted({n.split("/")[1] for n in names
-                           if n.startswith("binaries/") and n.count("/") >= 2})
-            problems.append(f"{label}: no linux64 binary {binary} (platforms in the FMU: "
-                            f"{', '.join(have) or 'none'})")
-    if mapping is None:
-        mapping = identity_mapping(md)
-        if not mapping.dofs:
-            problems.append(f"{label}: uses none of the contract's names (cmd_x.. inputs, x.. "
-                            "outputs); give a mapping TOML")
-    variables = {v.name: v for v in md.modelVariables}
-    units = unit_definitions(md)
-    where = f" (mapping: {mapping.source})"
-    for dof in mapping.dofs:
-        for contract, mapped in ((CMD_PREFIX + dof, mapping.inputs), (dof, mapping.outputs)):
-            if contract not in mapped:
-                problems.append(f"{label}: the platform produces {dof} but has no "
-                                f"{contract} ({'input' if contract != dof else 'output'})"
-                                f"{where}")
-
-    def check(contract: str, var: MappedVariable, causality: str) -> None:
-        v = variables.get(var.name)
-        if v is None:
-            problems.append(f"{label}: {causality} {contract} -> {var.name!r}: no such "
-                            f"variable in the FMU{where}")
-            return
-        if v.causality != causality:
-            problems.append(f"{label}: {causality} {contract} -> {var.name!r}: the FMU "
-                            f"declares it with causality {v.causality!r}{where}")
-        if v.type != "Real":
-            problems.append(f"{label}: {causality} {contract} -> {var.name!r}: type {v.type}, "
-                            f"must be Real{where}")
-        problems.extend(_unit_problems(label, contract, var, v.unit, units, where))
-
-    for contract, var in mapping.mapped_inputs():
-        check(contract, var, "input")
-    for contract, var in mapping.mapped_outputs():
-        check(contract, var, "output")
-    for dof, limit in mapping.pose_limits.items():
-        if isinstance(limit, MappedVariable):
-            v = variables.get(limit.name)
-            if v is None or v.causality != "parameter" or v.type != "Real":
-                problems.append(f"{label}: [limits] {dof} -> {limit.name!r}: no such Real "
-                                f"parameter in the FMU{where}")
-            else:
-                problems.extend(_unit_problems(label, f"[limits] {dof}", limit, v.unit,
-                                               units, where, kind=dof))
-    return problems
-
-
-def _unit_problems(label: str, contract: str, var: MappedVariable, fmu_unit: str | None,
-                   definitions: dict[str, UnitDefinition], where: str,
-                   kind: str | None = None) -> list[str]:
-    """A mapping whose scale contradicts the unit the FMU declares is a mistake. The unit's
-    meaning comes from the FMU's ``UnitDefinitions`` when it defines it (a unit named
-    ``in`` with factor 0.0254 m is an inch, whatever the mapping says), else from
-    :data:`UNIT_SCALES`; a unit neither knows contradicts a mapping ``unit`` of another
-    name (the mapping must then give ``scale``)."""
-    if kind is None:
-        kind = contract if contract in CONTRACT_UNITS else _split_actuator_name(contract)[0]
-    si_unit = CONTRACT_UNITS[kind]
-    head = f"{label}: {contract} -> {var.name!r}"
-    known = fmu_unit_scale(fmu_unit, si_unit, definitions)
-    if isinstance(known, str):
-        return [f"{head}: {known}{where}"]
-    if known is None:
-        if fmu_unit and var.unit and var.unit != fmu_unit:
-            return [f"{head}: the FMU declares unit {fmu_unit!r}, which it does not define "
-                    f"(no BaseUnit) and mcatune does not know, but the mapping says unit = "
-                    f"{var.unit!r}; give scale = (FMU value per {si_unit}) instead{where}"]
-        return []
-    expected, source = known
-    if math.isclose(abs(var.scale), expected, rel_tol=1e-9):
-        return []
-    said = (f"the mapping says unit = {var.unit!r} (scale {var.scale:g})" if var.unit
-            else f"the mapping scales by {var.scale:g}")
-    if fmu_unit in definitions:
-        use = math.copysign(expected, var.scale)
-        return [f"{head}: the FMU's unit is {fmu_unit} ({source}: scale {expected:.6g}) but "
-                f"{said}; use scale = {use:.6g}{where}"]
-    return [f"{head}: the FMU's unit is {fmu_unit} (scale {expected:g}) but {said}{where}"]
-
-
-def require_platform_fmu(path: str | Path,
-                         mapping: PlatformMapping | None = None) -> PlatformMapping:
-    """Check the FMU; return the mapping to use, or raise :class:`FmuError` listing every
-    problem."""
-    problems = check_platform_fmu(path, mapping)
-    if problems:
-        raise FmuError(f"{path} does not fulfil the platform contract:\n  "
-                       + "\n  ".join(problems))
-    return mapping if mapping is not None else identity_mapping(path)
-
-
-# ---------------------------------------------------------------------------- inspect
-
-
-def inspect_fmu(path: str | Path, mapping: PlatformMapping | None = None, run: bool = True,
-                timeout_s: float | None = None) -> str:
-    """A readable summary of what the FMU offers and whether it fulfils the platform
-    contract (under ``mapping``, identity when None); see :func:`inspect_platform`."""
-    return inspect_platform(path, mapping, run, timeout_s)[0]
-
-
-def inspect_platform(path: str | Path, mapping: PlatformMapping | None = None,
-                     run: bool = True, timeout_s: float | None = None
-                     ) -> tuple[str, list[str]]:
-    """What the FMU offers and whether it fulfils the platform contract: the text and the
-    problems (empty: it does).
-
-    The static checks (:func:`check_platform_fmu`: the XML, the mapping, the units) come
-    first; when they pass and ``run``, the binary is loaded, instantiated and stepped in
-    an isolated worker (:func:`mcatune.fmu.probe.probe_platform`, ``timeout_s`` for the
-    stepping, default :data:`mcatune.fmu.probe.PROBE_TIMEOUT_S`): at rest the pose must
-    stay at neutral, and a small step on each DoF produced must answer on that DoF, with
-    the right sign and without cross-talk. A binary that does not load, crashes or hangs
-    never "fulfils"."""
-    path = Path(path)
-    lines = [f"FMU {path}"]
-    try:
-        md = _model_description(path) if path.is_file() else None
-    except FmuError as exc:
-        md = None
-        lines.append(f"  {exc}")
-    if md is not None:
-        cs = md.coSimulation
-        with zipfile.ZipFile(path) as zf:
-            platforms = sorted({n.split("/")[1] for n in zf.namelist()
-                                if n.startswith("binaries/") and n.count("/") >= 2})
-        lines += [
-            f"  model: {md.modelName}  (FMI {md.fmiVersion}, generated by "
-            f"{md.generationTool or 'unknown'})",
-            f"  co-simulation: {'yes, ' + cs.modelIdentifier if cs else 'no'};  "
-            f"binaries: {', '.join(platforms) or 'none'}",
-        ]
-        defined = unit_definitions(md)
-        if defined:
-            lines.append("  units defined by the FMU: "
-                         + "; ".join(d.describe() for d in defined.values()))
-        for causality, title in (("input", "inputs"), ("output", "outputs"),
-                                 ("parameter", "parameters")):
-            vs = [v for v in md.modelVariables if v.causality == causality]
-            lines.append(f"  {title} ({len(vs)}):")
-            for v in vs:
-                unit = f" [{v.unit}]" if v.unit else ""
-                start = f" = {v.start}" if causality == "parameter" and v.start is not None \
-                    else ""
-                bounds = ""
-                if causality == "parameter" and (v.min is not None or v.max is not None):
-                    lo, hi = ("" if b is None else b for b in (v.min, v.max))
-                    bounds = f" ({lo}..{hi})"
-                desc = f"  {v.description}" if v.description else ""
-                lines.append(f"    {v.name}{unit}{start}{bounds}{desc}")
-    problems = check_platform_fmu(path, mapping)
-    used = mapping
-    if used is None and md is not None:
-        used = identity_mapping(md)
-    lines.append(f"Platform contract (mapping: {used.source if used else 'none'}):")
-    if used is not None:
-        lines.append(f"  DoFs produced: {' '.join(used.dofs) or 'none'}"
-                     + (f";  not produced (held at 0): {' '.join(used.missing_dofs)}"
-                        if used.missing_dofs else ""))
-        pose = [(n, used.outputs[n]) for n in CONTRACT_OUTPUTS + OPTIONAL_OUTPUTS
-                if n in used.outputs]
-        for contract, var in used.mapped_inputs() + pose:
-            lines.append(f"    {contract:10s} -> {var.describe()}")
-        if used.actuators:
-            kinds = ", ".join(f"{k} -> {v.describe()}" for k, v in used.actuators.items())
-            lines.append(f"  actuators: {used.n_actuators} ({kinds})")
-        else:
-            lines.append("  actuators: none mapped")
-        if used.pose_limits:
-            lines.append("  pose limits: " + ", ".join(
-                f"{d} +-[{v.describe()}]" if isinstance(v, MappedVariable)
-                else f"{d} [{v[0]:g}, {v[1]:g}]" for d, v in used.pose_limits.items()))
-    if not problems and used is not None and run:
-        from mcatune.fmu.probe import PROBE_TIMEOUT_S, probe_platform
-
-        outcome = probe_platform(path, used,
-                                 PROBE_TIMEOUT_S if timeout_s is None else timeout_s)
-        lines += list(outcome.lines)
-        problems = list(outcome.problems)
-    elif not run:
-        lines.append("  Run: not done (static checks only)")
-    if problems:
-        lines.append("  Result: does NOT fulfil the platform contract:")
-        lines += [f"    - {p}" for p in problems]
-    else:
-        lines.append("  Result: fulfils the platform contract")
-    return "\n".join(lines), problems
-
-
-# ---------------------------------------------------------------------------- binding
-
-
-@dataclass(frozen=True)
-class PlatformSignals:
-    """A platform run decoded into contract quantities (SI)."""
-
-    pose: Any  # (n, 6) POSE order; DoFs not produced are 0
-    length_m: Any  # (n, N)
-    velocity_m_s: Any  # (n, N)
-    limit_time_s: Any  # (n, N) time spent at a stroke end so far
-    limit_flag: Any = None  # (n,) 0/1 "at a limit", None when the platform has no flag
-
-
-@dataclass(frozen=True)
-class PlatformBinding:
-    """How the co-simulation talks to one platform FMU: which FMU inputs take the commanded
-    pose (with scale and offset), which outputs to record, and how to decode them."""
-
-    mapping: PlatformMapping
-    commanded_dofs: tuple[str, ...]  # the washout outputs sent, POSE names
-    input_names: tuple[str, ...]
-    input_scale: tuple[float, ...]
-    input_offset: tuple[float, ...]
-    record_names: tuple[str, ...]
-    record_contract: tuple[str, ...]
-    actuator_range_m: tuple[float, float] | None
-    actuator_velocity_limit_m_s: float | None = None
-    limit_margin_m: float = 0.0
-    pose_limits: tuple[tuple[str, tuple[float, float]], ...] = ()
-    """(DoF, (lower, upper)) in m or rad relative to neutral, POSE order."""
-
-    @property
-    def unproduced_dofs(self) -> tuple[str, ...]:
-        return self.mapping.missing_dofs
-
-    @functools.cached_property
-    def link(self) -> Link:
-        """The co-simulation link: the commanded DoFs (washout outputs) -> the FMU inputs,
-        FMU value = pose * scale + offset (built and checked once per binding, not per
-        evaluation)."""
-        return Link(self.commanded_dofs, self.input_names, self.input_scale, self.input_offset)
-
-    @property
-    def neutral_inputs(self) -> dict[str, float]:
-        """The FMU's input values for the neutral pose (the mapping's offsets)."""
-        return dict(zip(self.input_names, self.encode([0.0] * len(POSE)).tolist(),
-                        strict=True))
-
-    def encode(self, pose: Any) -> Any:
-        """Commanded poses in contract units (..., 6), POSE order -> the FMU input values
-        (..., len(input_names)) of the commanded DoFs, through :attr:`link`: FMU value =
-        pose * scale + offset. A DoF not commanded (not produced) is not sent."""
-        import numpy as np
-
-        pose = np.asarray(pose, dtype=float)
-        if pose.ndim == 0 or pose.shape[-1] != len(POSE):
-            raise FmuError(f"{self.mapping.source}: a commanded pose has {len(POSE)} values "
-                           f"({' '.join(POSE)}), got an array of shape {pose.shape}")
-        link = self.link
-        columns = [POSE.index(d) for d in link.washout_outputs]
-        return pose[..., columns] * np.asarray(link.scale, dtype=float) + link.offsets
-
-    def drive(self, platform: Any, time_s: Any, pose: Any,
-              platform_parameters: dict[str, float] | None = None,
-              mark: Callable[[str, float, bool], None] | None = None) -> PlatformSignals:
-        """Drive the platform alone with commanded poses (``inspect``'s steps): reset and
-        initialise it at the neutral pose, then at each time point set the encoded pose
-        (:meth:`encode`, held over the step) and step; the record decoded (:meth:`decode`).
-
-        ``pose`` is (n+1, 6), POSE order, contract units, one row per point of the uniform
-        grid ``time_s``; ``mark(call, t, inside)`` is told before and after each FMU call
-        (``call`` is ``"init"`` or ``"step"``), for a progress marker."""
-        import numpy as np
-
-        time_s = np.asarray(time_s, dtype=float)
-        pose = np.asarray(pose, dtype=float)
-        name = Path(platform.path).name
-        if time_s.ndim != 1 or time_s.size < 2 or not np.all(np.isfinite(time_s)):
-            raise FmuError(f"{name}: the time grid needs at least 2 finite points, got shape "
-                           f"{time_s.shape}")
-        h = float(time_s[1] - time_s[0])
-        if not h > 0 or np.max(np.abs(np.diff(time_s) - h)) > 1e-9 * max(1.0, h):
-            raise FmuError(f"{name}: the time grid must be uniform and increasing")
-        if pose.shape != (time_s.size, len(POSE)):
-            raise FmuError(f"{name}: the commanded poses are {'x'.join(map(str, pose.shape))} "
-                           f"but {time_s.size} time points x {len(POSE)} DoFs are needed")
-        values = self.encode(pose)
-        note = mark or (lambda call, t, inside: None)
-        t0 = float(time_s[0])
-        note("init", t0, True)
-        platform.reset_and_initialize(dict(platform_parameters or {}), self.neutral_inputs, t0)
-        note("init", t0, False)
-        record = np.zeros((time_s.size, len(self.record_names)))
-        names, recorded = list(self.input_names), list(self.record_names)
-        platform.set_real(dict(zip(names, values[0].tolist(), strict=True)))
-        record[0] = platform.get_real(recorded)
-        for k in range(time_s.size - 1):
-            t = float(time_s[k])
-            if k and not np.array_equal(values[k], values[k - 1]):  # held inputs stay set
-                platform.set_real(dict(zip(names, values[k].tolist(), strict=True)))
-            note("step", t, True)
-            platform.do_step(t, h)
-            note("step", t, False)
-            record[k + 1] = platform.get_real(recorded)
-        return self.decode(record)
-
-    def run(self, washout: Any, platform: Any, time_s: Any, trace: Any,
-            washout_inputs: tuple[str, ...] | list[str], washout_record: tuple[str, ...],
-            platform_parameters: dict[str, float] | None = None, engine: str = "c"
-            ) -> tuple[Any, PlatformSignals]:
-        """Drive the platform from an initialised washout over ``time_s`` (every path that
-        drives a platform goes through here): reset and initialise the platform at the
-        neutral pose with ``platform_parameters``, run both coupled
-        (:func:`mcatune.fmu.master.run_coupled`), decode the platform's record.
-
-        Returns the washout's record ((n+1, len(washout_record)), column-major) and the
-        decoded :class:`PlatformSignals`."""
-        platform.reset_and_initialize(dict(platform_parameters or {}), self.neutral_inputs,
-                                      float(time_s[0]))
-        run = run_coupled(washout, platform, time_s, trace, washout_inputs, self.link,
-                          washout_record, self.record_names, engine)
-        return run.washout, self.decode(run.platform)
-
-    def decode(self, record: Any) -> PlatformSignals:
-        """Recorded FMU outputs (rows = time) -> contract pose, actuator lengths..."""
-        import numpy as np
-
-        n = record.shape[0]
-        by_name = dict(zip(self.record_contract, range(len(self.record_contract)), strict=True))
-        pairs = dict(self.mapping.mapped_outputs())
-
-        def column(contract: str) -> Any:
-            j = by_name.get(contract)
-            if j is None:
-                return np.zeros(n)
-            return pairs[contract].from_fmu(record[:, j])
-
-        pose = np.stack([column(d) for d in POSE], axis=1)
-        n_act = self.mapping.n_actuators
-
-        def kind(k: str) -> Any:
-            if k not in self.mapping.actuators:
-                return np.full((n, n_act), np.nan)
-            return np.stack([column(f"{k}_{i}") for i in range(1, n_act + 1)], axis=1) \
-                if n_act else np.zeros((n, 0))
-
-        flag = column("limit_flag") if "limit_flag" in by_name else None
-        return PlatformSignals(pose, kind("l"), kind("v"), kind("limit_time"), flag)
-
-
-def bind_platform(instance: Any, mapping: PlatformMapping | str | Path | None = None
-                  ) -> PlatformBinding:
-    """Check a loaded platform FMU (:class:`mcatune.fmu.instance.FmuInstance`) against the
-    contract under ``mapping`` (a mapping, a TOML path, or None for our own names) and
-    return the binding the co-simulation uses; raises :class:`FmuError` on any problem."""
-    if isinstance(mapping, (str, Path)):
-        mapping = load_mapping(mapping)
-    mapping = require_platform_fmu(instance.path, mapping)
-    sent = [(d, mapping.inputs[CMD_PREFIX + d]) for d in POSE if CMD_PREFIX + d in mapping.inputs]
-    recorded = mapping.mapped_outputs()
-    limits = _resolve_limits(instance, mapping)
-    return PlatformBinding(
-        mapping=mapping,
-        commanded_dofs=tuple(d for d, _ in sent),
-        input_names=tuple(v.name for _, v in sent),
-        input_scale=tuple(float(v.scale) for _, v in sent),
-        input_offset=tuple(float(v.offset) for _, v in sent),
-        record_names=tuple(v.name for _, v in recorded),
-        record_contract=tuple(c for c, _ in recorded),
-        **limits,
-    )
-
-
-def _resolve_limits(instance: Any, mapping: PlatformMapping) -> dict[str, Any]:
-    """The platform's limits: the mapping's values, else our FMUs' parameters (``l_min``,
-    ``l_max``, ``v_max``, ``limit_margin``, SI), read once after an initialisation."""
-    names = set(instance.variables)
-    wanted = []
-    if mapping.actuator_range_m is None:
-        wanted += ["l_min", "l_max"]
-    if mapping.actuator_velocity_limit_m_s is None:
-        wanted.append("v_max")
-    if mapping.limit_margin_m is None:
-        wanted.append("limit_margin")
-    wanted = [n for n in wanted if n in names]
-    wanted += [v.name for v in mapping.pose_limits.values() if isinstance(v, MappedVariable)]
-    values: dict[str, float] = {}
-    if wanted:
-        instance.reset_and_initialize()
-        values = dict(zip(wanted, (float(v) for v in instance.get_real(wanted)), strict=True))
-    actuator_range = mapping.actuator_range_m
-    if actuator_range is None and {"l_min", "l_max"} <= set(values):
-        lo, hi = values["l_min"], values["l_max"]
-        actuator_range = (lo, hi) if lo < hi else None
-    v_limit = mapping.actuator_velocity_limit_m_s
-    if v_limit is None and values.get("v_max", 0.0) > 0.0:
-        v_limit = values["v_max"]
-    margin = mapping.limit_margin_m
-    if margin is None:
-        margin = max(values.get("limit_margin", 0.0), 0.0)
-    pose: list[tuple[str, tuple[float, float]]] = []
-    for dof in POSE:
-        limit = mapping.pose_limits.get(dof)
-        if isinstance(limit, MappedVariable):
-            a = abs(float(limit.from_fmu(values[limit.name])))
-            if not a > 0.0:
-                raise FmuError(f"{instance.path.name}: pose limit {dof} from parameter "
-                               f"{limit.name!r} is {a:g}; it must be > 0 ({mapping.source})")
-            pose.append((dof, (-a, a)))
-        elif limit is not None:
-            pose.append((dof, (float(limit[0]), float(limit[1]))))
-    return {"actuator_range_m": actuator_range, "actuator_velocity_limit_m_s": v_limit,
-            "limit_margin_m": float(margin), "pose_limits": tuple(pose)}

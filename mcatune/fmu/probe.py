@@ -1,12 +1,12 @@
 """Run a platform FMU's binary, isolated: the part of ``mcatune inspect`` that the static
-checks of :mod:`mcatune.fmu.contract` cannot do.
+checks of :mod:`mcatune.fmu.checks` cannot do.
 
 The XML can be right while the binary is garbage, lacks ``fmi2DoStep``, is built for
 another CPU, crashes or hangs, or while the mapping (or the FMU's own wiring) sends a DoF
 to another one or flips its sign. So :func:`probe_platform` loads, instantiates and steps
 the FMU in a worker process of its own (:class:`~mcatune.tuning.executors.SerialExecutor`,
 killable, with a time limit) and drives it through the platform binding
-(:func:`~mcatune.fmu.contract.bind_platform`, :meth:`~mcatune.fmu.contract.PlatformBinding.drive`:
+(:func:`~mcatune.fmu.binding.bind_platform`, :meth:`~mcatune.fmu.binding.PlatformBinding.drive`:
 the same encoding of the commanded pose, neutral inputs, decoding and length checks as
 ``evaluate()`` and the OMCT sine runs), then checks, in contract units:
 
@@ -51,6 +51,8 @@ import numpy as np
 
 from mcatune.conventions import POSE, ROTATIONS
 from mcatune.errors import McatuneError
+from mcatune.fmu.binding import bind_platform
+from mcatune.fmu.instance import FmuInstance
 
 REST_S = 1.5
 """Seconds at rest (neutral commanded) before the pose is judged."""
@@ -154,15 +156,13 @@ CALL_CODES = {"init": CALL_INIT, "step": CALL_STEP}
 @dataclass(frozen=True)
 class PlatformProbeSpec:
     """What the worker needs (small, picklable, hashable): the FMU, the mapping (a
-    :class:`~mcatune.fmu.contract.PlatformMapping`) and the marker file."""
+    :class:`~mcatune.fmu.mapping.PlatformMapping`) and the marker file."""
 
     fmu: str
     mapping: Any
     progress: str | None = None
 
     def load(self) -> Callable[[np.ndarray], dict[str, Any]]:
-        from mcatune.fmu.instance import FmuInstance
-
         instance = FmuInstance(self.fmu, "inspect")
         try:
             return _Prober(instance, self)
@@ -172,9 +172,9 @@ class PlatformProbeSpec:
 
 
 class _Prober:
-    """The loaded FMU and its binding (:func:`~mcatune.fmu.contract.bind_platform`, the one
+    """The loaded FMU and its binding (:func:`~mcatune.fmu.binding.bind_platform`, the one
     evaluate() and the OMCT sine runs use); a call runs the rest phase and one step per
-    DoF, each through :meth:`~mcatune.fmu.contract.PlatformBinding.drive`."""
+    DoF, each through :meth:`~mcatune.fmu.binding.PlatformBinding.drive`."""
 
     def __init__(self, instance: Any, spec: PlatformProbeSpec) -> None:
         self.fmu, self.spec = instance, spec
@@ -185,8 +185,6 @@ class _Prober:
         """The binding, made in the first call (binding may initialise the FMU to read its
         limits: marked as the rest run's initialisation, so a crash there is located)."""
         if self.binding is None:
-            from mcatune.fmu.contract import bind_platform
-
             if self.marker is not None:
                 self.marker.mark(float(CALL_INIT), 0.0, 0.0, True)
             self.binding = bind_platform(self.fmu, self.spec.mapping)

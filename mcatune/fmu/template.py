@@ -1,14 +1,14 @@
 """A platform mapping TOML skeleton for a vendor FMU (``mcatune inspect FMU --template``).
 
 The FMU's inputs and outputs are matched to the platform contract
-(:mod:`mcatune.fmu.contract`) by the words in their names (surge, sway, heave, roll,
+(:mod:`mcatune.fmu.mapping`) by the words in their names (surge, sway, heave, roll,
 pitch, yaw; x, y, z), per-actuator outputs by a numbered name pattern (``leg3_len_mm`` ->
 ``leg{i}_len_mm``), units from the FMU's declared units (a unit the FMU defines in its
 ``UnitDefinitions`` gives the scale, e.g. 39.3701 for ``in``). What a name cannot settle is
 left to a person as a ``CHECK`` comment: the axis when only a bare x/y/z matched (the
 contract's X is sway, many vendors' x is surge), the sign (a description saying "down",
 "left" or "backward" flips it, every other sign is the contract's), an undeclared unit,
-an unmatched variable. The skeleton loads with :func:`~mcatune.fmu.contract.load_mapping`.
+an unmatched variable. The skeleton loads with :func:`~mcatune.fmu.mapping.load_mapping`.
 """
 
 from __future__ import annotations
@@ -22,15 +22,8 @@ from typing import Any
 
 from mcatune.conventions import POSE
 from mcatune.errors import ConfigError, FmuError, RunError
-from mcatune.fmu.contract import (
-    CMD_PREFIX,
-    CONTRACT_UNITS,
-    UNIT_SCALES,
-    UnitDefinition,
-    _model_description,
-    fmu_unit_scale,
-    unit_definitions,
-)
+from mcatune.fmu.mapping import CMD_PREFIX, CONTRACT_UNITS, model_description
+from mcatune.fmu.units import UNIT_SCALES, UnitDefinition, fmu_unit_scale, unit_definitions
 
 AXIS_WORDS: dict[str, tuple[str, ...]] = {
     "x": ("sway", "lateral", "lat"),
@@ -185,7 +178,7 @@ def mapping_template(fmu: str | Path, out: Path | None = None) -> str:
     path = Path(fmu)
     if not path.is_file():
         raise FmuError(f"FMU not found: {path}")
-    md = _model_description(path)
+    md = model_description(path)
     ins = [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
     outs = [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
     acts = _actuator_groups(outs)

@@ -208,7 +208,8 @@ def outside_range_facts(config: TuneConfig, washout: Path) -> dict[str, dict[str
 def _check_platform(platform: Path, mapping: Path | None) -> None:
     """The platform FMU against the platform contract under the config's mapping (read
     here: a missing or bad mapping file is named now, not in a worker)."""
-    from mcatune.fmu.contract import load_mapping, require_platform_fmu
+    from mcatune.fmu.checks import require_platform_fmu
+    from mcatune.fmu.mapping import load_mapping
 
     require_platform_fmu(platform, load_mapping(mapping) if mapping is not None else None)
 
