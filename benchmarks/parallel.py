@@ -105,7 +105,7 @@ def summarise(kind: str, runs: list[dict[str, Any]]) -> dict[str, Any]:
 def dask_cluster_start_s(workers: int, repeats: int) -> float:
     """Median seconds to start and close the LocalCluster ``--executor dask`` uses, in a
     fresh interpreter each time (as the CLI does), minus that interpreter's own start."""
-    code = ("import time; from mcatune.tuning.executors import DaskExecutor\n"
+    code = ("import time; from mcatune.tuning.dask_executor import DaskExecutor\n"
             "t = time.perf_counter(); DaskExecutor(n_workers={n}).close()\n"
             "print(time.perf_counter() - t)")
     out = []

@@ -5,7 +5,7 @@ temporary working directory of its own, each in its own process group, killed at
 whatever happens). The workers run in a mount namespace of their own (``unshare -m``)
 in which the coordinator's file folder is covered by an empty tmpfs: they cannot see the
 FMUs and traces the coordinator names, so a run that works got them shipped
-(:meth:`mcatune.tuning.executors.DaskExecutor.shipment`). Then: a crashing task and a
+(:meth:`mcatune.tuning.dask_executor.DaskExecutor.shipment`). Then: a crashing task and a
 task that kills every dask worker it lands on (allowed-failures); a real tuning through
 ``mcatune tune --scheduler`` with a worker killed (SIGKILL to its process group) while it
 runs an evaluation, against a serial run of the same config; a cluster left without
@@ -28,12 +28,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from analytic_spec import AnalyticSpec
 
 from mcatune.builder import ensure_fmu
 from mcatune.conventions import G
 from mcatune.fmu.instance import pid_alive
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.tuning.executors import SHIPPED_DIR, AnalyticSpec, DaskExecutor, spec_paths
+from mcatune.tuning.dask_executor import SHIPPED_DIR, DaskExecutor, spec_paths
 from mcatune.tuning.optimizers.testfunctions import sphere
 
 BIN = Path(sys.executable).parent
@@ -54,6 +55,8 @@ class Cluster:
         cwd.mkdir()
         log = open(cwd / "log.txt", "w")
         env = {k: v for k, v in os.environ.items() if not k.startswith("DASK_")}
+        tests = str(Path(__file__).resolve().parent)  # the workers unpickle analytic_spec's
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [tests, env.get("PYTHONPATH")]))
         proc = subprocess.Popen(args, cwd=cwd, stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True)
         log.close()

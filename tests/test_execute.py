@@ -12,21 +12,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from analytic_spec import AnalyticSpec
 
 from mcatune.errors import ConfigError, RunError
-from mcatune.tuning import executors
-from mcatune.tuning.executors import (
+from mcatune.fmu import processes
+from mcatune.fmu.processes import (
     NATIVE_THREAD_VARIABLES,
-    AnalyticSpec,
-    DaskExecutor,
     EvaluationTimeout,
-    ProcessExecutor,
-    SerialExecutor,
     TaskResult,
-    VectorSpec,
-    executor_from_config,
     run_task,
 )
+from mcatune.tuning import executors
+from mcatune.tuning.dask_executor import DaskExecutor
+from mcatune.tuning.executor_config import executor_from_config
+from mcatune.tuning.executors import ProcessExecutor, SerialExecutor, VectorSpec
 from mcatune.tuning.optimizers.testfunctions import rosenbrock, sphere
 from mcatune.tuning.space import Parameter, SearchSpace
 
@@ -269,16 +268,16 @@ def test_a_task_hung_before_anything_was_measured_gets_the_derived_limit():
 def test_the_default_timeout_is_derived_from_the_first_evaluations():
     t = EvaluationTimeout()
     spec = "a spec"
-    assert t.limit_s(spec) == executors.FIRST_TIMEOUT_S  # nothing measured yet
+    assert t.limit_s(spec) == processes.FIRST_TIMEOUT_S  # nothing measured yet
     t.observe(spec, TaskResult(None, 5.0, "w", "timed out", "timeout"))  # failures: ignored
-    assert t.limit_s(spec) == executors.FIRST_TIMEOUT_S
+    assert t.limit_s(spec) == processes.FIRST_TIMEOUT_S
     for wall in (0.01, 2.0, 1.0, 0.5, 3.0, 100.0):  # only the first 5 count
         t.observe(spec, TaskResult({}, wall, "w"))
     assert t.limit_s(spec) == 20 * 1.0  # 20 x the median of 0.01, 2, 1, 0.5, 3
     quick = EvaluationTimeout()
     quick.observe(spec, TaskResult({}, 0.02, "w"))
     assert quick.limit_s(spec) == 10.0  # the floor
-    assert quick.limit_s("another spec") == executors.FIRST_TIMEOUT_S  # per spec
+    assert quick.limit_s("another spec") == processes.FIRST_TIMEOUT_S  # per spec
     assert EvaluationTimeout(3.0).limit_s(spec) == 3.0
 
 
@@ -299,7 +298,9 @@ class _CrashOnLoad:
 _INTERRUPT_SCRIPT = """
 import os, signal, sys, threading, time
 import numpy as np
-from mcatune.tuning.executors import AnalyticSpec, executor_from_config
+sys.path.insert(0, sys.argv[2])
+from analytic_spec import AnalyticSpec
+from mcatune.tuning.executor_config import executor_from_config
 
 if __name__ == "__main__":
     ex = executor_from_config(sys.argv[1], n_workers=2)
@@ -323,7 +324,9 @@ def test_ctrl_c_during_a_hang_returns_within_seconds_and_kills_the_workers(tmp_p
 
     script = tmp_path / "interrupt.py"
     script.write_text(_INTERRUPT_SCRIPT)
-    proc = subprocess.run([sys.executable, str(script), kind], capture_output=True, text=True,
+    tests = str(Path(__file__).parent)
+    proc = subprocess.run([sys.executable, str(script), kind, tests], capture_output=True,
+                          text=True,
                           timeout=120, cwd=os.getcwd())
     assert proc.returncode == 130, proc.stderr
     lines = dict(line.split(" ", 1) for line in proc.stdout.splitlines())
@@ -354,13 +357,13 @@ class _ClosableSpec:
 
 
 def test_evicted_and_cleared_objects_are_closed(monkeypatch):
-    monkeypatch.setattr(executors, "_LOADED", type(executors._LOADED)())
+    monkeypatch.setattr(processes, "_LOADED", type(processes._LOADED)())
     _Closable.closed = []
-    for n in range(executors.MAX_LOADED_SPECS + 2):
+    for n in range(processes.MAX_LOADED_SPECS + 2):
         run_task(_ClosableSpec(n), [0.0])
     assert _Closable.closed == [0, 1]  # least recently used first, closed on eviction
-    executors.clear_loaded()
-    assert sorted(_Closable.closed) == list(range(executors.MAX_LOADED_SPECS + 2))
+    processes.clear_loaded()
+    assert sorted(_Closable.closed) == list(range(processes.MAX_LOADED_SPECS + 2))
     space = SearchSpace((Parameter("a", 0, 1, 0),))
     _Closable.closed = []
     obj = VectorSpec(_ClosableSpec(7), space).load()
@@ -377,7 +380,7 @@ def test_spec_paths_and_relocation_cover_every_file_of_an_evaluation_setup(tmp_p
     mapping) are found; relocated, the setup names the new paths, stays consistent (the
     first trace is trace_path) and keeps what it does not relocate."""
     from mcatune.evaluation.evaluate import EvaluationSetup, TraceSpec
-    from mcatune.tuning.executors import relocate_spec, spec_paths
+    from mcatune.tuning.dask_executor import relocate_spec, spec_paths
 
     a, b = tmp_path / "a.csv", tmp_path / "b.txt"
     traces = (TraceSpec(a, weight=2.0), TraceSpec(b, mapping=tmp_path / "imp.toml"))
@@ -438,7 +441,7 @@ def test_each_spec_travels_to_a_worker_once_and_an_evicted_one_is_loaded_again(t
         # one pickling to look for __main__ in it, one per worker: not one per task
         assert PICKLED["n"] == 1 + ex.workers_started == 3
     files = []
-    for k in range(executors.MAX_LOADED_SPECS + 2):
+    for k in range(processes.MAX_LOADED_SPECS + 2):
         files.append(tmp_path / f"data{k}.txt")
         files[-1].write_text(f"spec {k}\n")
     specs = [AnalyticSpec("sphere", data_file=f) for f in files]

@@ -94,7 +94,7 @@ def test_table2_neutral_optimum_is_top_break_frequency_and_a_large_tilt(tiny_tab
 def _top_column(cfg, variant, tilts_deg):
     """Fitness at 10 Hz for each tilt limit, through the variant's job (its FMUs, values,
     overrides and platform values)."""
-    from mcatune.tuning.executors import loaded_object
+    from mcatune.fmu.processes import loaded_object
 
     job = table2.make_jobs(_variant(cfg, variant, algorithms=["grid"]), quick=True,
                            n_seeds=1, runs_dir="unused")[0]

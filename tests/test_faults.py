@@ -27,15 +27,17 @@ from mcatune.builder import ensure_fmu
 from mcatune.conventions import G
 from mcatune.errors import FmuError
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.fmu import processes
 from mcatune.fmu.instance import (
     FmuInstance,
     extraction_folders,
     pid_alive,
     remove_dead_process_folders,
 )
+from mcatune.fmu.processes import loaded_object
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.tuning import executors
-from mcatune.tuning.executors import VectorSpec, executor_from_config, loaded_object
+from mcatune.tuning.executor_config import executor_from_config
+from mcatune.tuning.executors import VectorSpec
 from mcatune.tuning.space import Parameter, SearchSpace
 
 STEPS = 300  # trace steps per evaluation
@@ -227,7 +229,7 @@ def test_a_hang_times_out_by_the_default_derived_from_the_first_evaluations(
     spec = _spec(washout, faulty("hang_after"), trace_path)
     with executor_from_config("serial") as ex:
         results = ex.map(spec, np.zeros((4, 1)))
-    limit = max(executors.TIMEOUT_FLOOR_S, executors.TIMEOUT_MEDIAN_FACTOR
+    limit = max(processes.TIMEOUT_FLOOR_S, processes.TIMEOUT_MEDIAN_FACTOR
                 * statistics.median([results[0].wall_time_s, results[1].wall_time_s]))
     assert [r.error for r in results] == [None, None, f"timed out after {limit:.1f} s", None]
     assert limit <= results[2].wall_time_s < limit + 5.0
@@ -286,7 +288,8 @@ _INTERRUPT_SCRIPT = """
 import os, signal, sys, threading, time
 from pathlib import Path
 from mcatune.evaluation.evaluate import EvaluationSetup
-from mcatune.tuning.executors import VectorSpec, executor_from_config
+from mcatune.tuning.executor_config import executor_from_config
+from mcatune.tuning.executors import VectorSpec
 from mcatune.tuning.space import Parameter, SearchSpace
 
 if __name__ == "__main__":
@@ -397,15 +400,15 @@ def test_only_the_folders_of_dead_processes_are_swept():
 
 
 def test_evicted_evaluators_close_their_fmus(monkeypatch, washout, faulty, trace_path):
-    monkeypatch.setattr(executors, "_LOADED", type(executors._LOADED)())
+    monkeypatch.setattr(processes, "_LOADED", type(processes._LOADED)())
     mine = set(extraction_folders(os.getpid()))
-    n = executors.MAX_LOADED_SPECS + 2
+    n = processes.MAX_LOADED_SPECS + 2
     for k in range(n):  # specs that differ only in the head offset
         setup = EvaluationSetup(washout, faulty("faithful"), trace_path,
                                 head_offset_m=(0.0, 0.0, 0.1 * k))
         loaded_object(VectorSpec(setup, SPACE))
-    assert len(set(extraction_folders(os.getpid())) - mine) == 2 * executors.MAX_LOADED_SPECS
-    executors.clear_loaded()
+    assert len(set(extraction_folders(os.getpid())) - mine) == 2 * processes.MAX_LOADED_SPECS
+    processes.clear_loaded()
     assert set(extraction_folders(os.getpid())) - mine == set()
 
 

@@ -10,11 +10,13 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 import pytest
+from analytic_spec import AnalyticSpec
 
 from mcatune.errors import RunError
 from mcatune.evaluation.workspace import RECORD_KEYS, WorkspaceLimits, WorkspaceSpec, measure
+from mcatune.fmu.processes import TaskResult
 from mcatune.tuning import pareto
-from mcatune.tuning.executors import AnalyticSpec, SerialExecutor, TaskResult
+from mcatune.tuning.executors import SerialExecutor
 from mcatune.tuning.objective import batch_objective, columns_of, fitness_of, indicators_of
 from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
 from mcatune.tuning.optimizers.testfunctions import shifted_quadratic

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from analytic_spec import AnalyticSpec
 
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.evaluation.indicators import estimated_delay_s
@@ -44,7 +45,7 @@ from mcatune.runs.verdict import (
     verdict,
 )
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.tuning.executors import AnalyticSpec, SerialExecutor
+from mcatune.tuning.executors import SerialExecutor
 from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
 from mcatune.tuning.space import Parameter, SearchSpace
 from mcatune.tuning.store import RunRecord, read_evaluations

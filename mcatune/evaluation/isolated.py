@@ -2,7 +2,7 @@
 
 ``simulate`` is a single evaluation, but a vendor FMU is native code that can crash the
 process (SIGSEGV) or hang in ``fmi2DoStep``, so it runs the way the tuner's evaluations
-do: in a worker process of its own (:class:`~mcatune.tuning.executors.SerialExecutor`)
+do: in a worker process of its own (:func:`~mcatune.fmu.processes.run_isolated`)
 with a time limit, :func:`default_timeout_s` unless given. A failure becomes one line
 naming the FMUs, the failure and the parameter set (:class:`SimulationFailed`).
 
@@ -31,7 +31,10 @@ from typing import Any
 import numpy as np
 
 from mcatune.errors import ConfigError, FmuError, RunError
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.fmu.probe import ProgressMarker
+from mcatune.fmu.processes import EvaluationTimeout, WorkerOptions, WorkerPool, run_isolated
+from mcatune.signals.traces import load_trace
 
 TIMEOUT_FLOOR_S = 60.0
 REAL_TIME_SHARE = 0.5
@@ -78,13 +81,11 @@ class SimulationSpec:
     """One evaluation of ``setup`` with ``parameters``; with ``progress`` (a marker file)
     the master loop runs in Python with every FMU call marked."""
 
-    setup: Any  # mcatune.evaluation.evaluate.EvaluationSetup
+    setup: EvaluationSetup
     parameters: tuple[tuple[str, float], ...]
     progress: str | None = None
 
     def load(self) -> Callable[[np.ndarray], dict[str, Any]]:
-        from mcatune.evaluation.evaluate import Evaluator
-
         return _Simulation(Evaluator(self.setup, use_c_loop=self.progress is None), self)
 
 
@@ -151,17 +152,13 @@ def simulate_isolated(setup: Any, parameters: Mapping[str, float],
     hang or an FMU error raises :class:`SimulationFailed`, one line naming the FMUs, the
     failure (located when ``locate``, module docstring) and ``parameter_text``; a problem
     while loading the FMUs raises as it would in this process."""
-    from mcatune.signals.traces import load_trace
-    from mcatune.tuning.executors import SerialExecutor
-
     if timeout_s is None:
         timeout_s = default_timeout_s(load_trace(setup.trace_path).duration_s)
     elif not (timeout_s > 0 and np.isfinite(timeout_s)):
         raise ConfigError(f"--timeout must be a positive number of seconds, got {timeout_s}")
     params = tuple(sorted((k, float(v)) for k, v in parameters.items()))
     spec = SimulationSpec(setup, params)
-    with SerialExecutor(timeout_s=timeout_s, load_timeout_s=LOAD_TIMEOUT_S) as ex:
-        result = ex.map(spec, [np.zeros(0)])[0]
+    result = run_isolated(spec, timeout_s=timeout_s, load_timeout_s=LOAD_TIMEOUT_S)
     if result.error is None:
         return result.value["result"], result.value["limits"]
     if result.failure == "error":
@@ -186,17 +183,15 @@ def locate_failure(setup: Any, parameters: tuple[tuple[str, float], ...],
     """Run the evaluation again with the Python master loop and marked FMU calls (module
     docstring): where it crashed or hung ("X.fmu's fmi2DoStep at t = 1.2 s", None when
     it did not repeat) and how that was found."""
-    from mcatune.tuning.executors import SerialExecutor
-
     labels = {WASHOUT: Path(setup.washout_fmu).name, PLATFORM: Path(setup.platform_fmu).name}
     marker = ProgressMarker.create()
     spec = SimulationSpec(setup, parameters, str(marker))
-    ex = SerialExecutor(timeout_s=budget_s, load_timeout_s=LOAD_TIMEOUT_S)
+    pool = WorkerOptions(timeout_s=budget_s, load_timeout_s=LOAD_TIMEOUT_S).pool(1)
     box: dict[str, Any] = {}
 
     def run() -> None:
         try:
-            box["result"] = ex.map(spec, [np.zeros(0)])[0]
+            box["result"] = pool.run(spec, [np.zeros(0)], EvaluationTimeout(budget_s), None)[0]
         except BaseException as exc:  # noqa: BLE001 - reported below, never raised
             box["error"] = exc
 
@@ -213,15 +208,15 @@ def locate_failure(setup: Any, parameters: tuple[tuple[str, float], ...],
                 last, since = mark, now
             elif mark is not None and mark[4] and now - since > STALL_S:
                 stalled = mark
-                _kill_workers(ex)
+                _kill_workers(pool)
                 thread.join()
         mark = ProgressMarker.read(marker)
     except BaseException:
-        _kill_workers(ex)
+        _kill_workers(pool)
         raise
     finally:
         thread.join(5.0)
-        ex.close()
+        pool.close()
         marker.unlink(missing_ok=True)
 
     def at(m: tuple[int, int, int, float, bool]) -> str:
@@ -243,9 +238,9 @@ def locate_failure(setup: Any, parameters: tuple[tuple[str, float], ...],
     return None, f"not located: the re-run ended with {result.error}"
 
 
-def _kill_workers(ex: Any) -> None:
-    """SIGKILL the executor's worker processes (their own process groups)."""
-    for pid in list(ex.worker_pids):
+def _kill_workers(pool: WorkerPool) -> None:
+    """SIGKILL the pool's worker processes (their own process groups)."""
+    for pid in list(pool.worker_pids):
         try:
             os.killpg(pid, signal.SIGKILL)
         except (ProcessLookupError, PermissionError):

@@ -4,7 +4,7 @@ checks of :mod:`mcatune.fmu.checks` cannot do.
 The XML can be right while the binary is garbage, lacks ``fmi2DoStep``, is built for
 another CPU, crashes or hangs, or while the mapping (or the FMU's own wiring) sends a DoF
 to another one or flips its sign. So :func:`probe_platform` loads, instantiates and steps
-the FMU in a worker process of its own (:class:`~mcatune.tuning.executors.SerialExecutor`,
+the FMU in a worker process of its own (:func:`~mcatune.fmu.processes.run_isolated`,
 killable, with a time limit) and drives it through the platform binding
 (:func:`~mcatune.fmu.binding.bind_platform`, :meth:`~mcatune.fmu.binding.PlatformBinding.drive`:
 the same encoding of the commanded pose, neutral inputs, decoding and length checks as
@@ -53,6 +53,7 @@ from mcatune.conventions import POSE, ROTATIONS
 from mcatune.errors import McatuneError
 from mcatune.fmu.binding import bind_platform
 from mcatune.fmu.instance import FmuInstance
+from mcatune.fmu.processes import run_isolated
 
 REST_S = 1.5
 """Seconds at rest (neutral commanded) before the pose is judged."""
@@ -254,8 +255,6 @@ def probe_platform(path: str | Path, mapping: Any, timeout_s: float = PROBE_TIME
     """Load, instantiate and step the platform FMU at ``path`` in an isolated worker and
     judge its answers (module docstring). Every failure (a binary that does not load, a
     failed instantiation, an FMI error, a crash, a hang) is one problem naming the FMU."""
-    from mcatune.tuning.executors import SerialExecutor
-
     path = Path(path)
     label = path.name
     marker = ProgressMarker.create()
@@ -264,14 +263,13 @@ def probe_platform(path: str | Path, mapping: Any, timeout_s: float = PROBE_TIME
             f"+{amount('x', STEP_M)} / +{amount('roll', STEP_RAD)} on each DoF produced, "
             f"{STEP_S:g} s each"]
     try:
-        with SerialExecutor(timeout_s=timeout_s, load_timeout_s=LOAD_TIMEOUT_S) as ex:
-            try:
-                result = ex.map(spec, [np.zeros(0)])[0]
-            except McatuneError as exc:  # the load: a bad binary, fmi2Instantiate, a crash
-                reason = " ".join(str(exc).split())
-                if str(path) not in reason and label not in reason:
-                    reason = f"{label}: {reason}"
-                return ProbeOutcome(tuple(head + [f"    load: {reason}"]), (reason,))
+        try:
+            result = run_isolated(spec, timeout_s=timeout_s, load_timeout_s=LOAD_TIMEOUT_S)
+        except McatuneError as exc:  # the load: a bad binary, fmi2Instantiate, a crash
+            reason = " ".join(str(exc).split())
+            if str(path) not in reason and label not in reason:
+                reason = f"{label}: {reason}"
+            return ProbeOutcome(tuple(head + [f"    load: {reason}"]), (reason,))
         where = ProgressMarker.read(marker)
     finally:
         marker.unlink(missing_ok=True)

@@ -17,7 +17,7 @@ tuned on, on which the defaults and the tuned set are re-run at the end.
 
 ``[execution]``: ``kind`` (serial, process, dask), ``n_workers``, ``scheduler``,
 ``max_tasks_per_child`` (default none: workers are replaced on memory growth), and the
-isolation settings of :func:`~mcatune.tuning.executors.executor_from_config`:
+isolation settings of :func:`~mcatune.tuning.executor_config.executor_from_config`:
 ``timeout_s`` (per evaluation; default derived from the first evaluations),
 ``first_timeout_s``, ``in_process`` (serial only, for debugging) and
 ``max_memory_growth_mib``. A run in which no evaluation succeeded (or a budget of 0) ends
@@ -58,7 +58,8 @@ from mcatune.evaluation.evaluate import (
 )
 from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
 from mcatune.runs.tune_config import AUTO_OPTIMIZER, TuneConfig, resolve_fmu
-from mcatune.tuning.executors import VectorSpec, executor_from_config
+from mcatune.tuning.executor_config import executor_from_config
+from mcatune.tuning.executors import VectorSpec
 from mcatune.tuning.fidelity import screening_objective
 from mcatune.tuning.objective import batch_objective, columns_of
 from mcatune.tuning.optimizers import (

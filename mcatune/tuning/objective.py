@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from mcatune.tuning.executors import Executor, TaskResult, TaskSpec
+from mcatune.fmu.processes import TaskResult, TaskSpec
+from mcatune.tuning.executors import Executor
 from mcatune.tuning.optimizers.base import BatchValues
 from mcatune.tuning.store import (
     CONSTRAINT_VIOLATION,
