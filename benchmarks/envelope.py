@@ -22,7 +22,8 @@ import time
 from pathlib import Path
 
 from mcatune.builder import ensure_fmu
-from mcatune.evaluation.envelope import EnvelopeCertifier, EnvelopeSpec
+from mcatune.evaluation.certifier import EnvelopeCertifier
+from mcatune.evaluation.envelope import EnvelopeSpec
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.frequency.linear import linearise
 
@@ -56,7 +57,7 @@ def main() -> None:
                             trace_path=ROOT / "traces" / "lap_gt_car.csv")
     spec = EnvelopeSpec.from_table(DEMO_ENVELOPE)
     t0 = time.thread_time()
-    cert = EnvelopeCertifier(setup, spec)
+    cert = EnvelopeCertifier(setup, spec, Evaluator)
     setup_cpu = time.thread_time() - t0
     ev = Evaluator(setup, quiet=True)
     ev.evaluate({})  # warm

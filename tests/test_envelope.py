@@ -13,14 +13,8 @@ from scipy.integrate import quad
 from mcatune.builder import ensure_fmu
 from mcatune.conventions import MOTION, G
 from mcatune.errors import ConfigError
-from mcatune.evaluation.envelope import (
-    EnvelopeCertifier,
-    EnvelopeSpec,
-    _lowpass2_l1,
-    _lowpass2_rate,
-    l1_norm,
-    simulated_fraction,
-)
+from mcatune.evaluation.certifier import EnvelopeCertifier, simulated_fraction
+from mcatune.evaluation.envelope import EnvelopeSpec, _lowpass2_l1, _lowpass2_rate, l1_norm
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
@@ -89,7 +83,7 @@ def test_low_pass_closed_forms_match_the_numerical_norms(zeta: float) -> None:
                                   EnvelopeSpec(w_z=(-0.1, 0.25))],
                          ids=["heave", "yaw"])
 def test_bang_bang_input_reaches_the_bound_on_a_linear_channel(setup, spec) -> None:
-    cert = EnvelopeCertifier(setup, spec)
+    cert = EnvelopeCertifier(setup, spec, Evaluator)
     params = {"thpf_wn_z": 2.0, "rhpf_wn_z": 0.7}
     trace = cert.worst_case_trace(params)
     # the trace stays inside the envelope (with rest) and uses only its ends
@@ -134,7 +128,7 @@ def test_random_inputs_inside_the_envelope_never_exceed_the_bound(setup, spec, p
     """Four smooth random signals per case (seeded): no actuator goes further, either way,
     than the bound (no-tilt: bound 1.07 of the half stroke, the signals reach ~0.34, the
     bang-bang input 0.91; all channels: bound 6.7, the signals ~0.7)."""
-    cert = EnvelopeCertifier(setup, spec)
+    cert = EnvelopeCertifier(setup, spec, Evaluator)
     bound = cert.bound(params)
     assert math.isfinite(bound.bound_stroke_fraction)
     rng = np.random.default_rng(7)
@@ -182,7 +176,7 @@ def bang_random(rng: np.random.Generator, t: np.ndarray, lo: float, hi: float,
 
 @pytest.fixture(scope="module")
 def demo(setup) -> EnvelopeCertifier:
-    return EnvelopeCertifier(setup, DEMO)
+    return EnvelopeCertifier(setup, DEMO, Evaluator)
 
 
 @pytest.mark.parametrize("k, linear", [(0.1, [False, False]), (0.05, [True, False]),
@@ -266,13 +260,13 @@ def test_adaptive_washout_is_refused_in_one_line(setup) -> None:
 
     adaptive = replace(setup, washout_fmu=ensure_fmu("MCATune.AdaptiveWashout"))
     with pytest.raises(ConfigError, match="classical washout only") as info:
-        EnvelopeCertifier(adaptive, EnvelopeSpec(f_x=(-1, 1)))
+        EnvelopeCertifier(adaptive, EnvelopeSpec(f_x=(-1, 1)), Evaluator)
     assert "\n" not in str(info.value)
 
 
 def test_record_columns_and_infeasible_defaults(setup) -> None:
     spec = EnvelopeSpec(f_x=(-6, 6), f_y=(-8, 5), f_z=(4.9, 14.7), w_z=(-0.5, 0.5))
-    cert = EnvelopeCertifier(setup, spec).bound({})
+    cert = EnvelopeCertifier(setup, spec, Evaluator).bound({})
     assert not cert.feasible and cert.violation > 0 and cert.margin < 0
     rec = cert.to_record()
     assert set(rec) == {"envelope_bound_stroke_fraction", "envelope_margin",

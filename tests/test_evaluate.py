@@ -19,6 +19,7 @@ from mcatune.evaluation.indicators import FitnessSpec
 from mcatune.fmu.binding import bind_platform
 from mcatune.fmu.instance import FmuInstance
 from mcatune.fmu.master import Link, run_coupled
+from mcatune.report.result_view import plot_result, result_html
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -210,7 +211,7 @@ def test_a_result_plots_itself_with_the_expected_axes(fmus, trace_path):
     with Evaluator(_setup(fmus, trace_path)) as ev:
         res = ev.evaluate({"ta_scale_y": 0.4})
         limits = ev.workspace_limits
-    fig = res.plot(limits)
+    fig = plot_result(res, limits)  # presentation is the report's, not the result's
     axes = fig.get_axes()
     assert len(axes) == len(MOTION) + len(POSE) + 1  # felt per DoF, pose per DoF, lengths
     felt, pose, lengths = axes[:6], axes[6:12], axes[12]
@@ -238,7 +239,7 @@ def test_a_result_shows_as_an_html_table_of_its_indicators(fmus, trace_path):
 
     with Evaluator(_setup(fmus, trace_path)) as ev:
         res = ev.evaluate({})
-    page = res._repr_html_()
+    page = result_html(res)
 
     class Cells(html.parser.HTMLParser):
         def __init__(self):

@@ -38,9 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 import time
-import warnings
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,11 +47,29 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from mcatune.conventions import MOTION, POSE
-from mcatune.errors import ConfigError, McatuneError, TraceError
+from mcatune.errors import ConfigError, McatuneError
+from mcatune.evaluation.certifier import EnvelopeCertifier
 from mcatune.evaluation.cues import FalseCueSpec, FalseCueUse, false_cues
 from mcatune.evaluation.envelope import EnvelopeCertificate, EnvelopeSpec
 from mcatune.evaluation.indicators import FitnessSpec
+from mcatune.evaluation.parameters import check_platform_parameters, declared_range
+from mcatune.evaluation.results import EvaluationResult, MultiTraceResult
+from mcatune.evaluation.trace_specs import (
+    DEFAULT_AGGREGATE,
+    DEFAULT_HEAD_OFFSET_M,
+    DEFAULT_PLATFORM_SOLVER_STEP_S,
+    DEFAULT_QUANTILE,
+    DEFAULT_WASHOUT_SOLVER_STEP_S,
+    OMCT_CONSTRAINT_OFFSET,
+    OMCT_MODES,
+    WASHOUT_EXTRA,
+    WASHOUT_INPUTS,
+    WASHOUT_POSE,
+    TraceSpec,
+    aggregate_values,
+    check_aggregate,
+    unique_labels,
+)
 from mcatune.evaluation.workspace import (
     WorkspaceLimits,
     WorkspaceSpec,
@@ -67,216 +83,9 @@ from mcatune.fmu.instance import FmuInstance
 from mcatune.models import DEFAULT_PLATFORM, DEFAULT_WASHOUT
 from mcatune.signals.kinematics import felt_motion
 from mcatune.signals.traces import (
-    MIN_SAMPLES,
     Trace,
-    TraceWarning,
     load_trace,
-    trace_from_arrays,
 )
-
-WASHOUT_INPUTS = MOTION
-WASHOUT_POSE = POSE
-WASHOUT_EXTRA = ("a_x", "a_y", "a_z", "tilt_roll", "tilt_pitch")
-DEFAULT_HEAD_OFFSET_M = (0.0, 0.0, 0.0)
-OMCT_MODES = ("penalty", "constraint")
-OMCT_CONSTRAINT_OFFSET = 1000.0
-"""Added to the fitness of a candidate outside the OMCT ranges in "constraint" mode, so
-every candidate inside them ranks first while the outside ones stay ordered (below the
-workspace constraint's offset, :data:`mcatune.evaluation.workspace.WORKSPACE_CONSTRAINT_OFFSET`)."""
-DEFAULT_WASHOUT_SOLVER_STEP_S = 0.01
-DEFAULT_PLATFORM_SOLVER_STEP_S = 0.01
-"""RK4 sub-steps inside the FMUs (``solver_step_s``) for tuning: one per 10 ms trace sample.
-Measured on the 90 s lap against 1 ms in both (``benchmarks/evaluation.py``,
-``benchmarks/substeps.py``, docs/speed.md): the fidelity moves by 2.0e-5 (hexapod) and
-6.5e-5 (3-DoF rig) relative with the washout defaults, 4.3e-6 and 6.0e-6 with a feasible
-tuned set; a hexapod evaluation costs 13.4 ms of CPU. Applied when the FMU has
-``solver_step_s``."""
-
-
-AGGREGATES = ("mean", "max", "quantile")
-"""How per-trace figures combine (:func:`aggregate_values`)."""
-DEFAULT_AGGREGATE = "mean"
-DEFAULT_QUANTILE = 0.9
-"""The ``quantile`` aggregate's default level: the fidelity 90 % of the (tuning) traces
-reach or beat, a worst case that one odd trace cannot dominate alone. Our choice."""
-LABEL_PATTERN = re.compile(r"^[A-Za-z0-9_-]+$")
-"""A trace label: letters, digits, ``_`` and ``-`` (it prefixes record columns, "label.x")."""
-
-
-def _finite(value: object, what: str, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) \
-            or not math.isfinite(value):
-        raise ConfigError(f"{where}: {what} must be a finite number, got {value!r}")
-    return float(value)
-
-
-def label_from_stem(stem: str) -> str:
-    """A trace label from a file stem: characters outside :data:`LABEL_PATTERN` become
-    ``_``; a stem that names a DoF (``f_x``...) gets ``_trace`` (labels prefix record
-    columns, where ``f_x.NAAD`` is an indicator cell)."""
-    label = re.sub(r"[^A-Za-z0-9_-]", "_", stem) or "trace"
-    return f"{label}_trace" if label in MOTION else label
-
-
-@dataclass(frozen=True)
-class TraceSpec:
-    """One trace of a setup: the file, how to read it, which part of it, its weight.
-
-    ``mapping``: an import mapping TOML (a recording from another tool,
-    :func:`mcatune.signals.importers.import_trace`; without one the format is detected,
-    our own files and JSBSim/X-Plane output need none); ``start_s``/``end_s``: the time
-    window kept (on the file's clock after import, both ends included; None: the file's
-    first/last sample), shifted to start at 0; ``fade_in_s`` (> 0): the window faded in
-    from rest over that time (``prepend``: as a lead-in before it), for a trace that starts
-    mid-manoeuvre
-    (:func:`mcatune.signals.start.prepare_start`); ``weight``: its share in a ``mean``
-    aggregate; ``label``: its name in records and reports (default: from the file stem).
-    """
-
-    path: Path
-    label: str = ""
-    weight: float = 1.0
-    start_s: float | None = None
-    end_s: float | None = None
-    mapping: Path | None = None
-    fade_in_s: float = 0.0
-    prepend: bool = False
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "path", Path(self.path))
-        if self.mapping is not None:
-            object.__setattr__(self, "mapping", Path(self.mapping))
-        where = f"trace {self.path}"
-        if not self.label:
-            object.__setattr__(self, "label", label_from_stem(self.path.stem))
-        elif not LABEL_PATTERN.match(self.label) or self.label in MOTION:
-            raise ConfigError(f"{where}: label {self.label!r} must use letters, digits, _ "
-                              f"and - only and not be a DoF name ({', '.join(MOTION)})")
-        weight = _finite(self.weight, "weight", where)
-        if not weight > 0:
-            raise ConfigError(f"{where}: weight must be > 0, got {self.weight!r}")
-        for key in ("start_s", "end_s"):
-            value = getattr(self, key)
-            if value is not None:
-                object.__setattr__(self, key, _finite(value, key, where))
-        if self.start_s is not None and self.end_s is not None \
-                and not self.start_s < self.end_s:
-            raise ConfigError(f"{where}: start_s ({self.start_s} s) must be before end_s "
-                              f"({self.end_s} s)")
-        fade = _finite(self.fade_in_s, "fade_in_s", where)
-        if fade < 0:
-            raise ConfigError(f"{where}: fade_in_s must be >= 0 s, got {self.fade_in_s!r}")
-        object.__setattr__(self, "weight", weight)
-        object.__setattr__(self, "fade_in_s", fade)
-        object.__setattr__(self, "prepend", bool(self.prepend))
-
-    def load(self, quiet: bool = False) -> Trace:
-        """The trace as an evaluation replays it: imported, cut to the window, faded in (or,
-        without a fade-in, checked for a mid-manoeuvre start: a
-        :class:`~mcatune.signals.start.MidManoeuvreWarning` and a note). ``quiet``: no
-        warnings (a worker process; the coordinator warned once when it checked the run)."""
-        from mcatune.signals.importers import import_trace
-        from mcatune.signals.start import prepare_start
-
-        with warnings.catch_warnings():
-            if quiet:
-                warnings.simplefilter("ignore", TraceWarning)
-            trace = import_trace(self.path, self.mapping)
-            trace = window(trace, self.start_s, self.end_s, str(self.path))
-            return prepare_start(trace, self.fade_in_s, self.prepend)
-
-    def describe(self) -> dict[str, object]:
-        """The spec as plain values (for summaries and the run's ``traces.json``)."""
-        return {"label": self.label, "path": str(self.path), "weight": self.weight,
-                "start_s": self.start_s, "end_s": self.end_s,
-                "mapping": None if self.mapping is None else str(self.mapping),
-                "fade_in_s": self.fade_in_s, "prepend": self.prepend}
-
-
-def window(trace: Trace, start_s: float | None, end_s: float | None, where: str = ""
-           ) -> Trace:
-    """The samples of ``trace`` with ``start_s <= t <= end_s`` (None: no limit), time shifted
-    to start at 0, with a note; a window outside the trace, or with fewer than 3 samples, is
-    a TraceError."""
-    if start_s is None and end_s is None:
-        return trace
-    t = trace.time_s
-    where = where or f"trace '{trace.name}'"
-    tol = 1e-6 * trace.dt_s
-    lo = t[0] if start_s is None else start_s
-    hi = t[-1] if end_s is None else end_s
-    span = f"the trace runs from {t[0]:.6g} to {t[-1]:.6g} s"
-    if lo < t[0] - tol or lo > t[-1]:
-        raise TraceError(f"{where}: start_s {lo:.6g} s is outside the trace ({span})")
-    if hi > t[-1] + tol or hi < t[0]:
-        raise TraceError(f"{where}: end_s {hi:.6g} s is outside the trace ({span})")
-    keep = (t >= lo - tol) & (t <= hi + tol)
-    if int(keep.sum()) < MIN_SAMPLES:
-        raise TraceError(f"{where}: the window {lo:.6g}-{hi:.6g} s holds {int(keep.sum())} "
-                         f"sample(s); a trace needs at least {MIN_SAMPLES}")
-    kept = t[keep]
-    note = f"window {lo:.6g}-{hi:.6g} s of {t[0]:.6g}-{t[-1]:.6g} s" + (
-        f"; time shifted by {-kept[0]:+.6g} s to start at 0" if kept[0] != 0 else "")
-    return trace_from_arrays(kept - kept[0], trace.motion[keep], trace.name,
-                             trace.notes + (note,))
-
-
-def unique_labels(specs: Sequence[TraceSpec]) -> tuple[TraceSpec, ...]:
-    """The specs with labels made unique: a repeated label gets ``-2``, ``-3``... in order
-    (a label the user gave twice is a ConfigError)."""
-    from dataclasses import replace
-
-    seen: set[str] = set()
-    out = []
-    for spec in specs:
-        label, k = spec.label, 1
-        while label in seen:
-            k += 1
-            label = f"{spec.label}-{k}"
-        seen.add(label)
-        out.append(spec if label == spec.label else replace(spec, label=label))
-    return tuple(out)
-
-
-def check_aggregate(aggregate: str, quantile: float, weights: Sequence[float],
-                    where: str = "[trace]") -> None:
-    """ConfigError unless ``aggregate`` is known, ``quantile`` in [0, 1], and the weights
-    are all equal for ``max`` and ``quantile`` (weights belong to the mean)."""
-    if aggregate not in AGGREGATES:
-        raise ConfigError(f"{where} aggregate must be one of {', '.join(AGGREGATES)}, got "
-                          f"{aggregate!r}")
-    q = _finite(quantile, "quantile", where)
-    if not 0.0 <= q <= 1.0:
-        raise ConfigError(f"{where} quantile must be in [0, 1], got {quantile!r}")
-    if aggregate != "mean" and len(set(weights)) > 1:
-        raise ConfigError(f"{where} weights apply to aggregate = \"mean\" only, not "
-                          f"{aggregate!r}: remove them or use the mean")
-
-
-def aggregate_values(values: Sequence[float] | np.ndarray, weights: Sequence[float] | None = None,
-                     how: str = DEFAULT_AGGREGATE, quantile: float = DEFAULT_QUANTILE
-                     ) -> np.ndarray | float:
-    """Combine per-trace values (axis 0; any trailing shape, e.g. indicator tables).
-
-    ``mean``: ``sum_i w_i v_i / sum_i w_i`` (weights default 1); ``max``: the largest;
-    ``quantile``: numpy's default linear interpolation between order statistics
-    (``numpy.quantile(method="linear")``, definition 7 of Hyndman & Fan 1996, "Sample
-    quantiles in statistical packages", as numpy's documentation lists them: with n traces
-    the sorted value at position ``q (n - 1)``, interpolated; q = 1 is the max, q = 0.5 of 3
-    traces the median). NaN propagates.
-    """
-    v = np.asarray(values, dtype=float)
-    if how == "mean":
-        w = np.ones(len(v)) if weights is None else np.asarray(weights, dtype=float)
-        w = w.reshape((-1,) + (1,) * (v.ndim - 1))
-        out = np.sum(w * v, axis=0) / float(np.sum(w))
-    elif how == "max":
-        out = np.max(v, axis=0)
-    elif how == "quantile":
-        out = np.quantile(v, quantile, axis=0)
-    else:
-        raise ConfigError(f"aggregate must be one of {', '.join(AGGREGATES)}, got {how!r}")
-    return float(out) if np.ndim(out) == 0 else out
 
 
 @dataclass(frozen=True)
@@ -351,237 +160,6 @@ def same_path(a: Path | str, b: Path | str) -> bool:
     return Path(a) == Path(b) or Path(a).resolve() == Path(b).resolve()
 
 
-@dataclass
-class EvaluationResult:
-    """Signals, per-DoF indicators, fidelity, fitness and workspace use of one evaluation.
-
-    ``fidelity`` is the indicators' combination alone; ``fitness`` what the optimizer
-    minimises (fidelity + OMCT terms, then the workspace rule of ``setup.workspace``).
-    """
-
-    parameters: dict[str, float]
-    time_s: np.ndarray
-    vehicle: np.ndarray  # (n, 6) MOTION order
-    felt: np.ndarray  # (n, 6) MOTION order
-    commanded_pose: np.ndarray  # (n, 6) POSE order
-    actual_pose: np.ndarray  # (n, 6) POSE order
-    washout_extra: np.ndarray  # (n, 5) WASHOUT_EXTRA order
-    actuator_length_m: np.ndarray  # (n, N)
-    actuator_velocity_m_s: np.ndarray  # (n, N)
-    limit_time_s: np.ndarray  # (N,) time at a limit per actuator as the platform reports it
-    indicators: pd.DataFrame  # rows DoF, columns metric
-    fidelity: float
-    fitness: float
-    workspace_use: WorkspaceUse
-    timings_s: dict[str, float]
-    unproduced_dofs: tuple[str, ...] = ()
-    omct_penalty: float | None = None
-    trace_label: str = ""
-    comparison: str = "felt"
-    """What the indicators compared: "felt" (vehicle vs felt) or "perceived" (both through
-    the vestibular models; ``FitnessSpec.compare``)."""
-    perceived_vehicle: np.ndarray | None = None  # (n, 6) MOTION order, "perceived" only
-    perceived_felt: np.ndarray | None = None  # (n, 6) MOTION order, "perceived" only
-    false_cue_use: FalseCueUse | None = None
-    """The false cues felt (:mod:`mcatune.evaluation.cues`), as the fitness saw them."""
-    constraint_violation: float = 0.0
-    """The sum of the violations of the rules in constraint mode (0: feasible)."""
-    envelope: EnvelopeCertificate | None = None
-    """The set's envelope certificate (``[envelope]``; one per set, the same on every
-    trace)."""
-
-    @property
-    def compared(self) -> tuple[np.ndarray, np.ndarray]:
-        """The two (n, 6) signals the indicators compared: (vehicle, felt), or their
-        perceived versions with ``comparison = "perceived"``."""
-        if self.comparison == "perceived":
-            return self.perceived_vehicle, self.perceived_felt
-        return self.vehicle, self.felt
-
-    @property
-    def stroke_fraction(self) -> np.ndarray:
-        """(N,) peak |l - l_mid| / half stroke (``workspace_use.stroke_fraction``)."""
-        return self.workspace_use.stroke_fraction
-
-    @property
-    def peak_stroke_fraction(self) -> float:
-        return self.workspace_use.peak_stroke_fraction
-
-    def signals(self) -> pd.DataFrame:
-        """Vehicle, felt (and, with ``comparison = "perceived"``, their perceived versions
-        ``perceived_vehicle_*``, ``perceived_felt_*``), commanded and actual signals as one
-        table (columns prefixed)."""
-        cols = {"time": self.time_s}
-        for i, name in enumerate(MOTION):
-            cols[f"vehicle_{name}"] = self.vehicle[:, i]
-            cols[f"felt_{name}"] = self.felt[:, i]
-        if self.perceived_vehicle is not None and self.perceived_felt is not None:
-            for i, name in enumerate(MOTION):
-                cols[f"perceived_vehicle_{name}"] = self.perceived_vehicle[:, i]
-                cols[f"perceived_felt_{name}"] = self.perceived_felt[:, i]
-        for i, name in enumerate(POSE):
-            cols[f"cmd_{name}"] = self.commanded_pose[:, i]
-            cols[f"actual_{name}"] = self.actual_pose[:, i]
-        for i, name in enumerate(WASHOUT_EXTRA):
-            cols[f"washout_{name}"] = self.washout_extra[:, i]
-        for i in range(self.actuator_length_m.shape[1]):
-            cols[f"l_{i + 1}"] = self.actuator_length_m[:, i]
-        return pd.DataFrame(cols)
-
-    def workspace(self) -> pd.DataFrame:
-        """Per actuator: peak stroke fraction, time at a stroke end (from the recorded
-        lengths, ``workspace_use``), peak velocity fraction, and the time at a limit the
-        platform itself reports (its ``limit_time_i`` outputs, NaN when it has none)."""
-        use = self.workspace_use
-        n = len(use.stroke_fraction)
-        reported = np.asarray(self.limit_time_s, dtype=float)
-        return pd.DataFrame(
-            {"stroke_fraction": use.stroke_fraction,
-             "limit_time_s": use.limit_time_per_actuator_s,
-             "velocity_fraction": use.velocity_fraction,
-             "reported_limit_time_s": reported if reported.shape == (n,) else np.nan},
-            index=pd.Index([f"actuator {i + 1}" for i in range(n)], name="actuator"),
-        )
-
-    def record(self) -> dict[str, float]:
-        """The figures a run records for this trace: fidelity, the workspace figures and
-        the indicator cells ("<dof>.<metric>"), as one flat dict."""
-        out = {"fidelity": float(self.fidelity), **self.workspace_use.to_record()}
-        if self.false_cue_use is not None:
-            out.update(self.false_cue_use.to_record())
-        for dof, row in self.indicators.iterrows():
-            for metric, value in row.items():
-                out[f"{dof}.{metric}"] = float(value)
-        return out
-
-    def plot(self, limits: WorkspaceLimits | None = None):
-        """Felt vs vehicle per DoF, pose and actuator lengths on one figure
-        (:func:`mcatune.report.result_view.plot_result`; ``limits``: the platform's, e.g.
-        ``Evaluator.workspace_limits``, to draw the stroke ends)."""
-        from mcatune.report.result_view import plot_result
-
-        return plot_result(self, limits)
-
-    def _repr_html_(self) -> str:
-        from mcatune.report.result_view import result_html
-
-        return result_html(self)
-
-
-@dataclass
-class MultiTraceResult:
-    """One parameter set over several traces: each trace's :class:`EvaluationResult` and
-    their combination (module docstring; ``docs/multitrace.md``).
-
-    ``fidelity``, ``indicators`` and ``workspace_use`` are the aggregates; ``fitness`` what
-    the optimizer minimises; ``results`` by trace label, in the setup's order.
-    """
-
-    parameters: dict[str, float]
-    results: dict[str, EvaluationResult]
-    weights: dict[str, float]
-    aggregate: str
-    quantile: float
-    fidelity: float
-    fitness: float
-    indicators: pd.DataFrame
-    workspace_use: WorkspaceUse
-    timings_s: dict[str, float]
-    omct_penalty: float | None = None
-    false_cue_use: FalseCueUse | None = None
-    """Every trace's false cues, against the allowance per trace (:mod:`mcatune.evaluation.cues`)."""
-    constraint_violation: float = 0.0
-    """The sum of the violations of the rules in constraint mode (0: feasible)."""
-    envelope: EnvelopeCertificate | None = None
-    """The set's envelope certificate (``[envelope]``)."""
-
-    @property
-    def labels(self) -> tuple[str, ...]:
-        return tuple(self.results)
-
-    @property
-    def unproduced_dofs(self) -> tuple[str, ...]:
-        first = next(iter(self.results.values()))
-        return first.unproduced_dofs
-
-    @property
-    def per_trace(self) -> dict[str, dict[str, float]]:
-        """Per trace label, the figures recorded for it (:meth:`EvaluationResult.record`):
-        what a run writes as the ``<label>.<figure>`` columns."""
-        return {label: r.record() for label, r in self.results.items()}
-
-    def table(self) -> pd.DataFrame:
-        """One row per trace (and the aggregate last): weight, fidelity, fitness on its own,
-        workspace violation, feasible, time at a limit, peak stroke and velocity fractions."""
-        rows = {}
-        for label, r in self.results.items():
-            u = r.workspace_use
-            rows[label] = [self.weights[label], r.fidelity, r.fitness, u.violation,
-                           u.feasible, u.limit_time_s, u.peak_stroke_fraction,
-                           u.peak_velocity_fraction]
-        u = self.workspace_use
-        rows[f"({self.aggregate_name})"] = [math.nan, self.fidelity, self.fitness,
-                                            u.violation, u.feasible, u.limit_time_s,
-                                            u.peak_stroke_fraction, u.peak_velocity_fraction]
-        return pd.DataFrame.from_dict(
-            rows, orient="index",
-            columns=["weight", "fidelity", "fitness", "workspace_violation", "feasible",
-                     "limit_time_s", "peak_stroke_fraction", "peak_velocity_fraction"])
-
-    @property
-    def aggregate_name(self) -> str:
-        """``mean``, ``max`` or ``quantile 0.9``."""
-        return f"quantile {self.quantile:g}" if self.aggregate == "quantile" else self.aggregate
-
-    def _repr_html_(self) -> str:
-        return self.table().to_html(float_format=lambda v: f"{v:.4g}")
-
-
-SETTABLE_VARIABILITIES = ("fixed", "tunable")
-
-
-def check_platform_parameters(variables: Mapping[str, object], values: Mapping[str, float],
-                              fmu_name: str, where: str = "[platform] parameters"
-                              ) -> dict[str, float]:
-    """``values`` as floats if each names a settable Real parameter of the platform FMU
-    (causality ``parameter``; its ``variables`` by name, fmpy's) and lies inside its
-    declared range; else one ConfigError naming the key and the FMU. ``solver_step_s`` is
-    refused here: it is ``[platform] solver_step_s``."""
-    settable = [n for n, v in variables.items()
-                if getattr(v, "causality", None) == "parameter"
-                and getattr(v, "variability", None) in SETTABLE_VARIABILITIES
-                and getattr(v, "type", "Real") in ("Real", "Float64", "Float32")
-                and n != "solver_step_s"]
-    out: dict[str, float] = {}
-    for name, value in values.items():
-        if name == "solver_step_s":
-            raise ConfigError(f"{where}: solver_step_s is set by [platform] solver_step_s, "
-                              "not here")
-        if name not in settable:
-            import difflib
-
-            close = difflib.get_close_matches(name, settable)
-            hint = f" (did you mean {', '.join(close)}?)" if close else ""
-            raise ConfigError(f"{where}: {name!r} is not a parameter of {fmu_name}{hint}; "
-                              f"its parameters: {', '.join(settable) or 'none'}")
-        v = _finite(value, name, where)
-        lo, hi = declared_range(variables[name])
-        if not lo <= v <= hi:
-            raise ConfigError(f"{where}: {name} = {v:g} is outside its declared range "
-                              f"[{lo:g}, {hi:g}] ({fmu_name})")
-        out[name] = v
-    return out
-
-
-def _bound(value: object, default: float) -> float:
-    return default if value in (None, "") else float(value)  # type: ignore[arg-type]
-
-
-def declared_range(variable: object) -> tuple[float, float]:
-    """A model variable's declared [min, max] (fmpy's; -inf/inf where it declares none)."""
-    return (_bound(getattr(variable, "min", None), -math.inf),
-            _bound(getattr(variable, "max", None), math.inf))
-
 
 class _WithParameters:
     """A platform FMU instance whose resets apply ``parameters`` first (a reset's own
@@ -610,6 +188,7 @@ class _Replay:
         self.trace = trace
         self.time = np.asarray(trace.time_s, dtype=float)  # uniform: traces.py snaps it
         self.inputs = np.ascontiguousarray(trace.motion, dtype=float)
+
 
 
 
@@ -687,6 +266,7 @@ def combine_results(setup: EvaluationSetup, results: Sequence[EvaluationResult],
     value, violation = set_fitness(setup, with_omct(setup, fidelity, penalty), use, cues,
                                    results[0].envelope)
     return fidelity, float(value), use, cues, violation
+
 
 class Evaluator:
     """Holds one instance of each FMU for the life of a process; call it per candidate.
@@ -852,10 +432,7 @@ class Evaluator:
         if self.setup.envelope is None:
             return None
         if self._certifier is None:
-            from mcatune.evaluation.envelope import EnvelopeCertifier
-
-            self._certifier = EnvelopeCertifier(dataclasses.replace(self.setup, envelope=None),
-                                                self.setup.envelope)
+            self._certifier = envelope_certifier(self.setup)
         return self._certifier.bound(params)
 
     def confirm_certificate(self, params: Mapping[str, float]) -> EnvelopeCertificate | None:
@@ -1000,6 +577,15 @@ class Evaluator:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def envelope_certifier(setup: EvaluationSetup) -> EnvelopeCertifier:
+    """The certifier of ``setup``'s ``[envelope]`` (its own FMU instances, run by
+    :class:`Evaluator`)."""
+    if setup.envelope is None:
+        raise ConfigError("the setup has no [envelope] to certify against")
+    return EnvelopeCertifier(dataclasses.replace(setup, envelope=None), setup.envelope,
+                             Evaluator)
 
 
 def evaluate(
