@@ -507,23 +507,23 @@ def test_fitness_spec_validation_names_the_culprit(kwargs, word):
         FitnessSpec(**kwargs)
 
 
-def test_fitness_spec_from_dict():
-    spec = FitnessSpec.from_dict({"metrics": ["NPC"], "dofs": ["f_y"]})
+def test_fitness_spec_from_a_config_table():
+    spec = FitnessSpec(**{"metrics": ["NPC"], "dofs": ["f_y"]})
     assert spec.metrics == ("NPC",) and spec.dofs == ("f_y",)
     with pytest.raises(ConfigError, match="metricz"):
-        FitnessSpec.from_dict({"metricz": ["NPC"]})
+        FitnessSpec(**{"metricz": ["NPC"]})
     # the run config's [fitness] thresholds: one DoF overridden, or perception off
-    one = FitnessSpec.from_dict({"thresholds": {"w_z": 0.01}})
+    one = FitnessSpec(**{"thresholds": {"w_z": 0.01}})
     vehicle, felt = _yaw_case(1.0 * DEG)  # 1 deg/s = 1.75 x 0.01 rad/s: now perceptible
     assert one.fitness(vehicle, felt, DT) > 1.01
-    off = FitnessSpec.from_dict({"thresholds": "off"})
+    off = FitnessSpec(**{"thresholds": "off"})
     assert off.thresholds == dict.fromkeys(MOTION, 0.0)
 
 
 def test_fitness_spec_compare_field():
     """compare: default "felt", validated, part of equality, picklable, a config key."""
     assert FitnessSpec().compare == "felt"
-    perceived = FitnessSpec.from_dict({"compare": "perceived"})
+    perceived = FitnessSpec(**{"compare": "perceived"})
     assert perceived.compare == "perceived"
     assert perceived != FitnessSpec() and perceived == FitnessSpec(compare="perceived")
     assert pickle.loads(pickle.dumps(perceived)) == perceived

@@ -273,32 +273,35 @@ def test_figures_on_an_uneven_grid_with_unknown_and_infinite_columns():
 @pytest.mark.parametrize(
     "table, words",
     [
-        ({"mode": "soft"}, r"mode must be one of constraint, penalty, off, got 'soft'"),
-        ({"max_stroke_fraction": 1.5}, r"max_stroke_fraction must be in \(0, 1\], got 1.5"),
-        ({"max_stroke_fraction": 0}, r"max_stroke_fraction must be in \(0, 1\]"),
-        ({"max_stroke_fraction": "0.9"}, r"max_stroke_fraction must be a finite number"),
-        ({"max_velocity_fraction": -1.0}, r"max_velocity_fraction must be > 0"),
-        ({"weight": -2.0}, r"weight must be >= 0"),
-        ({"weight": True}, r"weight must be a finite number"),
+        ({"mode": "soft"}, r"mode: expected one of constraint, penalty, off, got \"soft\""),
+        ({"max_stroke_fraction": 1.5}, r"max_stroke_fraction: expected a number in \(0, 1\], "
+                                       r"got 1.5"),
+        ({"max_stroke_fraction": 0}, r"max_stroke_fraction: expected a number in \(0, 1\]"),
+        ({"max_stroke_fraction": "0.9"}, r"max_stroke_fraction: expected a number in"),
+        ({"max_velocity_fraction": -1.0}, r"max_velocity_fraction: expected a number > 0"),
+        ({"weight": -2.0}, r"weight: expected a number >= 0"),
+        ({"weight": True}, r"weight: expected a number >= 0 \(penalty mode\), got true"),
         ({"pose_limits": {"q": 0.1}}, r"pose_limits: unknown DoF\(s\) q"),
-        ({"pose_limits": {"x": -0.1}}, r"pose_limits x must be > 0"),
-        ({"pose_limits": {"x": [0.1, 0.2]}}, r"pose_limits x must be > 0 \(or \[lower < 0"),
-        ({"pose_limits": 0.3}, r"pose_limits must be a table"),
-        ({"max_stroke": 0.9}, r"unknown key\(s\) max_stroke"),
+        ({"pose_limits": {"x": -0.1}}, r"pose_limits: x must be > 0"),
+        ({"pose_limits": {"x": [0.1, 0.2]}}, r"pose_limits: x must be > 0 \(or \[lower < 0"),
+        ({"pose_limits": 0.3}, r"pose_limits: must be a table"),
+        ({"max_stroke": 0.9}, r"max_stroke: unknown key \(known: mode, "),
     ],
 )
 def test_bad_workspace_values_are_one_line_config_errors(table, words):
-    with pytest.raises(ConfigError, match=r"^cfg.toml \[workspace\]:? .*" + words) as info:
-        WorkspaceSpec.from_dict(table, where="cfg.toml [workspace]")
+    # the spec is the config's [workspace] table (WorkspaceSpec.from_dict is gone): built
+    # in Python, a bad value is one line naming the key
+    with pytest.raises(ConfigError, match=r"^\[workspace\] " + words) as info:
+        WorkspaceSpec(**table)
     assert "\n" not in str(info.value)
 
 
 def test_the_spec_and_a_setup_carrying_it_are_picklable_and_hashable(fmus, trace_path):
-    spec = WorkspaceSpec.from_dict({"mode": "penalty", "weight": 2.0,
-                                    "pose_limits": {"y": [-0.24, 0.26], "x": 0.25}})
+    spec = WorkspaceSpec(**{"mode": "penalty", "weight": 2.0,
+                            "pose_limits": {"y": [-0.24, 0.26], "x": 0.25}})
     assert spec.pose_limits == (("x", (-0.25, 0.25)), ("y", (-0.24, 0.26)))
     setup = EvaluationSetup(fmus["washout"], fmus["hexapod"], trace_path, workspace=spec)
     again = pickle.loads(pickle.dumps(setup))
     assert again == setup and hash(again) == hash(setup) and again.workspace.weight == 2.0
     assert EvaluationSetup(fmus["washout"], fmus["hexapod"], trace_path).workspace == \
-        WorkspaceSpec("constraint", 0.9, 1.0)
+        WorkspaceSpec(mode="constraint", max_stroke_fraction=0.9, max_velocity_fraction=1.0)

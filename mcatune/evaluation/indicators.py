@@ -670,7 +670,7 @@ the motion at the occupant's head against the vehicle's (the paper's option A, i
 def config_problem(exc: Exception) -> PydanticCustomError:
     """A spec's own ConfigError as a pydantic error: its message is said as is, after the
     key path (``[fitness] metrics: unknown metric 'RMS' ...``)."""
-    return PydanticCustomError("config_problem", "{problem}", {"problem": str(exc)})
+    return PydanticCustomError("config_problem", "{problem}", {"problem": str(exc).strip()})
 
 
 def first_error(exc: ValidationError, table: str, model: type[BaseModel]) -> str:
@@ -713,7 +713,7 @@ class FitnessSpec(BaseModel):
     hashable; a bad value built in Python is a one-line ConfigError naming the key.
     """
 
-    model_config = ConfigDict(frozen=True, strict=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, strict=True, extra="forbid", validate_default=True)
 
     metrics: Annotated[tuple[str, ...], BeforeValidator(_as_names)] = Field(
         ("NPC", "NAAD", "AAS"), description=f"a list of metric names ({', '.join(METRICS)})")
@@ -822,8 +822,9 @@ class FitnessSpec(BaseModel):
 
         The same number as ``self.combine(self.table(...))``, without pandas (hot path).
         """
+        arrays = self.__pydantic_private__  # one look-up (a private attribute costs ~3 us)
         values = _indicator_array(
             vehicle, felt, dt_s, self.dofs, self.metrics, self.ed_window_s,
-            self._thresholds, self._rests,
+            arrays["_thresholds"], arrays["_rests"],
         )
-        return _combine_array(values, self._weight_grid, self.mode)
+        return _combine_array(values, arrays["_weight_grid"], self.mode)

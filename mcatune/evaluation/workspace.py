@@ -44,20 +44,25 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_serializer,
+)
 
 from mcatune.conventions import POSE
 from mcatune.errors import ConfigError
+from mcatune.evaluation.indicators import config_problem, first_error
 
 WORKSPACE_MODES = ("constraint", "penalty", "off")
 """``constraint``: every feasible candidate ranks ahead of every infeasible one;
 ``penalty``: fitness + weight * violation; ``off``: fidelity only (the paper's objective)."""
-
-WORKSPACE_CONFIG_KEYS = ("mode", "max_stroke_fraction", "max_velocity_fraction", "weight",
-                         "pose_limits")
-"""Keys of the ``[workspace]`` table of a run config."""
 
 DEFAULT_MAX_STROKE_FRACTION = 0.9
 """Largest share of each actuator's half stroke (and of each pose limit) a feasible set may
@@ -110,70 +115,63 @@ def pose_limit_pair(value: Any, dof: str, where: str) -> tuple[float, float]:
     return lo, hi
 
 
-@dataclass(frozen=True)
-class WorkspaceSpec:
-    """How workspace use enters the fitness; the ``[workspace]`` table of a run config.
+def _pose_limits(value: Any) -> Any:
+    """``[workspace] pose_limits`` as ((DoF, (lower, upper)), ...) in :data:`POSE` order,
+    from the config's table ``{x = 0.3, y = [-0.24, 0.26]}`` or the stored form."""
+    if isinstance(value, tuple | list) and all(isinstance(p, tuple | list) and len(p) == 2
+                                               for p in value):
+        value = {str(d): pair for d, pair in value}
+    if not isinstance(value, Mapping):
+        raise config_problem(ConfigError("must be a table {x = 0.3, ...}"))
+    bad = [d for d in value if d not in POSE]
+    if bad:
+        raise config_problem(ConfigError(f"unknown DoF(s) {', '.join(map(str, bad))} "
+                                         f"(known: {', '.join(POSE)})"))
+    try:
+        return tuple((d, pose_limit_pair(list(value[d]) if isinstance(value[d], tuple)
+                                         else value[d], d, ""))
+                     for d in POSE if d in value)
+    except ConfigError as exc:
+        raise config_problem(exc) from None
+
+
+PoseLimits = Annotated[tuple[tuple[str, tuple[float, float]], ...], BeforeValidator(_pose_limits)]
+
+
+class WorkspaceSpec(BaseModel):
+    """How workspace use enters the fitness; the ``[workspace]`` table of a run config (this
+    model is the config's field, its keys declared here only).
 
     ``pose_limits`` ((DoF, (lower, upper)), ...) override the platform's own pose limits
-    (mapping TOML or FMU parameters), in m and rad relative to neutral.
+    (mapping TOML or FMU parameters), in m and rad relative to neutral; the config gives
+    them as ``{x = 0.3, y = [-0.24, 0.26]}`` (a number: symmetric) and the resolved config
+    writes ``[lower, upper]`` per DoF. Picklable and hashable (worker processes); a bad
+    value built in Python is a one-line ConfigError naming the key.
     """
 
-    mode: str = "constraint"
-    max_stroke_fraction: float = DEFAULT_MAX_STROKE_FRACTION
-    max_velocity_fraction: float = DEFAULT_MAX_VELOCITY_FRACTION
-    weight: float = DEFAULT_PENALTY_WEIGHT
-    pose_limits: tuple[tuple[str, tuple[float, float]], ...] = ()
+    model_config = ConfigDict(frozen=True, strict=True, extra="forbid")
 
-    def __post_init__(self) -> None:
-        where = "[workspace]"
-        if self.mode not in WORKSPACE_MODES:
-            raise ConfigError(f"{where} mode must be one of {', '.join(WORKSPACE_MODES)}, "
-                              f"got {self.mode!r}")
-        msf = _number(self.max_stroke_fraction, "max_stroke_fraction", where)
-        if not 0.0 < msf <= 1.0:
-            raise ConfigError(f"{where} max_stroke_fraction must be in (0, 1], got {msf!r}")
-        mvf = _number(self.max_velocity_fraction, "max_velocity_fraction", where)
-        if not mvf > 0.0:
-            raise ConfigError(f"{where} max_velocity_fraction must be > 0, got {mvf!r}")
-        if not _number(self.weight, "weight", where) >= 0.0:
-            raise ConfigError(f"{where} weight must be >= 0, got {self.weight!r}")
-        for dof, pair in self.pose_limits:
-            if dof not in POSE:
-                raise ConfigError(f"{where} pose_limits: unknown DoF {dof!r} "
-                                  f"(known: {', '.join(POSE)})")
-            pose_limit_pair(list(pair), dof, f"{where} pose_limits")
+    mode: Literal["constraint", "penalty", "off"] = Field(
+        "constraint", description=f"one of {', '.join(WORKSPACE_MODES)}")
+    max_stroke_fraction: float = Field(DEFAULT_MAX_STROKE_FRACTION, gt=0.0, le=1.0,
+                                       allow_inf_nan=False, description="a number in (0, 1]")
+    max_velocity_fraction: float = Field(DEFAULT_MAX_VELOCITY_FRACTION, gt=0.0, le=1e6,
+                                         allow_inf_nan=False, description="a number > 0")
+    weight: float = Field(DEFAULT_PENALTY_WEIGHT, ge=0.0, le=1e12, allow_inf_nan=False,
+                          description="a number >= 0 (penalty mode)")
+    pose_limits: PoseLimits = Field((), description="a limit per DoF: a number a (+-a) or "
+                                                    "[lower < 0, upper > 0], in m or rad")
 
-    @classmethod
-    def from_dict(cls, table: Mapping[str, Any], where: str = "[workspace]") -> WorkspaceSpec:
-        """Read and check a ``[workspace]`` table; a bad value is a one-line ConfigError
-        naming the key."""
-        if not isinstance(table, Mapping):
-            raise ConfigError(f"{where} must be a table")
-        unknown = sorted(set(table) - set(WORKSPACE_CONFIG_KEYS))
-        if unknown:
-            raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)} "
-                              f"(known: {', '.join(WORKSPACE_CONFIG_KEYS)})")
-        kw: dict[str, Any] = {}
-        if "mode" in table:
-            if not isinstance(table["mode"], str):
-                raise ConfigError(f"{where} mode must be a string, got {table['mode']!r}")
-            kw["mode"] = table["mode"]
-        for key in ("max_stroke_fraction", "max_velocity_fraction", "weight"):
-            if key in table:
-                kw[key] = _number(table[key], key, where)
-        limits = table.get("pose_limits", {})
-        if not isinstance(limits, Mapping):
-            raise ConfigError(f"{where} pose_limits must be a table {{x = 0.3, ...}}")
-        bad = [d for d in limits if d not in POSE]
-        if bad:
-            raise ConfigError(f"{where} pose_limits: unknown DoF(s) {', '.join(bad)} "
-                              f"(known: {', '.join(POSE)})")
-        kw["pose_limits"] = tuple((d, pose_limit_pair(limits[d], d, f"{where} pose_limits"))
-                                  for d in POSE if d in limits)
+    def __init__(self, **data: Any) -> None:
         try:
-            return cls(**kw)
-        except ConfigError as exc:
-            raise ConfigError(str(exc).replace("[workspace]", where, 1)) from None
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise ConfigError(first_error(exc, "workspace", type(self))) from None
+
+    @field_serializer("pose_limits")
+    def _pose_limits_table(self, value: tuple[tuple[str, tuple[float, float]], ...]
+                           ) -> dict[str, list[float]]:
+        return {d: [float(lo), float(hi)] for d, (lo, hi) in value}
 
     def fitness(self, objective: float, use: WorkspaceUse) -> float:
         """What the optimizer minimises, from ``objective`` (fidelity plus any OMCT terms)

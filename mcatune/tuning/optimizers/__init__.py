@@ -10,11 +10,13 @@ are the single-objective ones (told a fitness per vector);
 
 from __future__ import annotations
 
+import functools
 import inspect
 import typing
 from typing import Any
 
 from numpy.typing import ArrayLike
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from mcatune.errors import ConfigError
 from mcatune.tuning.optimizers.base import (
@@ -103,60 +105,73 @@ def default_options(method: str, n_free: int) -> dict[str, Any]:
     return dict(table.get(method, {}))
 
 
-def make_optimizer(
-    name: str, lower: ArrayLike, upper: ArrayLike, *, seed: int = 0, **options: Any
-) -> Optimizer:
-    """Build an optimizer by config name; unknown names or options raise ConfigError."""
+OPTION_EXCLUDED = ("self", "lower", "upper", "seed")
+"""Constructor arguments that are not options (the bounds and the seed come from the run)."""
+
+
+@functools.cache
+def option_model(name: str) -> type[BaseModel]:
+    """The schema of ``[optimizer.options.<name>]``: one field per keyword of the
+    optimizer's constructor, with its declared type and default, strict (``"big"`` is not
+    an integer, nor is ``1e9``, and a list is not a number) and no other key. The
+    constructor is the one place the options are declared; the run config's schema and
+    :func:`make_optimizer` both check against this model."""
     known: dict[str, type[Optimizer]] = {**OPTIMIZERS, **MULTI_OBJECTIVE_OPTIMIZERS}
     cls = known.get(name)
     if cls is None:
         raise ConfigError(f"unknown optimizer {name!r}; choose one of {', '.join(known)}")
-    accepted = [
-        p
-        for p in inspect.signature(cls.__init__).parameters
-        if p not in ("self", "lower", "upper", "seed")
-    ]
-    unknown = sorted(set(options) - set(accepted))
-    if unknown:
-        raise ConfigError(
-            f"unknown option(s) {', '.join(unknown)} for optimizer {name!r}; "
-            f"it accepts {', '.join(accepted)}"
-        )
-    _check_option_types(cls, name, options)
+    hints = typing.get_type_hints(cls.__init__)
+    fields: dict[str, Any] = {}
+    for key, param in inspect.signature(cls.__init__).parameters.items():
+        if key in OPTION_EXCLUDED or param.kind in (param.VAR_POSITIONAL, param.VAR_KEYWORD):
+            continue
+        default = None if param.default is inspect.Parameter.empty else param.default
+        hint = hints.get(key, Any)
+        if hint not in _EXPECTED and hint != dict[str, Any] | None:
+            hint = Any  # an array, a tuple or a sequence: the optimizer checks its form
+        fields[key] = (hint, Field(default, description=_EXPECTED.get(hint, "")))
+    return create_model(f"{cls.__name__}Options",
+                        __config__=ConfigDict(strict=True, extra="forbid",
+                                              arbitrary_types_allowed=True), **fields)
+
+
+_EXPECTED: dict[Any, str] = {int: "an integer", float: "a number", bool: "true or false",
+                             str: "a string", int | None: "an integer",
+                             float | None: "a number"}
+"""How an option's error says its declared type."""
+
+
+def option_error(exc: ValidationError, name: str) -> str:
+    """The first problem of an optimizer's options, one line naming the option."""
+    err = exc.errors(include_url=False)[0]
+    key = ".".join(str(p) for p in err["loc"])
+    model = option_model(name)
+    if err["type"] == "extra_forbidden":
+        return (f"unknown option(s) {key} for optimizer {name!r}; it accepts "
+                f"{', '.join(model.model_fields)}")
+    info = model.model_fields.get(str(err["loc"][0])) if err["loc"] else None
+    expected = (info.description if info is not None and info.description
+                else err["msg"].lower())
+    return f"optimizer {name!r}: {key} must be {expected}, got {err.get('input')!r}"
+
+
+def make_optimizer(
+    name: str, lower: ArrayLike, upper: ArrayLike, *, seed: int = 0, **options: Any
+) -> Optimizer:
+    """Build an optimizer by config name; unknown names or options, or an option of the
+    wrong type (:func:`option_model`), raise ConfigError."""
+    known: dict[str, type[Optimizer]] = {**OPTIMIZERS, **MULTI_OBJECTIVE_OPTIMIZERS}
+    cls = known.get(name)
+    if cls is None:
+        raise ConfigError(f"unknown optimizer {name!r}; choose one of {', '.join(known)}")
+    try:
+        option_model(name).model_validate(options)
+    except ValidationError as exc:
+        raise ConfigError(option_error(exc, name)) from None
     try:
         return cls(lower, upper, seed=seed, **options)
     except (TypeError, ValueError) as exc:  # a value the optimizer itself refuses
         raise ConfigError(f"optimizer {name!r}: {exc}") from None
-
-
-_EXPECTED_TYPE = {"int": "an integer", "float": "a number", "bool": "true or false",
-                  "string": "a string", "list": "a list", "dict": "a table",
-                  "int_from_float": "an integer", "literal_error": "one of its named values"}
-
-
-def _check_option_types(cls: type[Optimizer], name: str, options: dict[str, Any]) -> None:
-    """Each option against the type its optimizer declares (strict: ``"big"`` is not an
-    integer, nor is ``1e9``, and a list is not a number), so that a bad value is one line
-    naming the option before the optimizer is built (and before it allocates anything)."""
-    from pydantic import TypeAdapter, ValidationError
-
-    try:
-        hints = typing.get_type_hints(cls.__init__)
-    except Exception:  # noqa: BLE001 (annotations that do not resolve: the optimizer checks)
-        return
-    for key, value in options.items():
-        hint = hints.get(key)
-        if hint is None or hint is Any:
-            continue
-        try:
-            TypeAdapter(hint).validate_python(value, strict=True)
-        except ValidationError as exc:
-            kind = str(exc.errors(include_url=False)[0]["type"])
-            expected = _EXPECTED_TYPE.get(kind.removesuffix("_type"), kind.replace("_", " "))
-            raise ConfigError(f"optimizer {name!r}: {key} must be {expected}, got "
-                              f"{value!r}") from None
-        except Exception:  # noqa: BLE001 (a type pydantic cannot check: left to the optimizer)
-            continue
 
 
 __all__ = [
@@ -181,4 +196,5 @@ __all__ = [
     "default_options",
     "make_optimizer",
     "minimize",
+    "option_model",
 ]
