@@ -145,7 +145,7 @@ def _parameter_text(args: argparse.Namespace, washout: Path, params: dict[str, f
     the washout's defaults (for a failure's one line)."""
     import fmpy
 
-    from mcatune.tuning.space import tunable_parameters
+    from mcatune.fmu.parameters import tunable_parameters
 
     if args.run:
         source = f"best of run {Path(args.run).name}" + (f" ({args.optimizer})"

@@ -20,9 +20,10 @@ from mcatune.cli import main
 from mcatune.conventions import MOTION, G, body_rates_to_euler_rates, body_to_inertial
 from mcatune.fmu.instance import FmuInstance
 from mcatune.fmu.master import run_single
+from mcatune.fmu.parameters import tunable_parameters
 from mcatune.fmu.washout_info import WASHOUT_OUTPUTS_EXTRA, describe_washout, is_washout
 from mcatune.signals.traces import load_trace
-from mcatune.tuning.space import search_space_from_fmu, tunable_parameters
+from mcatune.tuning.space import search_space_from_fmu
 
 ROOT = Path(__file__).resolve().parents[1]
 H = 0.01  # communication step, s

@@ -16,6 +16,7 @@ from analytic_spec import AnalyticSpec
 
 from mcatune.errors import ConfigError, RunError
 from mcatune.fmu import processes
+from mcatune.fmu.parameters import Parameter
 from mcatune.fmu.processes import (
     NATIVE_THREAD_VARIABLES,
     EvaluationTimeout,
@@ -27,7 +28,7 @@ from mcatune.tuning.dask_executor import DaskExecutor
 from mcatune.tuning.executor_config import executor_from_config
 from mcatune.tuning.executors import ProcessExecutor, SerialExecutor, VectorSpec
 from mcatune.tuning.optimizers.testfunctions import rosenbrock, sphere
-from mcatune.tuning.space import Parameter, SearchSpace
+from mcatune.tuning.space import SearchSpace
 
 X = np.random.default_rng(0).uniform(-2, 2, size=(24, 3))
 EXPECTED = [rosenbrock(x) for x in X]

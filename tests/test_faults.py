@@ -34,11 +34,12 @@ from mcatune.fmu.instance import (
     pid_alive,
     remove_dead_process_folders,
 )
+from mcatune.fmu.parameters import Parameter
 from mcatune.fmu.processes import loaded_object
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning.executor_config import executor_from_config
 from mcatune.tuning.executors import VectorSpec
-from mcatune.tuning.space import Parameter, SearchSpace
+from mcatune.tuning.space import SearchSpace
 
 STEPS = 300  # trace steps per evaluation
 SURGE_LIMIT_M = 0.15  # the parameter-dependent faults fire while |cmd_y| > this
@@ -288,9 +289,10 @@ _INTERRUPT_SCRIPT = """
 import os, signal, sys, threading, time
 from pathlib import Path
 from mcatune.evaluation.evaluate import EvaluationSetup
+from mcatune.fmu.parameters import Parameter
 from mcatune.tuning.executor_config import executor_from_config
 from mcatune.tuning.executors import VectorSpec
-from mcatune.tuning.space import Parameter, SearchSpace
+from mcatune.tuning.space import SearchSpace
 
 if __name__ == "__main__":
     kind, washout, platform, trace = sys.argv[1:5]

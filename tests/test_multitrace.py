@@ -195,7 +195,8 @@ def test_the_fmus_are_loaded_once_for_all_traces_and_evaluations(fmus, files, mo
     assert sorted(made) == ["platform", "washout"]
     monkeypatch.setattr(evaluate_module, "FmuInstance", base)
     # the same through an isolated worker: one worker runs every trace, same numbers
-    from mcatune.tuning.space import Parameter, SearchSpace
+    from mcatune.fmu.parameters import Parameter
+    from mcatune.tuning.space import SearchSpace
 
     space = SearchSpace((Parameter("ta_scale_y", 0.0, 1.0, 0.5),))
     with SerialExecutor() as ex:

@@ -14,13 +14,14 @@ from analytic_spec import AnalyticSpec
 
 from mcatune.errors import RunError
 from mcatune.evaluation.workspace import RECORD_KEYS, WorkspaceLimits, WorkspaceSpec, measure
+from mcatune.fmu.parameters import Parameter
 from mcatune.fmu.processes import TaskResult
 from mcatune.tuning import pareto
 from mcatune.tuning.executors import SerialExecutor
 from mcatune.tuning.objective import batch_objective, columns_of, fitness_of, indicators_of
 from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
 from mcatune.tuning.optimizers.testfunctions import shifted_quadratic
-from mcatune.tuning.space import Parameter, SearchSpace
+from mcatune.tuning.space import SearchSpace
 from mcatune.tuning.store import (
     FIGURE_COLUMNS,
     RecordWarning,
@@ -600,7 +601,8 @@ def test_a_record_left_open_still_reaches_the_disk_when_the_process_exits(tmp_pa
     import sys
 
     code = ("import sys\nfrom pathlib import Path\n"
-            "from mcatune.tuning.space import Parameter, SearchSpace\n"
+            "from mcatune.fmu.parameters import Parameter\n"
+            "from mcatune.tuning.space import SearchSpace\n"
             "from mcatune.tuning.store import SearchRecord\n"
             "space = SearchSpace((Parameter('a', 0, 1, 0.5),))\n"
             "rec = SearchRecord.create(Path(sys.argv[1]), '', space, optimizer='x', seed=1)\n"

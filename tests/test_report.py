@@ -18,6 +18,7 @@ from analytic_spec import AnalyticSpec
 
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.evaluation.indicators import estimated_delay_s
+from mcatune.fmu.parameters import Parameter
 from mcatune.report import build_report, collect, make_report, render_html
 from mcatune.report.build import NO_CLEAR_DELAY, _indicators, _settings, _workspace
 from mcatune.report.plots import (
@@ -47,7 +48,7 @@ from mcatune.runs.verdict import (
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning.executors import SerialExecutor
 from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
-from mcatune.tuning.space import Parameter, SearchSpace
+from mcatune.tuning.space import SearchSpace
 from mcatune.tuning.store import RunRecord, read_evaluations
 
 EXTERNAL = re.compile(r"""(?:src|href)\s*=\s*["']?\s*(?:https?:)?//"""
@@ -429,8 +430,6 @@ def test_parameters_at_a_bound_are_flagged_from_the_run(stops, run_dir, data):
 
 
 def test_a_scale_factor_at_zero_is_named_as_a_channel_switched_off():
-    from mcatune.tuning.space import Parameter
-
     params = [Parameter("ta_scale_z", 0.0, 1.0, 0.5), Parameter("thpf_wn_z", 0.0, 10.0, 2.5)]
     check = bound_check(params, {"ta_scale_z": 0.0004, "thpf_wn_z": 2.0})
     assert check.level == AMBER

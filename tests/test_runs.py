@@ -15,11 +15,12 @@ import pytest
 from mcatune.cli import main
 from mcatune.conventions import G
 from mcatune.errors import McatuneError, RunError
+from mcatune.fmu.parameters import Parameter
 from mcatune.runs.run import RESOLVED_HEADER, Run, resolved_toml
 from mcatune.runs.tune import tune
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.tuning.space import Parameter, SearchSpace
+from mcatune.tuning.space import SearchSpace
 from mcatune.tuning.store import SearchRecord, read_evaluations
 
 

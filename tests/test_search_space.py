@@ -7,12 +7,11 @@ import pytest
 from fmpy.model_description import ModelDescription, ScalarVariable, SimpleType
 
 from mcatune.errors import ConfigError
+from mcatune.fmu.parameters import Parameter, tunable_parameters
 from mcatune.tuning.space import (
-    Parameter,
     SearchSpace,
     search_space_from_fmu,
     search_space_from_parameters,
-    tunable_parameters,
 )
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from mcatune.errors import ConfigError, FmuError, RunError
-from mcatune.tuning.space import Parameter, tunable_parameters
+from mcatune.fmu.parameters import Parameter, tunable_parameters
 
 DEFAULTS = "defaults"
 """The word that names the washout FMU's own defaults as a parameter set."""

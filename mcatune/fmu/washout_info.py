@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from mcatune.conventions import MOTION, POSE
+from mcatune.fmu.parameters import tunable_parameters
 
 WASHOUT_OUTPUTS_EXTRA = ("a_x", "a_y", "a_z", "tilt_roll", "tilt_pitch")
 """Outputs a washout has besides the commanded pose (mcatune.evaluation.evaluate.WASHOUT_EXTRA)."""
@@ -24,8 +25,6 @@ def describe_washout(path: str | Path) -> str | None:
     """A readable description of the washout FMU at ``path`` (its tunable parameters with
     unit, default, range and description), or None when it is not a washout."""
     import fmpy
-
-    from mcatune.tuning.space import tunable_parameters
 
     md = fmpy.read_model_description(str(path))
     if not is_washout(md):

@@ -195,7 +195,7 @@ def outside_range_facts(config: TuneConfig, washout: Path) -> dict[str, dict[str
     if not config.outside_range:
         return {}
     from mcatune.fmu.instance import load_model_description
-    from mcatune.tuning.space import tunable_parameters
+    from mcatune.fmu.parameters import tunable_parameters
 
     declared = {p.name: p for p in tunable_parameters(load_model_description(washout))}
     out = {}

@@ -322,7 +322,7 @@ def omct_check(in_range: tuple[int, int, int] | None, reason: str = "",
 def bound_check(parameters: Sequence, tuned: Mapping[str, float],
                 tolerance: float = BOUND_TOLERANCE) -> Check:
     """Tuned values within ``tolerance`` of the span from a bound (``parameters``: the
-    search space's :class:`~mcatune.tuning.space.Parameter` objects)."""
+    search space's :class:`~mcatune.fmu.parameters.Parameter` objects)."""
     hits, off = [], []
     for p in parameters:
         v = float(tuned.get(p.name, math.nan))
