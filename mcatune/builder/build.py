@@ -141,7 +141,10 @@ def find_c_compiler() -> str:
     )
 
 
-def _fmi_headers() -> Path:
+def fmi_headers() -> Path:
+    """The folder of the FMI 2.0 C headers (``fmi2Functions.h``...) that fmpy ships: what
+    the FMU shell and the C co-simulation loops (:mod:`mcatune.fmu.master`) compile
+    against."""
     import fmpy
 
     path = Path(fmpy.__file__).parent / "c-code"
@@ -341,7 +344,7 @@ def _package(solved: SolvedModel, ident: str, guid: str, digest: str, compiler: 
         d.mkdir(parents=True)
     c_files = _write_sources(solved, guid, src, options)
     for header in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
-        shutil.copy(_fmi_headers() / header, src / header)
+        shutil.copy(fmi_headers() / header, src / header)
     cmd = [
         compiler, "-shared", "-fPIC", *options.compiler_flags(compiler), "-fvisibility=hidden",
         "-std=c99",

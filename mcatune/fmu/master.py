@@ -97,13 +97,16 @@ def compiled_library(source: Path, what: str) -> ctypes.CDLL:
         target = _cache_dir() / f"{source.stem}-{digest}.so"
         if not target.exists():
             # the exporter (CasADi, pymoca) is imported only to compile: a cached loop
-            # loads without it (~0.2 s of each worker's start-up)
-            from mcatune.builder.build import _fmi_headers, find_c_compiler
+            # loads without it (-X importtime of mcatune.builder.build after this module)
+            from mcatune.builder.build import (  # lazy: +1.1 s (casadi, pymoca), to compile
+                find_c_compiler,
+                fmi_headers,
+            )
 
             target.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
             os.close(fd)
-            cmd = [find_c_compiler(), "-shared", "-fPIC", "-O2", "-I", str(_fmi_headers()),
+            cmd = [find_c_compiler(), "-shared", "-fPIC", "-O2", "-I", str(fmi_headers()),
                    str(source), "-o", tmp]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
