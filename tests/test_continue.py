@@ -14,9 +14,10 @@ import pytest
 
 from mcatune.cli import main
 from mcatune.conventions import G
+from mcatune.runs.layout import EVALUATIONS_FILE, summary_before_continue
 from mcatune.runs.run import Run
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.tuning.store import SearchRecord
+from mcatune.tuning.records import SearchRecord
 
 N, K = 12, 8
 OPTIMIZERS = ("cmaes", "ga")
@@ -84,7 +85,7 @@ def longer(tmp) -> Path:
 
 
 def _rows(run: Path, optimizer: str) -> list[dict[str, str]]:
-    text = (run / optimizer / "evaluations.csv").read_text()
+    text = (Run.open(run).record_dir(optimizer) / EVALUATIONS_FILE).read_text()
     return [{k: v for k, v in row.items() if k not in TIMING}
             for row in csv.DictReader(io.StringIO(text))]
 
@@ -98,32 +99,32 @@ def _copy(run: Path, where: Path) -> Path:
 def test_continue_appends_k_evaluations_and_equals_the_longer_run(finished, longer, tmp_path,
                                                                   capsys):
     run = _copy(finished, tmp_path)
-    before = {o: (run / o / "evaluations.csv").read_bytes() for o in OPTIMIZERS}
-    old_best = json.loads((run / "summary.json").read_text())["best_fitness"]
+    records = {o: Run.open(run).record_dir(o) / EVALUATIONS_FILE for o in OPTIMIZERS}
+    before = {o: path.read_bytes() for o, path in records.items()}
+    old_best = Run.open(run).summary.best_fitness
     capsys.readouterr()
     assert main(["continue", str(run), "--evaluations", str(K), "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert f"continued by {K} evaluations per optimizer (cmaes {N} -> {N + K}" in out
     assert "verdict: " in out
-    summary = json.loads((run / "summary.json").read_text())
+    summary = Run.open(run).summary
     for o in OPTIMIZERS:
-        after = (run / o / "evaluations.csv").read_bytes()
+        after = records[o].read_bytes()
         assert after.startswith(before[o])  # the old rows byte for byte, appended to
-        assert summary["optimizers"][o]["n_evaluations"] == N + K
+        assert summary.optimizers[o]["n_evaluations"] == N + K
         # the same search as one started with the larger budget (replayed, then on)
         assert _rows(run, o) == _rows(longer, o)
     assert len(_rows(run, "cmaes")) == N + K
-    assert summary["best_fitness"] <= old_best
-    assert summary["best_fitness"] == json.loads((longer / "summary.json").read_text())[
-        "best_fitness"]
-    assert summary["continued"]["evaluations"] == [K]
-    assert summary["continued"]["before"][0]["best_fitness"] == old_best
-    assert summary["verdict"]["level"] in ("green", "amber", "red")
+    assert summary.best_fitness <= old_best
+    assert summary.best_fitness == Run.open(longer).summary.best_fitness
+    assert summary.continued["evaluations"] == [K]
+    assert summary.continued["before"][0]["best_fitness"] == old_best
+    assert summary.verdict.level in ("green", "amber", "red")
     opened = Run.open(run)
     assert opened.config.max_evaluations == N + K and opened.budgets == {
         o: N + K for o in OPTIMIZERS}
     assert opened.continuations[-1]["status"] == "finished"
-    assert (run / "summary.before-continue-1.json").exists()
+    assert summary_before_continue(run, 1).exists()
 
 
 def test_an_interrupted_continuation_resumes_without_repeating_evaluations(
@@ -141,7 +142,7 @@ def test_an_interrupted_continuation_resumes_without_repeating_evaluations(
     monkeypatch.setattr(SearchRecord, "append", interrupted)
     assert main(["continue", str(run), "--evaluations", str(K), "--no-progress"]) == 130
     assert "run the same command again" in capsys.readouterr().err
-    assert not (run / "summary.json").exists()  # not finished while it is being continued
+    assert not Run.open(run).finished  # not finished while it is being continued
     # another K does not continue it (the pending one is named)
     assert main(["continue", str(run), "--evaluations", str(K + 1), "--no-progress"]) == 2
     assert f"--evaluations {K}" in capsys.readouterr().err
@@ -174,20 +175,18 @@ def test_a_pending_continuation_is_not_resumed_as_a_plain_run(finished, tmp_path
 
 def test_continuing_an_unfinished_run_is_refused(finished, tmp_path, capsys):
     cfg = Run.open(finished).config
-    import dataclasses
-
-    Run.create(dataclasses.replace(cfg, name="unfinished", output_dir=tmp_path))
+    Run.create(cfg.replace(name="unfinished", output_dir=tmp_path))
     capsys.readouterr()
     assert main(["continue", str(tmp_path / "unfinished"), "--evaluations", "5"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is not finished" in err[0] and "mcatune tune" in err[0]
-    assert not (tmp_path / "unfinished" / "continued.json").exists()
+    assert Run.open(tmp_path / "unfinished").continuations == []
     assert main(["continue", str(finished), "--evaluations", "0"]) == 2
 
 
 def test_warm_start_seeds_the_first_generation_and_is_reproducible(finished, tmp, capsys):
     config = _config(tmp, tmp / "short.csv", name="warm", n=8)
-    best = json.loads((finished / "summary.json").read_text())["best_parameters"]
+    best = Run.open(finished).summary.best_parameters
     runs = []
     for name in ("w1", "w2"):
         capsys.readouterr()
@@ -200,9 +199,9 @@ def test_warm_start_seeds_the_first_generation_and_is_reproducible(finished, tmp
         assert any(float(r["param:ta_scale_y"]) == best["ta_scale_y"]
                    and float(r["param:lpf_wn_y"]) == best["lpf_wn_y"] for r in first), o
         assert _rows(runs[0], o) == _rows(runs[1], o)
-    summary = json.loads((runs[0] / "summary.json").read_text())
-    assert summary["warm_start"]["source"] == str(finished.resolve())
-    assert summary["warm_start"]["parameters"] == ["ta_scale_y", "lpf_wn_y"]
+    summary = Run.open(runs[0]).summary
+    assert summary.warm_start["source"] == str(finished.resolve())
+    assert summary.warm_start["parameters"] == ["ta_scale_y", "lpf_wn_y"]
     opened = Run.open(runs[0])
     assert opened.warm_start["source_name"] == "base" and len(opened.warm_start["sets"]) == 10
     assert main(["verdict", str(runs[0])]) in (0, 1, 2)
@@ -210,15 +209,13 @@ def test_warm_start_seeds_the_first_generation_and_is_reproducible(finished, tmp
 
 
 def test_bad_warm_starts_are_one_line_and_leave_no_folder(finished, tmp, tmp_path, capsys):
-    import dataclasses
-
     out = tmp / "runs"
     names = set(p.name for p in out.iterdir())
     failing = Run.open(finished).config
-    Run.create(dataclasses.replace(failing, name="failing", output_dir=tmp_path))
+    Run.create(failing.replace(name="failing", output_dir=tmp_path))
     space = Run.check(failing)[1]
-    with SearchRecord.create(tmp_path / "failing" / "cmaes", "x", space, optimizer="cmaes",
-                             seed=1) as rec:
+    with SearchRecord.create(Run.open(tmp_path / "failing").record_dir("cmaes"), "x", space,
+                             optimizer="cmaes", seed=1) as rec:
         rec.append([0.5, 10.0], float("inf"), error="the FMU failed")
     cases = {
         "missing": (str(tmp_path / "nothing"), "run directory not found"),

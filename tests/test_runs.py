@@ -4,7 +4,6 @@ inside the run, damaged records reported."""
 
 from __future__ import annotations
 
-import json
 import shutil
 import tomllib
 from pathlib import Path
@@ -16,12 +15,15 @@ from mcatune.cli import main
 from mcatune.conventions import G
 from mcatune.errors import McatuneError, RunError
 from mcatune.fmu.parameters import Parameter
-from mcatune.runs.run import RESOLVED_HEADER, Run, resolved_toml
-from mcatune.runs.tune import tune
+from mcatune.runs.layout import CONFIG_FILE, EVALUATIONS_FILE, REPORT_HTML
+from mcatune.runs.results import collect
+from mcatune.runs.run import RESOLVED_HEADER, Run, resolved_toml, tune
+from mcatune.runs.summary import RunSummary
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
+from mcatune.tuning.record_file import read_evaluations
+from mcatune.tuning.records import SearchRecord
 from mcatune.tuning.space import SearchSpace
-from mcatune.tuning.store import SearchRecord, read_evaluations
 
 
 @pytest.fixture(scope="module")
@@ -78,11 +80,11 @@ def test_a_rejected_config_leaves_no_folder_and_the_name_then_works(trace_path, 
     bad = _tables(trace_path, out)
     bad[table] = {**bad.get(table, {}), **values}
     with pytest.raises(McatuneError, match=message):
-        tune(TuneConfig.from_dict(bad, base_dir=tmp_path, config_text="bad"), progress=False)
+        tune(TuneConfig.from_tables(bad, base_dir=tmp_path, config_text="bad"), progress=False)
     assert not out.exists()
-    result = tune(TuneConfig.from_dict(_tables(trace_path, out), base_dir=tmp_path,
-                                       config_text="good"), progress=False)
-    assert result.run_dir == out / "r" and (out / "r" / "summary.json").exists()
+    run = tune(TuneConfig.from_tables(_tables(trace_path, out), base_dir=tmp_path,
+                                    config_text="good"), progress=False)
+    assert run.directory == out / "r" and run.finished and Run.open(out / "r").finished
     assert sorted(p.name for p in out.iterdir()) == ["r"]  # no temporary folder left
 
 
@@ -91,7 +93,7 @@ def test_a_crash_while_the_folder_is_made_leaves_nothing_under_the_name(trace_pa
     import os
 
     out = tmp_path / "out"
-    cfg = TuneConfig.from_dict(_tables(trace_path, out), base_dir=tmp_path)
+    cfg = TuneConfig.from_tables(_tables(trace_path, out), base_dir=tmp_path)
 
     def failing_rename(*args):
         raise OSError("disk full")
@@ -102,11 +104,11 @@ def test_a_crash_while_the_folder_is_made_leaves_nothing_under_the_name(trace_pa
     assert list(out.iterdir()) == []
     monkeypatch.undo()
     run = Run.create(cfg)
-    assert run.directory == out / "r" and (out / "r" / "config.toml").exists()
+    assert run.directory == out / "r" and Run.open(out / "r").config_path.exists()
 
 
 def test_a_tune_config_built_in_python_gets_its_resolved_config(finished, trace_path):
-    text = (finished / "config.toml").read_text()
+    text = Run.open(finished).config_text
     assert text.startswith(RESOLVED_HEADER)
     data = tomllib.loads(text)
     assert data["trace"]["files"][0]["path"] == str(trace_path.resolve())
@@ -124,22 +126,47 @@ def test_a_tune_config_built_in_python_gets_its_resolved_config(finished, trace_
 def test_evaluations_and_best_of_every_optimizer(finished):
     run = Run.open(finished)
     ev = run.evaluations
-    parts = [read_evaluations(finished / n) for n in ("montecarlo", "ga")]
+    parts = [read_evaluations(run.record_dir(n)) for n in ("montecarlo", "ga")]
     assert len(ev) == sum(len(p) for p in parts) and set(ev["optimizer"]) == {"montecarlo",
                                                                               "ga"}
-    summary = json.loads((finished / "summary.json").read_text())
+    summary = run.summary
     best = run.best
-    assert best is not None and best.fitness == summary["best_fitness"] == ev["fitness"].min()
-    assert best.optimizer == summary["best_optimizer"]
-    assert best.parameters == summary["best_parameters"]
+    assert best is not None and best.fitness == summary.best_fitness == ev["fitness"].min()
+    assert best.optimizer == summary.best_optimizer
+    assert best.parameters == summary.best_parameters
     assert run.warnings == []
+    for name in ("montecarlo", "ga"):  # each optimizer's own best, from its record
+        own = run.optimizer_best(name)
+        assert own.fitness == run.best_record(name)["fitness"] >= best.fitness
+        assert run.state(name)["status"] == "finished"
+
+
+def test_the_summary_is_one_model_written_and_read_through_the_run(finished, tmp_path):
+    """summary.json is a RunSummary: the verdict and the baseline are fields of it; a key
+    it does not declare, or a missing one, is a one-line RunError naming the file."""
+    run = Run.open(finished)
+    summary = run.summary
+    assert isinstance(summary, RunSummary) and summary.name == "py"
+    assert summary.verdict is not None and summary.verdict.level in ("green", "amber", "red")
+    assert run.verdict() == summary.verdict.model_dump()
+    assert set(summary.optimizers) == {"montecarlo", "ga"}
+    assert RunSummary.model_validate(summary.model_dump()) == summary  # a round trip
+    copy = tmp_path / "runs" / "py"
+    shutil.copytree(finished, copy)
+    broken = Run.open(copy)
+    broken.summary.model_copy(update={"best_fitness": 1.0}).write(broken.summary_path)
+    assert Run.open(copy).summary.best_fitness == 1.0
+    text = broken.summary_path.read_text()
+    broken.summary_path.write_text(text.replace('"name":', '"nom":', 1))
+    with pytest.raises(RunError, match=r"summary.json: not a run summary \((name|nom): "):
+        _ = Run.open(copy).summary
 
 
 def test_best_is_none_without_a_successful_evaluation(tmp_path):
     cfg = TuneConfig(name="f", trace_path=tmp_path / "t.csv", output_dir=tmp_path,
                      optimizers=("montecarlo",))
     (tmp_path / "f").mkdir()
-    (tmp_path / "f" / "config.toml").write_text(resolved_toml(cfg))
+    (tmp_path / "f" / CONFIG_FILE).write_text(resolved_toml(cfg))
     space = SearchSpace((Parameter("a", 0.0, 1.0, 0.5),))
     with SearchRecord.create(tmp_path / "f" / "montecarlo", "x", space, optimizer="montecarlo",
                              seed=1) as rec:
@@ -152,24 +179,24 @@ def test_resuming_takes_other_execution_settings_but_not_another_config(trace_pa
                                                                         tmp_path):
     out = tmp_path / "out"
     tables = _tables(trace_path, out)
-    first = Run.create(TuneConfig.from_dict(tables, base_dir=tmp_path))
+    first = Run.create(TuneConfig.from_tables(tables, base_dir=tmp_path))
     other = {**tables, "run": {**tables["run"], "seed": 7}}
-    assert Run.create(TuneConfig.from_dict(other, base_dir=tmp_path)).config.seed == 7
-    assert tomllib.loads((out / "r" / "config.toml").read_text())["run"]["seed"] == 7
+    assert Run.create(TuneConfig.from_tables(other, base_dir=tmp_path)).config.seed == 7
+    assert tomllib.loads(Run.open(out / "r").config_text)["run"]["seed"] == 7
     # (a folder whose run never reached its first record is made anew); now one that did:
-    first = Run.create(TuneConfig.from_dict(tables, base_dir=tmp_path))
+    first = Run.create(TuneConfig.from_tables(tables, base_dir=tmp_path))
     space = SearchSpace((Parameter("ta_scale_y", 0.0, 1.0, 0.5),))
     with SearchRecord.create(first.record_dir("montecarlo"), first.config_text, space,
                              optimizer="montecarlo", seed=2) as rec:
         rec.append([0.3], 1.5)
     more_workers = {**tables, "execution": {"kind": "process", "n_workers": 2}}
-    run = Run.start(TuneConfig.from_dict(more_workers, base_dir=tmp_path))
+    run = Run.start(TuneConfig.from_tables(more_workers, base_dir=tmp_path))
     assert run.directory == out / "r"
     bigger = {**tables, "optimizer": {"names": ["montecarlo"], "max_evaluations": 9}}
     with pytest.raises(RunError, match="exists with another config"):
-        Run.start(TuneConfig.from_dict(bigger, base_dir=tmp_path))
+        Run.start(TuneConfig.from_tables(bigger, base_dir=tmp_path))
     with pytest.raises(RunError, match="exists and did not finish"):
-        Run.create(TuneConfig.from_dict(tables, base_dir=tmp_path))
+        Run.create(TuneConfig.from_tables(tables, base_dir=tmp_path))
 
 
 def test_reports_stay_inside_their_run_folder(trace_path, tmp_path, capsys):
@@ -184,7 +211,7 @@ def test_reports_stay_inside_their_run_folder(trace_path, tmp_path, capsys):
                           '[optimizer]\nnames = ["montecarlo"]\nmax_evaluations = 3\n'
                           '[execution]\nkind = "serial"\n')
         assert main(["tune", str(config), "--no-progress"]) == 0
-        paths.append(out / "same" / "report" / "report.html")
+        paths.append(Run.open(out / "same").report_dir / REPORT_HTML)
     capsys.readouterr()
     assert all(p.exists() for p in paths) and paths[0].read_bytes() != paths[1].read_bytes()
     assert not (tmp_path / "reports").exists()
@@ -197,23 +224,22 @@ def test_reports_stay_inside_their_run_folder(trace_path, tmp_path, capsys):
 
 
 def test_a_report_of_a_damaged_record_says_so(finished, tmp_path):
-    from mcatune.runs.results import collect
     from mcatune.runs.verdict import AMBER, verdict
 
     copy = tmp_path / "runs" / "py"
     shutil.copytree(finished, copy)
-    path = copy / "ga" / "evaluations.csv"
+    path = Run.open(copy).record_dir("ga") / EVALUATIONS_FILE
     text = path.read_text()
     n_rows = text.count("\n") - 1
     path.write_text(text[:-7])  # the last row cut inside its last field
-    d = collect(copy)
+    d = collect(Run.open(copy))
     assert len(d.warnings) == 1 and f"row {n_rows + 1} of evaluations.csv is damaged" in \
         d.warnings[0]
     ga = next(o for o in d.optimizers if o.name == "ga")
     assert ga.n_recorded == n_rows - 1
     line = verdict(d).by_key("records")
     assert line.level == AMBER and "damaged" in line.text
-    assert "records" not in [c.key for c in verdict(collect(finished)).checks]
+    assert "records" not in [c.key for c in verdict(collect(Run.open(finished))).checks]
 
 
 def test_a_platform_that_crashes_during_the_report_is_one_line(finished, tmp_path, capsys):
@@ -227,7 +253,7 @@ def test_a_platform_that_crashes_during_the_report_is_one_line(finished, tmp_pat
     crash = build_faulty_fmu(tmp_path / "crash.fmu", kind="crash", after_steps=20)
     copy = tmp_path / "runs" / "py"
     shutil.copytree(finished, copy)
-    config = copy / "config.toml"
+    config = Run.open(copy).config_path
     text = config.read_text()
     assert text.count('fmu = "MCAPlatforms.Hexapod6DOF"') == 1
     config.write_text(text.replace('fmu = "MCAPlatforms.Hexapod6DOF"', f'fmu = "{crash}"'))
@@ -237,7 +263,7 @@ def test_a_platform_that_crashes_during_the_report_is_one_line(finished, tmp_pat
         "mcatune: error: the report's re-evaluation of the defaults and the tuned set on the "
         "tuning traces failed (crash): worker crashed with SIGSEGV (washout "
         "ClassicalWashout.fmu, platform crash.fmu)")
-    assert not (copy / "report").exists()
+    assert not Run.open(copy).report_dir.exists()
 
 
 def test_the_demo_tunes_a_fresh_run_and_reports_inside_it(trace_path, tmp_path, capsys):
@@ -258,25 +284,15 @@ def test_the_demo_tunes_a_fresh_run_and_reports_inside_it(trace_path, tmp_path, 
     assert not (tmp_path / "out" / fresh_run_name(tmp_path / "out")).exists()
 
 
-def test_a_run_folder_from_before_the_resolved_config_is_read_as_it_ran(finished, tmp_path,
-                                                                         trace_path):
-    """Its config.toml as given (relative paths), the config's folder in summary.json."""
-    old = tmp_path / "runs" / "py"
-    shutil.copytree(finished, old)
-    (old / "config.toml").write_text(
-        '[run]\nname = "py"\nseed = 5\n[trace]\npath = "short.csv"\n'
-        '[search]\nfree = ["ta_scale_y"]\n[optimizer]\nnames = ["montecarlo", "ga"]\n'
-        'max_evaluations = 4\n[execution]\nkind = "serial"\n')
-    summary = json.loads((old / "summary.json").read_text())
-    summary["config_dir"] = str(trace_path.parent)
-    for key in ("trace", "traces", "validation"):  # the oldest summaries had neither
-        summary.pop(key, None)
-    (old / "summary.json").write_text(json.dumps(summary))
-    (old / "traces.json").unlink()
-    run = Run.open(old)
-    assert run.config.traces[0].path == trace_path.resolve()
-    assert run.config.output_dir == old.parent and run.config.name == "py"
-    assert run.best == Run.open(finished).best and len(run.evaluations) > 0
+def test_a_run_folder_without_a_resolved_config_is_one_line(finished, tmp_path):
+    """There is one run-folder format (0.1.0): a config.toml that Run.create did not write
+    (no resolved header) is a RunError naming the file, not a guess at its paths."""
+    copy = tmp_path / "runs" / "py"
+    shutil.copytree(finished, copy)
+    config = Run.open(copy).config_path
+    config.write_text(config.read_text().split("\n", 1)[1])
+    with pytest.raises(RunError, match=r"config.toml: not a resolved run config"):
+        Run.open(copy)
 
 
 GENES_12 = ("ta_scale_x", "ta_scale_y", "ta_scale_z", "lpf_wn_x", "lpf_wn_y", "thpf_wn_x",
@@ -298,7 +314,7 @@ def test_without_optimizer_names_the_measured_default_is_chosen_and_recorded(
     tables = _tables(trace_path, tmp_path, name="auto")
     tables["search"]["free"] = list(free)
     tables["optimizer"] = {"max_evaluations": budget}
-    cfg = TuneConfig.from_dict(tables)
+    cfg = TuneConfig.from_tables(tables)
     assert cfg.optimizers == ("auto",)
     run = Run.create(cfg)
     assert run.config.optimizers == (method,)
@@ -309,8 +325,8 @@ def test_without_optimizer_names_the_measured_default_is_chosen_and_recorded(
     # a config's own options for the chosen optimizer win key by key; names given win
     tables["optimizer"]["options"] = {method: {next(iter(options)): options[
         next(iter(options))]}}
-    assert Run.check(TuneConfig.from_dict({**tables, "run": {**tables["run"],
+    assert Run.check(TuneConfig.from_tables({**tables, "run": {**tables["run"],
                                                              "name": "auto2"}}))[2] \
         .optimizers == (method,)
     tables["optimizer"] = {"names": ["montecarlo"], "max_evaluations": budget}
-    assert Run.check(TuneConfig.from_dict(tables))[2].optimizers == ("montecarlo",)
+    assert Run.check(TuneConfig.from_tables(tables))[2].optimizers == ("montecarlo",)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -12,10 +11,10 @@ import pytest
 
 from mcatune.conventions import G
 from mcatune.errors import ConfigError, RunError, TraceError
-from mcatune.runs.tune import tune
+from mcatune.runs.run import Run, tune
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.tuning import store as records
+from mcatune.tuning import record_file, records
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -49,30 +48,30 @@ def test_a_run_records_every_evaluation_and_improves_on_the_defaults(trace_path,
     from mcatune.evaluation.evaluate import Evaluator
     from mcatune.runs.tune import prepare
 
-    cfg = TuneConfig.from_dict(_config(trace_path, tmp_path), config_text="x")
-    result = tune(cfg, progress=False)
+    cfg = TuneConfig.from_tables(_config(trace_path, tmp_path), config_text="x")
+    run = tune(cfg, progress=False)
+    best = run.best
     # the defaults' fitness, independently of the run: the evaluator on the washout's
     # defaults (the free parameters at their declared defaults)
     setup, space = prepare(cfg)
     with Evaluator(setup) as ev:
         defaults = ev.evaluate({p.name: p.default for p in space.parameters}).fitness
-        again = ev.evaluate(result.best_parameters).fitness
-    assert result.best_fitness < defaults
-    assert again == result.best_fitness
-    ev = records.read_evaluations(tmp_path / "t" / "ga")
-    state = json.loads((tmp_path / "t" / "ga" / "state.json").read_text())
-    assert state["n_evaluations"] == 24  # the budget; repeated vectors are served from the file
+        again = ev.evaluate(best.parameters).fitness
+    assert best.fitness < defaults
+    assert again == best.fitness
+    opened = Run.open(tmp_path / "t")
+    ev = record_file.read_evaluations(opened.record_dir("ga"))
+    assert opened.state("ga")["n_evaluations"] == 24  # the budget; repeats served from the file
     assert 0 < len(ev) <= 24 and ev["eval"].tolist() == list(range(len(ev)))
-    assert set(result.best_parameters) >= {"ta_scale_y", "lpf_wn_y", "ta_scale_x"}
-    assert result.best_fitness == pytest.approx(ev["fitness"].min())
-    assert 0.5 <= result.best_parameters["lpf_wn_y"] <= 20.0
+    assert set(best.parameters) >= {"ta_scale_y", "lpf_wn_y", "ta_scale_x"}
+    assert best.fitness == pytest.approx(ev["fitness"].min())
+    assert 0.5 <= best.parameters["lpf_wn_y"] <= 20.0
     assert np.all(np.diff(ev["best_fitness"].to_numpy()) <= 0)
-    summary = json.loads((tmp_path / "t" / "summary.json").read_text())
-    assert summary["best_optimizer"] == "ga"
+    assert opened.summary.best_optimizer == "ga" == best.optimizer
 
 
 def test_a_finished_run_is_never_overwritten(trace_path, tmp_path):
-    cfg = TuneConfig.from_dict(_config(trace_path, tmp_path), config_text="x")
+    cfg = TuneConfig.from_tables(_config(trace_path, tmp_path), config_text="x")
     tune(cfg, progress=False)
     files = {p: p.read_bytes() for p in (tmp_path / "t").rglob("*") if p.is_file()}
     with pytest.raises(RunError, match="never overwritten"):
@@ -83,11 +82,11 @@ def test_a_finished_run_is_never_overwritten(trace_path, tmp_path):
 def test_an_interrupted_run_resumes_without_repeating_evaluations(
     trace_path, tmp_path, monkeypatch
 ):
-    whole = TuneConfig.from_dict(_config(trace_path, tmp_path / "a"), config_text="x")
+    whole = TuneConfig.from_tables(_config(trace_path, tmp_path / "a"), config_text="x")
     reference = tune(whole, progress=False)
 
     calls = {"n": 0}
-    original = records.RunRecord.append
+    original = records.SearchRecord.append
 
     def interrupting_append(self, *args, **kwargs):
         calls["n"] += 1
@@ -95,17 +94,17 @@ def test_an_interrupted_run_resumes_without_repeating_evaluations(
             raise KeyboardInterrupt
         return original(self, *args, **kwargs)
 
-    cfg = TuneConfig.from_dict(_config(trace_path, tmp_path / "b"), config_text="x")
-    monkeypatch.setattr(records.RunRecord, "append", interrupting_append)
+    cfg = TuneConfig.from_tables(_config(trace_path, tmp_path / "b"), config_text="x")
+    monkeypatch.setattr(records.SearchRecord, "append", interrupting_append)
     with pytest.raises(KeyboardInterrupt):
         tune(cfg, progress=False)
-    assert len(records.read_evaluations(tmp_path / "b" / "t" / "ga")) == 10
+    assert len(record_file.read_evaluations(Run.open(cfg.run_dir).record_dir("ga"))) == 10
     calls["n"] = -1000
     resumed = tune(cfg, progress=False)
-    a = records.read_evaluations(tmp_path / "a" / "t" / "ga")
-    b = records.read_evaluations(tmp_path / "b" / "t" / "ga")
+    a = record_file.read_evaluations(reference.record_dir("ga"))
+    b = record_file.read_evaluations(resumed.record_dir("ga"))
     assert calls["n"] == -1000 + len(a) - 10  # only the missing evaluations were computed
-    assert resumed.best_fitness == reference.best_fitness
+    assert resumed.best.fitness == reference.best.fitness
     cols = [c for c in a.columns if c not in ("wall_time_s", "worker")]
     pd.testing.assert_frame_equal(a[cols], b[cols])
 
@@ -129,15 +128,15 @@ def test_an_interrupted_run_resumes_without_repeating_evaluations(
 )
 def test_bad_configs_are_clear_errors(trace_path, tmp_path, changes, message):
     with pytest.raises(ConfigError, match=message):
-        cfg = TuneConfig.from_dict(_config(trace_path, tmp_path, **changes))
+        cfg = TuneConfig.from_tables(_config(trace_path, tmp_path, **changes))
         tune(cfg, progress=False)
-    assert not (tmp_path / "t" / "summary.json").exists()
+    assert not (tmp_path / "t").exists()
 
 
 def test_a_bad_trace_stops_the_run_before_anything_is_written(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("time,f_x,f_y,f_z,w_x,w_y,w_z\n0,0,0,9.8,0,0,0\n0.01,0,nan,9.8,0,0,0\n0.02,0,0,9.8,0,0,0\n")
-    cfg = TuneConfig.from_dict(_config(bad, tmp_path / "out"))
+    cfg = TuneConfig.from_tables(_config(bad, tmp_path / "out"))
     with pytest.raises(TraceError, match="f_y"):
         tune(cfg, progress=False)
     assert not (tmp_path / "out").exists()
@@ -156,7 +155,7 @@ def test_a_bad_trace_stops_the_run_before_anything_is_written(tmp_path):
 def test_bad_workspace_tables_are_one_line_config_errors(trace_path, tmp_path, workspace,
                                                          message):
     with pytest.raises(ConfigError, match=message) as info:
-        TuneConfig.from_dict(_config(trace_path, tmp_path, workspace=workspace))
+        TuneConfig.from_tables(_config(trace_path, tmp_path, workspace=workspace))
     assert "\n" not in str(info.value) and str(info.value).startswith("config")
     assert "[workspace]" in str(info.value)
 
@@ -172,21 +171,21 @@ def test_the_demo_config_tunes_to_a_set_that_never_reaches_a_stroke_end(tmp_path
                                output_dir=tmp_path, optimizers=("cmaes",),
                                max_evaluations=60, executor="serial")
     assert cfg.workspace.mode == "constraint" and cfg.workspace.max_stroke_fraction == 0.9
-    result = tune(cfg, progress=False)
+    run = tune(cfg, progress=False)
     setup, space = prepare(cfg)
     defaults = {p.name: p.default for p in space.parameters}
     with Evaluator(setup) as ev:
         before = ev.evaluate(defaults).workspace_use
-        best = ev.evaluate(result.best_parameters)
+        best = ev.evaluate(run.best.parameters)
     assert before.limit_time_s > 10.0  # the problem: the defaults park the platform
     use = best.workspace_use
     assert use.limit_time_s == 0.0
     assert use.peak_stroke_fraction <= cfg.workspace.max_stroke_fraction
-    assert use.feasible and best.fitness == best.fidelity == result.best_fitness
-    summary = json.loads((tmp_path / "demo_ws" / "summary.json").read_text())
-    assert summary["best_fidelity"] == best.fidelity
-    assert summary["best_workspace"]["limit_time_s"] == 0.0
-    df = records.read_evaluations(tmp_path / "demo_ws" / "cmaes")
+    assert use.feasible and best.fitness == best.fidelity == run.best.fitness
+    summary = Run.open(tmp_path / "demo_ws").summary
+    assert summary.best_fidelity == best.fidelity
+    assert summary.best_workspace["limit_time_s"] == 0.0
+    df = record_file.read_evaluations(tmp_path / "demo_ws" / "cmaes")
     assert {"fidelity", "workspace_violation", "limit_time_s", "peak_stroke_fraction",
             "peak_velocity_fraction"} <= set(df.columns)
     assert (df["workspace_feasible"] == 0.0).any()  # the search did meet infeasible sets
@@ -218,22 +217,22 @@ def test_bad_objectives_and_select_are_one_line_config_errors(trace_path, tmp_pa
                                                               message):
     table = {"names": ["nsga2"], **optimizer}
     with pytest.raises(ConfigError, match=message) as info:
-        TuneConfig.from_dict(_config(trace_path, tmp_path, optimizer=table))
+        TuneConfig.from_tables(_config(trace_path, tmp_path, optimizer=table))
     assert "\n" not in str(info.value) and str(info.value).startswith("config [optimizer")
 
 
 def test_objectives_select_and_violation_column_from_the_config(trace_path, tmp_path):
-    cfg = TuneConfig.from_dict(_config(trace_path, tmp_path, optimizer={"names": ["nsga2"]}))
+    cfg = TuneConfig.from_tables(_config(trace_path, tmp_path, optimizer={"names": ["nsga2"]}))
     assert cfg.objectives == ("fidelity", "peak_stroke_fraction")
     assert cfg.select == "best_feasible" and cfg.violation_column == "constraint_violation"
     penalty = {"names": ["nsga2"], "objectives": ["fitness", "limit_time_s",
                                                   "peak_velocity_fraction"], "select": "knee"}
-    cfg = TuneConfig.from_dict(_config(trace_path, tmp_path, workspace={"mode": "penalty"},
+    cfg = TuneConfig.from_tables(_config(trace_path, tmp_path, workspace={"mode": "penalty"},
                                        optimizer=penalty))
     assert cfg.objectives == ("fitness", "limit_time_s", "peak_velocity_fraction")
     # the false-cue rule is still a constraint (its default)
     assert cfg.select == "knee" and cfg.violation_column == "constraint_violation"
-    cfg = TuneConfig.from_dict(_config(trace_path, tmp_path, workspace={"mode": "penalty"},
+    cfg = TuneConfig.from_tables(_config(trace_path, tmp_path, workspace={"mode": "penalty"},
                                        false_cues={"mode": "penalty"}, optimizer=penalty))
     assert cfg.violation_column is None  # no rule is a constraint: every row feasible
 
@@ -273,23 +272,22 @@ def test_a_crashed_vector_is_recorded_as_such_and_not_evaluated_again_on_resume(
     """On the 4-s trace the commanded surge grows with ta_scale_y and passes 0.15 m near
     0.45: the sets above crash their worker; they are recorded (failure "crash", fitness
     inf) and a resumed run takes them from the records."""
-    whole = TuneConfig.from_dict(_broken_config(trace_path, tmp_path / "a",
+    whole = TuneConfig.from_tables(_broken_config(trace_path, tmp_path / "a",
                                                 broken_platforms["crash"], 10), config_text="c")
-    tune(whole, progress=False)
-    a = records.read_evaluations(tmp_path / "a" / "t" / "montecarlo")
+    first = tune(whole, progress=False)
+    a = record_file.read_evaluations(first.record_dir("montecarlo"))
     crashed = a["failure"] == "crash"
     assert crashed.any() and (~crashed).any()
     assert (a.loc[crashed, "error"] == "worker crashed with SIGSEGV").all()
     assert (a.loc[crashed, "fitness"] == math.inf).all()
     assert a.loc[~crashed, "failure"].isna().all()  # empty for a success
     assert a.loc[~crashed, "param:ta_scale_y"].max() < a.loc[crashed, "param:ta_scale_y"].min()
-    state = json.loads((tmp_path / "a" / "t" / "montecarlo" / "state.json").read_text())
-    assert state["failures"] == {"crash": int(crashed.sum())}
+    assert first.state("montecarlo")["failures"] == {"crash": int(crashed.sum())}
 
     first_crash = int(np.argmax(crashed.to_numpy()))
     stop_at = first_crash + 2  # interrupt after the first crashed row is on disk
     calls = {"n": 0}
-    original = records.RunRecord.append
+    original = records.SearchRecord.append
 
     def interrupting_append(self, *args, **kwargs):
         calls["n"] += 1
@@ -297,14 +295,13 @@ def test_a_crashed_vector_is_recorded_as_such_and_not_evaluated_again_on_resume(
             raise KeyboardInterrupt
         return original(self, *args, **kwargs)
 
-    cfg = TuneConfig.from_dict(_broken_config(trace_path, tmp_path / "b",
+    cfg = TuneConfig.from_tables(_broken_config(trace_path, tmp_path / "b",
                                               broken_platforms["crash"], 10), config_text="c")
-    monkeypatch.setattr(records.RunRecord, "append", interrupting_append)
+    monkeypatch.setattr(records.SearchRecord, "append", interrupting_append)
     with pytest.raises(KeyboardInterrupt):
         tune(cfg, progress=False)
     calls["n"] = -1000
-    tune(cfg, progress=False)
-    b = records.read_evaluations(tmp_path / "b" / "t" / "montecarlo")
+    b = record_file.read_evaluations(tune(cfg, progress=False).record_dir("montecarlo"))
     assert calls["n"] == -1000 + len(a) - stop_at  # the recorded crash was not re-run
     cols = ["eval", "error", "failure", "fitness", "param:ta_scale_y", "fidelity"]
     pd.testing.assert_frame_equal(a[cols], b[cols])
@@ -312,19 +309,20 @@ def test_a_crashed_vector_is_recorded_as_such_and_not_evaluated_again_on_resume(
 
 def test_no_successful_evaluation_is_a_one_line_error_and_stays_one(trace_path, tmp_path,
                                                                     broken_platforms):
-    cfg = TuneConfig.from_dict(_broken_config(trace_path, tmp_path, broken_platforms["error"],
+    cfg = TuneConfig.from_tables(_broken_config(trace_path, tmp_path, broken_platforms["error"],
                                               5), config_text="e")
-    for _ in range(2):  # the rerun finds the finished optimizer and no best.json
+    for _ in range(2):  # the rerun finds the finished optimizer and no best set
         with pytest.raises(RunError, match=r"run t: no successful evaluation \(montecarlo: 5 "
                                            r"evaluation\(s\), failures error 5\)") as info:
             tune(cfg, progress=False)
         assert "\n" not in str(info.value)
-    sub = tmp_path / "t" / "montecarlo"
-    assert not (sub / "best.json").exists() and not (tmp_path / "t" / "summary.json").exists()
-    state = json.loads((sub / "state.json").read_text())
+    run = Run.open(tmp_path / "t")
+    sub = run.record_dir("montecarlo")
+    assert run.best_record("montecarlo") is None and not run.finished and run.best is None
+    state = run.state("montecarlo")
     assert state["status"] == "finished" and state["failures"] == {"error": 5}
     assert state["note"] == "no successful evaluation: 5 recorded, all failed"
-    df = records.read_evaluations(sub)
+    df = record_file.read_evaluations(sub)
     assert (df["failure"] == "error").all() and df["error"].str.startswith("FmuError").all()
 
 
@@ -349,10 +347,10 @@ def test_execution_settings_reach_the_executor(trace_path, tmp_path):
     import os
     import socket
 
-    cfg = TuneConfig.from_dict(_config(trace_path, tmp_path, execution={
+    cfg = TuneConfig.from_tables(_config(trace_path, tmp_path, execution={
         "kind": "serial", "in_process": True, "timeout_s": 30.0},
         optimizer={"max_evaluations": 4}), config_text="x")
     assert (cfg.in_process, cfg.timeout_s, cfg.max_tasks_per_child) == (True, 30.0, None)
     tune(cfg, progress=False)
-    df = records.read_evaluations(tmp_path / "t" / "ga")
+    df = record_file.read_evaluations(tmp_path / "t" / "ga")
     assert (df["worker"] == f"{socket.gethostname()}:{os.getpid()}").all()

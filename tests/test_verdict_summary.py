@@ -1,10 +1,9 @@
-"""The verdict as data: every tune writes it into ``summary.json``; ``mcatune verdict`` prints
+"""The verdict as data: every tune writes it into the run's summary; ``mcatune verdict`` prints
 it and gates on it (exit 0 green, 1 amber, 2 red, 3 none); ``mcatune report`` refreshes it
 from the data it collected (once)."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -14,6 +13,7 @@ import pytest
 
 from mcatune.cli import VERDICT_EXIT, VERDICT_NONE, main
 from mcatune.conventions import G
+from mcatune.runs.layout import REPORT_HTML
 from mcatune.runs.run import Run
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
@@ -68,12 +68,12 @@ def tuned(tmp_path_factory) -> Path:
 
 def test_a_tune_without_a_report_writes_the_verdict_and_the_command_gates_on_it(tuned,
                                                                                 capsys):
-    summary = json.loads((tuned / "summary.json").read_text())
-    verdict = summary["verdict"]
+    run = Run.open(tuned)
+    verdict = run.summary.verdict.model_dump()
     assert verdict["level"] in LEVELS
     assert verdict["lines"] and {"key", "title", "level", "text", "figures"} <= set(
         verdict["lines"][0])
-    assert not (tuned / "report").exists()
+    assert not run.report_dir.exists() and not run.has_report
     capsys.readouterr()
     code = main(["verdict", str(tuned)])
     out = capsys.readouterr().out.splitlines()
@@ -88,51 +88,53 @@ def test_a_tune_without_a_report_writes_the_verdict_and_the_command_gates_on_it(
     assert Run.open(tuned).verdict() == verdict
 
 
-def test_a_run_without_a_verdict_gets_it_computed_and_stored(tuned, tmp_path, capsys):
-    old = tmp_path / "old"
+def _without_verdict(tuned: Path, where: Path) -> tuple[Run, dict]:
+    """A copy of ``tuned`` as executed with ``verdict=False`` (its summary has none); the
+    verdict it had."""
+    old = where / "old"
     shutil.copytree(tuned, old)
-    path = old / "summary.json"
-    summary = json.loads(path.read_text())
-    expected = summary.pop("verdict")
-    path.write_text(json.dumps(summary))  # as a run finished before the verdict was stored
-    code = main(["verdict", str(old), "--json"])
+    run = Run.open(old)
+    expected = run.verdict()
+    run.summary.model_copy(update={"verdict": None}).write(run.summary_path)
+    assert Run.open(old).summary.verdict is None
+    return Run.open(old), expected
+
+
+def test_a_run_without_a_verdict_gets_it_computed_and_stored(tuned, tmp_path, capsys):
+    old, expected = _without_verdict(tuned, tmp_path)
+    code = main(["verdict", str(old.directory), "--json"])
     assert json.loads(capsys.readouterr().out) == expected
     assert code == VERDICT_EXIT[expected["level"]]
-    assert json.loads(path.read_text())["verdict"] == expected
-    assert sorted(p.name for p in old.iterdir() if p.name.startswith(".")) == [], \
-        "no temporary file left beside summary.json"
+    assert Run.open(old.directory).summary.verdict.model_dump() == expected
+    assert sorted(p.name for p in old.directory.iterdir() if p.name.startswith(".")) == [], \
+        "no temporary file left beside the summary"
 
 
 def test_report_refreshes_the_verdict_from_the_data_it_collected_once(tuned, tmp_path,
                                                                      monkeypatch, capsys):
-    import mcatune.report as report
+    import mcatune.report.build as build
     import mcatune.runs.run as runs
 
-    old = tmp_path / "old"
-    shutil.copytree(tuned, old)
-    path = old / "summary.json"
-    summary = json.loads(path.read_text())
-    expected = summary.pop("verdict")
-    path.write_text(json.dumps(summary))
+    old, expected = _without_verdict(tuned, tmp_path)
     calls = []
-    real = report.collect
+    real = runs.collect
 
-    def counted(run_dir):
-        calls.append(run_dir)
-        return real(run_dir)
+    def counted(run):
+        calls.append(run)
+        return real(run)
 
     def written(data, out):  # the HTML and PDF themselves: tests/test_report.py
-        assert data.finished and data.run_dir == old.resolve()
+        assert data.finished and data.run_dir == old.directory
         out.mkdir(parents=True, exist_ok=True)
-        (out / "report.html").write_text("<html></html>")
-        return out / "report.html", out / "report.pdf"
+        (out / REPORT_HTML).write_text("<html></html>")
+        return out / REPORT_HTML, out / "report.pdf"
 
-    monkeypatch.setattr(report, "collect", counted)
-    monkeypatch.setattr(runs, "_write_report", written)
-    assert main(["report", str(old)]) == 0
+    monkeypatch.setattr(runs, "collect", counted)
+    monkeypatch.setattr(build, "write_report", written)
+    assert main(["report", str(old.directory)]) == 0
     assert len(calls) == 1
-    assert (old / "report" / "report.html").exists()
-    assert json.loads(path.read_text())["verdict"] == expected
+    assert Run.open(old.directory).has_report
+    assert Run.open(old.directory).summary.verdict.model_dump() == expected
 
 
 def test_no_verdict_for_a_missing_or_unfinished_run_exits_3(tuned, tmp_path, capsys):
@@ -140,7 +142,7 @@ def test_no_verdict_for_a_missing_or_unfinished_run_exits_3(tuned, tmp_path, cap
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("mcatune: error: run directory not found")
     cfg = Run.open(tuned).config
-    Run.create(dataclasses.replace(cfg, name="unfinished"))  # its folder, not executed
+    Run.create(cfg.replace(name="unfinished"))  # its folder, not executed
     assert main(["verdict", str(tuned.parent / "unfinished")]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not finished" in err[0]

@@ -24,6 +24,8 @@ from typing import Any
 
 from mcatune.errors import ConfigError, FmuError, RunError
 from mcatune.fmu.parameters import Parameter, tunable_parameters
+from mcatune.runs.run import Run
+from mcatune.runs.tune_config import resolve_fmu
 
 DEFAULTS = "defaults"
 """The word that names the washout FMU's own defaults as a parameter set."""
@@ -175,60 +177,31 @@ def load_parameter_file(path: str | Path, washout_fmu: Path | None = None) -> Pa
                         parameters=params, washout_fmu=fmu)
 
 
-def _best_of(run_dir: Path, optimizer: str) -> dict[str, Any]:
-    from mcatune.tuning.store import BEST_FILE
-
-    best_path = run_dir / optimizer / BEST_FILE
-    if not best_path.is_file():
-        raise RunError(f"optimizer {optimizer} of run {run_dir.name} has no recorded "
-                       "evaluation yet")
-    try:
-        best = json.loads(best_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise RunError(f"cannot read {best_path}: {exc}") from None
-    if not isinstance(best.get("params"), Mapping):
-        raise RunError(f"{best_path}: no parameter values recorded")
-    return best
-
-
 def run_best_set(run_dir: str | Path, optimizer: str | None = None) -> ParameterSet:
-    """The best set of a run (``summary.json``; of an unfinished run, the best optimizer's
-    ``best.json``), or of one of its optimizers. The run's config comes with it."""
-    from mcatune.runs.results import load_run_config
-    from mcatune.runs.tune_config import resolve_fmu
-
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise RunError(f"run directory not found: {run_dir}")
-    cfg, _, summary = load_run_config(run_dir)
+    """The best set of a run (its summary's; of an unfinished run, the best optimizer's so
+    far), or of one of its optimizers. The run's config comes with it."""
+    run = Run.open(run_dir)
+    cfg = run.config
     if optimizer is not None and optimizer not in cfg.optimizers:
-        raise ConfigError(f"run {run_dir.name} has no optimizer {optimizer!r} (its "
+        raise ConfigError(f"run {run.name} has no optimizer {optimizer!r} (its "
                           f"optimizers: {', '.join(cfg.optimizers)})")
-    if optimizer is None and summary.get("best_parameters"):
-        optimizer = str(summary.get("best_optimizer", ""))
-        best_values = summary["best_parameters"]
-        fitness = float(summary["best_fitness"])
-    else:
-        names = [optimizer] if optimizer else list(cfg.optimizers)
-        bests = [(n, _best_of(run_dir, n)) for n in names
-                 if optimizer or (run_dir / n).is_dir()]
-        if not bests:
-            raise RunError(f"run {run_dir.name} has no recorded evaluation yet")
-        optimizer, best = min(bests, key=lambda nb: float(nb[1].get("fitness", math.inf)))
-        best_values, fitness = best["params"], float(best.get("fitness", math.nan))
+    best = run.best if optimizer is None else run.optimizer_best(optimizer)
+    if best is None:
+        who = f"optimizer {optimizer} of run {run.name}" if optimizer else f"run {run.name}"
+        raise RunError(f"{who} has no recorded evaluation yet")
     washout = resolve_fmu(cfg.washout_fmu, cfg.base_dir)
     params = washout_parameters(washout)
-    where = f"run {run_dir.name}"
-    values = complete_values({k: float(v) for k, v in best_values.items()}, params, where)
+    values = complete_values(best.parameters, params, f"run {run.name}")
     declared = {p.name: (p.lower, p.upper) for p in params}
     free = tuple(cfg.free) if cfg.free is not None else tuple(declared)
     bounds = {n: tuple(cfg.bounds.get(n, declared[n])) for n in free if n in declared}
-    label = run_dir.name if optimizer == summary.get("best_optimizer") and summary \
-        else f"{run_dir.name}:{optimizer}"
-    return ParameterSet(label=label, source=f"run {run_dir.resolve()} ({optimizer})",
+    summary = run.summary
+    label = run.name if summary is not None and best.optimizer == summary.best_optimizer \
+        else f"{run.name}:{best.optimizer}"
+    return ParameterSet(label=label, source=f"run {run.directory} ({best.optimizer})",
                         values=values, parameters=params, washout_fmu=washout, free=free,
-                        search_bounds=bounds, fitness=fitness, config=cfg,
-                        optimizer=optimizer, run_dir=run_dir.resolve())
+                        search_bounds=bounds, fitness=best.fitness, config=cfg,
+                        optimizer=best.optimizer, run_dir=run.directory)
 
 
 def parameter_set(spec: str | Path, washout_fmu: Path | None = None,

@@ -25,6 +25,7 @@ from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
 from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET
 from mcatune.report import plots
 from mcatune.runs.results import ReportData, collect, sha256_of
+from mcatune.runs.run import Run
 from mcatune.runs.verdict import (
     BOUND_TOLERANCE,
     RED,
@@ -713,7 +714,7 @@ def build_report(run_dir: str | Path, out_dir: str | Path) -> tuple[Path, Path]:
     """Write ``report.html`` and ``report.pdf`` for the run in ``run_dir`` into ``out_dir``.
 
     Re-evaluates the defaults and the best parameters once each (in an isolated worker)."""
-    return write_report(collect(run_dir), out_dir)
+    return write_report(collect(Run.open(run_dir)), out_dir)
 
 
 def write_report(data: ReportData, out_dir: str | Path) -> tuple[Path, Path]:

@@ -44,7 +44,17 @@ from typing import Any
 import numpy as np
 
 from mcatune.errors import ConfigError, RunError
-from mcatune.runs.run import CONTINUED_FILE, WARM_START_FILE
+from mcatune.runs.layout import (
+    CONTINUED_FILE,
+    STATE_FILE,
+    SUMMARY_FILE,
+    WARM_START_FILE,
+    summary_before_continue,
+)
+from mcatune.runs.summary import RunSummary
+from mcatune.tuning.durable import sha256_of, write_json
+from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS, make_optimizer
+from mcatune.tuning.records import reopen_finished
 
 WARM_START_SETS = 10
 """How many best sets of the other run a warm start keeps."""
@@ -87,16 +97,14 @@ def budgets(run_dir: str | Path) -> dict[str, int] | None:
 def with_budgets(config: Any, run_dir: str | Path) -> Any:
     """``config`` (the run's, from its ``config.toml``) with the budget its continuations
     gave it: ``max_evaluations`` the largest per-optimizer budget, no time limit."""
-    import dataclasses
-
     given = budgets(run_dir)
     if not given:
         return config
-    return dataclasses.replace(config, max_evaluations=max(given.values()), max_time_s=None)
+    return config.replace(max_evaluations=max(given.values()), max_time_s=None)
 
 
 def summary_entry(run_dir: str | Path) -> dict[str, Any] | None:
-    """``summary.json``'s ``continued``: how often, by how many evaluations, the budgets,
+    """The summary's ``continued``: how often, by how many evaluations, the budgets,
     and the best before each continuation (None: never continued)."""
     entries = continuations(run_dir)
     if not entries:
@@ -107,8 +115,6 @@ def summary_entry(run_dir: str | Path) -> dict[str, Any] | None:
 
 
 def _write(run_dir: Path, entries: Sequence[Mapping[str, Any]]) -> None:
-    from mcatune.tuning.store import write_json
-
     write_json(run_dir / CONTINUED_FILE, {"continuations": list(entries)})
 
 
@@ -122,13 +128,10 @@ def check_evaluations(evaluations: Any) -> int:
 
 def begin(run: Any, evaluations: int, setup: Any) -> tuple[dict[str, Any], bool]:
     """Start (or take up again) the continuation of ``run`` by ``evaluations``: the entry
-    in ``continued.json``, the records marked running, ``summary.json`` moved aside.
+    in ``continued.json``, the records marked running, the summary moved aside.
     Returns (entry, done): ``done`` when an earlier call had already written the continued
     summary (only the entry was left to close). ``setup`` is the run's checked
     EvaluationSetup (to check that its FMUs and traces are those of the records)."""
-    from mcatune.runs.run import SUMMARY_FILE
-    from mcatune.tuning.store import STATE_FILE, reopen_finished
-
     k = check_evaluations(evaluations)
     directory = Path(run.directory)
     entries = continuations(directory)
@@ -139,7 +142,7 @@ def begin(run: Any, evaluations: int, setup: Any) -> tuple[dict[str, Any], bool]
                            "evaluations did not finish; finish it first (mcatune continue "
                            f"{directory} --evaluations {entry['evaluations']})")
         summary = run.summary
-        if summary.get("continued", {}).get("count") == len(entries):
+        if summary is not None and (summary.continued or {}).get("count") == len(entries):
             return entry, True
     else:
         if not run.finished:
@@ -155,8 +158,8 @@ def begin(run: Any, evaluations: int, setup: Any) -> tuple[dict[str, Any], bool]
             recorded[name] = int(state.get("n_recorded", 0))
         entry = {"index": len(entries) + 1, "evaluations": k, "status": RUNNING,
                  "started": _now(), "report": run.has_report,
-                 "before": {"best_fitness": summary.get("best_fitness"),
-                            "best_optimizer": summary.get("best_optimizer"),
+                 "before": {"best_fitness": summary.best_fitness,
+                            "best_optimizer": summary.best_optimizer,
                             "n_evaluations": told, "n_recorded": recorded},
                  "budgets": {name: n + k for name, n in told.items()}}
         entries.append(entry)
@@ -165,35 +168,33 @@ def begin(run: Any, evaluations: int, setup: Any) -> tuple[dict[str, Any], bool]
         reopen_finished(run.record_dir(name))
     summary_path = directory / SUMMARY_FILE
     if summary_path.exists():  # from here on the run is not finished
-        os.replace(summary_path, directory / f"summary.before-continue-{entry['index']}.json")
+        os.replace(summary_path, summary_before_continue(directory, entry["index"]))
     return entry, False
 
 
-def finish(run_dir: str | Path, summary: Mapping[str, Any]) -> dict[str, Any]:
+def finish(run_dir: str | Path, summary: RunSummary) -> dict[str, Any]:
     """Close the continuation under way with the run's new ``summary``; the entry."""
     directory = Path(run_dir)
     entries = continuations(directory)
     entry = entries[-1]
     entry.update(status=FINISHED, finished=_now(),
-                 after={"best_fitness": summary.get("best_fitness"),
-                        "best_optimizer": summary.get("best_optimizer"),
+                 after={"best_fitness": summary.best_fitness,
+                        "best_optimizer": summary.best_optimizer,
                         "n_evaluations": {n: o.get("n_evaluations") for n, o in
-                                          summary.get("optimizers", {}).items()}})
+                                          summary.optimizers.items()}})
     _write(directory, entries)
     return entry
 
 
-def _check_unchanged(name: str, summary: Mapping[str, Any], setup: Any) -> None:
+def _check_unchanged(name: str, summary: RunSummary, setup: Any) -> None:
     """RunError when an FMU or a tuning trace is not the one the run's records were
-    computed with (sha256 in ``summary.json``): continuing would mix two objectives."""
-    from mcatune.tuning.store import sha256_of
-
-    recorded = summary.get("sha256") or {}
+    computed with (their sha256 in the summary): continuing would mix two objectives."""
+    recorded = summary.sha256
     for key, path in (("washout_fmu", setup.washout_fmu), ("platform_fmu", setup.platform_fmu)):
-        if recorded.get(key) and recorded[key] != sha256_of(path):
+        if getattr(recorded, key) != sha256_of(path):
             raise RunError(f"run {name}: the {key.replace('_fmu', '')} FMU changed since the "
                            f"run ({path}: sha256 differs); its records cannot be continued")
-    for trace in summary.get("traces") or ():
+    for trace in summary.traces:
         path = Path(trace.get("path", ""))
         if trace.get("sha256") and path.exists() and trace["sha256"] != sha256_of(path):
             raise RunError(f"run {name}: the trace {path} changed since the run (sha256 "
@@ -203,16 +204,10 @@ def _check_unchanged(name: str, summary: Mapping[str, Any], setup: Any) -> None:
 # --- warm start ---------------------------------------------------------------------
 
 
-def warm_start_record(source: str | Path, space: Any, optimizers: Sequence[str],
-                      options: Mapping[str, Mapping[str, Any]] | None = None,
-                      seed: int = 0) -> dict[str, Any]:
-    """What ``warm_start.json`` holds for a new run of ``space`` warm-started from the
-    run in ``source``: its best distinct feasible sets mapped onto ``space``. One line
-    (RunError/ConfigError) when the folder holds no run, the run has no feasible set, its
-    free parameters share none with ``space``, or an optimizer takes no warm start."""
-    from mcatune.runs.run import Run
-    from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS, make_optimizer
-
+def check_warm_startable(space: Any, optimizers: Sequence[str],
+                         options: Mapping[str, Mapping[str, Any]] | None = None,
+                         seed: int = 0) -> None:
+    """ConfigError (one line) when one of ``optimizers`` takes no warm start."""
     for name in optimizers:
         opts = dict((options or {}).get(name, {}))
         if name in MULTI_OBJECTIVE_OPTIMIZERS:
@@ -222,10 +217,13 @@ def warm_start_record(source: str | Path, space: Any, optimizers: Sequence[str],
                               **opts).warm_startable:
             raise ConfigError(f"--warm-start: the {name} optimizer does not take a warm start "
                               "(ga, cmaes, de, tpe and montecarlo do)")
-    try:
-        other = Run.open(source)
-    except RunError as exc:
-        raise RunError(f"--warm-start: {exc}") from None
+
+
+def warm_start_record(other: Any, space: Any) -> dict[str, Any]:
+    """What ``warm_start.json`` holds for a new run of ``space`` warm-started from the
+    run ``other`` (a :class:`~mcatune.runs.run.Run`): its best distinct feasible sets
+    mapped onto ``space``. One line (RunError) when the run has no feasible set or its
+    free parameters share none with ``space``."""
     df = other.evaluations
     where = f"--warm-start: run {other.name} ({other.directory})"
     if df.empty:
@@ -285,7 +283,7 @@ def warm_start_vectors(record: Mapping[str, Any], names: Sequence[str]) -> np.nd
 
 
 def warm_start_summary(record: Mapping[str, Any] | None) -> dict[str, Any] | None:
-    """``summary.json``'s ``warm_start``: where from, how many sets, the best one's
+    """The summary's ``warm_start``: where from, how many sets, the best one's
     fitness there, which parameters came from it and which took their start values."""
     if not record:
         return None

@@ -1,16 +1,16 @@
 """Everything a tuning report shows, collected from a run directory.
 
-Reads the run's ``config.toml``, ``summary.json`` and each optimizer's record, then
-re-evaluates the washout defaults and the best parameters once each (in one isolated
-worker process with a time limit: a crashing or hanging FMU is a one-line RunError, not
-the end of ``mcatune report``) to get the signals, indicators (with the run's perception
-thresholds), ED's delays and workspace use before and after tuning, with the platform's
-limits; computes the OMCT-style tests of both from the linear model (or says why not);
-and reads the Pareto front of a multi-objective run.
+Reads a run (a :class:`mcatune.runs.run.Run`: its resolved config, summary and each
+optimizer's record), then re-evaluates the washout defaults and the best parameters once
+each (in one isolated worker process with a time limit: a crashing or hanging FMU is a
+one-line RunError, not the end of ``mcatune report``) to get the signals, indicators
+(with the run's perception thresholds), ED's delays and workspace use before and after
+tuning, with the platform's limits; computes the OMCT-style tests of both from the linear
+model (or says why not); and reads the Pareto front of a multi-objective run.
 
-The run folder is read through :class:`mcatune.runs.run.Run` (its resolved config: no guessing
-where the config's relative paths started). An unfinished run (no ``summary.json``) is
-reported from each optimizer's ``best.json``. Damaged record rows (a torn last line) are
+The run folder is read only through the ``Run`` (:meth:`mcatune.runs.run.Run.collect` calls
+:func:`collect`). An unfinished run (no summary yet) is reported from each optimizer's best
+set so far. Damaged record rows (a torn last line) are
 left out and listed in ``warnings``, which the verdict shows.
 
 A run over several traces (``docs/multitrace.md``) is re-evaluated on every tuning trace
@@ -35,18 +35,21 @@ import pandas as pd
 from mcatune.conventions import MOTION
 from mcatune.errors import McatuneError, RunError
 from mcatune.evaluation.baseline import HandBaseline, hand_scaled_baseline, meets_rules
-from mcatune.evaluation.evaluate import EvaluationResult, EvaluationSetup, Evaluator
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.evaluation.indicators import METRICS, delay_table, indicator_table
+from mcatune.evaluation.results import EvaluationResult
 from mcatune.evaluation.workspace import WorkspaceLimits
-from mcatune.runs.run import SUMMARY_FILE, Run
+from mcatune.runs.layout import FRONT_FILE
+from mcatune.runs.summary import RunSummary
 from mcatune.runs.tune import prepare, validation_setup
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import Trace
+from mcatune.tuning.durable import sha256_of
+from mcatune.tuning.record_file import read_records
 from mcatune.tuning.space import SearchSpace
-from mcatune.tuning.store import BEST_FILE, FRONT_FILE, STATE_FILE, read_records, sha256_of
 from mcatune.version import __version__
 
-__all__ = ["SUMMARY_FILE", "ReportData", "collect", "load_run_config", "sha256_of"]
+__all__ = ["ReportData", "collect"]
 
 @dataclass
 class FmuInfo:
@@ -142,7 +145,7 @@ class ReportData:
     finished: bool
     config: TuneConfig
     config_text: str
-    summary: dict[str, Any]
+    summary: RunSummary | None  # None: the run is not finished
     space: SearchSpace
     trace: Trace
     trace_sha256: str
@@ -178,7 +181,8 @@ class ReportData:
     factor, or no scaled set meets the workspace rule); the verdict's gain reference."""
     envelope_confirmed: Any = None
     """The tuned set's envelope certificate with its worst-case input simulated
-    (:meth:`mcatune.evaluation.evaluate.Evaluator.confirm_certificate`; None without ``[envelope]``)."""
+    (:meth:`mcatune.evaluation.evaluate.Evaluator.confirm_certificate`; None without
+    ``[envelope]``)."""
 
     @property
     def multi(self) -> bool:
@@ -187,22 +191,6 @@ class ReportData:
 
     def role(self, role: str) -> list[TraceResult]:
         return [t for t in self.per_trace if t.role == role]
-
-
-def _read_json(path: Path) -> dict[str, Any]:
-    import json
-
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise RunError(f"cannot read {path}: {exc}") from exc
-
-
-def load_run_config(run_dir: Path) -> tuple[TuneConfig, str, dict[str, Any]]:
-    """The run's config (paths resolved as when it ran), its ``config.toml`` text and its
-    summary (``{}`` if none): :meth:`mcatune.runs.run.Run.open`."""
-    run = Run.open(run_dir)
-    return run.config, run.config_text, run.summary
 
 
 def _fmu_info(role: str, path: Path, recorded: str | None) -> FmuInfo:
@@ -220,24 +208,20 @@ def _fmu_info(role: str, path: Path, recorded: str | None) -> FmuInfo:
     return info
 
 
-def _optimizer_runs(run_dir: Path, names: tuple[str, ...],
-                    warnings: list[str] | None = None) -> list[OptimizerRun]:
-    """Each optimizer's record (its sound rows: :func:`~mcatune.tuning.store.read_records`);
-    what is wrong with the records is added to ``warnings``."""
+def _optimizer_runs(run: Any, warnings: list[str] | None = None) -> list[OptimizerRun]:
+    """Each optimizer's record of the run (its sound rows:
+    :func:`~mcatune.tuning.record_file.read_records`); what is wrong with the records is
+    added to ``warnings``."""
     runs = []
-    for name in names:
-        sub = Path(run_dir) / name
-        if not (sub / STATE_FILE).exists():
-            continue
-        state = _read_json(sub / STATE_FILE)
-        best = _read_json(sub / BEST_FILE) if (sub / BEST_FILE).exists() else {}
+    for name in run.optimizers:
+        best = run.best_record(name) or {}
         try:
-            evals, problems = read_records(sub)
+            evals, problems = read_records(run.record_dir(name))
         except RunError as exc:
             evals, problems = pd.DataFrame(), [str(exc)]
         if warnings is not None:
             warnings.extend(problems)
-        runs.append(OptimizerRun(name, evals, state, best))
+        runs.append(OptimizerRun(name, evals, run.state(name), best))
     return runs
 
 
@@ -251,28 +235,28 @@ def _omct(params_before: dict[str, float], params_after: dict[str, float],
     return OmctPair(omct_model(params_before, **kw), omct_model(params_after, **kw), criteria)
 
 
-def collect(run_dir: str | Path) -> ReportData:
-    """Read a run directory and re-evaluate its defaults and best parameters."""
-    run = Run.open(run_dir)
+def collect(run: Any) -> ReportData:
+    """Read a run (a :class:`~mcatune.runs.run.Run`) and re-evaluate its defaults and best
+    parameters."""
     run_dir = run.directory
     cfg, text, summary = run.config, run.config_text, run.summary
     setup, space = prepare(cfg)
     warnings: list[str] = []
-    optimizers = _optimizer_runs(run_dir, cfg.optimizers, warnings)
+    optimizers = _optimizer_runs(run, warnings)
     with_best = [o for o in optimizers if o.best.get("params")]
     if not with_best:
         raise RunError(f"run {run_dir.name} has no recorded evaluation yet")
     notes: list[str] = []
-    finished = bool(summary)
+    finished = summary is not None
     if finished:
-        best_name = str(summary["best_optimizer"])
-        tuned = {k: float(v) for k, v in summary["best_parameters"].items()}
-        recorded = float(summary["best_fitness"])
+        best_name = summary.best_optimizer
+        tuned = dict(summary.best_parameters)
+        recorded = float(summary.best_fitness)
     else:
         best_run = min(with_best, key=lambda o: o.best_fitness)
         best_name, recorded = best_run.name, best_run.best_fitness
         tuned = {k: float(v) for k, v in best_run.best["params"].items()}
-        notes.append("the run is not finished (no summary.json): best parameters so far")
+        notes.append("the run is not finished (no summary yet): best parameters so far")
     defaults = {p.name: p.default for p in space.parameters}
     defaults.update(space.fixed)
     per_trace, aggregates, limits, baseline, confirmed = _re_evaluate(setup, defaults, tuned,
@@ -291,10 +275,12 @@ def collect(run_dir: str | Path) -> ReportData:
     spec = setup.fitness
     tuning = [t for t in per_trace if t.role == "tuning"]
     tables, delays = _indicator_tables(tuning, spec, cfg.aggregate, cfg.quantile)
-    recorded_sha = summary.get("sha256", {}) if isinstance(summary.get("sha256"), dict) else {}
+    recorded_sha = summary.sha256 if summary is not None else None
     fmus = [
-        _fmu_info("washout", setup.washout_fmu, recorded_sha.get("washout_fmu")),
-        _fmu_info("platform", setup.platform_fmu, recorded_sha.get("platform_fmu")),
+        _fmu_info("washout", setup.washout_fmu,
+                  recorded_sha.washout_fmu if recorded_sha else None),
+        _fmu_info("platform", setup.platform_fmu,
+                  recorded_sha.platform_fmu if recorded_sha else None),
     ]
     for f in fmus:
         if f.changed_since_run:
@@ -317,7 +303,7 @@ def collect(run_dir: str | Path) -> ReportData:
         recorded_best_fitness=recorded, default_params=defaults, tuned_params=tuned,
         before=before, after=after, indicators_before=tables[0], indicators_after=tables[1],
         omct=omct, omct_error=omct_error, notes=notes,
-        limits=limits, pareto=_pareto(run_dir, summary, optimizers, cfg),
+        limits=limits, pareto=_pareto(run, optimizers),
         delays_before=delays[0], delays_after=delays[1],
         created=datetime.now(UTC).isoformat(timespec="seconds"),
         environment=_environment(), per_trace=per_trace, aggregates=aggregates,
@@ -331,7 +317,7 @@ def _indicator_tables(rows: list[TraceResult], spec: Any, aggregate: str, quanti
     one tuning trace, or combined over the tuning traces like the run's fidelity (the
     aggregate cell by cell; a delay is NaN, "no clear delay", only where it is on every
     trace, else the traces' mean finite delay)."""
-    from mcatune.evaluation.evaluate import aggregate_values
+    from mcatune.evaluation.trace_specs import aggregate_values
 
     tables, delays = [], []
     for which in ("before", "after"):
@@ -432,23 +418,25 @@ def _re_evaluate(setup: EvaluationSetup, defaults: dict[str, float], tuned: dict
             value["confirmed"])
 
 
-def _pareto(run_dir: Path, summary: dict[str, Any], optimizers: list[OptimizerRun],
-            cfg: TuneConfig | None = None) -> ParetoFront | None:
+def _pareto(run: Any, optimizers: list[OptimizerRun]) -> ParetoFront | None:
     """The front of the multi-objective optimizer that gave the run's set (None if none).
 
-    A finished run's comes from ``summary.json`` and ``front.csv``; an unfinished run's is
-    worked out from the records so far with the config's objectives and rule (``cfg``),
-    as the run will at its end, and marked provisional."""
-    info = summary.get("pareto")
-    if not isinstance(info, dict) or not info.get("optimizer"):
-        return _provisional_pareto(optimizers, cfg) if not summary and cfg else None
+    A finished run's comes from its summary and the optimizer's front file; an unfinished
+    run's is worked out from the records so far with the config's objectives and rule, as
+    the run will at its end, and marked provisional."""
+    summary = run.summary
+    if summary is None:
+        return _provisional_pareto(optimizers, run.config)
+    info = summary.pareto
+    if not info or not info.get("optimizer"):
+        return None
     name = str(info["optimizer"])
-    path = run_dir / name / FRONT_FILE
+    path = run.record_dir(name) / FRONT_FILE
     if not path.exists():
-        raise RunError(f"{run_dir.name}: the summary names a Pareto front but {path} is missing")
+        raise RunError(f"{run.name}: the summary names a Pareto front but {path} is missing")
     evaluations = next((o.evaluations for o in optimizers if o.name == name), pd.DataFrame())
     chosen = info.get("chosen")
-    selection = summary.get("optimizers", {}).get(name, {}).get("selection") or {}
+    selection = summary.optimizers.get(name, {}).get("selection") or {}
     return ParetoFront(name, tuple(info.get("objectives", ())), str(info.get("select", "")),
                        info.get("violation"), pd.read_csv(path), evaluations,
                        None if chosen is None else int(chosen),

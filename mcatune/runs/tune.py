@@ -1,12 +1,11 @@
-"""A tuning run: read the TOML config, build the FMUs if needed, search the washout's
-parameters with one or more optimizers, record every evaluation, resume when interrupted.
+"""The tuning loop of a run: check the config (build the FMUs if needed), search the
+washout's parameters with one or more optimizers, record every evaluation, resume when
+interrupted, re-run the defaults and the tuned set at the end, and build the run's summary
+(:class:`~mcatune.runs.summary.RunSummary`).
 
-Run directory ``<output_dir>/<name>/``: ``config.toml`` (the config as given),
-``traces.json`` (the traces as the run started; a resume must use the same), one
-sub-directory per optimizer (a :class:`~mcatune.tuning.store.RunRecord`: ``evaluations.csv``,
-``state.json``, ``best.json``) and ``summary.json`` (the best of all optimizers, with its
-fidelity and workspace figures, the traces, and the defaults and the tuned set re-run per
-trace).
+:class:`mcatune.runs.run.Run` drives it and owns the folder (:mod:`mcatune.runs.layout`):
+one record per optimizer (a :class:`~mcatune.tuning.records.SearchRecord`) in
+``<run>/<optimizer>/``; the summary is returned to the run, which writes it.
 
 Traces (``docs/multitrace.md``): ``[trace] path = "..."``, or ``paths = [...]`` (with
 ``weights``), or ``[[trace.files]]`` tables (``label``, ``weight``, ``mapping``,
@@ -29,10 +28,10 @@ figures use the limits they give); ``[search] outside_range`` lets the listed
 ``[search] values`` lie outside the washout FMU's declared range (an explicit opt-in,
 listed in the summary). Both: ``docs/runs.md``.
 
-The ``[workspace]`` table (:class:`~mcatune.evaluation.workspace.WorkspaceSpec`, ``docs/workspace.md``)
-says how the platform's workspace use enters the fitness; by default a candidate that
-reaches a stroke end or uses more than 90 % of the stroke ranks behind every one that does
-not (``mode = "constraint"``).
+The ``[workspace]`` table (:class:`~mcatune.evaluation.workspace.WorkspaceSpec`,
+``docs/workspace.md``) says how the platform's workspace use enters the fitness; by
+default a candidate that reaches a stroke end or uses more than 90 % of the stroke ranks
+behind every one that does not (``mode = "constraint"``).
 
 A multi-objective optimizer (``nsga2``, ``docs/multiobjective.md``) minimises the record
 columns ``[optimizer] objectives`` (default fidelity and peak stroke fraction) with the
@@ -47,17 +46,17 @@ import dataclasses
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from mcatune.errors import ConfigError, McatuneError, RunError
-from mcatune.evaluation.evaluate import (
-    EvaluationSetup,
-    TraceSpec,
-)
+from mcatune.evaluation.evaluate import EvaluationSetup, envelope_certifier
+from mcatune.evaluation.trace_specs import TraceSpec
 from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
+from mcatune.runs.layout import BEST_FILE, CONFIG_FILE, HISTORY_FILE, STATE_FILE
+from mcatune.runs.summary import RunSummary
 from mcatune.runs.tune_config import AUTO_OPTIMIZER, TuneConfig, resolve_fmu
+from mcatune.tuning.durable import sha256_of, write_json
 from mcatune.tuning.executor_config import executor_from_config
 from mcatune.tuning.executors import VectorSpec
 from mcatune.tuning.fidelity import screening_objective
@@ -71,25 +70,8 @@ from mcatune.tuning.optimizers import (
     minimize,
 )
 from mcatune.tuning.optimizers.progress import ProgressBar
+from mcatune.tuning.records import SearchRecord
 from mcatune.tuning.space import SearchSpace, search_space_from_fmu
-from mcatune.tuning.store import (
-    STATE_FILE,
-    SearchRecord,
-    sha256_of,
-    write_json,
-)
-
-
-@dataclass
-class TuneResult:
-    """What a run found, per optimizer and overall."""
-
-    run_dir: Path
-    space: SearchSpace
-    best_parameters: dict[str, float]
-    best_fitness: float
-    best_optimizer: str
-    per_optimizer: dict[str, dict[str, Any]]
 
 
 def _resolved(spec: TraceSpec) -> TraceSpec:
@@ -141,12 +123,8 @@ def _check_envelope(setup: EvaluationSetup) -> None:
     certify (a washout other than the classical one, a platform without actuator outputs
     or pose limits) is one line before the run starts, not a failure of every evaluation
     in the workers."""
-    from mcatune.evaluation.envelope import (
-        EnvelopeCertifier,  # brings the linear model: only if asked
-    )
-
     try:
-        EnvelopeCertifier(dataclasses.replace(setup, envelope=None), setup.envelope)
+        envelope_certifier(setup)
     except McatuneError as exc:
         raise ConfigError(f"[envelope]: {exc}".replace("[envelope]: [envelope]: ",
                                                         "[envelope]: ")) from None
@@ -157,7 +135,7 @@ def _checked_platform_parameters(config: TuneConfig, platform: Path) -> dict[str
     parameter of it, inside its declared range (one ConfigError naming key and FMU)."""
     if not config.platform_parameters:
         return {}
-    from mcatune.evaluation.evaluate import check_platform_parameters
+    from mcatune.evaluation.parameters import check_platform_parameters
     from mcatune.fmu.instance import load_model_description
 
     md = load_model_description(platform)
@@ -226,8 +204,7 @@ def with_measured_optimizer(config: TuneConfig, space: SearchSpace) -> TuneConfi
     method = default_method(space.dim, budget)
     options = {**default_options(method, space.dim),
                **config.optimizer_options.get(method, {})}
-    return dataclasses.replace(config, optimizers=(method,),
-                               optimizer_options={method: options})
+    return config.replace(optimizers=(method,), optimizer_options={method: options})
 
 
 def check_optimizers(config: TuneConfig, space: SearchSpace) -> None:
@@ -286,34 +263,21 @@ def _trace_info(specs: Sequence[TraceSpec]) -> list[dict[str, Any]]:
     return out
 
 
-def tune(config: TuneConfig, progress: bool = True) -> TuneResult:
-    """Run (or resume) the tuning described by ``config``.
-
-    Everything is checked before the run folder exists (:meth:`mcatune.runs.run.Run.start`);
-    each optimizer runs to its budget; an interrupted run is resumed by running the same
-    config again (recorded evaluations are not repeated); a finished run is never
-    overwritten. At the end the washout defaults and the run's set are re-run on every
-    tuning and validation trace (``summary.json`` ``per_trace``).
-    """
-    from mcatune.runs.run import Run
-
-    return Run.start(config).execute(progress)
-
-
 def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: SearchSpace,
-            progress: bool = True, *, budgets: Mapping[str, int] | None = None,
-            warm_start: Any = None, extra: Mapping[str, Any] | None = None) -> TuneResult:
-    """The optimizers of a checked run whose folder exists (:class:`mcatune.runs.run.Run`),
-    then ``summary.json``. ``budgets``: per optimizer, an evaluation budget that replaces
-    the config's (a continuation, :mod:`mcatune.runs.continuation`); ``warm_start``: a
-    (k, dim) array of sets every optimizer starts from; ``extra``: more summary entries
-    (``warm_start``, ``continued``)."""
-    from mcatune.runs.run import SUMMARY_FILE, resolved_toml
-
-    summary_path = run_dir / SUMMARY_FILE
+            progress: bool = True, *, config_text: str,
+            budgets: Mapping[str, int] | None = None, warm_start: Any = None,
+            extra: Mapping[str, Any] | None = None) -> RunSummary:
+    """The optimizers of a checked run whose folder exists
+    (:meth:`mcatune.runs.run.Run.execute`), then the defaults and the tuned set re-run on
+    every tuning and validation trace: the run's summary (the run writes it).
+    ``config_text``: the resolved config a new record keeps; ``budgets``: per optimizer,
+    an evaluation budget that replaces the config's (a continuation,
+    :mod:`mcatune.runs.continuation`); ``warm_start``: a (k, dim) array of sets every
+    optimizer starts from; ``extra``: more summary entries (``warm_start``,
+    ``continued``)."""
     info = {"traces": _trace_info(config.traces), "validation": _trace_info(config.validation)}
     spec = VectorSpec(setup, space, KEEP)
-    text = resolved_toml(config)
+    text = config_text
     per_optimizer: dict[str, dict[str, Any]] = {}
     with executor_for(config) as executor:
         for name in config.optimizers:
@@ -328,7 +292,7 @@ def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: Se
         best = per_optimizer[best_name]
         final = _final_evaluations(config, setup, space, executor, best["parameters"])
     notes = _final_notes(final, best["fitness"])
-    summary = {
+    return RunSummary.model_validate({
         "name": config.name,
         "best_optimizer": best_name,
         "best_fitness": best["fitness"],
@@ -359,10 +323,7 @@ def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: Se
             "trace": sha256_of(setup.trace_path),
         },
         **{k: v for k, v in (extra or {}).items() if v is not None},
-    }
-    write_json(summary_path, summary)
-    return TuneResult(run_dir, space, best["parameters"], best["fitness"], best_name,
-                      per_optimizer)
+    })
 
 
 def _none_if_nan(v: Any) -> Any:
@@ -464,7 +425,7 @@ def _run_one(config: TuneConfig, run_dir: Path, name: str, space: SearchSpace,
     violation = config.violation_column
     state = sub / STATE_FILE
     if state.exists() and json.loads(state.read_text()).get("status") == "finished":
-        best_file = sub / "best.json"
+        best_file = sub / BEST_FILE
         best = json.loads(best_file.read_text()) if best_file.exists() else {}
         finished_state = json.loads(state.read_text())
         out = {"fitness": best.get("fitness", math.inf), "parameters": best.get("params", {}),
@@ -483,7 +444,7 @@ def _run_one(config: TuneConfig, run_dir: Path, name: str, space: SearchSpace,
         options["n_objectives"] = len(config.objectives)
         meta.update(objectives=list(config.objectives), select=config.select,
                     violation=violation)
-    record_config = sub / "config.toml"
+    record_config = sub / CONFIG_FILE
     if record_config.exists():  # the run's identity was checked by Run.start
         config_text = record_config.read_text()
     with SearchRecord.open(sub, config_text, space, optimizer=name, seed=seed,
@@ -517,7 +478,7 @@ def _run_one(config: TuneConfig, run_dir: Path, name: str, space: SearchSpace,
     # The set and fitness from the records (best.json: the best row, or the row a
     # multi-objective rule chose), so optimizers are compared like with like; none when no
     # evaluation succeeded.
-    best_file = sub / "best.json"
+    best_file = sub / BEST_FILE
     best = json.loads(best_file.read_text()) if best_file.exists() else {}
     out = {
         "fitness": float(best["fitness"]) if best else math.inf,
@@ -536,18 +497,15 @@ def _run_one(config: TuneConfig, run_dir: Path, name: str, space: SearchSpace,
     return out
 
 
-HISTORY_FILE = "history.json"
-"""``<run>/<optimizer>/history.json``: the search's best-so-far course, (evaluations told,
-best fitness) at each improvement, and the optimizer's own facts (``info``), written as the
-search finishes."""
-
-
 def _read_history(sub: Path) -> dict[str, Any]:
-    """The ``history`` and ``info`` of a finished search (empty lists/dicts when it
-    finished before ``history.json`` was written)."""
+    """The ``history`` and ``info`` of a finished search (``history.json``, written before
+    the record is marked finished)."""
     path = sub / HISTORY_FILE
-    data = json.loads(path.read_text()) if path.exists() else {}
-    return {"history": data.get("history", []), "info": data.get("info", {})}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RunError(f"cannot read {path}: {exc}") from None
+    return {"history": data["history"], "info": data["info"]}
 
 
 def _selection_entries(selection: Mapping[str, Any]) -> dict[str, Any]:

@@ -32,8 +32,8 @@ tolerances are this project's choices, not published figures):
   evaluations (a larger budget may help: the line names the ``mcatune continue`` command);
 - **failed evaluations**: amber if any, red if most;
 - **fidelity gain**: stated plainly (fidelity = the indicator combination alone), against
-  the hand-scaled baseline (:mod:`mcatune.evaluation.baseline`: the defaults' scale factors times the
-  largest factor that meets the workspace rule and any envelope) where the washout has
+  the hand-scaled baseline (:mod:`mcatune.evaluation.baseline`: the defaults' scale factors
+  times the largest factor that meets the workspace rule and any envelope) where the washout has
   scale factors: green from :data:`REQUIRED_GAIN` (25 %) of the baseline's distance to
   perfect removed, amber below ("not a real gain"); without a baseline amber when the
   tuned set is not better than the defaults. Amber too when one indicator cell carries
@@ -199,8 +199,8 @@ def limit_check(before, after, duration_s: float) -> Check:
     """Time at a limit (any actuator at a stroke end, the platform's limit flag, a DoF at
     its pose limit) of the tuned set against the defaults', on the run's trace.
 
-    ``before`` / ``after``: the :class:`mcatune.evaluation.workspace.WorkspaceUse` of the defaults and
-    of the tuned set; ``duration_s``: the trace's length."""
+    ``before`` / ``after``: the :class:`mcatune.evaluation.workspace.WorkspaceUse` of the
+    defaults and of the tuned set; ``duration_s``: the trace's length."""
     if not after.measured:
         return Check("limits", "end stops", GREY, "the platform reports no actuator lengths "
                      "with a stroke range, no limit flag and no pose limits: not checked")
@@ -454,9 +454,9 @@ def gain_check(spec, before: pd.DataFrame, after: pd.DataFrame, fidelity_before:
     the defaults' felt motion (SI); ``thresholds``: perception threshold per DoF (SI, 0 =
     none), when the fitness has them; ``defaults_limit_time_s``: the defaults' time at a
     limit (their fidelity is then not a reference the platform can deliver);
-    ``baseline``: (fidelity, scale) of the hand-scaled baseline (:mod:`mcatune.evaluation.baseline`),
-    the reference when given: green asks for :data:`REQUIRED_GAIN` of its distance to
-    perfect removed."""
+    ``baseline``: (fidelity, scale) of the hand-scaled baseline
+    (:mod:`mcatune.evaluation.baseline`), the reference when given: green asks for
+    :data:`REQUIRED_GAIN` of its distance to perfect removed."""
     b, a = float(fidelity_before), float(fidelity_after)
     removed = 100 * (b - a) / (b - 1) if b > 1 else math.nan
     text = f"fidelity {b:.4g} (defaults) -> {a:.4g}"
