@@ -17,16 +17,32 @@ from typing import Any
 
 from mcatune.version import __version__
 
+
+def _names(module: str, *names: str) -> dict[str, str]:
+    return dict.fromkeys(names, module)
+
+
 _API = {
-    "evaluate": "mcatune.api",
-    "simulator": "mcatune.api", "tune": "mcatune.api", "open_run": "mcatune.api",
-    "build": "mcatune.api", "fmu_dir": "mcatune.api", "as_trace": "mcatune.api",
-    "Evaluation": "mcatune.api", "Simulator": "mcatune.api", "Run": "mcatune.runs.run",
-    "Best": "mcatune.runs.run", "continue_run": "mcatune.api", "verdict": "mcatune.api",
-    "TuneConfig": "mcatune.runs.tune", "FitnessSpec": "mcatune.evaluation.indicators",
-    "WorkspaceSpec": "mcatune.evaluation.workspace", "DEFAULT_WASHOUT": "mcatune.models",
-    "DEFAULT_PLATFORM": "mcatune.models",
+    **_names("mcatune.api.evaluation", "evaluate", "simulator", "resolve_fmu", "Evaluation",
+             "Simulator"),
+    **_names("mcatune.api.simulation", "simulate", "Simulation", "SimulatedTrace"),
+    **_names("mcatune.api.traces", "as_trace", "trace"),
+    **_names("mcatune.api.building", "build", "build_fmus", "fmu_dir"),
+    **_names("mcatune.api.inspection", "inspect", "mapping_template", "Inspection"),
+    **_names("mcatune.api.frequency", "bode", "Bode"),
+    **_names("mcatune.api.runs", "load_config", "tune", "open_run", "continue_run", "verdict",
+             "write_report"),
+    **_names("mcatune.api.delivery", "export", "compare", "sensitivity"),
+    **_names("mcatune.demo", "run_demo"),
+    **_names("mcatune.runs.run", "Run", "Best"),
+    **_names("mcatune.runs.tune_config", "TuneConfig"),
+    **_names("mcatune.evaluation.indicators", "FitnessSpec"),
+    **_names("mcatune.evaluation.workspace", "WorkspaceSpec"),
+    **_names("mcatune.models", "DEFAULT_WASHOUT", "DEFAULT_PLATFORM"),
 }
+"""Every name of ``mt.<name>`` and the module it is imported from on first use. No name
+may be that of a subpackage or module of mcatune (``report``, ``demo``, ``builder``...):
+importing one binds it to the package's attribute, which would shadow the function."""
 __all__ = ["__version__", *_API]
 
 

@@ -10,7 +10,6 @@ green, 1 amber, 2 red, 3 no verdict (a missing or unfinished run, bad usage).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import sys
 import time
@@ -19,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from mcatune.errors import ConfigError, McatuneError, RunError
+from mcatune.errors import ConfigError, McatuneError
 from mcatune.version import __version__
 
 EPILOG = ("Exit codes: 0 ok, 1 inspect: contract not fulfilled, 2 bad input or a failed "
@@ -60,287 +59,95 @@ def parse_sets(items: Sequence[str] | None) -> dict[str, float]:
 
 
 # --------------------------------------------------------------------------- commands
+# Each command calls one function of the API and prints what it returns. The API module
+# is imported inside the command: `mcatune --help` imports none of them (figures beside
+# each import, `python -X importtime`, on top of the 0.09 s of --help).
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    from mcatune.builder import build_fmu
-    from mcatune.builder.build import is_up_to_date
+    from mcatune.api.building import build_fmus  # lazy: 0.4 s (casadi, pymoca)
 
-    for model in args.models:
-        fresh = not args.force and is_up_to_date(model, args.modelica, args.out_dir)
-        t0 = time.perf_counter()
-        path = build_fmu(model, args.modelica, args.out_dir, force=args.force)
-        state = "up to date" if fresh else f"built in {time.perf_counter() - t0:.1f} s"
-        print(f"{model}: {path} ({state})")
+    for built in build_fmus(args.models, force=args.force, out_dir=args.out_dir,
+                            modelica_dir=args.modelica):
+        state = f"built in {built.seconds:.1f} s" if built.built else "up to date"
+        print(f"{built.model}: {built.path} ({state})")
     return 0
 
 
-def _config_for(args: argparse.Namespace, **overrides: Any):
-    """The run config of ``--config`` (with overrides), or one built from the options."""
-    from mcatune.runs.tune_config import TuneConfig
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from mcatune.api.simulation import simulate  # lazy: 1.3 s (numpy, pandas, fmpy, matplotlib)
 
-    given = {k: v for k, v in overrides.items() if v is not None}
-    if getattr(args, "config", None):
-        return TuneConfig.from_toml(args.config, **given)
-    if "trace_path" not in given:
-        given["trace_path"] = Path("none")
-    return TuneConfig(name=given.pop("name", "cli"), base_dir=Path.cwd(), **given)
-
-
-def _fixed_setup(cfg, sets: dict[str, float]):
-    """Setup and space with every parameter fixed: config values plus ``--set`` (checked
-    against the FMU's parameter names and ranges)."""
-    from mcatune.runs.tune import prepare
-
-    values = {**dict(cfg.values), **sets}
-    return prepare(dataclasses.replace(cfg, free=(), bounds={}, values=values))
-
-
-def _simulation_config(args: argparse.Namespace):
-    """The config of ``simulate``: ``--run`` (its config and best set, or ``--optimizer``'s),
-    ``--config`` or the options; ``--trace`` and the FMU options override; then the values
-    of ``--params``; ``--set`` comes last (in :func:`cmd_simulate`)."""
     if args.run and args.config:
         raise ConfigError("give --config or --run, not both")
     if args.optimizer and not args.run:
         raise ConfigError("--optimizer needs --run")
-    recorded = None
-    if args.run:
-        from mcatune.delivery import run_best_set
-
-        pset = run_best_set(args.run, args.optimizer)
-        cfg = dataclasses.replace(pset.config, values=pset.values)
-        changes: dict[str, Any] = {}
-        if args.trace:
-            changes["trace_path"] = Path(args.trace)
-        if args.washout:
-            changes["washout_fmu"] = args.washout
-        if args.platform:
-            changes["platform_fmu"] = args.platform
-        if args.mapping:
-            changes["platform_mapping"] = Path(args.mapping)
-        cfg = dataclasses.replace(cfg, **changes)
-        if not changes:
-            recorded = (pset.fitness, pset.optimizer)
-    else:
-        if not args.config and not args.trace:
-            raise ConfigError("simulate needs --trace (or --config with a [trace] path, or "
-                              "--run)")
-        cfg = _config_for(
-            args, trace_path=Path(args.trace) if args.trace else None,
-            washout_fmu=args.washout, platform_fmu=args.platform,
-            platform_mapping=Path(args.mapping) if args.mapping else None,
-        )
-    if args.params:
-        from mcatune.delivery import load_parameter_file
-        from mcatune.runs.tune_config import resolve_fmu
-
-        given = load_parameter_file(args.params, resolve_fmu(cfg.washout_fmu, cfg.base_dir))
-        cfg = dataclasses.replace(cfg, values={**dict(cfg.values), **given.values})
-    return cfg, recorded
-
-
-def _parameter_text(args: argparse.Namespace, washout: Path, params: dict[str, float]) -> str:
-    """The parameter set of ``simulate`` in words: where it comes from and every value off
-    the washout's defaults (for a failure's one line)."""
-    import fmpy
-
-    from mcatune.fmu.parameters import tunable_parameters
-
-    if args.run:
-        source = f"best of run {Path(args.run).name}" + (f" ({args.optimizer})"
-                                                         if args.optimizer else "")
-    elif args.params:
-        source = f"--params {Path(args.params).name}"
-    elif args.config:
-        source = f"config {Path(args.config).name}"
-    else:
-        source = "washout defaults"
     sets = parse_sets(args.set)
+    sim = simulate(args.params, args.trace, config=args.config, run=args.run,
+                   optimizer=args.optimizer, values=sets, label=args.label,
+                   washout=args.washout, platform=args.platform, mapping=args.mapping,
+                   timeout_s=args.timeout, out=args.out, plot=args.plot, force=args.force)
+    several = len(sim.traces) > 1
+    facts = []
+    if args.run:
+        facts.append(f"parameters: run {Path(args.run).name}, best of "
+                     f"{args.optimizer or 'all optimizers'}")
     if sets:
-        source += " with --set " + ", ".join(f"{k}={v:g}" for k, v in sets.items())
-    try:
-        defaults = {p.name: p.default for p in
-                    tunable_parameters(fmpy.read_model_description(str(washout)))}
-    except Exception:  # the description of a failure must not fail
-        defaults = {}
-    off = {k: v for k, v in params.items()
-           if k in defaults and not math.isclose(v, defaults[k], rel_tol=1e-12, abs_tol=0.0)}
-    if not off:
-        return "the washout defaults" if source == "washout defaults" else \
-            f"{source} (all at the washout defaults)"
-    return f"{source}; off the washout defaults: " + ", ".join(
-        f"{k}={v:.6g}" for k, v in sorted(off.items()))
-
-
-def _simulation_traces(args: argparse.Namespace, cfg, setup) -> list[tuple[str, Any, Any]]:
-    """What ``simulate`` replays, as (role, trace spec, one-trace setup): every tuning trace
-    and then every validation trace of the config or run (``--trace``: that file only;
-    ``--label``: the trace of that label)."""
-    from mcatune.runs.tune import validation_setup
-
-    def one(s, spec):
-        return dataclasses.replace(s, trace_path=spec.path, traces=(spec,))
-
-    targets = [("tuning", spec, one(setup, spec)) for spec in setup.traces]
-    if not args.trace:
-        vsetup = validation_setup(cfg, setup)
-        if vsetup is not None:
-            targets += [("validation", spec, one(vsetup, spec)) for spec in vsetup.traces]
-    if args.label is not None:
-        if args.trace:
-            raise ConfigError("give --trace or --label, not both")
-        chosen = [t for t in targets if t[1].label == args.label]
-        if not chosen:
-            raise ConfigError(f"--label {args.label}: no trace of that label (traces: "
-                              + ", ".join(f"{spec.label} ({role})" for role, spec, _ in targets)
-                              + ")")
-        targets = chosen
-    return targets
-
-
-def _result_info(res: Any, setup: Any) -> dict[str, Any]:
-    """``result.json`` of one simulated trace."""
-    from mcatune.tuning.store import sha256_of
-
-    return {
-        "fitness": res.fitness,
-        "fidelity": res.fidelity,
-        "fitness_spec": {"metrics": list(setup.fitness.metrics),
-                         "dofs": list(setup.fitness.dofs), "mode": setup.fitness.mode},
-        "parameters": res.parameters,
-        "indicators": res.indicators.to_dict(orient="index"),
-        "workspace": res.workspace().to_dict(orient="index"),
-        "unproduced_dofs": list(res.unproduced_dofs),
-        "trace": str(setup.trace_path), "trace_sha256": sha256_of(setup.trace_path),
-        "washout_fmu": str(setup.washout_fmu),
-        "washout_sha256": sha256_of(setup.washout_fmu),
-        "platform_fmu": str(setup.platform_fmu),
-        "platform_sha256": sha256_of(setup.platform_fmu),
-        "platform_mapping": str(setup.platform_mapping) if setup.platform_mapping else None,
-        "timings_s": res.timings_s,
-    }
-
-
-def _write_simulation(out: Path, res: Any, setup: Any) -> None:
-    from mcatune.tuning.store import write_json
-
-    out.mkdir(parents=True, exist_ok=True)
-    res.signals().to_csv(out / "signals.csv", index=False, float_format="%.10g")
-    res.indicators.to_csv(out / "indicators.csv")
-    write_json(out / "result.json", _result_info(res, setup))  # atomic; NaN, inf as null
-
-
-def cmd_simulate(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from mcatune.evaluation.isolated import simulate_isolated
-
-    out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise RunError(f"--out {out} exists and is not empty; choose another directory")
-    plot = Path(args.plot) if args.plot else None
-    if plot is not None:
-        from mcatune.report.result_view import check_plot_path
-
-        check_plot_path(plot, args.force)
-    cfg, recorded = _simulation_config(args)
-    setup, space = _fixed_setup(cfg, parse_sets(args.set))
-    params = space.to_params(np.zeros(0))
-    targets = _simulation_traces(args, cfg, setup)
-    several = len(targets) > 1
-    plots = {spec.label: (plot.with_name(f"{plot.stem}-{spec.label}{plot.suffix}")
-                          if several else plot) for _, spec, _ in targets} if plot else {}
+        facts.append("set: " + ", ".join(f"{k}={v:g}" for k, v in sets.items()))
     if several:
-        from mcatune.report.result_view import check_plot_path
-
-        for p in plots.values():
-            check_plot_path(p, args.force)
-    text = _parameter_text(args, setup.washout_fmu, params)
-    changed = parse_sets(args.set)
-    def parameter_lines() -> None:
-        if args.run:
-            print(f"parameters: run {Path(args.run).name}, best of "
-                  f"{args.optimizer or 'all optimizers'}")
-        if changed:
-            print("set: " + ", ".join(f"{k}={v:g}" for k, v in changed.items()))
-
-    if several:
-        print(f"washout {setup.washout_fmu.name}; platform {setup.platform_fmu.name}; "
-              f"{len(targets)} traces: " + ", ".join(f"{spec.label} ({role})"
-                                                     for role, spec, _ in targets))
-        parameter_lines()
-    tuning_results = []
-    for role, spec, one in targets:
-        res, limits = simulate_isolated(one, params, args.timeout, text)
+        print(f"washout {sim.washout_fmu.name}; platform {sim.platform_fmu.name}; "
+              f"{len(sim.traces)} traces: " + ", ".join(f"{t.label} ({t.role})"
+                                                        for t in sim.traces))
+        for fact in facts:
+            print(fact)
+    for t in sim.traces:
+        res, one = t.evaluation.raw, t.setup
         if several:
-            print(f"\n== trace {spec.label} ({role}, weight {spec.weight:g}): "
-                  f"{one.trace_path}")
+            print(f"\n== trace {t.label} ({t.role}, weight {t.weight:g}): {t.trace_path}")
         else:
-            print(f"trace {one.trace_path}; washout {one.washout_fmu.name}; "
-                  f"platform {one.platform_fmu.name}")
-            parameter_lines()
+            print(f"trace {t.trace_path}; washout {Path(one.washout_fmu).name}; "
+                  f"platform {Path(one.platform_fmu).name}")
+            for fact in facts:
+                print(fact)
         print(res.indicators.to_string(float_format=lambda v: f"{v:.4f}"))
         print(f"fitness {res.fitness:.6g}  ({one.fitness.mode} over "
               f"{', '.join(one.fitness.metrics)} x {', '.join(one.fitness.dofs)})")
         if res.stroke_fraction.size:
             print(f"peak stroke used {res.peak_stroke_fraction:.3g}; time at a limit (max "
-                  f"over actuators) {float(np.max(res.limit_time_s)):.3g} s")
+                  f"over actuators) {float(max(res.limit_time_s)):.3g} s")
         if res.unproduced_dofs:
             print(f"not produced by the platform: {', '.join(res.unproduced_dofs)}")
-        if role == "tuning":
-            tuning_results.append(res)
-        if out is not None:
-            where = out / spec.label if several else out
-            _write_simulation(where, res, one)
-            print(f"wrote {where}/signals.csv, indicators.csv, result.json")
-        if plot is not None:
-            from mcatune.report.result_view import save_plot
-
-            save_plot(res, plots[spec.label], title=f"{spec.label}: {one.washout_fmu.stem}",
-                      limits=limits)
-            print(f"plot: {plots[spec.label]}")
-    fitness = tuning_results[0].fitness if len(tuning_results) == 1 else None
-    every_tuning = len(tuning_results) == len(setup.traces)
-    if len(tuning_results) > 1 and every_tuning:
-        from mcatune.evaluation.evaluate import combine_traces
-
-        fidelity, fitness, use = combine_traces(setup, tuning_results)
-        print(f"\ntuning traces combined ({setup.aggregate} of {len(tuning_results)}): "
-              f"fidelity {fidelity:.6g}, fitness {fitness:.6g}; time at a limit (summed) "
-              f"{use.limit_time_s:.3g} s")
-    if recorded is not None and recorded[0] is not None and not changed and every_tuning \
-            and fitness is not None:
-        same = "the same" if fitness == recorded[0] else f"{recorded[0]:.6g}"
-        print(f"recorded by the run ({recorded[1]}): {same}")
+        if t.out is not None:
+            print(f"wrote {t.out}/signals.csv, indicators.csv, result.json")
+        if t.plot is not None:
+            print(f"plot: {t.plot}")
+    c = sim.combined
+    if c is not None:
+        print(f"\ntuning traces combined ({c.aggregate} of {c.n_traces}): fidelity "
+              f"{c.fidelity:.6g}, fitness {c.fitness:.6g}; time at a limit (summed) "
+              f"{c.limit_time_s:.3g} s")
+    if sim.recorded_fitness is not None:
+        same = "the same" if sim.fitness == sim.recorded_fitness else \
+            f"{sim.recorded_fitness:.6g}"
+        print(f"recorded by the run ({sim.recorded_optimizer}): {same}")
     return 0
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from mcatune.delivery import export_parameter_set, parameter_set
+    from mcatune.api.delivery import export  # lazy: 1.2 s (numpy, pandas, matplotlib)
 
-    if args.optimizer and not Path(args.run).is_dir():
-        raise ConfigError("--optimizer needs a run directory")
-    pset = parameter_set(args.run, optimizer=args.optimizer)
-    path = export_parameter_set(pset, args.format, args.out, force=args.force, name=args.name)
+    done = export(args.run, args.format, args.out, optimizer=args.optimizer,
+                  force=args.force, name=args.name)
+    pset = done.parameter_set
     fit = f" (fitness {pset.fitness:.6g})" if pset.fitness is not None else ""
-    print(f"{args.format}: {path}  from {pset.source}{fit}")
+    print(f"{args.format}: {done.path}  from {pset.source}{fit}")
     return 0
-
-
-def default_report_dir(run_dir: Path) -> Path:
-    """Where a run's report goes by default: inside the run folder (``<run>/report/``), so
-    runs of the same name in different output folders never share one."""
-    from mcatune.runs.run import REPORT_DIR
-
-    return Path(run_dir).resolve() / REPORT_DIR
 
 
 def _check_name_option(name: str | None) -> None:
     """``--name`` is a plain run name (:func:`mcatune.runs.config.check_run_name`)."""
     if name is None:
         return
-    from mcatune.runs.config import check_run_name, show
+    from mcatune.runs.config import check_run_name, show  # lazy: 0.2 s (pydantic)
 
     try:
         check_run_name(name)
@@ -349,26 +156,23 @@ def _check_name_option(name: str | None) -> None:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    from mcatune.runs.run import Run
-    from mcatune.runs.tune_config import TuneConfig
+    from mcatune.api.runs import tune, write_report  # lazy: 0.7 s (numpy, pandas)
 
     _check_name_option(args.name)
-    cfg = TuneConfig.from_toml(
-        args.config, name=args.name, max_evaluations=args.max_evaluations,
-        max_time_s=args.max_time, n_workers=args.workers, scheduler=args.scheduler,
-        executor=args.executor, traces=[Path(t) for t in args.trace] if args.trace else None,
-    )
     t0 = time.perf_counter()
-    run = Run.start(cfg, warm_start=args.warm_start)
-    result = run.execute(progress=not args.no_progress)
-    print(f"run {cfg.name}: best fitness {result.best_fitness:.6g} by {result.best_optimizer} "
-          f"({time.perf_counter() - t0:.1f} s); {Path(result.run_dir).resolve()}")
-    for name in result.space.names:
-        print(f"  {name} = {result.best_parameters[name]:.6g}")
+    run = tune(args.config, progress=not args.no_progress, warm_start=args.warm_start,
+               name=args.name, max_evaluations=args.max_evaluations, max_time_s=args.max_time,
+               n_workers=args.workers, scheduler=args.scheduler, executor=args.executor,
+               traces=[Path(t) for t in args.trace] if args.trace else None)
+    best = run.best
+    print(f"run {run.name}: best fitness {best.fitness:.6g} by {best.optimizer} "
+          f"({time.perf_counter() - t0:.1f} s); {run.directory.resolve()}")
+    free = run.config.free if run.config.free is not None else list(best.parameters)
+    for name in free:
+        print(f"  {name} = {best.parameters[name]:.6g}")
     _print_run_facts(run)
     if not args.no_report:
-        out = Path(args.report_dir) if args.report_dir else default_report_dir(result.run_dir)
-        html, pdf = run.report(out)  # the data the verdict was computed from
+        html, pdf = write_report(run, args.report_dir)  # the data the verdict was computed from
         print(f"report: {html}\n        {pdf}")
     return 0
 
@@ -394,13 +198,12 @@ def _warm_start_line(warm: dict[str, Any]) -> str:
 
 
 def cmd_continue(args: argparse.Namespace) -> int:
-    from mcatune.runs.run import Run
+    from mcatune.api.runs import continue_run  # lazy: 0.7 s (numpy, pandas)
 
-    run = Run.open(args.run_dir)
     t0 = time.perf_counter()
-    run.continue_by(args.evaluations, progress=not args.no_progress,
-                    report=False if args.no_report else None, executor=args.executor,
-                    n_workers=args.workers)
+    run = continue_run(args.run_dir, args.evaluations, progress=not args.no_progress,
+                       report=False if args.no_report else None, executor=args.executor,
+                       n_workers=args.workers)
     summary, entry = run.summary, run.continuations[-1]
     before = entry["before"]
     after = {n: int(o.get("n_evaluations", 0) or 0)
@@ -429,10 +232,10 @@ def cmd_verdict(args: argparse.Namespace) -> int:
     :data:`VERDICT_NONE` when there is none."""
     import json
 
-    from mcatune.runs.run import Run
+    from mcatune.api.runs import open_run  # lazy: 0.7 s (numpy, pandas)
 
     try:
-        run = Run.open(args.run_dir)
+        run = open_run(args.run_dir)
         result = run.verdict()
     except McatuneError as exc:
         print(f"mcatune: error: {one_line(str(exc))}", file=sys.stderr)
@@ -455,162 +258,75 @@ def cmd_verdict(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from mcatune.runs.run import Run
+    from mcatune.api.runs import write_report  # lazy: 0.7 s (numpy, pandas)
 
-    run = Run.open(args.run_dir)
-    html, pdf = run.report(Path(args.out) if args.out else None)
+    html, pdf = write_report(args.run_dir, args.out)
     print(f"report: {html}\n        {pdf}")
     return 0
 
 
-def _washout_parameters(cfg, sets: dict[str, float]) -> tuple[Path, dict[str, float]]:
-    """The washout FMU of ``cfg`` and all its tunable values: defaults, config values,
-    ``--set`` (names and ranges checked against the FMU)."""
-    import numpy as np
-
-    from mcatune.runs.tune_config import resolve_fmu
-    from mcatune.tuning.space import search_space_from_fmu
-
-    washout = resolve_fmu(cfg.washout_fmu, cfg.base_dir)
-    space = search_space_from_fmu(washout, free=(), values={**dict(cfg.values), **sets})
-    return washout, space.to_params(np.zeros(0))
-
-
 def cmd_bode(args: argparse.Namespace) -> int:
-    from mcatune.frequency import bode_text, load_criteria, omct_fmu, omct_model, plot_omct
-    from mcatune.runs.tune_config import resolve_fmu
+    from mcatune.api.frequency import bode  # lazy: 1.5 s (control, scipy, matplotlib)
 
-    if args.run and args.config:
-        raise ConfigError("give --config or --run, not both")
-    sets = parse_sets(args.set)
-    if args.run:
-        from mcatune.runs.results import load_run_config
-
-        run_dir = Path(args.run)
-        if not run_dir.is_dir():
-            raise RunError(f"run directory not found: {run_dir}")
-        cfg, _, summary = load_run_config(run_dir)
-        best = summary.get("best_parameters")
-        if best is None:
-            raise RunError(f"run {run_dir.name} is not finished (no summary.json)")
-        cfg = dataclasses.replace(cfg, values={k: float(v) for k, v in best.items()})
-    else:
-        cfg = _config_for(args)
-    washout, params = _washout_parameters(cfg, sets)
-    # the ranges the run (or config) was tuned against, unless --criteria names others
-    criteria = load_criteria(args.criteria or cfg.omct_criteria)
-    tests = args.tests or None
-    if tests:
-        tests = [int(t) if t.isdigit() else t for t in tests]
-    if args.fmu:
-        platform = resolve_fmu(cfg.platform_fmu, cfg.base_dir)
-        result = omct_fmu(params, washout, platform, cfg.head_offset_m, tests=tests,
-                          platform_mapping=cfg.platform_mapping)
-    else:
-        result = omct_model(params, tests=tests, head_offset_m=cfg.head_offset_m,
-                            fmu_path=washout)
-    print(bode_text(result, criteria))
-    if args.plot:
-        path = Path(args.plot)
-        fmt = path.suffix.lstrip(".").lower()
-        if fmt not in ("svg", "png", "pdf"):
-            raise ConfigError(f"--plot {path}: use a .svg, .png or .pdf file name")
-        plot_omct(result, criteria).savefig(path, format=fmt)
-        print(f"plot: {path}")
+    tests = [int(t) if t.isdigit() else t for t in args.tests] if args.tests else None
+    result = bode(parse_sets(args.set), config=args.config, run=args.run,
+                  criteria=args.criteria, tests=tests, fmu=args.fmu, plot=args.plot)
+    print(result.text())
+    if result.plot is not None:
+        print(f"plot: {result.plot}")
     return 0
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from mcatune.errors import FmuError
-    from mcatune.fmu.inspection import inspect_platform
-    from mcatune.fmu.mapping import load_mapping
+    # lazy: 0.3 s (fmpy, pydantic)
+    from mcatune.api.inspection import inspect, mapping_template
 
-    path = Path(args.fmu)
-    if not path.is_file():
-        raise FmuError(f"FMU not found: {path}")
     if args.out and not args.template:
         raise ConfigError("--out needs --template")
-    if args.timeout is not None and not (args.timeout > 0 and math.isfinite(args.timeout)):
-        raise ConfigError(f"--timeout must be a positive number of seconds, got {args.timeout}")
     if args.template:
-        from mcatune.fmu.template import write_mapping_template
-
-        out = write_mapping_template(path, args.out, force=args.force)
+        out = mapping_template(args.fmu, args.out, force=args.force)
         print(f"mapping skeleton: {out}  (go through its CHECK comments, then run "
-              f"`mcatune inspect {path} --mapping {out}`)")
+              f"`mcatune inspect {args.fmu} --mapping {out}`)")
         return 0
-    mapping = load_mapping(args.mapping) if args.mapping else None
-    if mapping is None:
-        from mcatune.fmu.mapping import model_description
-        from mcatune.fmu.washout_info import describe_washout, is_washout
-
-        try:
-            md = model_description(path)
-        except FmuError:
-            md = None  # not readable: inspect_platform says why, as a contract failure
-        if md is not None and is_washout(md):
-            print(describe_washout(path))
-            return 0
-    text, problems = inspect_platform(path, mapping, timeout_s=args.timeout)
-    print(text)
-    return 1 if problems else 0
+    found = inspect(args.fmu, args.mapping, timeout_s=args.timeout)
+    print(found.text)
+    return 0 if found.ok else 1
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from mcatune.delivery.compare import compare, comparison_text, write_comparison_page
-    from mcatune.report.pages import prepare_out_dir
+    from mcatune.api.delivery import compare  # lazy: 1.2 s (numpy, pandas, matplotlib)
 
-    out = Path(args.out) if args.out else Path.cwd() / "compare"
-    if out.exists() and not args.force:
-        prepare_out_dir(out, force=False)  # refuses a non-empty directory before any run
-    result = compare(args.sets, traces=args.trace, config=args.config, label=args.label)
-    print(comparison_text(result))
-    for note in result.notes:
-        print(f"note: {note}")
-    html, pdf = write_comparison_page(result, out, force=args.force)
-    print(f"page: {html}\n      {pdf}")
+    page = compare(args.sets, args.trace, config=args.config, label=args.label,
+                   out=args.out or Path.cwd() / "compare", force=args.force)
+    print(page.text())
+    print(f"page: {page.html}\n      {page.pdf}")
     return 0
 
 
 def cmd_sensitivity(args: argparse.Namespace) -> int:
-    from mcatune.delivery.sensitivity import (
-        check_out,
-        ranking_text,
-        run_sensitivity,
-        write_sensitivity_page,
-    )
-    from mcatune.runs.tune_config import TuneConfig
+    from mcatune.api.delivery import sensitivity  # lazy: 1.2 s (numpy, pandas, matplotlib)
 
     _check_name_option(args.name)
-    cfg = TuneConfig.from_toml(args.config, n_workers=args.workers, executor=args.executor)
-    name = args.name or f"{cfg.name}-sensitivity"
-    out = Path(args.out) if args.out else default_report_dir(cfg.output_dir / name)
-    if not args.force:
-        check_out(out)
-    result = run_sensitivity(cfg, args.method, trajectories=args.trajectories,
-                             levels=args.levels, samples=args.samples,
-                             parameters=args.parameters, name=name, output=args.output,
-                             progress=not args.no_progress)
-    print(f"{result.method} screening of {len(result.table)} parameters, "
-          f"{result.n_evaluations} evaluations (recorded in {result.record_dir})")
-    print(ranking_text(result))
-    print(f"suggested [search] {result.free_toml()}")
-    html, pdf = write_sensitivity_page(result, out, force=args.force)
-    print(f"page: {html}\n      {pdf}")
+    page = sensitivity(args.config, args.method, output=args.output,
+                       trajectories=args.trajectories, levels=args.levels,
+                       samples=args.samples, parameters=args.parameters, name=args.name,
+                       out=args.out, force=args.force, progress=not args.no_progress,
+                       n_workers=args.workers, executor=args.executor)
+    print(page.text())
+    print(f"page: {page.html}\n      {page.pdf}")
     return 0
 
 
 def cmd_trace(args: argparse.Namespace) -> int:
-    from mcatune.signals.summary import trace_command
+    from mcatune.api.traces import trace  # lazy: 0.4 s (numpy, pandas)
 
-    print(trace_command(args.file, format=args.format, mapping=args.mapping, plot=args.plot,
-                        out=args.out, fade_in_s=args.fade_in, prepend=args.prepend,
-                        force=args.force))
+    print(trace(args.file, format=args.format, mapping=args.mapping, plot=args.plot,
+                out=args.out, fade_in_s=args.fade_in, prepend=args.prepend, force=args.force))
     return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from mcatune.demo import run_demo
+    from mcatune.demo import run_demo  # lazy: 0.7 s (numpy, pandas)
 
     run_demo(progress=not args.no_progress)
     return 0

@@ -13,8 +13,12 @@ import time
 from datetime import datetime
 from pathlib import Path
 
+from mcatune.api.building import build
+from mcatune.api.runs import load_config, write_report
+from mcatune.builder.build import is_up_to_date
 from mcatune.models import PROJECT_MODELS
-from mcatune.runs.tune_config import PROJECT_ROOT, TuneConfig
+from mcatune.runs.run import Run
+from mcatune.runs.tune_config import PROJECT_ROOT
 
 DEMO_CONFIG = PROJECT_ROOT / "configs" / "demo.toml"
 
@@ -25,14 +29,11 @@ def _log(msg: str) -> None:
 
 def build_project_fmus(models: tuple[str, ...] = PROJECT_MODELS) -> list[Path]:
     """Build the project's FMUs that are missing or stale (cached otherwise)."""
-    from mcatune.builder import ensure_fmu
-    from mcatune.builder.build import is_up_to_date
-
     paths = []
     for model in models:
         if not is_up_to_date(model):
             _log(f"building the FMU of {model} ...")
-        paths.append(ensure_fmu(model))
+        paths.append(build(model))
     return paths
 
 
@@ -53,29 +54,27 @@ def run_demo(config: Path = DEMO_CONFIG, reports_dir: Path | None = None,
     Returns the report directory (``<run>/report/`` unless ``reports_dir`` is given,
     holding ``report.html`` and ``report.pdf``), resolved: the paths printed are absolute
     and normalised (no ``configs/../runs``), so they can be pasted into a browser."""
-    from mcatune.runs.run import Run
-
     t0 = time.perf_counter()
-    probe = TuneConfig.from_toml(config)
+    probe = load_config(config)
     build_project_fmus(tuple(m for m in (probe.washout_fmu, probe.platform_fmu)
                              if not m.endswith(".fmu")))
     name = fresh_run_name(probe.output_dir)
-    cfg = TuneConfig.from_toml(config, name=name)
+    cfg = load_config(config, name=name)
     budget = f"{cfg.max_evaluations} evaluations" if cfg.max_evaluations else \
         f"{cfg.max_time_s} s"
     _log(f"tuning {cfg.trace_path.name} with {', '.join(cfg.optimizers)} ({budget} each); "
          f"run {cfg.run_dir.resolve()}")
     t1 = time.perf_counter()
-    run = Run.create(cfg)
-    result = run.execute(progress=progress)
+    run = Run.create(cfg).execute(progress=progress)
     t2 = time.perf_counter()
-    _log(f"best fitness {result.best_fitness:.5g} ({result.best_optimizer}) in {t2 - t1:.1f} s;"
+    _log(f"best fitness {run.best.fitness:.5g} ({run.best.optimizer}) in {t2 - t1:.1f} s;"
          " writing the report ...")
-    level = run.summary.get("verdict", {}).get("level")
-    if level:
-        _log(f"verdict: {level} (mcatune verdict {run.directory.resolve()} for its lines)")
+    verdict = run.summary.verdict
+    if verdict is not None:
+        _log(f"verdict: {verdict.level} (mcatune verdict {run.directory.resolve()} for its "
+             "lines)")
     out = (Path(reports_dir) if reports_dir is not None else run.report_dir).resolve()
-    html, pdf = run.report(out)
+    html, pdf = write_report(run, out)
     t3 = time.perf_counter()
     print(f"run:    {run.directory.resolve()}")
     print(f"report: {Path(html).resolve()}")

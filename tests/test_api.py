@@ -19,7 +19,8 @@ import mcatune as mt
 from mcatune.builder import ensure_fmu
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.errors import ConfigError, RunError, TraceError
-from mcatune.evaluation.evaluate import WASHOUT_EXTRA, EvaluationSetup, Evaluator
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.trace_specs import WASHOUT_EXTRA
 from mcatune.signals.traces import load_trace, save_trace, trace_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -173,25 +174,51 @@ def test_parameters_change_the_result_and_a_typo_is_named(trace_path, defaults):
     np.testing.assert_array_equal(other.vehicle.to_numpy(), defaults.vehicle.to_numpy())
 
 
-def test_the_module_mcatune_evaluate_is_callable_in_any_import_order():
+def test_no_api_name_is_shadowed_by_a_module_of_the_package():
+    """Importing a subpackage binds it to the package's attribute of the same name, which
+    would hide an API function of that name (``mcatune.report``, ``mcatune.demo``): after
+    every module of mcatune is imported, each ``mt.<name>`` is still the API's."""
     code = """
-import sys
-first = sys.argv[1]
-if first == "module":
-    from mcatune.evaluation.evaluate import Evaluator
-    import mcatune as mt
-else:
-    import mcatune as mt
-    f = mt.evaluate
-    from mcatune.evaluation.evaluate import Evaluator
-import mcatune.evaluation.evaluate
-print(callable(mt.evaluate), mt.evaluate.Evaluator is Evaluator,
-      mt.evaluate is sys.modules["mcatune.evaluation.evaluate"])
+import importlib, pkgutil, types, mcatune as mt
+for m in pkgutil.walk_packages(mt.__path__, "mcatune."):
+    if m.name != "mcatune.__main__":
+        importlib.import_module(m.name)
+print(sorted(n for n in mt._API if isinstance(getattr(mt, n), types.ModuleType)))
 """
-    for first in ("module", "package"):
-        out = subprocess.run([sys.executable, "-c", code, first], capture_output=True,
-                             text=True, check=True, cwd=ROOT)
-        assert out.stdout.split() == ["True", "True", "True"], first
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=ROOT)
+    assert out.stdout.strip() == "[]"
+    assert callable(mt.evaluate) and callable(mt.write_report) and callable(mt.build)
+
+
+def test_simulate_isolated_or_not_gives_the_evaluation_s_numbers(trace_path, tmp_path):
+    direct = mt.evaluate({"ta_scale_y": 0.3}, trace_path)
+    inside = mt.simulate(trace=trace_path, values={"ta_scale_y": 0.3}, isolated=False)
+    apart = mt.simulate(trace=trace_path, values={"ta_scale_y": 0.3}, out=tmp_path / "sim")
+    for sim in (inside, apart):
+        (one,) = sim.traces
+        assert one.role == "tuning" and sim.fitness == direct.fitness
+        np.testing.assert_array_equal(one.evaluation.felt.to_numpy(), direct.felt.to_numpy())
+        assert sim.parameters["ta_scale_y"] == 0.3 and sim.recorded_fitness is None
+    assert apart.traces[0].out == tmp_path / "sim"
+    written = json.loads((tmp_path / "sim" / "result.json").read_text())
+    assert written["fitness"] == direct.fitness
+    assert "ta_scale_y=0.3" in apart.description
+    with pytest.raises(ConfigError, match="simulate needs --trace"):
+        mt.simulate()
+
+
+def test_bode_inspect_and_trace_return_what_the_commands_print(fmus, trace_path):
+    b = mt.bode({"lpf_wn_y": 3.0}, tests=["surge"])
+    assert b.parameters["lpf_wn_y"] == 3.0
+    assert "Test 4 surge" in b.text() and "lpf_wn_y=3" in b.text()
+    assert len(b.result.tests) == 1 and b.plot is None
+    found = mt.inspect(fmus["platform"])
+    assert found.kind == "platform" and found.ok and "fulfils" in found.text
+    washout = mt.inspect(fmus["washout"])
+    assert washout.kind == "washout" and "ta_scale_y" in washout.text
+    summary = mt.trace(trace_path)
+    assert summary.startswith("trace manoeuvre: 6 s, 601 samples, dt 0.01 s (100 Hz)")
 
 
 def _config(trace_path: Path, out: Path) -> dict:
@@ -243,7 +270,7 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
         mt.evaluate({}, [1, 2, 3])
 
 
-GUARD_SCRIPT = """from mcatune.api import unguarded_main_call
+GUARD_SCRIPT = """from mcatune.api.runs import unguarded_main_call
 print(unguarded_main_call())
 def f():
     return unguarded_main_call()

@@ -1,0 +1,103 @@
+"""Frequency tests in the API: the ten OMCT-style tests of a parameter set against ranges
+(what ``mcatune bode`` does).
+
+>>> import mcatune as mt
+>>> b = mt.bode(run="runs/demo", tests=["surge"])  # doctest: +SKIP
+>>> print(b.text()); b.figure().savefig("bode.svg")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mcatune.api.runs import ConfigLike, load_config, open_run
+from mcatune.errors import ConfigError, RunError
+from mcatune.frequency.criteria import Criteria, load_criteria
+from mcatune.frequency.omct import omct_model
+from mcatune.frequency.omct_report import bode_text, plot_omct
+from mcatune.frequency.omct_result import OmctResult
+from mcatune.frequency.sine_runs import omct_fmu
+from mcatune.runs.run import Run
+from mcatune.runs.tune_config import resolve_fmu
+from mcatune.tuning.space import search_space_from_fmu
+
+PLOT_FORMATS = ("svg", "png", "pdf")
+"""The file types :func:`bode` saves its plot as."""
+
+
+@dataclass(frozen=True)
+class Bode:
+    """The OMCT tests of one parameter set (:func:`bode`): the ``result`` (gain and phase
+    per test and frequency), the ``criteria`` it is judged against, every washout
+    ``parameters`` value used and the ``plot`` file written (None without one)."""
+
+    result: OmctResult
+    criteria: Criteria
+    parameters: dict[str, float]
+    plot: Path | None = None
+
+    def text(self) -> str:
+        """The table of the tests against the ranges, as ``mcatune bode`` prints it."""
+        return bode_text(self.result, self.criteria)
+
+    def figure(self) -> Any:
+        """The Bode plot (a matplotlib Figure) with the ranges shaded."""
+        return plot_omct(self.result, self.criteria)
+
+
+def _plot_format(plot: str | Path | None) -> str | None:
+    if plot is None:
+        return None
+    fmt = Path(plot).suffix.lstrip(".").lower()
+    if fmt not in PLOT_FORMATS:
+        raise ConfigError(f"--plot {plot}: use a .svg, .png or .pdf file name")
+    return fmt
+
+
+def bode(values: Mapping[str, float] | None = None, *, config: ConfigLike | None = None,
+         run: str | Path | Run | None = None, criteria: str | Path | None = None,
+         tests: Sequence[str | int] | None = None, fmu: bool = False,
+         plot: str | Path | None = None) -> Bode:
+    """The OMCT-style frequency tests of a washout parameter set.
+
+    The set: the washout defaults, with the fixed values of ``config`` (its FMUs, head
+    offset and criteria too) or the best set of the finished ``run``, then ``values`` (names
+    and ranges checked against the washout FMU). ``criteria``: a ranges file (default: the
+    run's or config's ``[frequency]`` criteria, else the shipped approximate set);
+    ``tests``: ids such as ``"surge"`` or numbers 1-10 (default all ten); ``fmu``:
+    sinusoidal runs through the washout and platform FMUs instead of the linear model;
+    ``plot``: save the Bode plot there (.svg, .png or .pdf)."""
+    if run is not None and config is not None:
+        raise ConfigError("give config or run, not both")
+    fmt = _plot_format(plot)
+    if run is not None:
+        opened = open_run(run)
+        best = opened.summary.get("best_parameters")
+        if best is None:
+            raise RunError(f"run {opened.name} is not finished (no summary.json)")
+        cfg = load_config(opened.config, values={k: float(v) for k, v in best.items()})
+    else:
+        cfg = load_config(config, trace_path=None if config is not None else Path("none"))
+    washout = resolve_fmu(cfg.washout_fmu, cfg.base_dir)
+    space = search_space_from_fmu(washout, free=(), values={**dict(cfg.values),
+                                                            **dict(values or {})})
+    params = space.to_params(np.zeros(0))
+    ranges = load_criteria(criteria or cfg.omct_criteria)
+    chosen = [int(t) if isinstance(t, str) and t.isdigit() else t for t in tests] \
+        if tests else None
+    if fmu:
+        platform = resolve_fmu(cfg.platform_fmu, cfg.base_dir)
+        result = omct_fmu(params, washout, platform, cfg.head_offset_m, tests=chosen,
+                          platform_mapping=cfg.platform_mapping)
+    else:
+        result = omct_model(params, tests=chosen, head_offset_m=cfg.head_offset_m,
+                            fmu_path=washout)
+    out = Bode(result, ranges, dict(params), Path(plot) if plot is not None else None)
+    if out.plot is not None:
+        out.figure().savefig(out.plot, format=fmt)
+    return out
