@@ -304,7 +304,8 @@ def test_frequency_modules_form_a_dag_without_private_imports():
     for n in modules:
         walk(n, ())
     assert order.index("linear") < order.index("omct") < order.index("sine_runs")
-    assert order.index("criteria") < order.index("omct_report") < order.index("omct")
+    assert order.index("omct_result") < order.index("criteria") < order.index("omct_report")
+    assert "omct_report" not in graph["omct"]  # the model path does not import the figure
 
 
 @pytest.mark.parametrize("module", sorted(p.stem for p in FREQUENCY.glob("*.py")

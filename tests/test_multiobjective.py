@@ -488,7 +488,8 @@ def test_an_interrupted_real_nsga2_run_resumes_without_repeating_anything(
 def test_the_report_of_a_real_nsga2_run_shows_the_front_and_the_chosen_set(pareto_run):
     import re
 
-    from mcatune.report import collect, make_report, render_html
+    from mcatune.report.build import make_report, render_html
+    from mcatune.runs.results import collect
     from mcatune.tuning.store import read_evaluations
 
     cfg, _ = pareto_run

@@ -476,8 +476,9 @@ def test_a_run_over_two_traces_is_reported_per_trace(fmus, files, tmp_path):
     assert summary["per_trace"]["tuning"]["defaults"]["workspace"]["workspace_feasible"] == 0.0
     assert summary["notes"] == []
     # the report: one row per trace, tuning and validation side by side, and the combination
-    from mcatune.report import collect, make_report, render_html
-    from mcatune.report.build import fmt
+    from mcatune.report.build import make_report, render_html
+    from mcatune.report.format import fmt
+    from mcatune.runs.results import collect
 
     # build_report's HTML (collect, make_report, render_html), without its PDF (seconds of
     # WeasyPrint; test_report checks the PDF of a report)

@@ -19,8 +19,15 @@ from analytic_spec import AnalyticSpec
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.evaluation.indicators import estimated_delay_s
 from mcatune.fmu.parameters import Parameter
-from mcatune.report import build_report, collect, make_report, render_html
-from mcatune.report.build import NO_CLEAR_DELAY, _indicators, _settings, _workspace
+from mcatune.report.build import (
+    NO_CLEAR_DELAY,
+    _indicators,
+    _settings,
+    _workspace,
+    build_report,
+    make_report,
+    render_html,
+)
 from mcatune.report.plots import (
     actuator_figure,
     envelope,
@@ -29,7 +36,7 @@ from mcatune.report.plots import (
     signals_figure,
     to_svg,
 )
-from mcatune.runs.results import _optimizer_runs
+from mcatune.runs.results import _optimizer_runs, collect
 from mcatune.runs.tune import tune
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.runs.verdict import (

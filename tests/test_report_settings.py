@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from mcatune.conventions import G
-from mcatune.report import collect, make_report, render_html
+from mcatune.report.build import make_report, render_html
+from mcatune.runs.results import collect
 from mcatune.runs.tune import tune
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays

@@ -165,7 +165,7 @@ kind = "serial"
 
 
 def test_real_run_false_cues_are_the_tilt_coordination(step_run):
-    from mcatune.report import collect
+    from mcatune.runs.results import collect
 
     d = collect(step_run)
     v = verdict(d)
@@ -199,7 +199,7 @@ def test_real_run_false_cues_are_the_tilt_coordination(step_run):
     assert (r.time_s[without] >= 5.0).all()  # only once the vehicle's force has ended
     assert force.level in (AMBER, RED) and "surge (f_y)" in force.text
     # Both lines are in the report's verdict table.
-    from mcatune.report import make_report, render_html
+    from mcatune.report.build import make_report, render_html
 
     html = render_html(make_report(d))
     assert 'class="check-false_rotation"' in html and 'class="check-false_force"' in html

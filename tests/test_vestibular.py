@@ -283,8 +283,9 @@ def test_a_perceived_run_report_says_so_and_plots_the_perceived_signals(tmp_path
     felt run say option A and have no perceived figure."""
     import dataclasses
 
-    from mcatune.report import collect, make_report, render_html
+    from mcatune.report.build import make_report, render_html
     from mcatune.report.plots import envelope
+    from mcatune.runs.results import collect
     from mcatune.runs.tune import tune
     from mcatune.runs.tune_config import TuneConfig
 

@@ -248,7 +248,7 @@ def comparison_text(c: Comparison) -> str:
 
 
 def _table_rows(df: pd.DataFrame) -> list[list[str]]:
-    from mcatune.report.build import fmt
+    from mcatune.report.format import fmt
 
     rows = []
     for name, row in df.iterrows():
@@ -268,7 +268,7 @@ def _table_rows(df: pd.DataFrame) -> list[list[str]]:
 def write_comparison_page(c: Comparison, out: Path, force: bool = False
                           ) -> tuple[Path, Path]:
     """``compare.html`` and ``compare.pdf`` in ``out``."""
-    from mcatune.report.build import fmt
+    from mcatune.report.format import fmt
     from mcatune.report.pages import (
         esc,
         figure_html,

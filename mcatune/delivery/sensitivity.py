@@ -274,7 +274,7 @@ def write_sensitivity_page(result: SensitivityResult, out: Path, force: bool = F
                            ) -> tuple[Path, Path]:
     """``sensitivity.html`` and ``sensitivity.pdf`` in ``out``: the ranked table, the
     figure and the suggested ``[search] free`` line."""
-    from mcatune.report.build import fmt
+    from mcatune.report.format import fmt
     from mcatune.report.pages import (
         esc,
         figure_html,

@@ -17,13 +17,22 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+import mcatune.report.plots as plots
 from mcatune.conventions import MOTION, POSE, ROTATIONS
 from mcatune.evaluation.cues import cue_thresholds, false_cue_samples
 from mcatune.evaluation.indicators import METRICS
 from mcatune.evaluation.vestibular import VESTIBULAR_MODEL
 from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
 from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET
-from mcatune.report import plots
+from mcatune.frequency.criteria import (
+    check,
+    criteria_penalty,
+    phase_distortion_deg,
+    sinacori_fidelity,
+)
+from mcatune.frequency.linear import washout_defaults
+from mcatune.report.format import fmt
+from mcatune.report.pages import write_pdf
 from mcatune.runs.results import ReportData, collect, sha256_of
 from mcatune.runs.run import Run
 from mcatune.runs.verdict import (
@@ -42,23 +51,6 @@ POSE_LABELS = {
     "x": "x  sway (right)", "y": "y  surge (forward)", "z": "z  heave (up)",
     "roll": "roll  (about Y)", "pitch": "pitch  (about X)", "yaw": "yaw  (about Z)",
 }
-
-
-def fmt(v: Any, digits: int = 4) -> str:
-    """A number for a table: ``digits`` significant digits, '-' for None/NaN."""
-    if v is None:
-        return "-"
-    if isinstance(v, int | np.integer) and not isinstance(v, bool):
-        return str(int(v))
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return str(v)
-    if math.isnan(f):
-        return "-"
-    if math.isinf(f):
-        return "inf" if f > 0 else "-inf"
-    return f"{f:.{digits}g}"
 
 
 def _duration(s: float) -> str:
@@ -279,8 +271,6 @@ def _parameters(d: ReportData) -> list[dict[str, Any]]:
 
 def _fixed_changed(d: ReportData) -> list[tuple[str, str]]:
     """Fixed parameters the config set away from the FMU defaults."""
-    from mcatune.frequency import washout_defaults
-
     try:
         fmu_defaults = washout_defaults(d.fmus[0].path)
     except Exception:
@@ -305,7 +295,7 @@ def _declared_ranges(fmu: Path, names: Sequence[str]) -> dict[str, tuple[float, 
         return {}
     import fmpy
 
-    from mcatune.evaluation.evaluate import declared_range
+    from mcatune.evaluation.parameters import declared_range
 
     variables = {v.name: v for v in fmpy.read_model_description(str(fmu)).modelVariables}
     return {n: declared_range(variables[n]) for n in names if n in variables}
@@ -403,9 +393,6 @@ def _workspace(d: ReportData) -> dict[str, Any]:
 def _omct(d: ReportData) -> dict[str, Any] | None:
     if d.omct is None:
         return None
-    from mcatune.frequency import check, criteria_penalty, sinacori_fidelity
-    from mcatune.frequency.criteria import phase_distortion_deg
-
     crit = d.omct.criteria
     out: dict[str, Any] = dict(criteria=crit.name, approximate=crit.approximate,
                                note=crit.note, source=d.omct.tuned.source)
@@ -725,7 +712,5 @@ def write_report(data: ReportData, out_dir: str | Path) -> tuple[Path, Path]:
     out.mkdir(parents=True, exist_ok=True)
     html_path, pdf_path = out / HTML_NAME, out / PDF_NAME
     html_path.write_text(html, encoding="utf-8")
-    from mcatune.report.pages import write_pdf  # pages draws with report.plots: imported here
-
     write_pdf(html, pdf_path)
     return html_path, pdf_path

@@ -21,7 +21,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from mcatune.errors import McatuneError, RunError
-from mcatune.report import plots
+from mcatune.report.plots import to_svg
 
 REPORT_TEMPLATE = Path(__file__).parent / "report.html"
 
@@ -59,7 +59,7 @@ def table_html(header: Sequence[str], rows: Sequence[Sequence[object]],
 
 def figure_html(fig: Figure, caption: str, salt: str) -> str:
     """A figure as inline SVG with its caption."""
-    return (f"<figure>{plots.to_svg(fig, salt)}<figcaption>{esc(caption)}</figcaption>"
+    return (f"<figure>{to_svg(fig, salt)}<figcaption>{esc(caption)}</figcaption>"
             "</figure>")
 
 

@@ -12,6 +12,7 @@ import math
 import re
 import textwrap
 from collections.abc import Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import matplotlib
 import numpy as np
@@ -22,8 +23,10 @@ from matplotlib.patches import Patch
 
 from mcatune.conventions import MOTION, POSE, ROTATIONS
 from mcatune.evaluation.indicators import REST_VALUES
-from mcatune.frequency.omct_report import plot_omct
-from mcatune.frequency.omct_result import OmctResult
+
+if TYPE_CHECKING:  # types only (the import is lazy in omct_figures)
+    from mcatune.frequency.criteria import Criteria
+    from mcatune.frequency.omct_result import OmctResult
 
 WIDTH_IN = 7.0
 """Width of every figure (in): the text width of an A4 page with 15 mm margins."""
@@ -538,8 +541,14 @@ def workspace_figure(before: pd.DataFrame, after: pd.DataFrame) -> Figure:
     return fig
 
 
-def omct_figures(result: OmctResult, criteria) -> list[tuple[str, Figure]]:
+def omct_figures(result: OmctResult, criteria: Criteria | None) -> list[tuple[str, Figure]]:
     """The OMCT-style Bode plots of ``result``, two tests per figure."""
+    # Importing any mcatune.frequency module runs the package's __init__, which imports
+    # python-control: measured +1.0 s of CPU (user time 2.07-2.39 s against 1.12-1.26 s),
+    # which every user of the result views (simulate --plot, the API) would pay.
+    from mcatune.frequency.omct_report import plot_omct  # lazy: python-control, +1.0 s CPU
+    from mcatune.frequency.omct_result import OmctResult  # lazy: the same package import
+
     out = []
     for group in OMCT_GROUPS:
         pts = result.points[result.points["test"].isin(group)]

@@ -1,6 +1,8 @@
 """Seeing one or more evaluations: vehicle vs felt per DoF, commanded and actual pose,
-actuator lengths with their stroke ends (``simulate --plot``, ``compare``,
-``EvaluationResult.plot()``), and an indicators table as HTML (notebooks' ``_repr_html_``).
+actuator lengths with their stroke ends (``simulate --plot``, ``compare``, the API's
+``Evaluation.plot()``: :func:`plot_result`), and an indicators table as HTML (notebooks'
+``_repr_html_``: :func:`result_html`). The evaluation stage does not draw: these functions
+take its :class:`~mcatune.evaluation.results.EvaluationResult`.
 
 Figures overlay any number of evaluations (one colour each) on the vehicle's signal; they
 are drawn with the report's building blocks (:mod:`mcatune.report.plots`: page width, text
@@ -10,7 +12,6 @@ report's two-column (defaults | tuned) figures, which cannot show one or three s
 
 from __future__ import annotations
 
-import html as html_lib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,9 +21,13 @@ import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
+import mcatune.report.plots as plots
 from mcatune.conventions import MOTION, POSE, ROTATIONS
 from mcatune.errors import ConfigError, RunError
-from mcatune.report import plots
+from mcatune.evaluation.results import EvaluationResult
+from mcatune.evaluation.workspace import WorkspaceLimits
+from mcatune.report.format import fmt
+from mcatune.report.pages import esc, figure_html, page_html
 
 PLOT_SUFFIXES = (".png", ".html")
 POSE_SPAN = {"m": 0.02, "deg": 2.0}
@@ -31,10 +36,10 @@ POSE_SPAN = {"m": 0.02, "deg": 2.0}
 
 @dataclass(frozen=True)
 class Curve:
-    """One evaluation to draw: its label and result (an EvaluationResult)."""
+    """One evaluation to draw: its label and result."""
 
     label: str
-    result: Any
+    result: EvaluationResult
 
 
 def colors(n: int) -> list[str]:
@@ -149,7 +154,8 @@ def _legend(fig: Any, curves: Sequence[Curve]) -> None:
                ncol=min(len(curves) + 1, 5), frameon=False)
 
 
-def figures(curves: Sequence[Curve], limits: Any = None) -> list[tuple[str, Figure]]:
+def figures(curves: Sequence[Curve], limits: WorkspaceLimits | None = None
+            ) -> list[tuple[str, Figure]]:
     """The three figures (felt, pose, actuators) with captions; ``limits``: a
     :class:`~mcatune.evaluation.workspace.WorkspaceLimits` (stroke ends, pose limits) or None."""
     range_m = getattr(limits, "actuator_range_m", None)
@@ -173,9 +179,11 @@ def figures(curves: Sequence[Curve], limits: Any = None) -> list[tuple[str, Figu
     return out
 
 
-def plot_result(result: Any, limits: Any = None, label: str = "felt") -> Figure:
-    """One evaluation on one tall figure: felt per DoF, pose, actuator lengths (what
-    ``EvaluationResult.plot()`` returns)."""
+def plot_result(result: EvaluationResult, limits: WorkspaceLimits | None = None,
+                label: str = "felt") -> Figure:
+    """One evaluation on one tall figure: felt per DoF, pose, actuator lengths, with the
+    platform's stroke ends and pose limits from ``limits`` (what the API's
+    ``Evaluation.plot()`` returns)."""
     curves = [Curve(label, result)]
     range_m = getattr(limits, "actuator_range_m", None)
     pose_limits = dict(getattr(limits, "pose_limits", ()) or ())
@@ -198,7 +206,8 @@ def check_plot_path(path: Path, force: bool = False) -> None:
         raise ConfigError(f"--plot {path}: directory {path.parent} does not exist")
 
 
-def save_plot(result: Any, path: Path, title: str = "", limits: Any = None) -> Path:
+def save_plot(result: EvaluationResult, path: Path, title: str = "",
+              limits: WorkspaceLimits | None = None) -> Path:
     """``.png``: :func:`plot_result`; ``.html``: the three figures (inline SVG) and the
     indicators table, in the report's style."""
     if path.suffix.lower() == ".png":
@@ -207,8 +216,6 @@ def save_plot(result: Any, path: Path, title: str = "", limits: Any = None) -> P
             fig.suptitle(title, fontsize=8)
         fig.savefig(path, dpi=130)
         return path
-    from mcatune.report.pages import figure_html, page_html
-
     figs = figures([Curve("felt", result)], limits)
     body = result_html(result) + "\n" + "\n".join(
         figure_html(f, cap, f"p{i}") for i, (cap, f) in enumerate(figs))
@@ -218,14 +225,9 @@ def save_plot(result: Any, path: Path, title: str = "", limits: Any = None) -> P
     return path
 
 
-def result_html(result: Any) -> str:
+def result_html(result: EvaluationResult) -> str:
     """An HTML fragment: fitness, fidelity, workspace figures and the indicators table
-    (what ``EvaluationResult._repr_html_`` returns)."""
-    from mcatune.report.build import fmt
-
-    def esc(v: object) -> str:
-        return html_lib.escape(str(v))
-
+    (a notebook's ``_repr_html_`` of an evaluation)."""
     use = getattr(result, "workspace_use", None)
     facts = [("fitness", fmt(result.fitness, 6))]
     if getattr(result, "fidelity", None) is not None:
