@@ -10,10 +10,10 @@ import pytest
 
 from mcatune.cli import main
 from mcatune.errors import ConfigError
-from mcatune.evaluation.indicators import FITNESS_CONFIG_KEYS
-from mcatune.evaluation.workspace import WORKSPACE_CONFIG_KEYS
-from mcatune.runs.config import check_run_name, table_keys
-from mcatune.runs.tune_config import TuneConfig
+from mcatune.evaluation.indicators import FitnessSpec
+from mcatune.evaluation.workspace import WorkspaceSpec
+from mcatune.runs.config import check_run_name
+from mcatune.runs.tune_config import TuneConfig, table_keys
 
 TABLES = {
     "run": ['name = "c"', 'output_dir = "{out}"', "seed = 3"],
@@ -140,12 +140,12 @@ def test_a_bad_config_is_one_line_exit_2_and_writes_nothing(tmp_path, trace, cap
 
 
 @pytest.mark.parametrize("table, line, message", CASES, ids=[c[1] for c in CASES])
-def test_the_same_checks_in_from_dict(tmp_path, trace, table, line, message):
+def test_the_same_checks_in_from_tables(tmp_path, trace, table, line, message):
     import tomllib
 
     data = tomllib.loads(config_text(tmp_path / "out", trace, table, line))
     with pytest.raises(ConfigError) as info:
-        TuneConfig.from_dict(data, where="x.toml")
+        TuneConfig.from_tables(data, where="x.toml")
     assert str(info.value).startswith(f"x.toml: {message}")
     assert "\n" not in str(info.value)
 
@@ -166,9 +166,10 @@ PYTHON_CASES = [
                                'got "big"'),
     ({"head_offset_m": "up"}, "head_offset_m ([platform] head_offset_m): expected [x, y, z]"),
     ({"washout_solver_step_s": "fast"}, "washout_solver_step_s ([washout] solver_step_s): "
-                                        'expected a number of seconds > 0, got "fast"'),
-    ({"n_workers": 0}, "n_workers ([execution] n_workers): expected an integer >= 1 (None "
-                       "for one worker per CPU), got 0"),
+                                        "expected a number of seconds > 0 (or \"fmu\": the "
+                                        "FMU's own), got \"fast\""),
+    ({"n_workers": 0}, "n_workers ([execution] n_workers): expected an integer >= 1 (leave "
+                       "it out for one worker per CPU), got 0"),
     ({"n_workers": -2}, "n_workers ([execution] n_workers): expected an integer >= 1"),
     ({"optimizers": ("simplex",)}, "optimizers ([optimizer] names): expected names of known "
                                    "optimizers"),
@@ -181,7 +182,7 @@ PYTHON_CASES = [
     ({"max_evaluations": None}, "TuneConfig: [optimizer] needs max_evaluations or max_time_s"),
     ({"platform_parameters": {"stroke": "long"}},
      'platform_parameters ([platform] parameters.stroke): expected a number per platform '
-     'FMU parameter, got "long"'),
+     'FMU parameter, e.g. { stroke = 0.4 }, got "long"'),
     ({"outside_range": ("rl_rate_limit_y",)},
      "outside_range ([search] outside_range): expected names with a value in [search] "
      "values (rl_rate_limit_y has none"),
@@ -191,8 +192,6 @@ PYTHON_CASES = [
 @pytest.mark.parametrize("changes, message", PYTHON_CASES,
                          ids=[str(c[0]) for c in PYTHON_CASES])
 def test_a_tune_config_built_in_python_is_checked_the_same_way(tmp_path, changes, message):
-    import dataclasses
-
     with pytest.raises(ConfigError) as info:
         TuneConfig(**{"name": "t", "trace_path": tmp_path / "t.csv", **changes})
     text = str(info.value)
@@ -200,7 +199,7 @@ def test_a_tune_config_built_in_python_is_checked_the_same_way(tmp_path, changes
     good = TuneConfig(name="t", trace_path=tmp_path / "t.csv")
     with pytest.raises(ConfigError, match=message.split(":")[0].replace("(", r"\(")
                        .replace(")", r"\)").replace("[", r"\[").replace("]", r"\]")):
-        dataclasses.replace(good, **changes)  # replace() runs the same checks
+        good.replace(**changes)  # replace() runs the same checks
 
 
 def test_numpy_numbers_and_tuples_are_accepted_in_python(tmp_path):
@@ -234,9 +233,12 @@ def test_run_names():
             check_run_name(name)
 
 
-def test_the_schema_knows_the_keys_the_specs_read():
-    assert set(table_keys("fitness")) == set(FITNESS_CONFIG_KEYS)
-    assert set(table_keys("workspace")) == set(WORKSPACE_CONFIG_KEYS)
+def test_the_specs_are_the_schema_of_their_tables():
+    """[fitness] and [workspace] are the specs the evaluation uses (their keys declared
+    once, there)."""
+    assert table_keys("fitness") == tuple(FitnessSpec.model_fields)
+    assert table_keys("workspace") == tuple(WorkspaceSpec.model_fields)
+    assert TuneConfig.model_fields["fitness"].annotation is FitnessSpec
 
 
 def test_fitness_compare_reaches_the_fitness_spec(tmp_path, trace):
@@ -244,9 +246,9 @@ def test_fitness_compare_reaches_the_fitness_spec(tmp_path, trace):
 
     data = tomllib.loads(config_text(tmp_path / "o", trace, "fitness",
                                      'compare = "perceived"'))
-    assert TuneConfig.from_dict(data).fitness.compare == "perceived"
+    assert TuneConfig.from_tables(data).fitness.compare == "perceived"
     data = tomllib.loads(config_text(tmp_path / "o", trace, "run", "seed = 2"))
-    assert TuneConfig.from_dict(data).fitness.compare == "felt"
+    assert TuneConfig.from_tables(data).fitness.compare == "felt"
 
 
 def test_the_dask_settings_reach_the_executor(tmp_path, trace):
@@ -260,12 +262,12 @@ def test_the_dask_settings_reach_the_executor(tmp_path, trace):
     text = config_text(tmp_path / "o", trace, "execution", 'kind = "dask"')
     data = tomllib.loads(text.replace('kind = "dask"', 'kind = "dask"\nn_workers = 1\n'
                                       'ship_files = false\nallowed_failures = 3'))
-    cfg = TuneConfig.from_dict(data)
+    cfg = TuneConfig.from_tables(data)
     with executor_for(cfg) as ex:
         assert (ex.ship_files, ex.allowed_failures) == (False, 3)
     data["execution"]["kind"] = "serial"
     with pytest.raises(ConfigError, match="ship_files"):
-        executor_for(TuneConfig.from_dict(data))
+        executor_for(TuneConfig.from_tables(data))
 
 
 @pytest.fixture()
@@ -327,7 +329,7 @@ def test_platform_parameters_and_an_outside_value_are_run_recorded_and_resumed(
                         "values = { rl_rate_limit_y = 10.0 }\n"
                         'outside_range = ["rl_rate_limit_y"]')
     data = tomllib.loads(text)
-    cfg = TuneConfig.from_dict(data, base_dir=tmp_path)
+    cfg = TuneConfig.from_tables(data, base_dir=tmp_path)
     assert cfg.platform_parameters == {"stroke": 0.5, "v_max": 1.0}
     assert cfg.outside_range == ("rl_rate_limit_y",)
     run = Run.create(cfg)
@@ -339,7 +341,7 @@ def test_platform_parameters_and_an_outside_value_are_run_recorded_and_resumed(
         (cfg.platform_parameters, cfg.outside_range, cfg.values)
     # started: one evaluation recorded by hand, as an interrupted run leaves it
     from mcatune.runs.tune import prepare
-    from mcatune.tuning.store import SearchRecord
+    from mcatune.tuning.records import SearchRecord
 
     _, space = prepare(cfg)
     assert space.fixed["rl_rate_limit_y"] == 10.0
@@ -348,16 +350,16 @@ def test_platform_parameters_and_an_outside_value_are_run_recorded_and_resumed(
         rec.append([0.3], 1.5)
     other = {**data, "platform": {"parameters": {"stroke": 0.6, "v_max": 1.0}}}
     with pytest.raises(RunError, match="exists with another config"):
-        Run.start(TuneConfig.from_dict(other, base_dir=tmp_path))
+        Run.start(TuneConfig.from_tables(other, base_dir=tmp_path))
     without = {**data, "search": {k: v for k, v in data["search"].items()
                                   if k != "outside_range"}}
     with pytest.raises(ConfigError, match="lies outside its declared range"):
-        Run.start(TuneConfig.from_dict(without, base_dir=tmp_path))
+        Run.start(TuneConfig.from_tables(without, base_dir=tmp_path))
     resumed = Run.start(cfg)
     resumed.execute(progress=False)
     summary = Run.open(run.directory).summary
-    assert summary["platform_parameters"] == {"stroke": 0.5, "v_max": 1.0}
-    assert summary["outside_range"] == {"rl_rate_limit_y": {
+    assert summary.platform_parameters == {"stroke": 0.5, "v_max": 1.0}
+    assert summary.outside_range == {"rl_rate_limit_y": {
         "value": 10.0, "declared_range": [0.0, 0.261799], "outside": True}}
     frame = Run.open(run.directory).evaluations
     # the hand-made row kept (montecarlo never asks 0.3), its 4 own evaluations after it

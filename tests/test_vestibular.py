@@ -286,7 +286,7 @@ def test_a_perceived_run_report_says_so_and_plots_the_perceived_signals(tmp_path
     from mcatune.report.build import make_report, render_html
     from mcatune.report.plots import envelope
     from mcatune.runs.results import collect
-    from mcatune.runs.tune import tune
+    from mcatune.runs.run import tune
     from mcatune.runs.tune_config import TuneConfig
 
     t = _grid(3.0)
@@ -312,7 +312,7 @@ max_evaluations = 4
 [execution]
 kind = "serial"
 """)
-    d = collect(tune(TuneConfig.from_toml(cfg), progress=False).run_dir)
+    d = collect(tune(TuneConfig.from_toml(cfg), progress=False))
     assert d.config.fitness.compare == "perceived"
     assert d.after.comparison == "perceived" and d.after.perceived_felt is not None
     rep = make_report(d)
@@ -334,7 +334,7 @@ kind = "serial"
     html = render_html(rep)
     assert "perceived seat with the tuned set" in html
     assert "both passed through the same vestibular models" in html
-    as_felt = dataclasses.replace(d, config=dataclasses.replace(d.config, fitness=FitnessSpec()))
+    as_felt = dataclasses.replace(d, config=d.config.replace(fitness=FitnessSpec()))
     felt_rep = make_report(as_felt)
     assert "perceived" not in {k for k, _, _ in felt_rep.figures}
     assert "option A" in dict(felt_rep.context["settings"])["comparison"]

@@ -7,7 +7,6 @@ an HTML page and a PDF in the report's style.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -135,7 +134,7 @@ def compare(specs: Sequence[str | Path], traces: Sequence[str | Path] | None = N
     washout = resolve_fmu(cfg.washout_fmu, cfg.base_dir)
     sets = [parameter_set(s, washout) for s in specs]
     labels = _labels(sets)
-    base = dataclasses.replace(cfg, free=(), bounds={}, values={})
+    base = cfg.replace(free=(), bounds={}, values={})
     if traces:
         c = _on_files(sets, labels, [Path(t) for t in traces], base)
     else:
@@ -156,8 +155,8 @@ def _on_files(sets: list[Any], labels: list[str], trace_paths: list[Path], base:
         # A file that is one of the config's traces keeps its window, fade-in and mapping.
         match = next((t for t in (*base.traces, *base.validation)
                       if same_path(t.path, trace)), None)
-        setup, _ = prepare(dataclasses.replace(
-            base, trace_path=trace, traces=(match,) if match else (), validation=()))
+        setup, _ = prepare(base.replace(
+            trace_path=trace, traces=(match,) if match else (), validation=()))
         with Evaluator(setup) as ev:
             for k, s in enumerate(sets):
                 results[(i, k)] = ev.evaluate(s.values)

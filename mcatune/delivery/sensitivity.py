@@ -31,7 +31,6 @@ from the literature).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -109,7 +108,7 @@ def screening_space(cfg, parameters: Sequence[str] | None = None):
     if not names:
         raise ConfigError("nothing to screen: every parameter is fixed by [search] values")
     bounds = {k: v for k, v in cfg.bounds.items() if k in names}
-    return dataclasses.replace(cfg, free=tuple(names), bounds=bounds), names
+    return cfg.replace(free=tuple(names), bounds=bounds), names
 
 
 def _sample(method: str, problem: dict, trajectories: int, levels: int, samples: int,
@@ -151,7 +150,7 @@ def run_sensitivity(cfg, method: str = "morris", *, trajectories: int = DEFAULT_
     from mcatune.tuning.executors import VectorSpec
     from mcatune.tuning.objective import batch_objective
     from mcatune.tuning.optimizers.base import OptimizeResult
-    from mcatune.tuning.store import SearchRecord
+    from mcatune.tuning.records import SearchRecord
 
     if method not in METHODS:
         raise ConfigError(f"unknown method {method!r} (use {', '.join(METHODS)})")
@@ -202,7 +201,7 @@ def run_sensitivity(cfg, method: str = "morris", *, trajectories: int = DEFAULT_
         notes.append(f"{int(bad.sum())} of {len(Y)} evaluations failed; counted at the worst "
                      "fitness seen")
         Y = np.where(bad, np.nanmax(np.where(bad, np.nan, Y)), Y)
-    from mcatune.evaluation.evaluate import OMCT_CONSTRAINT_OFFSET
+    from mcatune.evaluation.trace_specs import OMCT_CONSTRAINT_OFFSET
 
     n_offset = int(np.sum(Y >= OMCT_CONSTRAINT_OFFSET))
     if n_offset and output == "fitness":
@@ -227,7 +226,7 @@ def _recorded_fidelity(record_dir: Path, names: Sequence[str], X: np.ndarray,
                        fitness: np.ndarray) -> tuple[np.ndarray, str]:
     """Each sample's fidelity from the record (evaluated vectors are recorded once, with
     their exact values), or the fitness and a note when the record has no fidelity."""
-    from mcatune.tuning.store import PARAM_PREFIX, read_evaluations
+    from mcatune.tuning.record_file import PARAM_PREFIX, read_evaluations
 
     rows = read_evaluations(record_dir)
     if "fidelity" not in rows:

@@ -693,6 +693,21 @@ def first_error(exc: ValidationError, table: str, model: type[BaseModel]) -> str
     return f"[{table}] {path}: expected {expected}, got {given}"
 
 
+def checked_init(table: str) -> Any:
+    """An ``__init__`` for a spec model built in Python: pydantic's validation, its error
+    one line naming the key (a ConfigError). Set on the class after it is built, so that
+    pydantic's schema has no custom ``__init__`` and a config that holds the spec validates
+    it as a nested model (its errors located in the config)."""
+
+    def __init__(self: BaseModel, /, **data: Any) -> None:
+        try:
+            self.__pydantic_validator__.validate_python(data, self_instance=self)
+        except ValidationError as exc:
+            raise ConfigError(first_error(exc, table, type(self))) from None
+
+    return __init__
+
+
 def _as_names(value: Any) -> Any:
     """A name or a list of names as a tuple (a TOML list, a Python tuple)."""
     if isinstance(value, str):
@@ -731,12 +746,6 @@ class FitnessSpec(BaseModel):
     _weight_grid: np.ndarray = PrivateAttr()
     _thresholds: np.ndarray = PrivateAttr()
     _rests: np.ndarray = PrivateAttr()
-
-    def __init__(self, **data: Any) -> None:
-        try:
-            super().__init__(**data)
-        except ValidationError as exc:
-            raise ConfigError(first_error(exc, "fitness", type(self))) from None
 
     @field_validator("metrics")
     @classmethod
@@ -828,3 +837,6 @@ class FitnessSpec(BaseModel):
             arrays["_thresholds"], arrays["_rests"],
         )
         return _combine_array(values, arrays["_weight_grid"], self.mode)
+
+
+FitnessSpec.__init__ = checked_init("fitness")  # type: ignore[method-assign]

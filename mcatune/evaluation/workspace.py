@@ -52,13 +52,12 @@ from pydantic import (
     BeforeValidator,
     ConfigDict,
     Field,
-    ValidationError,
     field_serializer,
 )
 
 from mcatune.conventions import POSE
 from mcatune.errors import ConfigError
-from mcatune.evaluation.indicators import config_problem, first_error
+from mcatune.evaluation.indicators import checked_init, config_problem
 
 WORKSPACE_MODES = ("constraint", "penalty", "off")
 """``constraint``: every feasible candidate ranks ahead of every infeasible one;
@@ -162,12 +161,6 @@ class WorkspaceSpec(BaseModel):
     pose_limits: PoseLimits = Field((), description="a limit per DoF: a number a (+-a) or "
                                                     "[lower < 0, upper > 0], in m or rad")
 
-    def __init__(self, **data: Any) -> None:
-        try:
-            super().__init__(**data)
-        except ValidationError as exc:
-            raise ConfigError(first_error(exc, "workspace", type(self))) from None
-
     @field_serializer("pose_limits")
     def _pose_limits_table(self, value: tuple[tuple[str, tuple[float, float]], ...]
                            ) -> dict[str, list[float]]:
@@ -184,6 +177,9 @@ class WorkspaceSpec(BaseModel):
     def terms(self, use: WorkspaceUse) -> tuple[float, float]:
         """(penalty added to the objective, constraint violation) of ``use``."""
         return rule_terms(self.mode, self.weight, use.violation)
+
+
+WorkspaceSpec.__init__ = checked_init("workspace")  # type: ignore[method-assign]
 
 
 def rule_terms(mode: str, weight: float, violation: float) -> tuple[float, float]:

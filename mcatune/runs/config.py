@@ -1,49 +1,36 @@
-"""The run config's schema: every table and key a run config TOML accepts, with its type
-and range, checked by pydantic v2 before anything else reads the file (``docs/runs.md``).
+"""The building blocks of the run config's schema (:class:`mcatune.runs.tune_config.TuneConfig`
+is the schema; ``docs/config.md`` lists every table and key): the checked value types, the
+key each field comes from, the trace tables' forms, and the one formatter that turns
+pydantic's errors into one line naming the file, the key path and what was expected, e.g.
+``configs/x.toml: [optimizer] max_evaluations: expected an integer >= 1, got "ten"``.
 
-One formatter turns pydantic's errors into one line naming the file, the key path and what
-was expected, e.g. ``configs/x.toml: [optimizer] max_evaluations: expected an integer >= 1,
-got "ten"``. The same field types check a :class:`~mcatune.runs.tune.TuneConfig` built in
-Python (:func:`check_tune_config`, called from its ``__post_init__``), so the two paths
-cannot disagree.
-
-What the schema checks: unknown tables and keys, types (strict: ``3.7`` is not an integer
-and ``"10"`` is not a number; an integer is accepted where a number is expected), ranges
-(budgets >= 1, steps and timeouts > 0, weights >= 0, bounds lower < upper) and plain run
-names (:func:`check_run_name`). What it leaves to the specs that own the meaning, which give
-one-line errors of their own: the trace tables' forms (``[trace]``, ``[validation]``:
-:func:`mcatune.runs.tune.trace_specs`), the ``[workspace]`` values
-(:class:`~mcatune.evaluation.workspace.WorkspaceSpec`), metric and DoF names
-(:class:`~mcatune.evaluation.indicators.FitnessSpec`), multi-objective columns and rules, optimizer
-options (checked by building each optimizer before the run folder exists), parameter
-names (checked against the washout FMU by ``prepare``) and ``[platform] parameters``
-(names and declared ranges, checked against the platform FMU by ``prepare``).
+Types are strict: ``3.7`` is not an integer and ``"10"`` is not a number (an integer is
+accepted where a number is expected); NaN and infinities are refused where a number is
+finite by meaning. A field's ``description`` is what its error says was expected.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import re
 from collections.abc import Mapping, Sequence
-from typing import Annotated, Any, Literal
+from pathlib import Path
+from typing import Annotated, Any
 
-from pydantic import (
-    AfterValidator,
-    BaseModel,
-    ConfigDict,
-    Field,
-    ValidationError,
-    model_validator,
-)
+from pydantic import AfterValidator, BeforeValidator, Field, ValidationError
 
 from mcatune.errors import ConfigError
-from mcatune.evaluation.cues import FalseCueSpec
-from mcatune.evaluation.envelope import EnvelopeSpec
+from mcatune.evaluation.trace_specs import TraceSpec
+from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS, OPTIMIZERS
 
 RUN_NAME_PATTERN = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9._-]*$")
 """A plain run name: letters, digits, ``-``, ``_`` and ``.``, not starting with a dot."""
 
 EXECUTOR_KINDS = ("serial", "process", "dask")
+AUTO_OPTIMIZER = "auto"
+"""``[optimizer] names`` when none is given: the measured best for the problem's size."""
 
 
 def check_run_name(name: Any) -> str:
@@ -82,13 +69,10 @@ def outside_range_without_value(names: Sequence[str] | None,
     return ""
 
 
-def _optimizer_names(value: Any) -> Any:
-    from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS, OPTIMIZERS
-
+def _optimizer_names(names: tuple[str, ...]) -> tuple[str, ...]:
     known = [*OPTIMIZERS, *MULTI_OBJECTIVE_OPTIMIZERS]
-    names = [value] if isinstance(value, str) else list(value)
-    if names == ["auto"]:  # chosen by the problem's size when the search space is known
-        return value
+    if names == (AUTO_OPTIMIZER,):  # chosen by the problem's size when the space is known
+        return names
     if not names:
         raise ValueError(f"at least one optimizer name ({', '.join(known)})")
     for name in names:
@@ -97,30 +81,30 @@ def _optimizer_names(value: Any) -> Any:
                              f"{name!r} is not one")
     if len(set(names)) != len(names):
         raise ValueError("each optimizer once")
-    return value
+    return names
 
 
-def _pair(value: Any) -> Any:
+def _pair(value: tuple[float, float]) -> tuple[float, float]:
     lo, hi = value
     if not lo < hi:
         raise ValueError("[lower, upper] with lower < upper")
-    return value
+    return float(lo), float(hi)
 
 
-def _desc(text: str) -> Any:
-    return Field(default=None, description=text)
+def as_tuple(value: Any) -> Any:
+    """A TOML list (or a Python list) as a tuple; a string as a tuple of one where a list
+    of names is expected is left to the caller."""
+    return tuple(value) if isinstance(value, list) else value
 
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Count = Annotated[int, Field(ge=1)]
-Text = Annotated[str, Field(min_length=1)]
+def _names(value: Any) -> Any:
+    """A name or a list of names as a tuple."""
+    return (value,) if isinstance(value, str) else as_tuple(value)
 
-SCHEDULER_PATTERN = re.compile(
-    r"^(?:[a-z][a-z0-9+]*://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):\d{1,5}$")
-"""A dask scheduler address: an optional protocol, a host (name, IPv4 or [IPv6]) and a
-port, e.g. ``tcp://10.0.0.5:8786`` or ``localhost:8786``."""
+
+def as_path(value: Any) -> Any:
+    """A string as a Path (a Python caller may give either)."""
+    return Path(value) if isinstance(value, str) else value
 
 
 def _scheduler_address(value: str) -> str:
@@ -129,180 +113,177 @@ def _scheduler_address(value: str) -> str:
     return value
 
 
+SCHEDULER_PATTERN = re.compile(
+    r"^(?:[a-z][a-z0-9+]*://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):\d{1,5}$")
+"""A dask scheduler address: an optional protocol, a host (name, IPv4 or [IPv6]) and a
+port, e.g. ``tcp://10.0.0.5:8786`` or ``localhost:8786``."""
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Count = Annotated[int, Field(ge=1)]
+NonNegativeInt = Annotated[int, Field(ge=0)]
+Text = Annotated[str, Field(min_length=1)]
 SchedulerAddress = Annotated[Text, AfterValidator(_scheduler_address)]
 RunName = Annotated[str, AfterValidator(check_run_name)]
-Pair = Annotated[list[Finite], Field(min_length=2, max_length=2), AfterValidator(_pair)]
-OptimizerNames = Annotated[Text | list[Text], AfterValidator(_optimizer_names)]
+Pair = Annotated[tuple[Finite, Finite], BeforeValidator(as_tuple), AfterValidator(_pair)]
+Names = Annotated[tuple[Text, ...], BeforeValidator(as_tuple)]
+OptimizerNames = Annotated[tuple[Text, ...], BeforeValidator(_names),
+                           AfterValidator(_optimizer_names)]
+PathValue = Annotated[Path, BeforeValidator(as_path)]
+Step = Annotated[Positive | None, BeforeValidator(lambda v: None if v == "fmu" else v)]
+"""A solver step in s; ``"fmu"`` in the config (None here): the FMU's own step."""
 
 
-class _Table(BaseModel):
-    model_config = ConfigDict(strict=True, extra="forbid")
+def key(where: str, default: Any = ..., description: str = "", **kw: Any) -> Any:
+    """A TuneConfig field read from the config key ``where`` (``"table.key"``, or
+    ``"table"`` for a field that is a whole table); ``description`` is what its error says
+    was expected and what ``docs/config.md`` lists."""
+    return Field(default, description=description, json_schema_extra={"key": where}, **kw)
 
 
-class RunTable(_Table):
-    name: RunName | None = _desc("a plain run name")
-    output_dir: Text | None = _desc("a folder name (relative to the config)")
-    seed: Annotated[int, Field(ge=0)] | None = _desc("an integer >= 0")
+# --- the trace tables ([trace], [validation]) -----------------------------------------
+
+TRACE_ENTRY_KEYS = tuple(f.name for f in dataclasses.fields(TraceSpec))
+"""Keys of one ``[[trace.files]]`` (or ``[[validation.files]]``) entry: a TraceSpec's."""
+TRACE_DEFAULT_KEYS = tuple(k for k in TRACE_ENTRY_KEYS if k not in ("path", "label", "weight"))
+"""Per-trace keys that may also stand in ``[trace]`` itself, for every trace of it."""
+TRACE_FORMS = {"path": "one file", "paths": "a list of files (with optional weights)",
+               "files": "[[<table>.files]] entries, one per trace"}
+"""The three ways to give a table's traces (exactly one of them)."""
+TRACE_KEYS = (*TRACE_FORMS, "label", "weights", *TRACE_DEFAULT_KEYS)
+"""The trace keys of ``[trace]`` and ``[validation]``."""
 
 
-class _Traces(_Table):
-    """The trace keys (their values are checked by ``trace_specs`` and ``TraceSpec``)."""
-
-    path: Any = None
-    paths: Any = None
-    files: Any = None
-    label: Any = None
-    weights: Any = None
-    mapping: Any = None
-    start_s: Any = None
-    end_s: Any = None
-    fade_in_s: Any = None
-    prepend: Any = None
+def _path(value: str, base: Path) -> Path:
+    p = Path(value)
+    return p if p.is_absolute() else (base / p)
 
 
-class TraceTable(_Traces):
-    aggregate: Any = None
-    quantile: Any = None
+def trace_specs(table: Mapping[str, Any], section: str, base_dir: Path, where: str
+                ) -> tuple[TraceSpec, ...]:
+    """The traces of a ``[trace]`` or ``[validation]`` table (``docs/multitrace.md``):
+    ``path = "a.csv"``, ``paths = [...]`` (with optional ``weights``) or ``[[<section>.files]]``
+    entries; ``mapping``, ``start_s``, ``end_s``, ``fade_in_s``, ``prepend`` in the table
+    apply to every trace, an entry's own keys win. Paths relative to ``base_dir``."""
+    here = f"{where} [{section}]"
+    forms = [k for k in TRACE_FORMS if k in table]
+    if not forms:
+        raise ConfigError(f"{here}: give the traces as path = \"...\", paths = [...] or "
+                          f"[[{section}.files]] entries")
+    if len(forms) > 1:
+        raise ConfigError(f"{here}: give one of path, paths and files, not "
+                          f"{' and '.join(forms)}")
+    form = forms[0]
+    if "label" in table and form != "path":
+        raise ConfigError(f"{here}: label goes with path; with {form}, give each file its "
+                          "label in [[" + section + ".files]]")
+    if "weights" in table and form != "paths":
+        raise ConfigError(f"{here}: weights goes with paths; with {form}, give weight per file"
+                          if form == "files" else f"{here}: weights goes with paths")
+    defaults = {k: table[k] for k in TRACE_DEFAULT_KEYS if k in table}
+    entries: list[tuple[str, dict[str, Any]]] = []
+    if form == "path":
+        entries.append((f"{here} path", {"path": table["path"],
+                                         **({"label": table["label"]} if "label" in table
+                                            else {})}))
+    elif form == "paths":
+        paths = table["paths"]
+        if isinstance(paths, str) or not isinstance(paths, Sequence) or not paths:
+            raise ConfigError(f"{here}: paths must be a non-empty list of file names, got "
+                              f"{paths!r}")
+        weights = table.get("weights")
+        if weights is not None and (isinstance(weights, str) or not isinstance(weights, Sequence)
+                                    or len(weights) != len(paths)):
+            raise ConfigError(f"{here}: weights must be a list of {len(paths)} numbers (one "
+                              f"per path), got {weights!r}")
+        for i, path in enumerate(paths):
+            entry = {"path": path}
+            if weights is not None:
+                entry["weight"] = weights[i]
+            entries.append((f"{here} paths[{i}]", entry))
+    else:
+        files = table["files"]
+        if isinstance(files, Mapping) or not isinstance(files, Sequence) or not files:
+            raise ConfigError(f"{here}: files must be [[{section}.files]] tables, one per trace")
+        for i, entry in enumerate(files):
+            at = f"{here} files[{i}]"
+            if not isinstance(entry, Mapping):
+                raise ConfigError(f"{at}: must be a table (path = ..., ...), got {entry!r}")
+            unknown = sorted(set(entry) - set(TRACE_ENTRY_KEYS))
+            if unknown:
+                raise ConfigError(f"{at}: unknown key(s) {', '.join(unknown)} "
+                                  f"(known: {', '.join(TRACE_ENTRY_KEYS)})")
+            if "path" not in entry:
+                raise ConfigError(f"{at}: path is missing")
+            entries.append((at, dict(entry)))
+    specs = []
+    given_labels: dict[str, str] = {}
+    for at, entry in entries:
+        merged = {**defaults, **entry}
+        for name in ("path", "mapping"):
+            if name in merged and not isinstance(merged[name], str):
+                raise ConfigError(f"{at}: {name} must be a file name, got {merged[name]!r}")
+        if "prepend" in merged and not isinstance(merged["prepend"], bool):
+            raise ConfigError(f"{at}: prepend must be true or false, got {merged['prepend']!r}")
+        for name in ("weight", "start_s", "end_s", "fade_in_s"):
+            value = merged.get(name)
+            if value is not None and (isinstance(value, bool) or not isinstance(
+                    value, int | float) or not math.isfinite(value)):
+                raise ConfigError(f"{at}: {name} must be a finite number, got {value!r}")
+        if "label" in merged:
+            label = merged["label"]
+            if not isinstance(label, str):
+                raise ConfigError(f"{at}: label must be a string, got {label!r}")
+            if label in given_labels:
+                raise ConfigError(f"{at}: label {label!r} is already used by "
+                                  f"{given_labels[label]}")
+            given_labels[label] = at
+        mapping = merged.get("mapping")
+        try:
+            specs.append(TraceSpec(
+                path=_path(merged["path"], base_dir), label=merged.get("label", ""),
+                weight=merged.get("weight", 1.0), start_s=merged.get("start_s"),
+                end_s=merged.get("end_s"),
+                mapping=_path(mapping, base_dir) if mapping else None,
+                fade_in_s=merged.get("fade_in_s", 0.0), prepend=merged.get("prepend", False)))
+        except ConfigError as exc:
+            raise ConfigError(f"{at}: {exc}") from None
+    return tuple(specs)
 
 
-class ValidationTable(_Traces):
-    pass
+def as_specs(value: Any) -> tuple[TraceSpec, ...]:
+    """Traces given programmatically: TraceSpecs, paths, or the plain dicts of
+    :meth:`TraceSpec.describe` (a run's ``traces.json``)."""
+    if value is None:
+        return ()
+    if isinstance(value, str | Path | TraceSpec | Mapping):
+        value = [value]
+    out = []
+    for v in value:
+        if isinstance(v, TraceSpec):
+            out.append(v)
+        elif isinstance(v, Mapping):
+            out.append(TraceSpec(**{k: v[k] for k in TRACE_ENTRY_KEYS
+                                    if k in v and v[k] is not None}))
+        else:
+            out.append(TraceSpec(Path(v)))
+    return tuple(out)
 
 
-Step = Positive | Literal["fmu"]
-
-
-class WashoutTable(_Table):
-    fmu: Text | None = _desc("a .fmu file name or a Modelica class name")
-    solver_step_s: Step | None = _desc('a number of seconds > 0 (or "fmu": the FMU\'s own)')
-
-
-class PlatformTable(_Table):
-    fmu: Text | None = _desc("a .fmu file name or a Modelica class name")
-    mapping: Text | None = _desc("a mapping TOML file name")
-    head_offset_m: Annotated[list[Finite], Field(min_length=3, max_length=3)] | None = \
-        _desc("[x, y, z]: three numbers in m")
-    solver_step_s: Step | None = _desc('a number of seconds > 0 (or "fmu": the FMU\'s own)')
-    parameters: dict[str, Finite] | None = _desc(
-        "a number per platform FMU parameter, e.g. { stroke = 0.4 }")
-
-
-class SearchTable(_Table):
-    free: Literal["all"] | list[Text] | None = _desc('"all" or a list of parameter names')
-    bounds: dict[str, Pair] | None = _desc(
-        "[lower, upper] per parameter: two numbers, lower < upper")
-    values: dict[str, Finite] | None = _desc("a number per parameter")
-    outside_range: list[Text] | None = _desc(
-        "a list of parameter names, each with a number in [search] values")
-
-    @model_validator(mode="after")
-    def _outside_range_has_values(self) -> SearchTable:
-        missing = outside_range_without_value(self.outside_range, self.values)
-        if missing:
-            raise ValueError(missing)
-        return self
-
-
-class FitnessTable(_Table):
-    metrics: Text | list[Text] | None = _desc("a list of metric names")
-    dofs: Text | list[Text] | None = _desc("a list of DoF names")
-    weights: dict[str, NonNegative] | None = _desc("a number >= 0 per DoF, metric or "
-                                                   "'dof.metric'")
-    mode: Text | None = _desc("a combination mode name")
-    ed_window_s: Positive | None = _desc("a number of seconds > 0")
-    thresholds: Literal["off"] | dict[str, NonNegative] | None = _desc(
-        '"off" or a number >= 0 per DoF')
-    compare: Literal["felt", "perceived"] | None = _desc('"felt" or "perceived"')
-
-
-class OptimizerTable(_Table):
-    names: OptimizerNames | None = _desc("a list of optimizer names")
-    max_evaluations: Count | None = _desc("an integer >= 1")
-    max_time_s: Positive | None = _desc("a number of seconds > 0")
-    options: dict[str, dict[str, Any]] | None = _desc("a table of options per optimizer")
-    objectives: Any = None
-    select: Any = None
-
-
-class ExecutionTable(_Table):
-    kind: Literal["serial", "process", "dask"] | None = _desc(
-        'one of "serial", "process", "dask"')
-    n_workers: Count | None = _desc("an integer >= 1 (leave it out for one worker per CPU)")
-    scheduler: SchedulerAddress | None = _desc(
-        "a dask scheduler address such as tcp://host:8786")
-    max_tasks_per_child: Count | None = _desc("an integer >= 1")
-    timeout_s: Positive | None = _desc("a number of seconds > 0")
-    first_timeout_s: Positive | None = _desc("a number of seconds > 0")
-    in_process: bool | None = _desc("true or false")
-    max_memory_growth_mib: Positive | None = _desc("a number of MiB > 0")
-    ship_files: bool | None = _desc("true or false")
-    allowed_failures: Annotated[int, Field(ge=0)] | None = _desc("an integer >= 0")
-
-
-class FrequencyTable(_Table):
-    criteria: Text | None = _desc('a criteria TOML file name or "default"')
-    weight: NonNegative | None = _desc("a number >= 0")
-    mode: Literal["penalty", "constraint"] | None = _desc('"penalty" or "constraint"')
-
-
-class WorkspaceTable(_Table):
-    """The keys of ``[workspace]`` (values checked by :class:`WorkspaceSpec`)."""
-
-    mode: Any = None
-    max_stroke_fraction: Any = None
-    max_velocity_fraction: Any = None
-    weight: Any = None
-    pose_limits: Any = None
-
-
-class ScreeningTable(_Table):
-    """The keys of ``[screening]`` (values checked by
-    :class:`mcatune.tuning.fidelity.ScreeningSpec`)."""
-
-    decimation: Any = None
-    washout_solver_step_s: Any = None
-    platform_solver_step_s: Any = None
-    policy: Any = None
-    margin: Any = None
-    top_k: Any = None
-
-
-class RunConfigFile(_Table):
-    """A run config TOML: its tables."""
-
-    run: RunTable | None = None
-    trace: TraceTable | None = None
-    validation: ValidationTable | None = None
-    washout: WashoutTable | None = None
-    platform: PlatformTable | None = None
-    search: SearchTable | None = None
-    fitness: FitnessTable | None = None
-    optimizer: OptimizerTable | None = None
-    execution: ExecutionTable | None = None
-    frequency: FrequencyTable | None = None
-    workspace: WorkspaceTable | None = None
-    screening: ScreeningTable | None = None
-    false_cues: FalseCueSpec | None = None
-    envelope: EnvelopeSpec | None = None
-
-    @model_validator(mode="after")
-    def _in_process_is_serial(self) -> RunConfigFile:
-        exe = self.execution
-        if exe is not None and exe.in_process and (exe.kind or "process") != "serial":
-            raise ValueError('[execution] in_process is only for kind = "serial"')
-        return self
-
-
-TABLES: dict[str, type[_Table]] = {
-    name: info.annotation.__args__[0]  # type: ignore[union-attr]
-    for name, info in RunConfigFile.model_fields.items()
-}
-"""Each table's model by name."""
-
-
-def table_keys(table: str) -> tuple[str, ...]:
-    """The keys ``[table]`` accepts."""
-    return tuple(TABLES[table].model_fields)
+def trace_entry(spec: TraceSpec) -> dict[str, Any]:
+    """One trace as a resolved ``[[trace.files]]`` entry: every setting, the paths
+    absolute (None: left out)."""
+    out: dict[str, Any] = {"path": str(Path(spec.path).resolve()), "label": spec.label,
+                           "weight": float(spec.weight)}
+    for name in ("start_s", "end_s"):
+        if getattr(spec, name) is not None:
+            out[name] = float(getattr(spec, name))
+    if spec.mapping is not None:
+        out["mapping"] = str(Path(spec.mapping).resolve())
+    out["fade_in_s"] = float(spec.fade_in_s)
+    out["prepend"] = bool(spec.prepend)
+    return out
 
 
 # --- errors as one line -------------------------------------------------------------
@@ -316,13 +297,9 @@ def show(value: Any) -> str:
         return repr(value)
 
 
-def _describe(model: type[BaseModel], name: str) -> str:
-    info = model.model_fields.get(name)
-    return (info.description or "") if info is not None else ""
-
-
-def _walk(data: Any, loc: Sequence[Any]) -> tuple[list[str], Any]:
-    """Follow ``loc`` through the tables: the key path up to the first list, the value."""
+def walk(data: Any, loc: Sequence[Any]) -> tuple[list[str], Any]:
+    """Follow ``loc`` through nested mappings: the key path up to the first non-mapping,
+    and the value there."""
     path: list[str] = []
     node = data
     for part in loc:
@@ -334,154 +311,20 @@ def _walk(data: Any, loc: Sequence[Any]) -> tuple[list[str], Any]:
     return path, node
 
 
-def _expected(err: Mapping[str, Any], model: type[BaseModel], field: str) -> str:
+def expected(err: Mapping[str, Any], description: str) -> str:
+    """What an error says was expected: a validator's own words, else the field's
+    description, else pydantic's message."""
     if err["type"] in ("value_error", "assertion_error"):
         text = str(err.get("ctx", {}).get("error", err["msg"]))
         return text.removeprefix("Value error, ")
-    return _describe(model, field) or err["msg"].lower()
+    return description or str(err["msg"]).lower()
 
 
-def format_validation_error(exc: ValidationError, data: Mapping[str, Any], where: str) -> str:
-    """The first of pydantic's errors of a run config as one line: file, key path, what was
-    expected, what was given."""
-    err = exc.errors(include_url=False)[0]
-    loc = list(err["loc"])
-    if not loc:  # a model-level rule
-        return f"{where}: {_expected(err, RunConfigFile, '')}"
-    table = str(loc[0])
-    if err["type"] == "extra_forbidden" and len(loc) == 1:
-        return (f"{where}: [{table}]: unknown table (known: "
-                f"{', '.join('[' + t + ']' for t in TABLES)})")
-    model = TABLES.get(table)
-    if model is SearchTable and len(loc) == 1 and err["type"] == "value_error":
-        # the table's one rule across keys (outside_range against values)
-        return (f"{where}: [search] outside_range: expected {_expected(err, model, '')}, "
-                f"got {show(data[table].get('outside_range'))}")
-    if model is None or len(loc) == 1:
-        return (f"{where}: [{table}]: expected a table (key = value lines), got "
-                f"{show(data.get(table))}")
-    key = str(loc[1])
-    if err["type"] == "extra_forbidden" and len(loc) == 2:
-        return (f"{where}: [{table}] {key}: unknown key (known: "
-                f"{', '.join(model.model_fields)})")
-    path, value = _walk(data, loc)
-    return (f"{where}: [{table}] {'.'.join(path[1:]) or key}: "
-            f"expected {_expected(err, model, key)}, got {show(value)}")
+def first_problem(exc: ValidationError) -> dict[str, Any]:
+    """The first of pydantic's errors."""
+    return dict(exc.errors(include_url=False)[0])
 
 
-def validate_config(data: Mapping[str, Any], where: str) -> RunConfigFile:
-    """The run config ``data`` (a parsed TOML) checked by the schema; a ConfigError of one
-    line on the first problem."""
-    try:
-        return RunConfigFile.model_validate(dict(data))
-    except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, data, where)) from None
-
-
-# --- the same checks for a TuneConfig built in Python -------------------------------
-
-FIELD_KEYS: dict[str, str] = {
-    "name": "[run] name",
-    "seed": "[run] seed",
-    "washout_solver_step_s": "[washout] solver_step_s",
-    "platform_solver_step_s": "[platform] solver_step_s",
-    "head_offset_m": "[platform] head_offset_m",
-    "platform_parameters": "[platform] parameters",
-    "outside_range": "[search] outside_range",
-    "bounds": "[search] bounds",
-    "values": "[search] values",
-    "optimizers": "[optimizer] names",
-    "max_evaluations": "[optimizer] max_evaluations",
-    "max_time_s": "[optimizer] max_time_s",
-    "executor": "[execution] kind",
-    "n_workers": "[execution] n_workers",
-    "scheduler": "[execution] scheduler",
-    "max_tasks_per_child": "[execution] max_tasks_per_child",
-    "timeout_s": "[execution] timeout_s",
-    "first_timeout_s": "[execution] first_timeout_s",
-    "in_process": "[execution] in_process",
-    "max_memory_growth_mib": "[execution] max_memory_growth_mib",
-    "ship_files": "[execution] ship_files",
-    "allowed_failures": "[execution] allowed_failures",
-    "omct_weight": "[frequency] weight",
-    "omct_mode": "[frequency] mode",
-}
-"""Which config key each checked TuneConfig field comes from (named in its errors)."""
-
-
-class TuneConfigFields(BaseModel):
-    """The checked fields of a TuneConfig, with the config file's types."""
-
-    model_config = ConfigDict(strict=True, extra="ignore")
-
-    name: RunName = Field(description="a plain run name")
-    seed: Annotated[int, Field(ge=0)] = Field(description="an integer >= 0")
-    washout_solver_step_s: Positive | None = Field(description="a number of seconds > 0")
-    platform_solver_step_s: Positive | None = Field(description="a number of seconds > 0")
-    head_offset_m: Annotated[list[Finite], Field(min_length=3, max_length=3)] = Field(
-        description="[x, y, z]: three numbers in m")
-    bounds: dict[str, Pair] = Field(
-        description="[lower, upper] per parameter: two numbers, lower < upper")
-    values: dict[str, Finite] = Field(description="a number per parameter")
-    platform_parameters: dict[str, Finite] = Field(
-        description="a number per platform FMU parameter")
-    outside_range: list[Text] = Field(description="a list of parameter names")
-    optimizers: OptimizerNames = Field(description="a list of optimizer names")
-    max_evaluations: Count | None = Field(description="an integer >= 1")
-    max_time_s: Positive | None = Field(description="a number of seconds > 0")
-    executor: Literal["serial", "process", "dask"] = Field(
-        description='one of "serial", "process", "dask"')
-    n_workers: Count | None = Field(
-        description="an integer >= 1 (None for one worker per CPU)")
-    scheduler: SchedulerAddress | None = Field(
-        description="a dask scheduler address such as tcp://host:8786")
-    max_tasks_per_child: Count | None = Field(description="an integer >= 1")
-    timeout_s: Positive | None = Field(description="a number of seconds > 0")
-    first_timeout_s: Positive | None = Field(description="a number of seconds > 0")
-    in_process: bool = Field(description="true or false")
-    max_memory_growth_mib: Positive | None = Field(description="a number of MiB > 0")
-    ship_files: bool | None = Field(description="true or false")
-    allowed_failures: Annotated[int, Field(ge=0)] | None = Field(
-        description="an integer >= 0")
-    omct_weight: NonNegative = Field(description="a number >= 0")
-    omct_mode: Literal["penalty", "constraint"] = Field(description='"penalty" or "constraint"')
-
-
-def _plain(value: Any) -> Any:
-    """Tuples as lists, numpy scalars as Python numbers (the file's types)."""
-    if isinstance(value, tuple | list):
-        return [_plain(v) for v in value]
-    if isinstance(value, Mapping):
-        return {k: _plain(v) for k, v in value.items()}
-    if hasattr(value, "item") and not isinstance(value, bool | int | float | str):
-        try:
-            return value.item()
-        except (TypeError, ValueError):
-            return value
-    return value
-
-
-def check_tune_config(fields: Mapping[str, Any], where: str = "TuneConfig") -> None:
-    """ConfigError (one line: the field, its config key, what was expected) when a field of
-    a TuneConfig breaks the schema; also when it has neither budget."""
-    data = {k: _plain(fields[k]) for k in TuneConfigFields.model_fields if k in fields}
-    try:
-        TuneConfigFields.model_validate(data)
-    except ValidationError as exc:
-        err = exc.errors(include_url=False)[0]
-        field = str(err["loc"][0])
-        path, value = _walk(data, err["loc"])
-        key = FIELD_KEYS.get(field, field)
-        sub = "." + ".".join(path[1:]) if len(path) > 1 else ""
-        raise ConfigError(f"{where} {field} ({key}{sub}): expected "
-                          f"{_expected(err, TuneConfigFields, field)}, got {show(value)}"
-                          ) from None
-    missing = outside_range_without_value(data.get("outside_range"), data.get("values"))
-    if missing:
-        raise ConfigError(f"{where} outside_range ([search] outside_range): expected {missing}, "
-                          f"got {show(data.get('outside_range'))}")
-    if fields.get("max_evaluations") is None and fields.get("max_time_s") is None:
-        raise ConfigError(f"{where}: [optimizer] needs max_evaluations or max_time_s")
-    if fields.get("in_process") and fields.get("executor") != "serial":
-        raise ConfigError(f'{where}: [execution] in_process is only for kind = "serial"')
-
+def one_line(text: str) -> str:
+    """A message on one line (a value with a newline in it is shown escaped)."""
+    return text.replace("\r", "\\r").replace("\n", "\\n")

@@ -1,293 +1,488 @@
-"""The resolved configuration of a tuning run (:class:`TuneConfig`): the TOML file's tables
-checked by :mod:`mcatune.runs.config` and resolved against the config's folder (FMU and
-trace paths, defaults, the optimizers' options)."""
+"""The run config's schema and a tuning run's resolved settings: :class:`TuneConfig`, a
+pydantic model whose fields are every key of every table of a run config TOML, declared
+once (``docs/config.md`` is generated from it: :func:`config_reference`).
+
+Each field names the config key it is read from (``key("optimizer.max_evaluations", ...)``
+in :mod:`mcatune.runs.config`); the tables a file gives are mapped onto the fields, checked
+and resolved in one step of the model (:meth:`TuneConfig._resolve`: paths against the
+config's folder, the file's defaults, the traces' forms, the envelope's trace ranges), and
+:meth:`TuneConfig.model_dump` gives the tables back, every setting explicit and every path
+absolute: a run's ``config.toml`` is :meth:`TuneConfig.to_toml` (tomli-w), and it reads back
+to an equal config. A bad value is one line naming the file and the key path
+(``x.toml: [run] seed: expected an integer >= 0, got -1``); built in Python, the field and
+its key (``TuneConfig seed ([run] seed): ...``).
+
+What the schema leaves to the stages that own the meaning (each with one-line errors):
+parameter names and ranges (checked against the washout FMU by ``prepare``), ``[platform]
+parameters`` (names and declared ranges, against the platform FMU), the FMU contracts.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import tomllib
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+import typing
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import tomli_w
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    InstanceOf,
+    ValidationError,
+    ValidationInfo,
+    field_serializer,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
 
 from mcatune.errors import ConfigError
 from mcatune.evaluation.cues import FalseCueSpec
 from mcatune.evaluation.envelope import EnvelopeSpec
-from mcatune.evaluation.evaluate import (
+from mcatune.evaluation.evaluate import same_path
+from mcatune.evaluation.indicators import FitnessSpec
+from mcatune.evaluation.trace_specs import (
     DEFAULT_AGGREGATE,
     DEFAULT_PLATFORM_SOLVER_STEP_S,
     DEFAULT_QUANTILE,
     DEFAULT_WASHOUT_SOLVER_STEP_S,
     TraceSpec,
     check_aggregate,
-    same_path,
     unique_labels,
 )
-from mcatune.evaluation.indicators import FitnessSpec
 from mcatune.evaluation.workspace import WorkspaceSpec
 from mcatune.models import DEFAULT_PLATFORM, DEFAULT_WASHOUT
-from mcatune.runs.config import check_tune_config, validate_config
+from mcatune.runs.config import (
+    AUTO_OPTIMIZER,
+    TRACE_DEFAULT_KEYS,
+    TRACE_FORMS,
+    TRACE_KEYS,
+    Count,
+    Finite,
+    Names,
+    NonNegative,
+    NonNegativeInt,
+    OptimizerNames,
+    Pair,
+    PathValue,
+    Positive,
+    RunName,
+    SchedulerAddress,
+    Step,
+    Text,
+    as_specs,
+    as_tuple,
+    expected,
+    first_problem,
+    key,
+    one_line,
+    outside_range_without_value,
+    show,
+    trace_entry,
+    trace_specs,
+    walk,
+)
 from mcatune.tuning.fidelity import ScreeningSpec
-from mcatune.tuning.optimizers import (
-    MULTI_OBJECTIVE_OPTIMIZERS,
-)
-from mcatune.tuning.pareto import SELECTION_RULES
-from mcatune.tuning.store import (
-    CONSTRAINT_VIOLATION,
-    OBJECTIVE_COLUMNS,
-)
+from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS, option_model
+from mcatune.tuning.pareto import OBJECTIVE_COLUMNS, SELECTION_RULES
+from mcatune.tuning.record_file import CONSTRAINT_VIOLATION
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
-"""The checkout (only to read run folders written before the resolved config.toml)."""
+"""The checkout (the demo's configs)."""
 DEFAULT_OBJECTIVES = ("fidelity", "peak_stroke_fraction")
 """What a multi-objective run trades by default: fidelity against the stroke it takes."""
 DEFAULT_SELECT = "best_feasible"
 VIOLATION_COLUMN = CONSTRAINT_VIOLATION
-
-TRACE_FILE_KEYS = ("path", "label", "weight", "mapping", "start_s", "end_s", "fade_in_s",
-                   "prepend")
-"""Keys of one ``[[trace.files]]`` (or ``[[validation.files]]``) entry."""
-TRACE_DEFAULT_KEYS = ("mapping", "start_s", "end_s", "fade_in_s", "prepend")
-"""Per-trace keys that may also stand in ``[trace]`` itself, for every trace of it."""
-TRACE_KEYS = ("path", "paths", "files", "label", "weights", *TRACE_DEFAULT_KEYS)
-TRACES_FILE = "traces.json"
-"""The run's traces as it started (``<run>/traces.json``): a resume must use the same."""
-
-def _check_keys(table: Mapping[str, Any], known: Sequence[str], where: str) -> None:
-    unknown = sorted(set(table) - set(known))
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)} "
-                          f"(known: {', '.join(known)})")
+DEFAULT_MAX_EVALUATIONS = 200
+"""``[optimizer] max_evaluations`` when the config gives no budget at all."""
 
 
 def resolve_fmu(spec: str, base: Path) -> Path:
     """An FMU from a config value: a path to a ``.fmu`` file (relative to the config), or
     a Modelica class name of ``mcatune/modelica/``, built on first use."""
+    from mcatune.builder import ensure_fmu  # lazy: mcatune.builder imports casadi (2.2 s)
+    from mcatune.builder.build import DEFAULT_MODELICA_DIR  # lazy: as above
+    from mcatune.builder.model import mo_files  # lazy: as above
+
     if spec.endswith(".fmu"):
         path = Path(spec)
         path = path if path.is_absolute() else (base / path)
         if not path.exists():
             hint = ""
-            from mcatune.builder.build import DEFAULT_MODELICA_DIR
-
-            if DEFAULT_MODELICA_DIR.is_dir():
-                from mcatune.builder.model import mo_files
-
-                if any(f.stem == path.stem for f in mo_files(DEFAULT_MODELICA_DIR)):
-                    hint = (f" (it is one of ours: build it with "
-                            f"`mcatune build <Package>.{path.stem}`)")
+            if DEFAULT_MODELICA_DIR.is_dir() and any(
+                    f.stem == path.stem for f in mo_files(DEFAULT_MODELICA_DIR)):
+                hint = (f" (it is one of ours: build it with "
+                        f"`mcatune build <Package>.{path.stem}`)")
             raise ConfigError(f"FMU not found: {path}{hint}")
         return path.resolve()
-    from mcatune.builder import ensure_fmu
-
     return ensure_fmu(spec)
 
 
-def _path(value: str, base: Path) -> Path:
-    p = Path(value)
-    return p if p.is_absolute() else (base / p)
+def _fmu_value(spec: str, base: Path) -> str:
+    if spec.endswith(".fmu"):
+        p = Path(spec)
+        return str((p if p.is_absolute() else base / p).resolve())
+    return spec
 
 
-def trace_specs(table: Mapping[str, Any], section: str, base_dir: Path, where: str
-                ) -> tuple[TraceSpec, ...]:
-    """The traces of a ``[trace]`` or ``[validation]`` table (``docs/multitrace.md``):
-    ``path = "a.csv"``, ``paths = [...]`` (with optional ``weights``) or ``[[<section>.files]]``
-    entries; ``mapping``, ``start_s``, ``end_s``, ``fade_in_s``, ``prepend`` in the table
-    apply to every trace, an entry's own keys win. Paths relative to ``base_dir``."""
-    here = f"{where} [{section}]"
-    forms = [k for k in ("path", "paths", "files") if k in table]
-    if not forms:
-        raise ConfigError(f"{here}: give the traces as path = \"...\", paths = [...] or "
-                          f"[[{section}.files]] entries")
-    if len(forms) > 1:
-        raise ConfigError(f"{here}: give one of path, paths and files, not "
-                          f"{' and '.join(forms)}")
-    form = forms[0]
-    if "label" in table and form != "path":
-        raise ConfigError(f"{here}: label goes with path; with {form}, give each file its "
-                          "label in [[" + section + ".files]]")
-    if "weights" in table and form != "paths":
-        raise ConfigError(f"{here}: weights goes with paths; with {form}, give weight per file"
-                          if form == "files" else f"{here}: weights goes with paths")
-    defaults = {k: table[k] for k in TRACE_DEFAULT_KEYS if k in table}
-    entries: list[tuple[str, dict[str, Any]]] = []
-    if form == "path":
-        entries.append((f"{here} path", {"path": table["path"],
-                                         **({"label": table["label"]} if "label" in table
-                                            else {})}))
-    elif form == "paths":
-        paths = table["paths"]
-        if isinstance(paths, str) or not isinstance(paths, Sequence) or not paths:
-            raise ConfigError(f"{here}: paths must be a non-empty list of file names, got "
-                              f"{paths!r}")
-        weights = table.get("weights")
-        if weights is not None and (isinstance(weights, str) or not isinstance(weights, Sequence)
-                                    or len(weights) != len(paths)):
-            raise ConfigError(f"{here}: weights must be a list of {len(paths)} numbers (one "
-                              f"per path), got {weights!r}")
-        for i, path in enumerate(paths):
-            entry = {"path": path}
-            if weights is not None:
-                entry["weight"] = weights[i]
-            entries.append((f"{here} paths[{i}]", entry))
-    else:
-        files = table["files"]
-        if isinstance(files, Mapping) or not isinstance(files, Sequence) or not files:
-            raise ConfigError(f"{here}: files must be [[{section}.files]] tables, one per trace")
-        for i, entry in enumerate(files):
-            at = f"{here} files[{i}]"
-            if not isinstance(entry, Mapping):
-                raise ConfigError(f"{at}: must be a table (path = ..., ...), got {entry!r}")
-            _check_keys(entry, TRACE_FILE_KEYS, at)
-            if "path" not in entry:
-                raise ConfigError(f"{at}: path is missing")
-            entries.append((at, dict(entry)))
-    specs = []
-    given_labels: dict[str, str] = {}
-    for at, entry in entries:
-        merged = {**defaults, **entry}
-        for key in ("path", "mapping"):
-            if key in merged and not isinstance(merged[key], str):
-                raise ConfigError(f"{at}: {key} must be a file name, got {merged[key]!r}")
-        if "prepend" in merged and not isinstance(merged["prepend"], bool):
-            raise ConfigError(f"{at}: prepend must be true or false, got {merged['prepend']!r}")
-        if "label" in merged:
-            label = merged["label"]
-            if not isinstance(label, str):
-                raise ConfigError(f"{at}: label must be a string, got {label!r}")
-            if label in given_labels:
-                raise ConfigError(f"{at}: label {label!r} is already used by "
-                                  f"{given_labels[label]}")
-            given_labels[label] = at
-        mapping = merged.get("mapping")
-        try:
-            specs.append(TraceSpec(
-                path=_path(merged["path"], base_dir), label=merged.get("label", ""),
-                weight=merged.get("weight", 1.0), start_s=merged.get("start_s"),
-                end_s=merged.get("end_s"),
-                mapping=_path(mapping, base_dir) if mapping else None,
-                fade_in_s=merged.get("fade_in_s", 0.0), prepend=merged.get("prepend", False)))
-        except ConfigError as exc:
-            raise ConfigError(f"{at}: {exc}") from None
-    return tuple(specs)
+def _plain(value: Any) -> Any:
+    """numpy scalars as Python numbers, in containers too (a Python caller's values)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_plain(v) for v in value)
+    return value
 
 
-def _as_specs(value: Any) -> tuple[TraceSpec, ...]:
-    """Traces given programmatically (an override): TraceSpecs, paths, or the plain dicts
-    of :meth:`TraceSpec.describe` (a summary's ``traces``)."""
-    if value is None:
-        return ()
-    if isinstance(value, (str, Path, TraceSpec, Mapping)):
-        value = [value]
-    out = []
-    keys = {"path", "label", "weight", "start_s", "end_s", "mapping", "fade_in_s", "prepend"}
-    for v in value:
-        if isinstance(v, TraceSpec):
-            out.append(v)
-        elif isinstance(v, Mapping):
-            out.append(TraceSpec(**{k: v[k] for k in keys if k in v and v[k] is not None}))
-        else:
-            out.append(TraceSpec(Path(v)))
-    return tuple(out)
+class TuneConfig(BaseModel):
+    """A tuning run's settings: the run config's schema (every key of every table, with
+    its type, range and default) and, once validated, the run's resolved settings.
 
+    Read a file with :meth:`from_toml`, its parsed tables with :meth:`from_tables` (or
+    ``TuneConfig.model_validate(tables, context=...)``); build one in Python with field
+    names (``TuneConfig(name="x", trace_path=p, max_evaluations=50)``) and change one with
+    :meth:`replace`: the same checks run every way."""
 
-AUTO_OPTIMIZER = "auto"
-"""``[optimizer] names`` when none is given: the measured best for the problem's size."""
+    model_config = ConfigDict(frozen=True, strict=True, extra="forbid",
+                              arbitrary_types_allowed=True)
 
+    base_dir: PathValue = Field(default_factory=Path.cwd, exclude=True, description=(
+        "where the config's relative paths start (the config file's folder)"))
+    config_text: str = Field("", exclude=True, description="the config file's text")
+    name: RunName = key("run.name", description="a plain run name")
+    output_dir: PathValue = key("run.output_dir", default_factory=lambda: Path.cwd() / "runs",
+                                description="a folder name (relative to the config)")
+    seed: NonNegativeInt = key("run.seed", 1, "an integer >= 0")
+    trace_path: PathValue | None = Field(None, exclude=True, description=(
+        "the first tuning trace's file; another file than the first trace's makes a "
+        "single-trace config on it"))
+    traces: tuple[InstanceOf[TraceSpec], ...] = key(
+        "trace", (), "the tuning traces: path = \"...\", paths = [...] or [[trace.files]]")
+    aggregate: Literal["mean", "max", "quantile"] = key(
+        "trace.aggregate", DEFAULT_AGGREGATE, 'how the traces\' fitness combine: "mean", '
+        '"max" or "quantile"')
+    quantile: Finite = key("trace.quantile", DEFAULT_QUANTILE,
+                           'a number in [0, 1] (with aggregate = "quantile")')
+    validation: tuple[InstanceOf[TraceSpec], ...] = key(
+        "validation", (), "traces not tuned on, re-run at the end (the forms of [trace])")
+    washout_fmu: Text = key("washout.fmu", DEFAULT_WASHOUT,
+                            "a .fmu file name or a Modelica class name")
+    washout_solver_step_s: Step = key(
+        "washout.solver_step_s", DEFAULT_WASHOUT_SOLVER_STEP_S,
+        'a number of seconds > 0 (or "fmu": the FMU\'s own)')
+    platform_fmu: Text = key("platform.fmu", DEFAULT_PLATFORM,
+                             "a .fmu file name or a Modelica class name")
+    platform_mapping: PathValue | None = key("platform.mapping", None,
+                                             "a mapping TOML file name")
+    head_offset_m: Annotated[tuple[Finite, Finite, Finite], BeforeValidator(as_tuple)] = key(
+        "platform.head_offset_m", (0.0, 0.0, 0.0), "[x, y, z]: three numbers in m")
+    platform_solver_step_s: Step = key(
+        "platform.solver_step_s", DEFAULT_PLATFORM_SOLVER_STEP_S,
+        'a number of seconds > 0 (or "fmu": the FMU\'s own)')
+    platform_parameters: dict[str, Finite] = key(
+        "platform.parameters", {}, "a number per platform FMU parameter, e.g. { stroke = 0.4 }")
+    free: Names | None = key("search.free", None, '"all" or a list of parameter names')
+    bounds: dict[str, Pair] = key("search.bounds", {},
+                                  "[lower, upper] per parameter: two numbers, lower < upper")
+    values: dict[str, Finite] = key("search.values", {}, "a number per parameter")
+    outside_range: Names = key(
+        "search.outside_range", (),
+        "a list of parameter names, each with a number in [search] values")
+    fitness: FitnessSpec = key("fitness", default_factory=FitnessSpec,
+                               description="the fitness (FitnessSpec)")
+    optimizers: OptimizerNames = key("optimizer.names", (AUTO_OPTIMIZER,),
+                                     'a list of optimizer names (or "auto")')
+    max_evaluations: Count | None = key("optimizer.max_evaluations", DEFAULT_MAX_EVALUATIONS,
+                                        "an integer >= 1")
+    max_time_s: Positive | None = key("optimizer.max_time_s", None,
+                                      "a number of seconds > 0")
+    optimizer_options: dict[str, dict[str, Any]] = key(
+        "optimizer.options", {}, "a table of options per optimizer")
+    objectives: Names = key("optimizer.objectives", DEFAULT_OBJECTIVES,
+                            "a list of record column names (multi-objective optimizers)")
+    select: str = key("optimizer.select", DEFAULT_SELECT,
+                      f"one of {', '.join(SELECTION_RULES)} (multi-objective optimizers)")
+    executor: Literal["serial", "process", "dask"] = key(
+        "execution.kind", "process", 'one of "serial", "process", "dask"')
+    n_workers: Count | None = key("execution.n_workers", None,
+                                  "an integer >= 1 (leave it out for one worker per CPU)")
+    scheduler: SchedulerAddress | None = key(
+        "execution.scheduler", None, "a dask scheduler address such as tcp://host:8786")
+    max_tasks_per_child: Count | None = key("execution.max_tasks_per_child", None,
+                                            "an integer >= 1")
+    timeout_s: Positive | None = key("execution.timeout_s", None, "a number of seconds > 0")
+    first_timeout_s: Positive | None = key("execution.first_timeout_s", None,
+                                           "a number of seconds > 0")
+    in_process: bool = key("execution.in_process", False, "true or false")
+    max_memory_growth_mib: Positive | None = key("execution.max_memory_growth_mib", None,
+                                                 "a number of MiB > 0")
+    ship_files: bool | None = key("execution.ship_files", None,
+                                  "true or false")
+    allowed_failures: NonNegativeInt | None = key(
+        "execution.allowed_failures", None, "an integer >= 0")
+    omct_criteria: PathValue | None = key(
+        "frequency.criteria", None, 'a criteria TOML file name or "default"')
+    omct_weight: NonNegative = key("frequency.weight", 0.0, "a number >= 0")
+    omct_mode: Literal["penalty", "constraint"] = key("frequency.mode", "penalty",
+                                                      '"penalty" or "constraint"')
+    workspace: WorkspaceSpec = key("workspace", default_factory=WorkspaceSpec,
+                                   description="the workspace rule (WorkspaceSpec)")
+    false_cues: FalseCueSpec = key("false_cues", default_factory=FalseCueSpec,
+                                   description="the false-cue rule (FalseCueSpec)")
+    envelope: EnvelopeSpec | None = key(
+        "envelope", None, "the vehicle's envelope (EnvelopeSpec), every channel resolved")
+    screening: InstanceOf[ScreeningSpec] | None = key(
+        "screening", None, "multi-fidelity screening (ScreeningSpec; opt-in)")
 
-@dataclass(frozen=True)
-class TuneConfig:
-    """A tuning run's settings; :meth:`from_toml` reads and checks a config file."""
+    # --- checks and resolution ------------------------------------------------------
 
-    name: str
-    trace_path: Path
-    """The first tuning trace's file (the only one of a single-trace run)."""
-    output_dir: Path = field(default_factory=lambda: Path.cwd() / "runs")
-    """Where the run folder goes; default the current directory's ``runs/``."""
-    seed: int = 1
-    washout_fmu: str = DEFAULT_WASHOUT
-    washout_solver_step_s: float | None = DEFAULT_WASHOUT_SOLVER_STEP_S
-    platform_fmu: str = DEFAULT_PLATFORM
-    platform_solver_step_s: float | None = DEFAULT_PLATFORM_SOLVER_STEP_S
-    platform_mapping: Path | None = None
-    head_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    platform_parameters: Mapping[str, float] = field(default_factory=dict)
-    """Platform FMU parameter values by name (``[platform] parameters``), e.g. its stroke
-    and speed limit; checked against the platform FMU (names and declared ranges)."""
-    free: tuple[str, ...] | None = None
-    bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
-    values: Mapping[str, float] = field(default_factory=dict)
-    outside_range: tuple[str, ...] = ()
-    """Names in ``values`` allowed outside the washout FMU's declared range
-    (``[search] outside_range``, an explicit opt-in; the summary lists them)."""
-    fitness: FitnessSpec = field(default_factory=FitnessSpec)
-    optimizers: tuple[str, ...] = (AUTO_OPTIMIZER,)
-    max_evaluations: int | None = 200
-    max_time_s: float | None = None
-    optimizer_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
-    objectives: tuple[str, ...] = DEFAULT_OBJECTIVES
-    select: str = DEFAULT_SELECT
-    executor: str = "process"
-    n_workers: int | None = None
-    scheduler: str | None = None
-    max_tasks_per_child: int | None = None
-    omct_criteria: Path | None = None
-    omct_weight: float = 0.0
-    omct_mode: str = "penalty"
-    workspace: WorkspaceSpec = field(default_factory=WorkspaceSpec)
-    base_dir: Path = field(default_factory=Path.cwd)
-    """Where the config's relative paths start (the config file's folder)."""
-    config_text: str = ""
-    traces: tuple[TraceSpec, ...] = ()
-    """The tuning traces (``[trace]``); empty: the one at ``trace_path``. A ``trace_path``
-    other than the first trace's (e.g. ``dataclasses.replace(cfg, trace_path=p)``) makes a
-    single-trace config on that file."""
-    aggregate: str = DEFAULT_AGGREGATE
-    quantile: float = DEFAULT_QUANTILE
-    validation: tuple[TraceSpec, ...] = ()
-    """Traces not tuned on (``[validation]``): the defaults and the tuned set are re-run on
-    them at the end of the run."""
-    timeout_s: float | None = None
-    first_timeout_s: float | None = None
-    in_process: bool = False
-    max_memory_growth_mib: float | None = None
-    ship_files: bool | None = None
-    """dask only: send the FMUs and traces to the workers (default true)."""
-    allowed_failures: int | None = None
-    """dask only: how often a task may lose its worker before it is a failed evaluation."""
-    false_cues: FalseCueSpec = field(default_factory=FalseCueSpec)
-    """How false cues enter the fitness (``[false_cues]``: :class:`mcatune.evaluation.cues.FalseCueSpec`,
-    the same model the config file is checked with)."""
-    envelope: EnvelopeSpec | None = None
-    """The vehicle's envelope (``[envelope]``, :class:`mcatune.evaluation.envelope.EnvelopeSpec`, with
-    every channel's range resolved: the ranges of its traces joined in), or None: no
-    envelope certificate."""
-    screening: ScreeningSpec | None = None
-    """Multi-fidelity screening (``[screening]``, opt-in; :mod:`mcatune.tuning.fidelity`):
-    None evaluates every candidate at full fidelity."""
+    @model_validator(mode="before")
+    @classmethod
+    def _resolve(cls, data: Any, info: ValidationInfo) -> Any:
+        """The tables of a config file as fields (``context={"tables": True, ...}``:
+        :func:`fields_from_tables`), or a Python caller's values with numpy scalars as
+        Python numbers and traces in any form (:func:`~mcatune.runs.config.as_specs`)."""
+        context = info.context or {}
+        if context.get("tables"):
+            data = fields_from_tables(data, context)
+        if not isinstance(data, Mapping):
+            return data
+        data = {k: _plain(v) for k, v in data.items()}
+        for name in ("traces", "validation"):
+            given = data.get(name)
+            if name in data and not (isinstance(given, tuple)
+                                     and all(isinstance(t, TraceSpec) for t in given)):
+                data[name] = as_specs(given)
+        if data.get("free") == "all":
+            data["free"] = None
+        if data.get("omct_criteria") == "default":
+            data["omct_criteria"] = None
+        return data
 
-    def __post_init__(self) -> None:
-        check_tune_config({f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
-        object.__setattr__(self, "output_dir", Path(self.output_dir))
-        object.__setattr__(self, "base_dir", Path(self.base_dir))
-        object.__setattr__(self, "outside_range", tuple(self.outside_range))
-        object.__setattr__(self, "platform_parameters",
-                           {k: float(v) for k, v in dict(self.platform_parameters).items()})
-        traces = _as_specs(self.traces)
-        if not traces or not same_path(traces[0].path, self.trace_path):
-            traces = (TraceSpec(Path(self.trace_path)),)
-        validation = _as_specs(self.validation)
-        labelled = unique_labels((*traces, *validation))  # unique over both, for reports
+    @field_validator("outside_range")
+    @classmethod
+    def _outside_range_has_values(cls, value: tuple[str, ...], info: ValidationInfo
+                                  ) -> tuple[str, ...]:
+        missing = outside_range_without_value(value, info.data.get("values"))
+        if missing:
+            raise ValueError(missing)
+        return value
+
+    @field_validator("optimizer_options")
+    @classmethod
+    def _options_per_optimizer(cls, value: dict[str, dict[str, Any]], info: ValidationInfo
+                               ) -> dict[str, dict[str, Any]]:
+        """Each optimizer's options against its declared types (:func:`option_model`)."""
+        names = info.data.get("optimizers", (AUTO_OPTIMIZER,))
+        not_run = sorted(set(value) - set(names))
+        if not_run and tuple(names) != (AUTO_OPTIMIZER,):
+            raise _problem(f"for optimizer(s) not run: {', '.join(not_run)}",
+                           "optimizer.options", "")
+        for name, options in value.items():
+            try:
+                option_model(name).model_validate(options)
+            except ConfigError as exc:  # not an optimizer
+                raise _problem(str(exc), "optimizer.options", name) from None
+            except ValidationError as exc:
+                err = first_problem(exc)
+                option = ".".join(str(p) for p in err["loc"])
+                if err["type"] == "extra_forbidden":
+                    text = (f"unknown option(s) {option} for optimizer {name!r}; it accepts "
+                            f"{', '.join(option_model(name).model_fields)}")
+                else:
+                    info_ = option_model(name).model_fields.get(str(err["loc"][0]))
+                    text = (f"{option} must be {expected(err, info_.description or '')}, "
+                            f"got {show(err.get('input'))}") if info_ else str(err["msg"])
+                raise _problem(text, f"optimizer.options.{name}", option) from None
+        return {k: dict(v) for k, v in value.items()}
+
+    @model_validator(mode="after")
+    def _check(self, info: ValidationInfo) -> TuneConfig:
+        """The rules across keys; the traces made consistent (``trace_path``, labels)."""
+        where = (info.context or {}).get("where", "TuneConfig")
+        if self.max_evaluations is None and self.max_time_s is None:
+            raise ConfigError(f"{where}: [optimizer] needs max_evaluations or max_time_s")
+        if self.in_process and self.executor != "serial":
+            raise ConfigError(f'{where}: [execution] in_process is only for kind = "serial"')
+        traces = self.traces
+        if self.trace_path is None and not traces:
+            raise ConfigError(f"{where}: [trace] path is missing (or paths = [...], or "
+                              "[[trace.files]])")
+        if not traces or (self.trace_path is not None
+                          and not same_path(traces[0].path, self.trace_path)):
+            traces = (TraceSpec(Path(self.trace_path)),)  # type: ignore[arg-type]
+        labelled = unique_labels((*traces, *self.validation))  # unique over both
         object.__setattr__(self, "traces", labelled[:len(traces)])
-        if self.screening is not None and len(self.traces) > 1:
-            raise ConfigError(f"[screening] works on one trace; this run has "
-                              f"{len(self.traces)} (remove [screening] or tune on one trace)")
         object.__setattr__(self, "validation", labelled[len(traces):])
-        check_aggregate(self.aggregate, self.quantile, [t.weight for t in self.traces])
-        if self.validation:
-            check_aggregate(self.aggregate, self.quantile, [t.weight for t in self.validation],
-                            "[validation]")
+        object.__setattr__(self, "trace_path", self.traces[0].path)
+        if self.screening is not None and len(self.traces) > 1:
+            raise ConfigError(f"{where}: [screening] works on one trace; this run has "
+                              f"{len(self.traces)} (remove [screening] or tune on one trace)")
+        try:
+            check_aggregate(self.aggregate, self.quantile, [t.weight for t in self.traces])
+            if self.validation:
+                check_aggregate(self.aggregate, self.quantile,
+                                [t.weight for t in self.validation], "[validation]")
+        except ConfigError as exc:
+            raise ConfigError(f"{where} [trace] {exc}") from None
+        self._check_pareto(where)
+        return self
+
+    def _check_pareto(self, where: str) -> None:
+        """``objectives`` and ``select`` against the optimizers named; a multi-trace run
+        may also name one trace's figure, ``<label>.<column>``."""
+        here = f"{where} [optimizer]"
+        multi = [n for n in self.optimizers if n in MULTI_OBJECTIVE_OPTIMIZERS]
+        labels = self.labels
+        objectives = list(self.objectives)
+        per_trace = ([f"{label}.{c}" for label in labels for c in OBJECTIVE_COLUMNS
+                      if c != "fitness"] if len(labels) > 1 else [])
+        unknown = [o for o in objectives if o not in OBJECTIVE_COLUMNS and o not in per_trace]
+        if unknown:
+            more = (f", or <trace>.<column> with a trace of {', '.join(labels)}"
+                    if len(labels) > 1 else "")
+            raise ConfigError(f"{here} objectives: unknown column(s) "
+                              f"{', '.join(map(repr, unknown))} (choose from "
+                              f"{', '.join(OBJECTIVE_COLUMNS)}{more})")
+        repeated = sorted({o for o in objectives if objectives.count(o) > 1})
+        if repeated:
+            raise ConfigError(f"{here} objectives: {', '.join(map(repr, repeated))} given "
+                              "twice")
+        if multi and len(objectives) < 2:
+            raise ConfigError(f"{here} objectives: a multi-objective optimizer needs at "
+                              f"least 2, got {len(objectives)}")
+        if self.select not in SELECTION_RULES:
+            raise ConfigError(f"{here} select must be one of {', '.join(SELECTION_RULES)}, "
+                              f"got {self.select!r}")
+        for name in multi:
+            if "n_objectives" in self.optimizer_options.get(name, {}):
+                raise ConfigError(f"{where} [optimizer.options.{name}] n_objectives is set "
+                                  "by [optimizer] objectives; remove it")
+
+    # --- the resolved tables --------------------------------------------------------
+
+    @field_serializer("output_dir", "platform_mapping")
+    def _absolute(self, value: Path | None) -> str | None:
+        return None if value is None else str(Path(value).resolve())
+
+    @field_serializer("omct_criteria")
+    def _criteria(self, value: Path | None) -> str:
+        return "default" if value is None else str(Path(value).resolve())
+
+    @field_serializer("washout_fmu", "platform_fmu")
+    def _fmu(self, value: str) -> str:
+        return _fmu_value(value, Path(self.base_dir))
+
+    @field_serializer("washout_solver_step_s", "platform_solver_step_s")
+    def _step(self, value: float | None) -> float | str:
+        return "fmu" if value is None else float(value)
+
+    @field_serializer("free")
+    def _free(self, value: tuple[str, ...] | None) -> str | list[str]:
+        return "all" if value is None else list(value)
+
+    @field_serializer("traces", "validation")
+    def _traces(self, value: tuple[TraceSpec, ...]) -> list[dict[str, Any]]:
+        return [trace_entry(t) for t in value]
+
+    @field_serializer("screening")
+    def _screening(self, value: ScreeningSpec | None) -> dict[str, Any] | None:
+        return None if value is None else dataclasses.asdict(value)
+
+    @field_serializer("envelope")
+    def _envelope(self, value: EnvelopeSpec | None) -> dict[str, Any] | None:
+        if value is None:
+            return None
+        return {k: [float(v[0]), float(v[1])] for k, v in
+                value.model_dump(exclude={"traces"}).items() if v is not None}
+
+    @model_serializer(mode="wrap")
+    def _tables(self, handler: Any) -> dict[str, Any]:
+        """The config's tables: each field at its key, None left out (the key's default),
+        ``objectives`` and ``select`` only with a multi-objective optimizer."""
+        flat = handler(self)
+        if not isinstance(flat, dict) or set(flat) - set(FIELD_KEYS):
+            return flat
+        if not any(n in MULTI_OBJECTIVE_OPTIMIZERS for n in self.optimizers):
+            flat.pop("objectives", None)
+            flat.pop("select", None)
+        tables: dict[str, Any] = {}
+        for name, value in flat.items():
+            value = _without_none(value)
+            if value is None:
+                continue
+            table, _, sub = FIELD_KEYS[name].partition(".")
+            if name in ("traces", "validation"):
+                if value:
+                    tables.setdefault(table, {})["files"] = value
+            elif sub:
+                tables.setdefault(table, {})[sub] = value
+            else:
+                tables[table] = value
+        if self.aggregate != "quantile":
+            tables["trace"].pop("quantile", None)
+        return tables
+
+    def to_toml(self, header: str = "") -> str:
+        """The resolved config as TOML (tomli-w), after an optional header line: what a
+        run's ``config.toml`` holds; :meth:`from_toml` reads it back to an equal config."""
+        text = tomli_w.dumps(self.model_dump(mode="json"))
+        return f"{header}\n{text}" if header else text
+
+    def __eq__(self, other: object) -> bool:
+        """Equal settings (the resolved tables); where it was read from does not count."""
+        return type(other) is type(self) and self.model_dump() == other.model_dump()  # type: ignore[union-attr]
+
+    def __hash__(self) -> int:
+        return hash(self.to_toml())
+
+    # --- reading and changing -------------------------------------------------------
+
+    @classmethod
+    def from_toml(cls, path: str | Path, **overrides: Any) -> TuneConfig:
+        """The config file at ``path``; ``overrides`` replace fields (None: not given)."""
+        path = Path(path)
+        if not path.exists():
+            raise ConfigError(f"config file not found: {path}")
+        text = path.read_text(encoding="utf-8")
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: invalid TOML ({exc})") from exc
+        return cls.from_tables(data, base_dir=path.resolve().parent, config_text=text,
+                               where=str(path), **overrides)
+
+    @classmethod
+    def from_tables(cls, data: Mapping[str, Any], base_dir: Path | None = None,
+                    config_text: str = "", where: str = "config", **overrides: Any
+                    ) -> TuneConfig:
+        """A config from its tables (a parsed TOML): ``model_validate`` with the tables'
+        context; relative paths start at ``base_dir`` (default the current directory);
+        ``overrides`` replace fields (None: not given). A bad value is a ConfigError of
+        one line naming ``where`` and the key."""
+        context = {"tables": True, "where": where, "config_text": config_text,
+                   "base_dir": Path.cwd() if base_dir is None else Path(base_dir),
+                   "overrides": {k: v for k, v in overrides.items() if v is not None}}
+        try:
+            return cls.model_validate(data, context=context)
+        except ValidationError as exc:
+            raise ConfigError(file_error(exc, data, context)) from None
+
+    def replace(self, **changes: Any) -> TuneConfig:
+        """This config with ``changes`` (field names), checked again like a new one."""
+        fields = {name: getattr(self, name) for name in type(self).model_fields}
+        if "traces" in changes and "trace_path" not in changes:
+            fields["trace_path"] = None
+        return type(self)(**{**fields, **changes})
 
     @property
     def run_dir(self) -> Path:
@@ -306,206 +501,271 @@ class TuneConfig:
         constrained = "constraint" in (self.workspace.mode, self.false_cues.mode)
         return VIOLATION_COLUMN if constrained else None
 
-    @classmethod
-    def from_toml(cls, path: str | Path, **overrides: Any) -> TuneConfig:
-        path = Path(path)
-        if not path.exists():
-            raise ConfigError(f"config file not found: {path}")
-        text = path.read_text(encoding="utf-8")
+
+def _without_none(value: Any) -> Any:
+    """``value`` with the None entries of its tables left out (TOML has no null: a key
+    left out takes its default, which is None where None is a setting)."""
+    if isinstance(value, dict):
+        return {k: _without_none(v) for k, v in value.items() if v is not None}
+    return value
+
+
+def _checked_init(self: TuneConfig, /, **data: Any) -> None:
+    """``TuneConfig(**fields)``: pydantic's validation, its error one line naming the field
+    and its config key (a ConfigError)."""
+    try:
+        self.__pydantic_validator__.validate_python(data, self_instance=self)
+    except ValidationError as exc:
+        raise ConfigError(python_error(exc, data)) from None
+
+
+# Set after the class is built, so that pydantic's schema has no custom __init__ and
+# model_validate keeps its context (the tables' form); a call in Python comes here.
+TuneConfig.__init__ = _checked_init  # type: ignore[method-assign]
+
+FIELD_KEYS: dict[str, str] = {
+    name: info.json_schema_extra["key"]  # type: ignore[index]
+    for name, info in TuneConfig.model_fields.items()
+    if isinstance(info.json_schema_extra, dict)}
+"""The config key of each field (``"table.key"``, or ``"table"`` for a whole table)."""
+
+TABLES: dict[str, dict[str, str]] = {}
+"""Each table's keys and the field each is read into (``"*"``: a whole-table field)."""
+for _name, _where in FIELD_KEYS.items():
+    _table, _, _sub = _where.partition(".")
+    TABLES.setdefault(_table, {})[_sub or "*"] = _name
+WHOLE_TABLES = {t: keys["*"] for t, keys in TABLES.items() if "*" in keys}
+"""Tables read whole into one field (a spec, or the traces)."""
+TRACE_TABLES = ("trace", "validation")
+
+
+def table_keys(table: str) -> tuple[str, ...]:
+    """The keys ``[table]`` accepts."""
+    keys = [k for k in TABLES[table] if k != "*"]
+    if table in TRACE_TABLES:
+        keys = [*TRACE_KEYS, *keys]
+    elif table in WHOLE_TABLES:
+        model = field_class(WHOLE_TABLES[table])
+        if model is not None and issubclass(model, BaseModel):
+            keys = list(model.model_fields)
+        elif dataclasses.is_dataclass(model):
+            keys = [f.name for f in dataclasses.fields(model)]
+    return tuple(keys)
+
+
+def field_class(field: str) -> type | None:
+    """The class a field holds (``FitnessSpec`` for ``fitness``, ``ScreeningSpec`` for
+    ``screening``), None for a plain value."""
+    todo = [TuneConfig.model_fields[field].annotation]
+    while todo:
+        arg = todo.pop(0)
+        if typing.get_origin(arg) is Annotated:
+            todo.insert(0, typing.get_args(arg)[0])
+        elif isinstance(arg, type) and arg is not type(None) and (
+                issubclass(arg, BaseModel) or dataclasses.is_dataclass(arg)):
+            return arg
+        else:
+            todo.extend(typing.get_args(arg))
+    return None
+
+
+def _problem(text: str, table: str, at: str) -> PydanticCustomError:
+    """An error said as is, at ``[table] at`` (a key below the field's own)."""
+    return PydanticCustomError("config_problem", "{problem}",
+                               {"problem": text, "table": table, "at": at})
+
+
+# --- the file's tables as fields ----------------------------------------------------
+
+
+def fields_from_tables(data: Any, context: Mapping[str, Any]) -> dict[str, Any]:
+    """The fields of a config file's tables: each key into its field, unknown tables and
+    keys refused, relative paths resolved against ``context["base_dir"]``, the traces'
+    forms read, the envelope's trace ranges joined in, the file's defaults (the file's
+    stem as run name; no evaluation budget once a time budget is given), then
+    ``context["overrides"]``."""
+    where, base = context["where"], Path(context["base_dir"])
+    overrides = dict(context.get("overrides") or {})
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: expected tables (a parsed TOML), got {show(data)}")
+    out: dict[str, Any] = {"base_dir": base, "config_text": context.get("config_text", "")}
+    for table, content in data.items():
+        if table not in TABLES:
+            raise ConfigError(f"{where}: [{table}]: unknown table (known: "
+                              f"{', '.join('[' + t + ']' for t in TABLES)})")
+        if not isinstance(content, Mapping):
+            raise ConfigError(f"{where}: [{table}]: expected a table (key = value lines), "
+                              f"got {show(content)}")
+        if table in WHOLE_TABLES and table not in TRACE_TABLES:
+            out[WHOLE_TABLES[table]] = dict(content)
+            continue
+        known = table_keys(table)
+        for name, value in content.items():
+            if name not in known:
+                raise ConfigError(f"{where}: [{table}] {name}: unknown key (known: "
+                                  f"{', '.join(known)})")
+            if name in TABLES[table]:
+                out[TABLES[table][name]] = value
+    for name in ("output_dir", "platform_mapping", "omct_criteria"):
+        value = out.get(name)
+        if isinstance(value, str) and value and value != "default":
+            out[name] = base / value if not Path(value).is_absolute() else Path(value)
+    trace = dict(data.get("trace") or {})
+    given = overrides.get("traces")
+    if given is not None and not isinstance(given, str | Path) and given and all(
+            isinstance(v, str | Path) for v in given):
+        # files named on the command line: like [trace] paths, with the table's defaults
+        table = {k: trace[k] for k in TRACE_DEFAULT_KEYS if k in trace}
+        table["paths"] = [str(Path(v).absolute()) for v in given]
+        overrides["traces"] = trace_specs(table, "trace", base, f"{where} (--trace)")
+    if any(k in trace for k in TRACE_FORMS):
+        out["traces"] = trace_specs(trace, "trace", base, where)
+    elif overrides.get("traces") is None and overrides.get("trace_path") is None:
+        raise ConfigError(f"{where}: [trace] path is missing (or paths = [...], or "
+                          "[[trace.files]])")
+    if "quantile" in trace and trace.get("aggregate", DEFAULT_AGGREGATE) != "quantile":
+        raise ConfigError(f"{where} [trace] quantile goes with aggregate = \"quantile\"")
+    if "validation" in data:
+        out["validation"] = trace_specs(data["validation"], "validation", base, where)
+    optimizer = data.get("optimizer") or {}
+    if "max_time_s" in optimizer and "max_evaluations" not in optimizer:
+        out["max_evaluations"] = None
+    names = optimizer.get("names", (AUTO_OPTIMIZER,))
+    names = [names] if isinstance(names, str) else list(names) if isinstance(
+        names, list | tuple) else []
+    given_pareto = [k for k in ("objectives", "select") if k in optimizer]
+    if given_pareto and not any(n in MULTI_OBJECTIVE_OPTIMIZERS for n in names):
+        verb = "apply" if len(given_pareto) > 1 else "applies"
+        raise ConfigError(f"{where} [optimizer] {' and '.join(given_pareto)} {verb} only to "
+                          f"multi-objective optimizers ({', '.join(MULTI_OBJECTIVE_OPTIMIZERS)}"
+                          "), none of which is in names")
+    if isinstance(out.get("envelope"), Mapping):
         try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: invalid TOML ({exc})") from exc
-        return cls.from_dict(data, base_dir=path.resolve().parent, config_text=text,
-                             where=str(path), **overrides)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any], base_dir: Path | None = None,
-                  config_text: str = "", where: str = "config", **overrides: Any
-                  ) -> TuneConfig:
-        """A config from its tables (a parsed TOML), checked by the schema
-        (:mod:`mcatune.runs.config`) first; relative paths start at ``base_dir`` (default the
-        current directory); ``overrides`` replace fields (None: not given)."""
-        base_dir = Path.cwd() if base_dir is None else Path(base_dir)
-        validate_config(data, where)
-        run, trace = data.get("run", {}), data.get("trace", {})
-        wash, plat = data.get("washout", {}), data.get("platform", {})
-        search, opt = data.get("search", {}), data.get("optimizer", {})
-        exe = data.get("execution", {})
-        freq = data.get("frequency", {})
-        criteria = freq.get("criteria", "default")
-        given = overrides.get("traces")
-        if given is not None and not isinstance(given, (str, Path)) and given and all(
-                isinstance(v, (str, Path)) for v in given):
-            # files named on the command line: like [trace] paths, with the table's defaults
-            table = {k: trace[k] for k in TRACE_DEFAULT_KEYS if k in trace}
-            table["paths"] = [str(Path(v).absolute()) for v in given]
-            overrides = {**overrides, "traces": trace_specs(table, "trace", base_dir,
-                                                            f"{where} (--trace)")}
-        if not any(k in trace for k in ("path", "paths", "files")) and \
-                overrides.get("traces") is None and overrides.get("trace_path") is None:
-            raise ConfigError(f"{where}: [trace] path is missing (or paths = [...], or "
-                              "[[trace.files]])")
-        traces = (trace_specs(trace, "trace", base_dir, where)
-                  if any(k in trace for k in ("path", "paths", "files")) else ())
-        validation = (trace_specs(data["validation"], "validation", base_dir, where)
-                      if "validation" in data else ())
-        aggregate = trace.get("aggregate", DEFAULT_AGGREGATE)
-        quantile = trace.get("quantile", DEFAULT_QUANTILE)
-        if "quantile" in trace and aggregate != "quantile":
-            raise ConfigError(f"{where} [trace] quantile goes with aggregate = \"quantile\"")
-        check_aggregate(aggregate, quantile, [t.weight for t in traces], f"{where} [trace]")
-        free = search.get("free", "all")
-        if isinstance(free, str):
-            if free != "all":
-                raise ConfigError(f"{where}: [search] free must be \"all\" or a list of names")
-            free = None
-        bounds = {}
-        for name, pair in search.get("bounds", {}).items():
-            if not (isinstance(pair, Sequence) and len(pair) == 2):
-                raise ConfigError(f"{where}: [search.bounds] {name} must be [lower, upper]")
-            bounds[name] = (float(pair[0]), float(pair[1]))
-        names = opt.get("names", [AUTO_OPTIMIZER])
-        names = [names] if isinstance(names, str) else list(names)
-        options = opt.get("options", {})
-        unknown_opt = sorted(set(options) - set(names))
-        if unknown_opt and names != [AUTO_OPTIMIZER]:
-            raise ConfigError(f"{where}: [optimizer.options] for optimizer(s) not run: "
-                              f"{', '.join(unknown_opt)}")
-        labels = [t.label for t in unique_labels(_as_specs(overrides.get("traces"))
-                                                 or traces)]
-        objectives, select = _pareto_keys(opt, names, options, where, labels)
-        mapping = plat.get("mapping") or None
-        max_eval = opt.get("max_evaluations", 200 if "max_time_s" not in opt else None)
-        kwargs: dict[str, Any] = dict(
-            name=str(run.get("name", Path(where).stem)),
-            trace_path=traces[0].path if traces else Path("none"),
-            traces=traces,
-            aggregate=str(aggregate),
-            quantile=float(quantile),
-            validation=validation,
-            output_dir=(_path(run["output_dir"], base_dir) if "output_dir" in run
-                        else Path.cwd() / "runs"),
-            seed=int(run.get("seed", 1)),
-            washout_fmu=str(wash.get("fmu", DEFAULT_WASHOUT)),
-            washout_solver_step_s=_step(wash.get("solver_step_s",
-                                                 DEFAULT_WASHOUT_SOLVER_STEP_S)),
-            platform_solver_step_s=_step(plat.get("solver_step_s",
-                                                  DEFAULT_PLATFORM_SOLVER_STEP_S)),
-            platform_fmu=str(plat.get("fmu", DEFAULT_PLATFORM)),
-            platform_mapping=_path(mapping, base_dir) if mapping else None,
-            head_offset_m=tuple(float(v) for v in plat.get("head_offset_m", (0, 0, 0))),
-            platform_parameters={k: float(v) for k, v in plat.get("parameters", {}).items()},
-            free=tuple(free) if free is not None else None,
-            bounds=bounds,
-            values={k: float(v) for k, v in search.get("values", {}).items()},
-            outside_range=tuple(search.get("outside_range", ())),
-            fitness=FitnessSpec.from_dict(_fitness_table(data.get("fitness", {}))),
-            optimizers=tuple(names),
-            max_evaluations=None if max_eval is None else int(max_eval),
-            max_time_s=opt.get("max_time_s"),
-            optimizer_options={k: dict(v) for k, v in options.items()},
-            objectives=objectives,
-            select=select,
-            executor=str(exe.get("kind", "process")),
-            n_workers=exe.get("n_workers"),
-            scheduler=exe.get("scheduler") or None,
-            max_tasks_per_child=exe.get("max_tasks_per_child"),
-            timeout_s=exe.get("timeout_s"),
-            first_timeout_s=exe.get("first_timeout_s"),
-            in_process=exe.get("in_process", False),
-            max_memory_growth_mib=exe.get("max_memory_growth_mib"),
-            ship_files=exe.get("ship_files"),
-            allowed_failures=exe.get("allowed_failures"),
-            omct_criteria=None if criteria == "default" else _path(criteria, base_dir),
-            omct_weight=float(freq.get("weight", 0.0)),
-            omct_mode=str(freq.get("mode", "penalty")),
-            workspace=WorkspaceSpec.from_dict(data.get("workspace", {}),
-                                              where=f"{where} [workspace]"),
-            false_cues=FalseCueSpec.model_validate(data.get("false_cues", {})),
-            envelope=(_resolved_envelope(data["envelope"], base_dir, f"{where} [envelope]")
-                      if "envelope" in data else None),
-            screening=(ScreeningSpec.from_table(data["screening"], f"{where} [screening]")
-                       if "screening" in data else None),
-            base_dir=base_dir,
-            config_text=config_text,
-        )
-        for key, value in overrides.items():
-            if value is None:
-                continue
-            if key not in kwargs:
-                raise ConfigError(f"unknown override {key!r}")
-            if key in ("traces", "validation"):
-                value = _as_specs(value)
-            kwargs[key] = Path(value) if isinstance(kwargs[key], Path) else value
-        if overrides.get("traces") is not None and overrides.get("trace_path") is None:
-            kwargs["trace_path"] = kwargs["traces"][0].path
-        if kwargs["max_evaluations"] is None and kwargs["max_time_s"] is None:
-            raise ConfigError(f"{where}: [optimizer] needs max_evaluations or max_time_s")
-        try:
-            return cls(**kwargs)
-        except ConfigError as exc:  # an override the file did not check
-            raise ConfigError(f"{where}: {exc}") from None
-
-
-def _resolved_envelope(table: Mapping[str, Any], base_dir: Path, where: str) -> EnvelopeSpec:
-    """An ``[envelope]`` table with its traces' ranges joined in: every channel explicit,
-    so the run's recorded config does not depend on those files any more."""
-    ranges = EnvelopeSpec.from_table(table, where).ranges(base_dir)
-    return EnvelopeSpec(**ranges)
-
-
-def _step(value: Any) -> float | None:
-    """A ``solver_step_s`` value: ``"fmu"`` is the FMU's own step (None)."""
-    return None if value == "fmu" else float(value)
-
-
-def _pareto_keys(opt: Mapping[str, Any], names: Sequence[str], options: Mapping[str, Any],
-                 where: str, labels: Sequence[str] = ()) -> tuple[tuple[str, ...], str]:
-    """``[optimizer] objectives`` and ``select``, checked against the optimizers named; a
-    multi-trace run may also name one trace's figure, ``<label>.<column>``."""
-    here = f"{where} [optimizer]"
-    multi = [n for n in names if n in MULTI_OBJECTIVE_OPTIMIZERS]
-    given = [k for k in ("objectives", "select") if k in opt]
-    if given and not multi:
-        verb = "apply" if len(given) > 1 else "applies"
-        raise ConfigError(f"{here} {' and '.join(given)} {verb} only to multi-objective "
-                          f"optimizers ({', '.join(MULTI_OBJECTIVE_OPTIMIZERS)}), none of "
-                          "which is in names")
-    objectives = opt.get("objectives", list(DEFAULT_OBJECTIVES))
-    if isinstance(objectives, str) or not isinstance(objectives, Sequence) or not all(
-            isinstance(o, str) for o in objectives):
-        raise ConfigError(f"{here} objectives must be a list of record column names, "
-                          f"got {objectives!r}")
-    per_trace = ([f"{label}.{c}" for label in labels for c in OBJECTIVE_COLUMNS
-                  if c != "fitness"] if len(labels) > 1 else [])
-    unknown = [o for o in objectives if o not in OBJECTIVE_COLUMNS and o not in per_trace]
-    if unknown:
-        more = (f", or <trace>.<column> with a trace of {', '.join(labels)}"
-                if len(labels) > 1 else "")
-        raise ConfigError(f"{here} objectives: unknown column(s) "
-                          f"{', '.join(map(repr, unknown))} (choose from "
-                          f"{', '.join(OBJECTIVE_COLUMNS)}{more})")
-    repeated = sorted({o for o in objectives if objectives.count(o) > 1})
-    if repeated:
-        raise ConfigError(f"{here} objectives: {', '.join(map(repr, repeated))} given twice")
-    if multi and len(objectives) < 2:
-        raise ConfigError(f"{here} objectives: a multi-objective optimizer needs at least 2, "
-                          f"got {len(objectives)}")
-    select = opt.get("select", DEFAULT_SELECT)
-    if select not in SELECTION_RULES:
-        raise ConfigError(f"{here} select must be one of {', '.join(SELECTION_RULES)}, "
-                          f"got {select!r}")
-    for name in multi:
-        if "n_objectives" in options.get(name, {}):
-            raise ConfigError(f"{where} [optimizer.options.{name}] n_objectives is set by "
-                              "[optimizer] objectives; remove it")
-    return tuple(objectives), str(select)
-
-
-def _fitness_table(table: Mapping[str, Any]) -> dict[str, Any]:
-    out = dict(table)
-    for key in ("metrics", "dofs"):
-        if key in out:
-            out[key] = tuple(out[key])
+            spec = EnvelopeSpec.model_validate(out["envelope"])
+        except ValidationError:
+            pass  # said by the model's own check, one line naming the key
+        else:  # every channel explicit: the recorded config needs no trace file
+            out["envelope"] = EnvelopeSpec(**spec.ranges(base))
+    if isinstance(out.get("screening"), Mapping):
+        out["screening"] = ScreeningSpec.from_table(out["screening"], f"{where} [screening]")
+    out.setdefault("name", Path(where).stem)
+    for name, value in overrides.items():
+        if name not in TuneConfig.model_fields or name in ("base_dir", "config_text"):
+            raise ConfigError(f"unknown override {name!r}")
+        out[name] = value
+    if overrides.get("traces") is not None and overrides.get("trace_path") is None:
+        out["trace_path"] = None
     return out
+
+
+# --- errors -------------------------------------------------------------------------
+
+
+def _key_path(field: str, sub: list[str]) -> tuple[str, str]:
+    """``("[optimizer]", "max_evaluations")`` for a field and the keys below it."""
+    where = FIELD_KEYS.get(field, field)
+    table, _, name = where.partition(".")
+    return f"[{table}]", ".".join([name, *sub] if name else sub)
+
+
+def _error_parts(exc: ValidationError, data: Mapping[str, Any]
+                 ) -> tuple[str, str, str, str]:
+    """(field, table, key path, what is wrong) of the first error."""
+    err = first_problem(exc)
+    loc = [str(p) for p in err["loc"]]
+    field = loc[0] if loc else ""
+    path, value = walk(data, loc)
+    table, name = _key_path(field, path[1:] if path else loc[1:2])
+    ctx = err.get("ctx") or {}
+    if err["type"] == "config_problem":
+        if ctx.get("table"):
+            table, name = f"[{ctx['table']}]", str(ctx.get("at") or "")
+        return field, table, name, str(ctx.get("problem", err["msg"]))
+    if err["type"] == "extra_forbidden":
+        if len(loc) == 1:
+            return field, "", field, f"unknown field (known: {', '.join(FIELD_KEYS)})"
+        model = _model_at(field)
+        known = f" (known: {', '.join(model.model_fields)})" if model else ""
+        return field, table, name, f"unknown key{known}"
+    info = TuneConfig.model_fields.get(field)
+    description = info.description if info is not None else ""
+    model = _model_at(field)
+    if model is not None and len(loc) > 1 and loc[1] in model.model_fields:
+        description = model.model_fields[loc[1]].description or ""
+    return field, table, name, f"expected {expected(err, description or '')}, got {show(value)}"
+
+
+def _model_at(field: str) -> type[BaseModel] | None:
+    """The model of a whole-table field (FitnessSpec, WorkspaceSpec, ...), else None."""
+    if field not in TuneConfig.model_fields:
+        return None
+    model = field_class(field)
+    return model if model is not None and issubclass(model, BaseModel) else None
+
+
+def python_error(exc: ValidationError, data: Mapping[str, Any]) -> str:
+    """A TuneConfig built in Python: ``TuneConfig seed ([run] seed): expected ...``."""
+    field, table, name, text = _error_parts(exc, data)
+    if not table:
+        return one_line(f"TuneConfig {field}: {text}")
+    return one_line(f"TuneConfig {field} ({table} {name}): {text}")
+
+
+def file_error(exc: ValidationError, data: Mapping[str, Any], context: Mapping[str, Any]
+               ) -> str:
+    """A config file's: ``x.toml: [run] seed: expected an integer >= 0, got -1`` (an
+    override's is said as a field's, after the file's name)."""
+    where = context["where"]
+    try:
+        flat = fields_from_tables(data, context)
+    except ConfigError:
+        flat = {}
+    err = first_problem(exc)
+    field = str(err["loc"][0]) if err["loc"] else ""
+    if field in (context.get("overrides") or {}):
+        return f"{where}: {python_error(exc, flat)}"
+    _, table, name, text = _error_parts(exc, flat)
+    return one_line(f"{where}: {table} {name}: {text}" if name else f"{where}: {table}: {text}")
+
+
+# --- the reference ------------------------------------------------------------------
+
+
+def config_reference() -> str:
+    """``docs/config.md``: every table and key of the schema, its type and default (the
+    test suite checks the file is this text)."""
+    lines = ["# The run config: every table and key", "",
+             "Generated from the schema (`mcatune.runs.tune_config.TuneConfig`; regenerate "
+             "with `python -c \"from mcatune.runs.tune_config import config_reference; "
+             "print(config_reference(), end='')\" > docs/config.md`). A key left out takes "
+             "its default; a bad value is one line naming the file and the key path. "
+             "`docs/runs.md` explains the run and its folder.", ""]
+    for table, keys in TABLES.items():
+        lines += [f"## [{table}]", "", "| key | expected | default |", "|---|---|---|"]
+        for name in table_keys(table):
+            field = keys.get(name)
+            description, default = _describe(table, name, field)
+            lines.append(f"| `{name}` | {description} | {default} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _describe(table: str, name: str, field: str | None) -> tuple[str, str]:
+    """What a key expects and its default, as the reference says them."""
+    if field is not None:
+        info = TuneConfig.model_fields[field]
+        default = info.get_default(call_default_factory=False)
+        return (info.description or "", "(required)" if default is ... else
+                "none" if default is None or callable(default) and field == "envelope"
+                else f"`{show(default)}`" if not callable(default) else "see below")
+    if table in TRACE_TABLES:
+        texts = {"label": "the trace's name in records and reports (with path)",
+                 "weights": "a number > 0 per path (with paths; the mean's weights)",
+                 **{k: f"the traces as {v}" for k, v in TRACE_FORMS.items()}}
+        return texts.get(name, f"`{name}` of every trace of the table (a [[{table}.files]] "
+                               "entry's own wins)"), "-"
+    model = _model_at(WHOLE_TABLES[table])
+    if model is not None and name in model.model_fields:
+        info = model.model_fields[name]
+        return info.description or "", f"`{show(info.get_default(call_default_factory=True))}`"
+    return "see the spec", "-"
