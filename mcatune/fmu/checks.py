@@ -107,8 +107,8 @@ def _unit_problems(label: str, contract: str, var: MappedVariable, fmu_unit: str
     """A mapping whose scale contradicts the unit the FMU declares is a mistake. The unit's
     meaning comes from the FMU's ``UnitDefinitions`` when it defines it (a unit named
     ``in`` with factor 0.0254 m is an inch, whatever the mapping says), else from
-    :data:`UNIT_SCALES`; a unit neither knows contradicts a mapping ``unit`` of another
-    name (the mapping must then give ``scale``)."""
+    :data:`~mcatune.fmu.units.UNIT_SCALES`; a unit neither knows contradicts a mapping
+    ``unit`` of another name (the mapping must then give ``scale``)."""
     if kind is None:
         kind = contract if contract in CONTRACT_UNITS else split_actuator_name(contract)[0]
     si_unit = CONTRACT_UNITS[kind]

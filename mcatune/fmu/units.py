@@ -34,6 +34,7 @@ SI_DIMENSIONS: dict[str, dict[str, int]] = {
 """Each contract SI unit as exponents of the FMI 2.0 base units (kg m s A K mol cd rad)."""
 
 BASE_UNIT_EXPONENTS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+"""The exponents of an FMI 2.0 ``BaseUnit``, in the standard's order."""
 
 
 @dataclass(frozen=True)
