@@ -54,8 +54,8 @@ code, out_file, argv = sys.argv[1], sys.argv[2], sys.argv[3:]
 sys.path.insert(0, code)
 marks = {}
 import mcatune.runs.tune as run
-import mcatune.tuning.store as store
-_minimize, _append = run.minimize, store.SearchRecord.append
+import mcatune.tuning.records as records
+_minimize, _append = run.minimize, records.SearchRecord.append
 def minimize(*a, **k):
     c0, t0 = time.process_time(), time.perf_counter()
     marks["loop_start_s"] = t0 - t_wrapper
@@ -68,7 +68,7 @@ def minimize(*a, **k):
 def append(self, *a, **k):
     marks.setdefault("first_record_s", time.perf_counter() - t_wrapper)
     return _append(self, *a, **k)
-run.minimize, store.SearchRecord.append = minimize, append
+run.minimize, records.SearchRecord.append = minimize, append
 from mcatune.cli import main
 try:
     rc = main(argv)

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from mcatune.tuning.store import write_json
+from mcatune.tuning.durable import write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ROOT / "experiments"

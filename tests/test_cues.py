@@ -28,7 +28,7 @@ from mcatune.perception import PERCEPTION_THRESHOLDS
 from mcatune.runs.tune import tune
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.tuning import store as records
+from mcatune.tuning import record_file
 
 DEG = math.pi / 180.0
 DT = 0.01
@@ -221,7 +221,7 @@ def test_a_tuned_run_ranks_sets_with_more_false_cues_worse(fmus, tmp_path):
     cfg = TuneConfig.from_dict(data, base_dir=tmp_path)
     assert cfg.false_cues.mode == "constraint"  # the default
     result = tune(cfg, progress=False)
-    df = records.read_evaluations(tmp_path / "runs" / "cues" / "cmaes")
+    df = record_file.read_evaluations(tmp_path / "runs" / "cues" / "cmaes")
     over = df[df["false_cue_violation"] > 0]
     within = df[df["constraint_violation"] == 0]
     assert len(over) and len(within)

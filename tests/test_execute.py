@@ -486,7 +486,8 @@ def test_a_tuning_through_workers_records_what_direct_evaluation_gives_bit_for_b
     from mcatune.runs.tune_config import TuneConfig
     from mcatune.tuning.objective import batch_objective, columns_of
     from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
-    from mcatune.tuning.store import SearchRecord, read_evaluations
+    from mcatune.tuning.record_file import read_evaluations
+    from mcatune.tuning.records import SearchRecord
 
     root = Path(__file__).resolve().parents[1]
     setup, space = prepare(TuneConfig.from_toml(root / "benchmarks/problems/lap_p8.toml"))

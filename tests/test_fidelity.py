@@ -27,8 +27,8 @@ from mcatune.tuning.fidelity import (
 )
 from mcatune.tuning.objective import batch_objective
 from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
+from mcatune.tuning.records import SearchRecord
 from mcatune.tuning.space import search_space_from_fmu
-from mcatune.tuning.store import SearchRecord
 
 _manoeuvre = smooth_manoeuvre
 
@@ -255,7 +255,7 @@ def test_an_interrupted_screened_run_resumes_to_the_same_records(setup, tmp_path
     takes the full ones from the records, so it ends as the uninterrupted run does."""
     from mcatune.runs.tune import tune
     from mcatune.runs.tune_config import TuneConfig
-    from mcatune.tuning.store import read_evaluations
+    from mcatune.tuning.record_file import read_evaluations
 
     def config(folder: Path) -> TuneConfig:
         folder.mkdir()

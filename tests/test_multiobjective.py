@@ -403,7 +403,7 @@ def test_a_real_nsga2_run_reports_its_front_and_the_best_feasible_set(pareto_run
     from mcatune.delivery import run_best_set
     from mcatune.evaluation.evaluate import Evaluator
     from mcatune.runs.tune import prepare
-    from mcatune.tuning.store import read_evaluations
+    from mcatune.tuning.record_file import read_evaluations
 
     cfg, result = pareto_run
     assert cfg.objectives == ("fidelity", "peak_stroke_fraction")
@@ -455,11 +455,11 @@ def test_an_interrupted_real_nsga2_run_resumes_without_repeating_anything(
     pareto_run, tmp_path, monkeypatch
 ):
     from mcatune.runs.tune import tune
-    from mcatune.tuning import store
+    from mcatune.tuning import record_file, records
 
     cfg, _ = pareto_run
     calls = {"n": 0}
-    original = store.RunRecord.append
+    original = records.SearchRecord.append
 
     def interrupting_append(self, *args, **kwargs):
         calls["n"] += 1
@@ -468,10 +468,10 @@ def test_an_interrupted_real_nsga2_run_resumes_without_repeating_anything(
         return original(self, *args, **kwargs)
 
     cut = _pareto_config(tmp_path, name=cfg.name)
-    monkeypatch.setattr(store.RunRecord, "append", interrupting_append)
+    monkeypatch.setattr(records.SearchRecord, "append", interrupting_append)
     with pytest.raises(KeyboardInterrupt):
         tune(cut, progress=False)
-    assert len(store.read_evaluations(cut.run_dir / "nsga2")) == 30
+    assert len(record_file.read_evaluations(cut.run_dir / "nsga2")) == 30
     calls["n"] = -1000
     tune(cut, progress=False)
     a = pd.read_csv(cfg.run_dir / "nsga2" / "evaluations.csv")
@@ -490,7 +490,7 @@ def test_the_report_of_a_real_nsga2_run_shows_the_front_and_the_chosen_set(paret
 
     from mcatune.report.build import make_report, render_html
     from mcatune.runs.results import collect
-    from mcatune.tuning.store import read_evaluations
+    from mcatune.tuning.record_file import read_evaluations
 
     cfg, _ = pareto_run
     sub = cfg.run_dir / "nsga2"

@@ -31,7 +31,7 @@ from mcatune.runs.tune import KEEP, prepare, tune
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.start import MidManoeuvreWarning, fade_in
 from mcatune.signals.traces import save_trace, trace_from_arrays
-from mcatune.tuning import store as records
+from mcatune.tuning import record_file, records
 from mcatune.tuning.executors import SerialExecutor, VectorSpec
 
 
@@ -361,7 +361,7 @@ def test_the_command_line_takes_several_traces_and_refuses_a_bad_one(files, tmp_
     assert code == 0
     summary = json.loads((tmp_path / "runs" / "cli" / "summary.json").read_text())
     assert [t["label"] for t in summary["traces"]] == ["gentle", "hard"]
-    df = records.read_evaluations(tmp_path / "runs" / "cli" / "montecarlo")
+    df = record_file.read_evaluations(tmp_path / "runs" / "cli" / "montecarlo")
     assert {"gentle.fidelity", "hard.limit_time_s"} <= set(df.columns)
     # resuming with other traces is refused (the config file alone is the same)
     (tmp_path / "runs" / "cli" / "summary.json").unlink()
@@ -400,7 +400,7 @@ def test_a_resumed_multi_trace_run_repeats_nothing(files, tmp_path, monkeypatch)
     whole = TuneConfig.from_dict(_config(files, tmp_path / "a", trace), config_text="x")
     reference = tune(whole, progress=False)
     calls = {"n": 0}
-    original = records.RunRecord.append
+    original = records.SearchRecord.append
 
     def interrupting_append(self, *args, **kwargs):
         calls["n"] += 1
@@ -409,10 +409,10 @@ def test_a_resumed_multi_trace_run_repeats_nothing(files, tmp_path, monkeypatch)
         return original(self, *args, **kwargs)
 
     cfg = TuneConfig.from_dict(_config(files, tmp_path / "b", trace), config_text="x")
-    monkeypatch.setattr(records.RunRecord, "append", interrupting_append)
+    monkeypatch.setattr(records.SearchRecord, "append", interrupting_append)
     with pytest.raises(KeyboardInterrupt):
         tune(cfg, progress=False)
-    assert len(records.read_evaluations(tmp_path / "b" / "m" / "cmaes")) == 6
+    assert len(record_file.read_evaluations(tmp_path / "b" / "m" / "cmaes")) == 6
     calls["n"] = -1000
     resumed = tune(cfg, progress=False)
     a = pd.read_csv(tmp_path / "a" / "m" / "cmaes" / "evaluations.csv")
@@ -557,7 +557,7 @@ def test_a_multi_objective_run_on_aggregate_and_per_trace_columns(files, tmp_pat
                    "options": {"nsga2": {"population_size": 8}}}), config_text="z")
     tune(cfg, progress=False)
     front = pd.read_csv(tmp_path / "m" / "nsga2" / "front.csv")
-    ev = records.read_evaluations(tmp_path / "m" / "nsga2")
+    ev = record_file.read_evaluations(tmp_path / "m" / "nsga2")
     assert list(front.columns[2:5]) == ["fidelity", "hard.peak_stroke_fraction",
                                         "constraint_violation"]
     chosen = front[front["chosen"] == 1].iloc[0]

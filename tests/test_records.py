@@ -17,18 +17,19 @@ from mcatune.evaluation.workspace import RECORD_KEYS, WorkspaceLimits, Workspace
 from mcatune.fmu.parameters import Parameter
 from mcatune.fmu.processes import TaskResult
 from mcatune.tuning import pareto
+from mcatune.tuning.durable import write_json
 from mcatune.tuning.executors import SerialExecutor
 from mcatune.tuning.objective import batch_objective, columns_of, fitness_of, indicators_of
 from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
 from mcatune.tuning.optimizers.testfunctions import shifted_quadratic
-from mcatune.tuning.space import SearchSpace
-from mcatune.tuning.store import (
+from mcatune.tuning.record_file import (
     FIGURE_COLUMNS,
     RecordWarning,
-    SearchRecord,
     read_evaluations,
     read_records,
 )
+from mcatune.tuning.records import SearchRecord
+from mcatune.tuning.space import SearchSpace
 
 SPACE = SearchSpace(
     (Parameter("tilt", 0.0, 0.35, 0.17, "rad"), Parameter("lpf_wn", 0.0, 62.8, 3.0, "rad/s")),
@@ -531,8 +532,6 @@ def test_bad_or_unknown_objective_columns(tmp_path):
 
 
 def test_write_json_is_valid_json_with_non_finite_numbers_as_null(tmp_path):
-    from mcatune.tuning.store import write_json
-
     data = {"a": math.nan, "b": [math.inf, -math.inf, 1.5], "c": np.float64("nan"),
             "d": np.array([1.0, np.nan]), "e": (np.int64(3), True, None), "f": tmp_path}
     path = tmp_path / "x.json"
@@ -603,7 +602,7 @@ def test_a_record_left_open_still_reaches_the_disk_when_the_process_exits(tmp_pa
     code = ("import sys\nfrom pathlib import Path\n"
             "from mcatune.fmu.parameters import Parameter\n"
             "from mcatune.tuning.space import SearchSpace\n"
-            "from mcatune.tuning.store import SearchRecord\n"
+            "from mcatune.tuning.records import SearchRecord\n"
             "space = SearchSpace((Parameter('a', 0, 1, 0.5),))\n"
             "rec = SearchRecord.create(Path(sys.argv[1]), '', space, optimizer='x', seed=1)\n"
             "for k in range(3):\n"

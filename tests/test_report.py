@@ -54,9 +54,11 @@ from mcatune.runs.verdict import (
 )
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning.executors import SerialExecutor
+from mcatune.tuning.objective import batch_objective
 from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
+from mcatune.tuning.record_file import read_evaluations
+from mcatune.tuning.records import SearchRecord
 from mcatune.tuning.space import SearchSpace
-from mcatune.tuning.store import RunRecord, read_evaluations
 
 EXTERNAL = re.compile(r"""(?:src|href)\s*=\s*["']?\s*(?:https?:)?//"""
                       r"""|url\(\s*["']?\s*(?:https?:)?//|@import""", re.I)
@@ -370,9 +372,9 @@ def test_overall_verdict_is_the_worst_line(data):
 
 
 def _record(directory: Path, optimizer: str, spec, space, n: int, **options) -> Path:
-    with RunRecord.create(directory, "[tune]\n", space, optimizer=optimizer, seed=1) as rec:
+    with SearchRecord.create(directory, "[tune]\n", space, optimizer=optimizer, seed=1) as rec:
         opt = make_optimizer(optimizer, space.lower, space.upper, seed=1, **options)
-        rec.finish(minimize(rec.objective(SerialExecutor(), spec), opt,
+        rec.finish(minimize(batch_objective(rec, SerialExecutor(), spec), opt,
                             Budget(max_evaluations=n)))
     return directory
 

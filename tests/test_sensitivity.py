@@ -12,7 +12,7 @@ from test_cli import error_line, tiny_config, tiny_trace
 from mcatune.cli import main
 from mcatune.delivery.sensitivity import run_sensitivity
 from mcatune.runs.tune_config import TuneConfig
-from mcatune.tuning.store import read_evaluations
+from mcatune.tuning.record_file import read_evaluations
 
 SCREENED = ["ta_scale_y", "lpf_wn_y", "ra_scale_x", "ra_scale_z"]
 

@@ -1,11 +1,11 @@
 """The batch objective: an optimizer's batch of vectors -> records first, the rest through
 an executor, each result recorded as it arrives.
 
-This is where execution meets storage: the record (:class:`~mcatune.tuning.store.SearchRecord`)
-only writes and reads rows of plain numbers; what a worker's result looks like (a number, a
-mapping, an :class:`~mcatune.evaluation.evaluate.EvaluationResult`) is read here
-(:func:`fitness_of`, :func:`columns_of`), and the executor is bound here
-(:func:`batch_objective`).
+This is where execution meets storage: the record
+(:class:`~mcatune.tuning.records.SearchRecord`) only writes and reads rows of plain
+numbers; what a worker's result looks like (a number, a mapping, an
+:class:`~mcatune.evaluation.evaluate.EvaluationResult`) is read here (:func:`fitness_of`,
+:func:`columns_of`), and the executor is bound here (:func:`batch_objective`).
 """
 
 from __future__ import annotations
@@ -19,16 +19,9 @@ import numpy as np
 from mcatune.fmu.processes import TaskResult, TaskSpec
 from mcatune.tuning.executors import Executor
 from mcatune.tuning.optimizers.base import BatchValues
-from mcatune.tuning.store import (
-    CONSTRAINT_VIOLATION,
-    FIDELITY,
-    Evaluation,
-    SearchRecord,
-    check_known,
-    flatten,
-    objective_names,
-    objective_values,
-)
+from mcatune.tuning.pareto import check_known, objective_names, objective_values
+from mcatune.tuning.record_file import CONSTRAINT_VIOLATION, FIDELITY, Evaluation, flatten
+from mcatune.tuning.records import SearchRecord
 
 
 def fitness_of(result: TaskResult) -> float:
@@ -110,7 +103,7 @@ def batch_objective(
     Each result is recorded as it arrives; vectors already recorded (this session or an
     earlier one) or repeated within the batch are not evaluated again. Without
     ``objectives`` it returns the fitness per vector; with them (record column names,
-    :data:`~mcatune.tuning.store.OBJECTIVE_COLUMNS`) a :class:`BatchValues` of those columns
+    :data:`~mcatune.tuning.pareto.OBJECTIVE_COLUMNS`) a :class:`BatchValues` of those columns
     and of the ``violation`` column (None: every row feasible), NaN for a failed
     evaluation, for a multi-objective optimizer. A column that is unknown (NaN) for every
     successful evaluation of a batch is a RunError: the platform does not report it.

@@ -32,10 +32,17 @@ Rules (``SELECTION_RULES``, by config name):
   ``sum(n) = 1`` is used. A front of one or two points, or one with no point below the
   plane (concave), has no knee: the rule then takes the best by column 0 among the
   front and says so. Normalising makes the choice independent of the objectives' units.
+
+From recorded rows (:class:`~mcatune.tuning.record_file.Evaluation`) to that matrix:
+:data:`OBJECTIVE_COLUMNS` (what may be an objective), :func:`objective_values` (the
+matrix and the violation of rows, NaN for a failed one), :func:`check_known` (an objective
+no successful row reports), and :func:`select_rows` (a rule applied to a search's rows,
+with its front, for ``best.json``, ``front.csv`` and ``state.json``).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -44,6 +51,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mcatune.errors import ConfigError, RunError
+from mcatune.tuning.record_file import FIGURE_COLUMNS, RULE_COLUMNS, Evaluation
+
+OBJECTIVE_COLUMNS = ("fitness", *(c for c in (*FIGURE_COLUMNS, *RULE_COLUMNS)
+                                  if c not in ("workspace_feasible", "false_cue_feasible")))
+"""Record columns a multi-objective run may minimise: the fitness and the figures, less
+``workspace_feasible`` (a 0/1 flag where 1 is good: minimising it would seek the stops)."""
 
 
 @dataclass(frozen=True)
@@ -273,3 +286,83 @@ def select_records(
     F = records[list(objectives)].to_numpy(dtype=float)
     v = None if violation is None else records[violation].to_numpy(dtype=float)
     return select(rule, F, v, names=list(objectives))
+
+
+def objective_names(objectives: Sequence[str] | None) -> tuple[str, ...] | None:
+    """The objective columns as a tuple after checking them (None stays None)."""
+    if objectives is None:
+        return None
+    names = tuple(objectives)
+    if not names:
+        raise ConfigError("objectives: name at least one record column")
+    unknown = [n for n in names if n not in OBJECTIVE_COLUMNS and not _per_trace_column(n)]
+    if unknown:
+        raise ConfigError(f"objectives: unknown column(s) {', '.join(map(repr, unknown))} "
+                          f"(choose from {', '.join(OBJECTIVE_COLUMNS)}, or "
+                          "<trace>.<column> of a multi-trace run)")
+    return names
+
+
+def _per_trace_column(name: str) -> bool:
+    """Whether ``name`` reads as one trace's figure, ``<label>.<figure column>``."""
+    label, dot, column = name.partition(".")
+    return bool(label and dot) and column in OBJECTIVE_COLUMNS and column != "fitness"
+
+
+def _figure(ev: Evaluation, name: str) -> float:
+    """One recorded column of a row: ``fitness`` or a figure; NaN if failed or missing."""
+    if ev.error:
+        return math.nan
+    if name == "fitness":
+        return ev.fitness
+    return ev.indicators.get(name, math.nan)
+
+
+def objective_values(rows: Sequence[Evaluation | None], names: Sequence[str],
+                     violation: str | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Objective matrix (n, m) and violation (n,) of recorded rows; NaN where unknown."""
+    F = np.array([[math.nan if e is None else _figure(e, c) for c in names] for e in rows],
+                 dtype=float).reshape(len(rows), len(names))
+    if violation is None:
+        return F, None
+    return F, np.array([math.nan if e is None else _figure(e, violation) for e in rows],
+                       dtype=float)
+
+
+def check_known(rows: Sequence[Evaluation | None], F: np.ndarray, names: Sequence[str],
+                batch: int) -> None:
+    """RunError when an objective is NaN for every successful row of a batch."""
+    ok = np.array([e is not None and not e.error for e in rows], dtype=bool)
+    if not ok.any():
+        return
+    for j, name in enumerate(names):
+        if np.all(np.isnan(F[ok, j])):
+            raise RunError(
+                f"objective {name!r} is unknown (NaN) for all {int(ok.sum())} successful "
+                f"evaluations of batch {batch}: this platform does not report it; choose "
+                "other [optimizer] objectives"
+            )
+
+
+def select_rows(rows: Sequence[Evaluation], names: Sequence[str], rule: str,
+                violation: str | None) -> dict[str, Any]:
+    """Apply ``rule`` to a search's recorded rows by the objective columns ``names`` and
+    the ``violation`` column: the selection facts (``rule``, ``objectives``,
+    ``violation``, ``eval`` (the chosen row, None when every row failed), ``feasible``,
+    ``note``, ``front`` (the non-dominated rows, sorted by the objectives), ``front_size``).
+    """
+    if rule not in SELECTION_RULES:
+        raise ConfigError(f"unknown selection rule {rule!r}; choose one of "
+                          f"{', '.join(SELECTION_RULES)}")
+    F, v = objective_values(rows, names, violation)
+    out: dict[str, Any] = {"rule": rule, "objectives": list(names), "violation": violation,
+                           "eval": None, "feasible": False, "front": [], "front_size": 0}
+    front = non_dominated(F, v)
+    if not front.size:
+        out["note"] = f"no successful evaluation to select from: all {len(rows)} failed"
+        return out
+    sel = select(rule, F, v, names=list(names))
+    order = sorted(front.tolist(), key=lambda i: (*F[i], i))
+    out.update(eval=int(sel.index), feasible=bool(sel.feasible), note=sel.note,
+               front=order, front_size=len(order))
+    return out

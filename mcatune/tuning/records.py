@@ -1,7 +1,10 @@
 """One optimizer's search record: every evaluation appended as it happens, best so far,
 resume. Storage only: rows of plain numbers in, rows out; binding an executor to the
 optimizer's batches is :mod:`mcatune.tuning.objective`'s, the run folder around the
-records is :class:`mcatune.runs.run.Run`'s.
+records is :class:`mcatune.runs.run.Run`'s. The file's columns, its row type and its
+readers are :mod:`mcatune.tuning.record_file`'s, choosing among the rows of a
+multi-objective run is :mod:`mcatune.tuning.pareto`'s, the durable writes are
+:mod:`mcatune.tuning.durable`'s. Why a CSV and a checksum file, not SQLite: docs/records.md.
 
 A record lives in ``<run>/<optimizer>/``:
 
@@ -60,70 +63,44 @@ run (an exclusive lock on ``.lock``).
 
 from __future__ import annotations
 
-import atexit
 import csv
 import fcntl
-import io
 import json
 import math
 import os
-import threading
 import time
 import warnings
-import zlib
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mcatune.errors import ConfigError, RunError
-from mcatune.evaluation.cues import RECORD_KEYS as CUE_KEYS
-from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_KEYS
+from mcatune.errors import RunError
 from mcatune.tuning import pareto
+from mcatune.tuning.durable import Syncer, json_text, write_json
 from mcatune.tuning.optimizers.base import OptimizeResult
+from mcatune.tuning.record_file import (
+    BASE_COLUMNS,
+    CHECKSUM_FILE,
+    EVALUATIONS_FILE,
+    PARAM_PREFIX,
+    Evaluation,
+    RecordWarning,
+    check_layout,
+    flatten,
+    read_checksums,
+    row_checksum,
+)
 from mcatune.tuning.space import SearchSpace
 
 RUNNING = "running"
 FINISHED = "finished"
 CONFIG_FILE = "config.toml"
-EVALUATIONS_FILE = "evaluations.csv"
 STATE_FILE = "state.json"
 BEST_FILE = "best.json"
 FRONT_FILE = "front.csv"
-PARAM_PREFIX = "param:"
-CHECKSUM_FILE = "evaluations.crc32"
-"""Beside ``evaluations.csv``: the CRC-32 of its header line, then one per row
-(:func:`row_checksum`), each written and flushed right after its row."""
-CHECK_SEP = "\x1f"
-BASE_COLUMNS = (
-    "eval",
-    "optimizer",
-    "batch",
-    "wall_time_s",
-    "worker",
-    "error",
-    "failure",
-    "fitness",
-    "best_fitness",
-)
-LEGACY_BASE_COLUMNS = tuple(c for c in BASE_COLUMNS if c != "failure")
-"""The base columns of records written before ``failure`` existed (read, then rewritten)."""
-FIDELITY = "fidelity"
-CONSTRAINT_VIOLATION = "constraint_violation"
-"""The record column of the summed violations of the rules in constraint mode (workspace,
-false cues, envelope): what a multi-objective run treats as its constraint."""
-FIGURE_COLUMNS = (FIDELITY, *WORKSPACE_KEYS)
-"""Per-evaluation figures recorded ahead of the indicator cells."""
-RULE_COLUMNS = (CONSTRAINT_VIOLATION, *CUE_KEYS)
-"""The summed violation and the false-cue figures, recorded after the workspace figures
-where the value has them (an :class:`~mcatune.evaluation.evaluate.EvaluationResult` does)."""
-OBJECTIVE_COLUMNS = ("fitness", *(c for c in (*FIGURE_COLUMNS, *RULE_COLUMNS)
-                                  if c not in ("workspace_feasible", "false_cue_feasible")))
-"""Record columns a multi-objective run may minimise: the fitness and the figures, less
-``workspace_feasible`` (a 0/1 flag where 1 is good: minimising it would seek the stops)."""
 
 
 def _now() -> str:
@@ -137,238 +114,6 @@ def _fmt(v: Any) -> str:
         return repr(float(v))
     return "" if v is None else str(v)
 
-
-def jsonable(v: Any) -> Any:
-    """``v`` as plain JSON values: numpy numbers and arrays as numbers and lists, tuples as
-    lists, paths and other objects as text, and NaN and infinities as None (JSON has no
-    such numbers; ``json.dumps`` would write the invalid tokens ``NaN``/``Infinity``)."""
-    if isinstance(v, Mapping):
-        return {str(k): jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple | np.ndarray):
-        return [jsonable(x) for x in (v.tolist() if isinstance(v, np.ndarray) else v)]
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, bool) or v is None or isinstance(v, int | str):
-        return v
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    return str(v)
-
-
-def write_json(path: str | Path, data: Mapping[str, Any]) -> None:
-    """Atomically replace ``path`` with ``data`` as JSON (:func:`jsonable`: numpy values
-    as plain numbers, non-finite numbers as null): a crash leaves the old file or the new
-    one, never half of one."""
-    _replace_text(Path(path), json_text(data))
-
-
-def json_text(data: Mapping[str, Any]) -> str:
-    """``data`` as the text :func:`write_json` writes."""
-    return json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n"
-
-
-def _replace_text(path: Path, text: str) -> None:
-    """Atomically replace ``path`` with ``text``, on disk (fsync) before the rename."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-class _Syncer:
-    """One background thread per open record that does what waits for the disk: the
-    fsync of the rows and checksums, and the atomic replacement (with its fsync) of
-    ``state.json`` and ``best.json``, so the coordinator hands the workers their next
-    tasks instead of waiting (an fsync took 0.7 ms here on a quiet host and 6 ms under
-    other sessions' disk traffic, a batch's state save then 28 ms, on the path between two
-    batches; docs/tuning-loop.md).
-
-    What a crash can leave is what it could before: every row is written and flushed to
-    the operating system as it arrives, on the calling thread, so an interrupt or a killed
-    coordinator loses no row; ``state.json`` and ``best.json`` are replaced whole, in the
-    order submitted, the newest text of each file winning when the disk lags (a state
-    one batch older is what a kill just before the save left anyway: the state counts
-    batches, the checksums check rows). :meth:`drain` waits until all is on disk (the
-    record does before closing a file, and on close); an error in the thread is raised
-    on the caller's next submit or drain."""
-
-    def __init__(self) -> None:
-        self._cond = threading.Condition()
-        self._files: list[Any] = []
-        self._texts: dict[Path, str] = {}
-        self._working = False
-        self._stopping = False
-        self._error: BaseException | None = None
-        self._thread: threading.Thread | None = None
-
-    def submit(self, files: Sequence[Any], texts: Mapping[Path, str]) -> None:
-        """fsync ``files`` (open file objects, flushed by the caller), then replace each
-        path of ``texts`` with its text, in the background."""
-        self._raise()
-        with self._cond:
-            for fh in files:
-                if fh is not None and not any(fh is f for f in self._files):
-                    self._files.append(fh)
-            self._texts.update(texts)
-            if self._thread is None:
-                self._stopping = False
-                self._thread = threading.Thread(target=self._run, daemon=True,
-                                                name="mcatune-record-sync")
-                self._thread.start()
-                atexit.register(self._at_exit)  # a record left open still reaches the disk
-            self._cond.notify_all()
-
-    def drain(self) -> None:
-        """Wait until everything submitted is on disk."""
-        with self._cond:
-            while self._files or self._texts or self._working:
-                self._cond.wait()
-        self._raise()
-
-    def stop(self) -> None:
-        """Drain, then end the thread."""
-        try:
-            self.drain()
-        finally:
-            with self._cond:
-                self._stopping = True
-                self._cond.notify_all()
-                thread, self._thread = self._thread, None
-            if thread is not None:
-                thread.join()
-                atexit.unregister(self._at_exit)
-
-    def _at_exit(self) -> None:
-        try:
-            self.stop()
-        except Exception:  # at exit there is no one left to tell
-            pass
-
-    def _raise(self) -> None:
-        if self._error is not None:
-            error, self._error = self._error, None
-            raise error
-
-    def _run(self) -> None:
-        while True:
-            with self._cond:
-                while not (self._files or self._texts or self._stopping):
-                    self._cond.wait()
-                if self._stopping and not (self._files or self._texts):
-                    return
-                files, texts = self._files, self._texts
-                self._files, self._texts = [], {}
-                self._working = True
-            try:
-                for fh in files:
-                    os.fsync(fh.fileno())
-                for path, text in texts.items():
-                    _replace_text(path, text)
-            except BaseException as exc:  # raised again on the record's thread
-                self._error = exc
-            finally:
-                with self._cond:
-                    self._working = False
-                    self._cond.notify_all()
-
-
-def sha256_of(path: str | Path) -> str:
-    """Hex SHA-256 of a file's bytes (read in 1 MiB blocks)."""
-    import hashlib
-
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def row_checksum(fields: Sequence[str]) -> str:
-    """The checksum of a record row (or of the header): CRC-32 of its fields, 8 hex
-    digits."""
-    return f"{zlib.crc32(CHECK_SEP.join(fields).encode()):08x}"
-
-
-def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, float]:
-    """Nested mappings to one level, keys joined with "."; values as floats."""
-    out: dict[str, float] = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if type(v) is float:  # the usual case, ahead of the (slow) Mapping check
-            out[key] = v
-        elif isinstance(v, Mapping):
-            out.update(flatten(v, key + "."))
-        else:
-            out[key] = float(v)
-    return out
-
-
-@dataclass
-class Evaluation:
-    """One recorded row."""
-
-    index: int
-    optimizer: str
-    batch: int
-    wall_time_s: float
-    worker: str
-    error: str
-    fitness: float
-    best_fitness: float
-    x: tuple[float, ...]
-    indicators: dict[str, float] = field(default_factory=dict)
-    """Every recorded figure column: ``fidelity``, the workspace figures, the indicator
-    cells (see the properties)."""
-    failure: str = ""
-    """The kind of a failed evaluation (``error``, ``crash``, ``timeout``:
-    :class:`~mcatune.tuning.executors.TaskResult`); "" when it succeeded."""
-
-    @property
-    def fidelity(self) -> float:
-        """The indicators' combination alone; NaN in records from before it was recorded."""
-        return self.indicators.get(FIDELITY, math.nan)
-
-    @property
-    def workspace(self) -> dict[str, float]:
-        """The workspace figures recorded (:data:`mcatune.evaluation.workspace.RECORD_KEYS`)."""
-        return {k: self.indicators[k] for k in WORKSPACE_KEYS if k in self.indicators}
-
-    @property
-    def indicator_cells(self) -> dict[str, float]:
-        """The indicator columns alone ("<dof>.<metric>"; of a multi-trace run, the
-        aggregate ones: see :meth:`cells`)."""
-        return {k: v for k, v in self.indicators.items()
-                if k not in FIGURE_COLUMNS and k not in RULE_COLUMNS}
-
-    def cells(self, labels: Sequence[str] = ()) -> dict[str, float]:
-        """The indicator columns less the per-trace ones of ``labels``."""
-        prefixes = tuple(f"{label}." for label in labels)
-        return {k: v for k, v in self.indicator_cells.items()
-                if not (prefixes and k.startswith(prefixes))}
-
-    def per_trace(self, labels: Sequence[str]) -> dict[str, dict[str, Any]]:
-        """Per trace label, its recorded figures: ``fidelity``, ``workspace`` (the
-        :data:`~mcatune.evaluation.workspace.RECORD_KEYS` recorded) and ``indicators`` (its cells),
-        from the ``<label>.<figure>`` columns of a multi-trace run."""
-        out: dict[str, dict[str, Any]] = {}
-        for label in labels:
-            prefix = f"{label}."
-            mine = {k[len(prefix):]: v for k, v in self.indicators.items()
-                    if k.startswith(prefix)}
-            if not mine:
-                continue
-            out[label] = {
-                "fidelity": mine.get(FIDELITY, math.nan),
-                "workspace": {k: mine[k] for k in WORKSPACE_KEYS if k in mine},
-                "indicators": {k: v for k, v in mine.items()
-                               if k not in FIGURE_COLUMNS and k not in RULE_COLUMNS},
-            }
-        return out
 
 
 class SearchRecord:
@@ -386,7 +131,7 @@ class SearchRecord:
         self._crc: Any = None
         self._lock: Any = None
         self._batch = 0
-        self._syncer = _Syncer()
+        self._syncer = Syncer()
         self._session_start = time.perf_counter()
         self._elapsed_before = float(state.get("elapsed_s", 0.0))
 
@@ -610,7 +355,8 @@ class SearchRecord:
 
     def sync(self) -> None:
         """Wait until what this record has written is on disk (the rows' fsync, the last
-        ``state.json`` and ``best.json``: :class:`_Syncer`); raises a failed write."""
+        ``state.json`` and ``best.json``: :class:`~mcatune.tuning.durable.Syncer`); raises
+        a failed write."""
         self._syncer.drain()
 
     def begin_batch(self) -> int:
@@ -623,13 +369,6 @@ class SearchRecord:
         state."""
         self.state["n_evaluations"] = int(self.state.get("n_evaluations", 0)) + int(n)
         self._save_state()
-
-    def objective(self, executor: Any, spec: Any, **options: Any) -> Any:
-        """Kept for callers of the old API (``mcatune.delivery.sensitivity``): the same as
-        :func:`mcatune.tuning.objective.batch_objective` on this record."""
-        from mcatune.tuning.objective import batch_objective
-
-        return batch_objective(self, executor, spec, **options)
 
     def finish(
         self,
@@ -649,7 +388,9 @@ class SearchRecord:
         """
         selection = None
         if objectives is not None:
-            selection = self._select(objective_names(objectives) or (), rule, violation)
+            names = pareto.objective_names(objectives) or ()
+            selection = pareto.select_rows(self.evaluations, names, rule, violation)
+            self._write_front(selection["front"], selection["eval"], names, violation)
         x = None if result.x is None else np.asarray(result.x, dtype=float)
         self.state.update(
             status=FINISHED,
@@ -677,30 +418,10 @@ class SearchRecord:
         self.close()
         return selection
 
-    def _select(self, names: tuple[str, ...], rule: str, violation: str | None
-                ) -> dict[str, Any]:
-        """Apply ``rule`` to the recorded rows; write ``front.csv``; the selection facts."""
-        if rule not in pareto.SELECTION_RULES:
-            raise ConfigError(f"unknown selection rule {rule!r}; choose one of "
-                              f"{', '.join(pareto.SELECTION_RULES)}")
-        F, v = objective_values(self.evaluations, names, violation)
-        out: dict[str, Any] = {"rule": rule, "objectives": list(names), "violation": violation,
-                               "eval": None, "feasible": False, "front": [], "front_size": 0}
-        front = pareto.non_dominated(F, v)
-        if not front.size:
-            out["note"] = (f"no successful evaluation to select from: all "
-                           f"{len(self.evaluations)} failed")
-            self._write_front([], None, names, violation, F, v)
-            return out
-        sel = pareto.select(rule, F, v, names=list(names))
-        order = sorted(front.tolist(), key=lambda i: (*F[i], i))
-        out.update(eval=int(sel.index), feasible=bool(sel.feasible), note=sel.note,
-                   front=order, front_size=len(order))
-        self._write_front(order, sel.index, names, violation, F, v)
-        return out
-
     def _write_front(self, order: Sequence[int], chosen: int | None, names: Sequence[str],
-                     violation: str | None, F: np.ndarray, v: np.ndarray | None) -> None:
+                     violation: str | None) -> None:
+        """``front.csv``: the rows ``order`` (non-dominated, sorted), ``chosen`` marked."""
+        F, v = pareto.objective_values(self.evaluations, names, violation)
         cols = ["eval", "chosen", *names, *([violation] if violation else []), "fitness"]
         cols += [PARAM_PREFIX + n for n in self.space.names]
         path = self.directory / FRONT_FILE
@@ -815,7 +536,8 @@ class SearchRecord:
             self._rewrite_csv()
             return
         params = [PARAM_PREFIX + n for n in self.space.names]
-        layout = _layout(text, _crc_text(self.directory), path, self.space.dim, params)
+        layout = check_layout(text, read_checksums(self.directory), path, self.space.dim,
+                              params)
         self.indicator_columns = layout.indicators
         rewrite = layout.legacy_failure or not layout.checksum
         for k, row in enumerate(layout.body):
@@ -903,6 +625,7 @@ class SearchRecord:
                             {self.directory / STATE_FILE: json_text(self.state)})
 
 
+
 def reopen_finished(directory: str | Path) -> bool:
     """Mark a finished record running again, for a continuation
     (:mod:`mcatune.runs.continuation`): its rows stay as they are and are replayed from
@@ -936,61 +659,6 @@ def _failure_of(error: str) -> str:
     return "timeout" if error.startswith("timed out") else "error"
 
 
-def objective_names(objectives: Sequence[str] | None) -> tuple[str, ...] | None:
-    """The objective columns as a tuple after checking them (None stays None)."""
-    if objectives is None:
-        return None
-    names = tuple(objectives)
-    if not names:
-        raise ConfigError("objectives: name at least one record column")
-    unknown = [n for n in names if n not in OBJECTIVE_COLUMNS and not _per_trace_column(n)]
-    if unknown:
-        raise ConfigError(f"objectives: unknown column(s) {', '.join(map(repr, unknown))} "
-                          f"(choose from {', '.join(OBJECTIVE_COLUMNS)}, or "
-                          "<trace>.<column> of a multi-trace run)")
-    return names
-
-
-def _per_trace_column(name: str) -> bool:
-    """Whether ``name`` reads as one trace's figure, ``<label>.<figure column>``."""
-    label, dot, column = name.partition(".")
-    return bool(label and dot) and column in OBJECTIVE_COLUMNS and column != "fitness"
-
-
-def _figure(ev: Evaluation, name: str) -> float:
-    """One recorded column of a row: ``fitness`` or a figure; NaN if failed or missing."""
-    if ev.error:
-        return math.nan
-    if name == "fitness":
-        return ev.fitness
-    return ev.indicators.get(name, math.nan)
-
-
-def objective_values(rows: Sequence[Evaluation | None], names: Sequence[str], violation: str | None
-            ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Objective matrix (n, m) and violation (n,) of recorded rows; NaN where unknown."""
-    F = np.array([[math.nan if e is None else _figure(e, c) for c in names] for e in rows],
-                 dtype=float).reshape(len(rows), len(names))
-    if violation is None:
-        return F, None
-    return F, np.array([math.nan if e is None else _figure(e, violation) for e in rows],
-                       dtype=float)
-
-
-def check_known(rows: Sequence[Evaluation | None], F: np.ndarray, names: Sequence[str],
-                 batch: int) -> None:
-    """RunError when an objective is NaN for every successful row of a batch."""
-    ok = np.array([e is not None and not e.error for e in rows], dtype=bool)
-    if not ok.any():
-        return
-    for j, name in enumerate(names):
-        if np.all(np.isnan(F[ok, j])):
-            raise RunError(
-                f"objective {name!r} is unknown (NaN) for all {int(ok.sum())} successful "
-                f"evaluations of batch {batch}: this platform does not report it; choose "
-                "other [optimizer] objectives"
-            )
-
 
 def _finite_or_none(v: float) -> float | None:
     """JSON has no NaN: an unknown figure is written as null."""
@@ -1002,105 +670,3 @@ def _read_state(directory: Path) -> dict[str, Any]:
         return json.loads((directory / STATE_FILE).read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise RunError(f"cannot read {directory / STATE_FILE}: {exc}") from exc
-
-
-class RecordWarning(UserWarning):
-    """A record row is damaged (cut short by an interruption, or altered): it is left out."""
-
-
-@dataclass
-class _Layout:
-    """An evaluations file split into its columns and rows, each row checked."""
-
-    header: list[str]
-    body: list[list[str]]
-    problems: list[str | None]
-    """Per row, what is wrong with it (None: sound)."""
-    indicators: list[str]
-    checksum: bool
-    """Whether the rows were checked against the checksum file (else: records from
-    before it, or a checksum file of another header)."""
-    legacy_failure: bool
-    ends_with_newline: bool
-
-    def problem(self, k: int) -> str | None:
-        return self.problems[k]
-
-
-def _crc_text(directory: Path) -> str | None:
-    path = directory / CHECKSUM_FILE
-    return path.read_text() if path.exists() else None
-
-
-def _layout(text: str, crc_text: str | None, path: Path, dim: int | None = None,
-            params: Sequence[str] | None = None) -> _Layout:
-    """Check the rows of an evaluations file against its checksum file: a row whose
-    checksum is missing or differs was cut short (or altered). Without a checksum file of
-    this header (records from before it): the field count and the last line's end, as a
-    row cut inside its last field still has the right number of fields."""
-    rows = [r for r in csv.reader(io.StringIO(text)) if r]
-    header, body = (rows[0], rows[1:]) if rows else ([], [])
-    legacy = header[6:7] == ["fitness"] and header[:6] == list(BASE_COLUMNS[:6])
-    base = list(LEGACY_BASE_COLUMNS if legacy else BASE_COLUMNS)
-    if params is None:
-        params = [c for c in header if c.startswith(PARAM_PREFIX)]
-    n_base = len(base) + (len(params) if dim is None else dim)
-    if header[:n_base] != [*base, *params]:
-        raise RunError(f"{path}: columns {header[:n_base]} do not match this run's "
-                       f"{[*BASE_COLUMNS, *params]}")
-    sums = (crc_text or "").split("\n")
-    checksum = bool(sums) and sums[0] == row_checksum(header)
-    ends = text.endswith("\n")
-    problems: list[str | None] = []
-    for k, row in enumerate(body):
-        problem = None
-        if len(row) != len(header):
-            problem = f"{len(row)} fields, expected {len(header)}"
-        elif checksum and (k + 1 >= len(sums) or not sums[k + 1]):
-            problem = "no checksum: cut short"
-        elif checksum and sums[k + 1] != row_checksum(row):
-            problem = f"checksum {sums[k + 1]!r} does not match the row"
-        elif not checksum and k == len(body) - 1 and not ends:
-            problem = "no line end: cut short"
-        problems.append(problem)
-    return _Layout(header, body, problems, header[n_base:], checksum, legacy, ends)
-
-
-def read_records(directory: str | Path) -> tuple[Any, list[str]]:
-    """The sound rows of a record as a pandas DataFrame, and one warning per problem: a
-    damaged row (left out), an empty or header-only file."""
-    import pandas as pd
-
-    path = Path(directory) / EVALUATIONS_FILE
-    where = f"{Path(directory).parent.name}/{Path(directory).name}"
-    if not path.exists():
-        return pd.DataFrame(), [f"{where}: no {EVALUATIONS_FILE}"]
-    text = path.read_text()
-    if not text.strip():
-        return pd.DataFrame(), [f"{where}: {EVALUATIONS_FILE} is empty (not even its header)"]
-    layout = _layout(text, _crc_text(Path(directory)), path)
-    notes = []
-    out = io.StringIO()
-    w = csv.writer(out)
-    w.writerow(layout.header)
-    for k, row in enumerate(layout.body):
-        if layout.problems[k] is None:
-            w.writerow(row)
-        else:
-            notes.append(f"{where}: row {k + 2} of {EVALUATIONS_FILE} is damaged "
-                         f"({layout.problems[k]}) and left out")
-    if not layout.body:
-        notes.append(f"{where}: {EVALUATIONS_FILE} holds no evaluation (header only)")
-    out.seek(0)
-    return pd.read_csv(out), notes
-
-
-def read_evaluations(directory: str | Path) -> Any:
-    """The sound evaluations of a record as a pandas DataFrame (:func:`read_records`
-    without its warnings)."""
-    return read_records(directory)[0]
-
-
-RunRecord = SearchRecord
-"""The former name of :class:`SearchRecord` (a "run" is now the whole run folder,
-:class:`mcatune.runs.run.Run`); kept for callers not yet renamed."""
