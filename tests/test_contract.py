@@ -629,3 +629,25 @@ def test_driving_a_platform_alone_checks_the_grid_and_the_pose_before_any_step(r
     assert out.pose.shape == (101, 6) and out.length_m.shape == (101, 3)
     assert out.pose[-1, 2] == pytest.approx(0.01, rel=1e-4)
     np.testing.assert_array_equal(out.pose[:, [0, 1, 5]], 0.0)
+
+
+CONTRACT_MODULES = ("units", "mapping", "checks", "binding", "probe", "inspection")
+"""The platform contract's modules in mcatune/fmu, lowest first (docs/platform-mapping.md)."""
+
+
+@pytest.mark.parametrize("k", range(len(CONTRACT_MODULES)))
+def test_each_contract_module_imports_only_the_ones_below_it(k):
+    """Importing one of the contract's modules loads none above it (a fresh interpreter):
+    reading a mapping needs neither the co-simulation nor the probe, and the checks are
+    below the binding, so the binding, the probe and inspect stay free of cycles."""
+    import subprocess
+    import sys
+
+    above = [f"mcatune.fmu.{m}" for m in CONTRACT_MODULES[k + 1:]]
+    if k < CONTRACT_MODULES.index("binding"):
+        above.append("mcatune.fmu.master")  # and the C master loop comes with the binding
+    code = (f"import sys, mcatune.fmu.{CONTRACT_MODULES[k]}\n"
+            f"print(sorted(m for m in {above!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"
