@@ -62,8 +62,8 @@ types, unknown sections and keys refused), then by the contract's meaning
 naming the file, the table and the key (docs/platform-mapping.md says what the schema
 accepts).
 
-The stages built on a mapping, lowest first: :mod:`mcatune.fmu.units` (what an FMU's
-units mean), :mod:`mcatune.fmu.checks` (the static checks of an FMU under a mapping: the
+Below this module is :mod:`mcatune.fmu.units` (what an FMU's units mean); built on it,
+lowest first: :mod:`mcatune.fmu.checks` (the static checks of an FMU under a mapping: the
 XML only), :mod:`mcatune.fmu.binding` (:func:`~mcatune.fmu.binding.bind_platform`: the one
 place a mapping's scales and offsets are applied), :mod:`mcatune.fmu.probe` (the binary
 stepped in an isolated worker) and :mod:`mcatune.fmu.inspection` (``inspect``).
