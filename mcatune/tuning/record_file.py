@@ -222,6 +222,11 @@ def read_records(directory: str | Path) -> tuple[Any, list[str]]:
     if not text.strip():
         return pd.DataFrame(), [f"{where}: {EVALUATIONS_FILE} is empty (not even its header)"]
     layout = check_layout(text, read_checksums(Path(directory)), path)
+    if not layout.body:
+        return pd.read_csv(io.StringIO(text)), [
+            f"{where}: {EVALUATIONS_FILE} holds no evaluation (header only)"]
+    if all(problem is None for problem in layout.problems):
+        return pd.read_csv(io.StringIO(text)), []  # no row to leave out: the text as it is
     notes = []
     out = io.StringIO()
     w = csv.writer(out)
@@ -232,8 +237,6 @@ def read_records(directory: str | Path) -> tuple[Any, list[str]]:
         else:
             notes.append(f"{where}: row {k + 2} of {EVALUATIONS_FILE} is damaged "
                          f"({layout.problems[k]}) and left out")
-    if not layout.body:
-        notes.append(f"{where}: {EVALUATIONS_FILE} holds no evaluation (header only)")
     out.seek(0)
     return pd.read_csv(out), notes
 

@@ -344,11 +344,7 @@ class SearchRecord:
             self.indicator_columns.extend(new_cols)
             self._rewrite_csv()
         else:
-            row = self._row(ev)
-            self._writer().writerow(row)
-            self._file.flush()
-            self._crc.write(row_checksum(row) + "\n")
-            self._crc.flush()
+            self._write_row(ev)
         if ev.fitness < prev:
             self._write_best(ev)
         return ev
@@ -618,11 +614,24 @@ class SearchRecord:
         self.state["updated"] = _now()
         self.state["n_recorded"] = len(self.evaluations)
         self.state["elapsed_s"] = self.elapsed_s
-        for fh in (self._file, self._crc):
-            if fh is not None:
-                fh.flush()
-        self._syncer.submit((self._file, self._crc),
+        self._syncer.submit(self._flushed_row_files(),
                             {self.directory / STATE_FILE: json_text(self.state)})
+
+    def _write_row(self, ev: Evaluation) -> None:
+        """Append ``ev``'s row and its checksum, each flushed to the operating system (a
+        killed process loses no row written; the fsync follows with the batch's state)."""
+        row = self._row(ev)
+        self._writer().writerow(row)
+        self._file.flush()
+        self._crc.write(row_checksum(row) + "\n")
+        self._crc.flush()
+
+    def _flushed_row_files(self) -> tuple[Any, ...]:
+        """The open row files, flushed, for the background fsync."""
+        files = tuple(fh for fh in (self._file, self._crc) if fh is not None)
+        for fh in files:
+            fh.flush()
+        return files
 
 
 
