@@ -4,7 +4,7 @@ on the 18-gene lap (``benchmarks/problems/lap_p18.toml``) for 1,091 evaluations 
 median count to its 1,111-evaluation quality, ``benchmarks/results/time_to_quality.json``),
 and the same GA with multi-fidelity screening (``[screening]`` with its defaults) for
 ``--screened-candidates`` candidates. Prints and writes, per run: best fitness, whether it
-reached the GA-1,111 level, the tuning loop's wall (``summary.json``), the command's wall,
+reached the GA-1,111 level, the tuning loop's wall (the run's summary), the command's wall,
 the screening counts and the load average, to ``benchmarks/results/cli_check.json``.
 
 Run from the repository root: ``.venv/bin/python benchmarks/cli_check.py [--seeds 5]``.
@@ -62,7 +62,9 @@ def run(out: Path, seed: int, screened: bool, evaluations: int, target: float) -
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(f"{name}: mcatune tune failed: {proc.stderr[-2000:]}")
-    summary = json.loads((out / "runs" / name / "summary.json").read_text())
+    from mcatune.runs.run import Run
+
+    summary = Run.open(out / "runs" / name).summary.model_dump()
     o = summary["optimizers"]["ga"]
     return {"arm": "screened" if screened else "plain", "seed": seed,
             "candidates": int(o["n_evaluations"]), "screening": o.get("screening"),

@@ -111,8 +111,12 @@ def run_once(code: Path, problem: str, arm: str, evaluations: int, workers: int 
         if proc.returncode != 0:
             raise SystemExit(f"{code}: mcatune tune failed: {proc.stderr[-3000:]}")
         marks = json.loads(out.read_text())
-        summary = json.loads((Path(tmp) / name / "summary.json").read_text())
-        history = _history(Path(tmp) / name / method / "evaluations.csv")
+        from mcatune.runs.layout import EVALUATIONS_FILE
+        from mcatune.runs.run import Run
+
+        run = Run.open(Path(tmp) / name)
+        summary = run.summary.model_dump()
+        history = _history(run.record_dir(method) / EVALUATIONS_FILE)
         if callgrind:
             marks["coordinator_instructions"] = _callgrind_total(Path(tmp) / "callgrind.out")
     n = int(summary["optimizers"][method]["n_evaluations"])

@@ -76,9 +76,12 @@ def run_tuning(config: Path, kind: str, name: str, workers: int) -> dict[str, An
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(f"{kind}: mcatune tune failed ({proc.returncode}): {proc.stderr}")
-    run_dir = config.parent / name
-    ev = pd.read_csv(run_dir / "cmaes" / "evaluations.csv")
-    summary = json.loads((run_dir / "summary.json").read_text())
+    from mcatune.runs.layout import EVALUATIONS_FILE
+    from mcatune.runs.run import Run
+
+    run = Run.open(config.parent / name)
+    ev = pd.read_csv(run.record_dir("cmaes") / EVALUATIONS_FILE)
+    summary = run.summary.model_dump()
     return {
         "wall_s": wall,
         "evaluations": len(ev),

@@ -16,7 +16,7 @@ gives them). Phases (``--phase``, default all in order):
 - ``throughput``: ``mcatune tune`` as a user runs it (a fresh process, none of the
   native-thread variables exported, ``--executor process --workers 2``, no report), per
   problem and arm, ``--throughput-evaluations`` evaluations: evaluations per second of the
-  tuning loop (``summary.json``: the optimizer's ``n_evaluations / elapsed_s``) and the
+  tuning loop (the run's summary: the optimizer's ``n_evaluations / elapsed_s``) and the
   command's wall time. Evaluations to quality / loop rate = wall time to quality on 2 cores.
 - ``check``: direct CLI runs with the budget of a median evaluations-to-quality of the
   18-gene lap targets, the loop's wall time against the converted figure.
@@ -318,7 +318,9 @@ def cli_run(problem: str, arm: str, evaluations: int, workers: int, tag: str) ->
         cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
         if proc.returncode != 0:
             raise SystemExit(f"{problem} {arm}: mcatune tune failed: {proc.stderr[-2000:]}")
-        summary = json.loads((Path(tmp) / name / "summary.json").read_text())
+        from mcatune.runs.run import Run
+
+        summary = Run.open(Path(tmp) / name).summary.model_dump()
     o = summary["optimizers"][method]
     return {"problem": problem, "arm": arm, "evaluations": int(o["n_evaluations"]),
             "loop_wall_s": float(o["elapsed_s"]), "command_wall_s": wall,

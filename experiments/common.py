@@ -204,6 +204,7 @@ def run_job(job: Job) -> dict[str, Any]:
     """Run one job to its budget as a :class:`~mcatune.runs.run.Run` (a finished run is reused,
     an interrupted one resumed); return its summary."""
     from mcatune.errors import RunError
+    from mcatune.runs.layout import SUMMARY_FILE
     from mcatune.runs.run import Run
 
     legacy = job.run_dir / LEGACY_RESULT
@@ -214,7 +215,7 @@ def run_job(job: Job) -> dict[str, Any]:
     if (job.run_dir / "state.json").exists():
         raise RunError(f"{job.run_dir} holds an unfinished job record from before jobs were "
                        "runs; remove the folder to run the job again")
-    run = Run.open(job.run_dir) if (job.run_dir / "summary.json").exists() else None
+    run = Run.open(job.run_dir) if (job.run_dir / SUMMARY_FILE).exists() else None
     reused = run is not None
     if run is None:
         run = Run.start(job_config(job))
@@ -225,7 +226,7 @@ def run_job(job: Job) -> dict[str, Any]:
 def job_summary(job: Job, run: Any, reused: bool) -> dict[str, Any]:
     """A finished job's figures from its run: best fitness and free parameters, the
     best-so-far history and its checkpoints, evaluations told and simulated."""
-    summary = run.summary
+    summary = run.summary.model_dump()
     opt = summary["optimizers"][job.optimizer]
     history = [(int(n), float(f)) for n, f in opt.get("history", [])]
     records = run.records().get(job.optimizer)

@@ -42,6 +42,7 @@ from experiments.common import (
     runs_dir_for,
     write_outputs,
 )
+from mcatune.runs.layout import SUMMARY_FILE
 
 OPTIMIZER_LABELS = {"ga": "GA (Table 7)", "cmaes": "CMA-ES", "de": "DE"}
 
@@ -220,7 +221,7 @@ def summarise_new(cfg: dict[str, Any], p: dict[str, Any], jobs: list[Job],
     by_name = {r["name"]: r for r in results}
     job_by = {j.name: j for j in jobs}
     paper_by = {j.name: j for j in paper_jobs
-                if (j.run_dir / "summary.json").exists()
+                if (j.run_dir / SUMMARY_FILE).exists()
                 or (j.run_dir / "result.json").exists()}
     from experiments.common import run_job
 

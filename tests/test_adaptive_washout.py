@@ -22,6 +22,7 @@ from mcatune.fmu.instance import FmuInstance
 from mcatune.fmu.master import run_single
 from mcatune.fmu.parameters import tunable_parameters
 from mcatune.fmu.washout_info import WASHOUT_OUTPUTS_EXTRA, describe_washout, is_washout
+from mcatune.runs.run import Run
 from mcatune.signals.traces import load_trace
 from mcatune.tuning.space import search_space_from_fmu
 
@@ -359,10 +360,10 @@ def tuned(tmp_path_factory):
 
 def test_tuning_with_the_adaptive_config_runs_end_to_end(tuned, tmp_path, capsys):
     run_dir = tuned / "runs" / "adaptive"
-    summary = json.loads((run_dir / "summary.json").read_text())
-    best = summary["best_parameters"]
+    summary = Run.open(run_dir).summary
+    best = summary.best_parameters
     assert "tw_rate_y" in best and "thpf_wn_y" not in best
-    assert math.isfinite(summary["best_fitness"])
+    assert math.isfinite(summary.best_fitness)
     html = (tuned / "report" / "report.html").read_text()
     assert "AdaptiveWashout" in html and "tw_w_pos_y" in html
     assert (tuned / "report" / "report.pdf").read_bytes().startswith(b"%PDF")

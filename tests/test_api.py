@@ -250,7 +250,7 @@ def test_tune_returns_its_run_and_the_best_set_re_evaluates_to_its_fitness(trace
                         workspace=mt.WorkspaceSpec(mode="off"))
     assert again.fitness == pytest.approx(best.fitness, rel=1e-9)
     opened = mt.open_run(run.directory)
-    assert opened.best == best and opened.summary["name"] == "api"
+    assert opened.best == best and opened.summary.name == "api"
     with pytest.raises(RunError, match="finished"):
         mt.tune(_config(trace_path, tmp_path), progress=False)
 
@@ -338,8 +338,7 @@ def test_the_readme_python_example_runs_as_printed_and_prints_what_it_shows(tmp_
         assert f"{first.fidelity:.3f}" in printed[0]
         assert f"{first.any_limit_time_s:.1f} s" in printed[0]
         assert len(run_dirs) == 1 and mt.open_run(run_dirs[0]).finished
-        summary = json.loads((run_dirs[0] / "summary.json").read_text())
-        assert f"{summary['best_fitness']:.3f}" in printed[1]
+        assert f"{mt.open_run(run_dirs[0]).summary.best_fitness:.3f}" in printed[1]
     finally:
         for d in run_dirs:
             if d.name.startswith("scripted-") and d.is_dir():

@@ -13,6 +13,7 @@ from mcatune.builder import ensure_fmu
 from mcatune.cli import main, one_line, parse_sets
 from mcatune.conventions import G
 from mcatune.errors import ConfigError
+from mcatune.runs.run import Run
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -309,8 +310,8 @@ def finished_run(tmp_path_factory):
 def test_tune_then_report_end_to_end(finished_run, tmp_path, capsys):
     tmp, _ = finished_run
     run_dir = tmp / "runs" / "tiny"
-    assert (run_dir / "summary.json").exists()
-    assert not (run_dir / "report").exists()  # --no-report wrote none
+    assert Run.open(run_dir).finished
+    assert not Run.open(run_dir).report_dir.exists()  # --no-report wrote none
     out = tmp_path / "again"
     assert main(["report", str(run_dir), "--out", str(out)]) == 0
     html = (out / "report.html").read_text()
@@ -339,7 +340,7 @@ def test_bode_of_a_run_uses_its_best_parameters(finished_run, tmp_path, capsys):
 
     tmp, _ = finished_run
     run_dir = tmp / "runs" / "tiny"
-    best = json.loads((run_dir / "summary.json").read_text())["best_parameters"]
+    best = Run.open(run_dir).summary.best_parameters
     plot = tmp_path / "bode.svg"
     assert main(["bode", "--run", str(run_dir), "--tests", "surge", "--plot", str(plot)]) == 0
     out = capsys.readouterr().out

@@ -3,8 +3,6 @@ with a small real run: the numbers on the page are the evaluations' own."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 from test_cli import EXTERNAL, error_line, tiny_config, tiny_trace
@@ -14,7 +12,7 @@ from mcatune.delivery import defaults_set, export_parameter_set, run_best_set
 from mcatune.delivery.compare import compare
 from mcatune.evaluation.evaluate import Evaluator
 from mcatune.report.result_view import plot_result, result_html
-from mcatune.runs.results import load_run_config
+from mcatune.runs.run import Run
 from mcatune.runs.tune import prepare
 
 
@@ -28,7 +26,7 @@ def run(tmp_path_factory):
 
 def test_compare_tables_are_the_evaluations_of_each_set(run, tmp_path):
     tmp, run_dir = run
-    summary = json.loads((run_dir / "summary.json").read_text())
+    summary = Run.open(run_dir).summary
     exported = export_parameter_set(run_best_set(run_dir), "json", tmp_path / "best.json")
     other = tiny_trace(tmp_path / "other.csv", duration_s=3.0)
     c = compare([str(run_dir), "defaults", str(exported)], traces=[tmp / "t.csv", other])
@@ -36,10 +34,9 @@ def test_compare_tables_are_the_evaluations_of_each_set(run, tmp_path):
     t0 = c.table(0)
     # The run's best on its own trace and setup: the recorded fitness, bit for bit; the
     # exported file is the same set, so the same numbers.
-    assert t0.loc["fitness", "cmp"] == summary["best_fitness"]
+    assert t0.loc["fitness", "cmp"] == summary.best_fitness
     assert t0["best"].equals(t0["cmp"])
-    cfg, _, _ = load_run_config(run_dir)
-    setup, _ = prepare(cfg)
+    setup, _ = prepare(Run.open(run_dir).config)
     with Evaluator(setup) as ev:
         d = ev.evaluate(defaults_set(setup.washout_fmu).values)
     assert t0.loc["fitness", "defaults"] == d.fitness
@@ -96,8 +93,7 @@ def test_simulate_plot_png_and_html(run, tmp_path, capsys):
 
 def test_plot_and_html_of_one_result(run):
     _, run_dir = run
-    cfg, _, _ = load_run_config(run_dir)
-    setup, _ = prepare(cfg)
+    setup, _ = prepare(Run.open(run_dir).config)
     with Evaluator(setup) as ev:
         res = ev.evaluate(run_best_set(run_dir).values)
         limits = ev.workspace_limits
@@ -127,16 +123,16 @@ def multi_run(tmp_path_factory):
 
 
 def test_compare_replays_every_trace_of_a_multi_trace_run(multi_run, tmp_path, capsys):
-    summary = json.loads((multi_run / "summary.json").read_text())
+    summary = Run.open(multi_run).summary
     c = compare([str(multi_run), "defaults"])
     assert [c.trace_name(i) for i in range(len(c.traces))] == [
         "brake (tuning)", "swerve (tuning)", "check (validation)"]
     assert [p.name for p in c.traces] == ["brake.csv", "swerve.csv", "check.csv"]
     # The run's set combined over its tuning traces: the recorded best, bit for bit; each
     # trace's fidelity the run's own re-run there; no note of a difference.
-    assert c.combined[0].fitness == summary["best_fitness"]
-    assert c.combined_table().loc["fitness", "cmt"] == summary["best_fitness"]
-    tuned = summary["per_trace"]
+    assert c.combined[0].fitness == summary.best_fitness
+    assert c.combined_table().loc["fitness", "cmt"] == summary.best_fitness
+    tuned = summary.per_trace
     for i, (label, role) in enumerate((("brake", "tuning"), ("swerve", "tuning"),
                                        ("check", "validation"))):
         assert c.table(i).loc["fidelity", "cmt"] == pytest.approx(

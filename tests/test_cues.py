@@ -25,7 +25,7 @@ from mcatune.evaluation.cues import (
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator, TraceSpec
 from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET, WorkspaceSpec
 from mcatune.perception import PERCEPTION_THRESHOLDS
-from mcatune.runs.tune import tune
+from mcatune.runs.run import tune
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning import record_file
@@ -230,6 +230,6 @@ def test_a_tuned_run_ranks_sets_with_more_false_cues_worse(fmus, tmp_path):
     assert rho > 0.9
     setup = EvaluationSetup(fmus["washout"], fmus["hexapod"], path)
     with Evaluator(setup) as ev:
-        best = ev.evaluate(result.best_parameters)
+        best = ev.evaluate(result.best.parameters)
     assert _independent_violation(best, FALSE_CUE_ALLOWED_S) == 0.0
-    assert best.fitness == pytest.approx(result.best_fitness, rel=1e-12)
+    assert best.fitness == pytest.approx(result.best.fitness, rel=1e-12)

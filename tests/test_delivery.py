@@ -22,7 +22,7 @@ from mcatune.delivery import (
     run_best_set,
 )
 from mcatune.evaluation.evaluate import Evaluator
-from mcatune.runs.results import load_run_config
+from mcatune.runs.run import Run
 from mcatune.runs.tune import prepare
 
 
@@ -33,7 +33,7 @@ def run(tmp_path_factory):
     cfg = tiny_config(tmp, tiny_trace(tmp / "t.csv"), name="deliv")
     assert main(["tune", str(cfg), "--no-progress", "--no-report"]) == 0
     run_dir = tmp / "runs" / "deliv"
-    return run_dir, json.loads((run_dir / "summary.json").read_text())
+    return run_dir, Run.open(run_dir).summary.model_dump()
 
 
 def fmu_parameters(fmu: Path) -> dict[str, fmpy.model_description.ScalarVariable]:
@@ -50,7 +50,7 @@ def test_best_set_of_a_run_and_of_one_optimizer(run):
     assert best.optimizer == summary["best_optimizer"]
     assert best.free == ("lpf_wn_y", "ta_scale_y")
     mc = run_best_set(run_dir, "montecarlo")
-    recorded = json.loads((run_dir / "montecarlo" / "best.json").read_text())
+    recorded = Run.open(run_dir).best_record("montecarlo")
     assert mc.values == recorded["params"] and mc.fitness == recorded["fitness"]
 
 
@@ -101,8 +101,7 @@ def test_exported_fmu_validates_and_reproduces_the_best_fitness_exactly(run, tmp
     starts = {n: float(v.start) for n, v in fmu_parameters(fmu).items()}
     assert starts == summary["best_parameters"]
     # The run's settings (fitness, solver sub-steps, trace, platform), no parameter set.
-    cfg, _, _ = load_run_config(run_dir)
-    setup, _ = prepare(cfg)
+    setup, _ = prepare(Run.open(run_dir).config)
     setup = dataclasses.replace(setup, washout_fmu=fmu, fixed_parameters=())
     with Evaluator(setup) as ev:
         res = ev.evaluate({})
@@ -126,7 +125,7 @@ def test_export_command_and_its_bad_inputs(run, tmp_path, capsys, monkeypatch):
     assert main(["export", str(run_dir), "--format", "json", "--optimizer", other,
                  "--out", str(default_out), "--force"]) == 0
     capsys.readouterr()
-    mc = json.loads((run_dir / other / "best.json").read_text())["params"]
+    mc = Run.open(run_dir).best_record(other)["params"]
     assert {r["name"]: r["value"] for r in
             json.loads(default_out.read_text())["parameters"]} == mc
     cases = [
@@ -153,7 +152,7 @@ def test_simulate_run_reproduces_the_recorded_fitness(run, tmp_path, capsys):
     assert "recorded by the run (montecarlo): the same" in capsys.readouterr().out
     exported = export_parameter_set(run_best_set(run_dir), "json", tmp_path / "p.json")
     other = tiny_trace(tmp_path / "other.csv", duration_s=3.0)
-    assert main(["simulate", "--config", str(run_dir / "config.toml"), "--params",
+    assert main(["simulate", "--config", str(Run.open(run_dir).config_path), "--params",
                  str(exported), "--trace", str(other), "--out", str(tmp_path / "o")]) == 0
     capsys.readouterr()
     result = json.loads((tmp_path / "o" / "result.json").read_text())
@@ -175,7 +174,7 @@ def test_simulate_and_parameter_files_bad_inputs(run, tmp_path, capsys):
          "unknown washout parameter(s) lpf_wnx (did you mean 'lpf_wn_x'"),
         (["simulate", "--run", str(run_dir), "--params", str(out_of_range)],
          "ta_scale_y = 7.0 lies outside its range [0, 1]"),
-        (["simulate", "--run", str(run_dir), "--config", str(run_dir / "config.toml")],
+        (["simulate", "--run", str(run_dir), "--config", str(Run.open(run_dir).config_path)],
          "not both"),
         (["simulate", "--trace", "t.csv", "--optimizer", "cmaes"], "--optimizer needs --run"),
     ]
@@ -204,13 +203,13 @@ def test_python_export_run_and_an_unfinished_run(run, tmp_path, capsys):
 
     run_dir, summary = run
     path = export_run(run_dir, "csv", tmp_path / "x.csv", optimizer="montecarlo")
-    mc = json.loads((run_dir / "montecarlo" / "best.json").read_text())["params"]
+    mc = Run.open(run_dir).best_record("montecarlo")["params"]
     with open(path, newline="") as fh:
         assert {r["name"]: float(r["value"]) for r in csv.DictReader(fh)} == mc
-    # Without summary.json (interrupted), the best recorded so far over the optimizers.
+    # Without its summary (interrupted), the best recorded so far over the optimizers.
     partial = tmp_path / "runs" / "partial"
     shutil.copytree(run_dir, partial)
-    (partial / "summary.json").unlink()
+    Run.open(partial).summary_path.unlink()
     best = run_best_set(partial)
     assert best.fitness == summary["best_fitness"] and best.values == summary["best_parameters"]
     assert main(["simulate", "--run", str(partial)]) == 0

@@ -33,6 +33,8 @@ from analytic_spec import AnalyticSpec
 from mcatune.builder import ensure_fmu
 from mcatune.conventions import G
 from mcatune.fmu.instance import pid_alive
+from mcatune.runs.layout import EVALUATIONS_FILE
+from mcatune.runs.run import Run
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning.dask_executor import SHIPPED_DIR, DaskExecutor, spec_paths
 from mcatune.tuning.optimizers.testfunctions import sphere
@@ -284,7 +286,8 @@ def _finish(proc: subprocess.Popen) -> None:
 @pytest.fixture(scope="module")
 def serial_run(tuning_files) -> pd.DataFrame:
     _finish(_tune(tuning_files, "serial", "--executor", "serial"))
-    return pd.read_csv(tuning_files.parent / "runs" / "serial" / "cmaes" / "evaluations.csv")
+    run = Run.open(tuning_files.parent / "runs" / "serial")
+    return pd.read_csv(run.record_dir("cmaes") / EVALUATIONS_FILE)
 
 
 def _by_vector(ev: pd.DataFrame) -> dict[tuple[float, ...], float]:
@@ -301,9 +304,9 @@ def _check_against_serial(ev: pd.DataFrame, serial: pd.DataFrame, run_dir: Path)
     mine, theirs = _by_vector(ev), _by_vector(serial)
     assert len(mine) == 36 and set(mine) == set(theirs)
     assert max(abs(mine[k] - theirs[k]) for k in mine) <= 1e-9
-    summary = json.loads((run_dir / "summary.json").read_text())
-    best_serial = json.loads((run_dir.parent / "serial" / "summary.json").read_text())
-    assert abs(summary["best_fitness"] - best_serial["best_fitness"]) <= 1e-9
+    best = Run.open(run_dir).summary.best_fitness
+    best_serial = Run.open(run_dir.parent / "serial").summary.best_fitness
+    assert abs(best - best_serial) <= 1e-9
 
 
 def test_a_cli_tuning_on_the_cluster_survives_a_killed_worker_and_matches_a_serial_run(
@@ -336,8 +339,8 @@ def test_a_cli_tuning_on_the_cluster_survives_a_killed_worker_and_matches_a_seri
             if p.is_file()))
     assert charged >= 1  # the scheduler saw the worker die under a running evaluation
     run_dir = tuning_files.parent / "runs" / "cluster"
-    _check_against_serial(pd.read_csv(run_dir / "cmaes" / "evaluations.csv"), serial_run,
-                          run_dir)
+    _check_against_serial(pd.read_csv(Run.open(run_dir).record_dir("cmaes") / EVALUATIONS_FILE),
+                          serial_run, run_dir)
     expected = {f"{hashlib.sha256((tuning_files.parent / n).read_bytes()).hexdigest()}/{n}"
                 for n in ("ClassicalWashout.fmu", "Hexapod6DOF.fmu", "manoeuvre.csv")}
     assert len(shipped) == 1 and expected <= set(next(iter(shipped.values())))

@@ -5,7 +5,6 @@ does not."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -14,7 +13,8 @@ import pytest
 
 from mcatune.conventions import G
 from mcatune.evaluation.evaluate import Evaluator
-from mcatune.runs.tune import prepare, tune
+from mcatune.runs.run import tune
+from mcatune.runs.tune import prepare
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
@@ -57,20 +57,19 @@ def _tuned(traces, tmp: Path, name: str, envelope: bool):
     setup, _ = prepare(cfg)
     on_hard = replace(setup, trace_path=hard, traces=(), envelope=None)
     with Evaluator(on_hard, quiet=True) as ev:
-        return cfg, result, ev.evaluate(result.best_parameters)
+        return cfg, result, ev.evaluate(result.best.parameters)
 
 
 def test_a_set_certified_for_a_hard_manoeuvre_keeps_it_off_the_stops(traces, tmp_path):
     cfg, result, hard = _tuned(traces, tmp_path, "enveloped", envelope=True)
     # the envelope is the hard trace's ranges, recorded explicitly in the run's config
     assert cfg.envelope is not None and cfg.envelope.f_x[0] < -2.5
-    assert "[envelope]" in (cfg.run_dir / "config.toml").read_text()
-    assert result.best_fitness < 1e6  # a certified set was found
+    assert "[envelope]" in result.config_text
+    assert result.best.fitness < 1e6  # a certified set was found
     use = hard.workspace_use
     assert use.limit_time_s == 0.0
     assert use.peak_stroke_fraction <= cfg.workspace.max_stroke_fraction
-    summary = json.loads((cfg.run_dir / "summary.json").read_text())
-    line = next(c for c in summary["verdict"]["lines"] if c["key"] == "envelope")
+    line = next(c for c in result.summary.verdict.lines if c["key"] == "envelope")
     assert line["level"] == "green" and line["text"].startswith("certified")
     # the simulated worst case stays within the bound
     assert line["figures"]["simulated_stroke_fraction"] <= \

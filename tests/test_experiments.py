@@ -303,19 +303,24 @@ def test_an_interrupted_job_resumes_from_its_records(small_runs, tmp_path):
 
     jobs, results = small_runs
     job = Job(**{**jobs["neutral"].__dict__, "runs_dir": str(tmp_path)})
+    from mcatune.runs.layout import EVALUATIONS_FILE, HISTORY_FILE, STATE_FILE
+    from mcatune.runs.run import Run
+    from mcatune.tuning.record_file import CHECKSUM_FILE
+
     shutil.copytree(jobs["neutral"].run_dir, job.run_dir)
-    sub = job.run_dir / job.optimizer
-    (job.run_dir / "summary.json").unlink()
-    (sub / "history.json").unlink()
-    for name, keep in (("evaluations.csv", 6), ("evaluations.crc32", 6)):  # header + 5
+    run = Run.open(job.run_dir)
+    sub = run.record_dir(job.optimizer)
+    run.summary_path.unlink()
+    (sub / HISTORY_FILE).unlink()
+    for name, keep in ((EVALUATIONS_FILE, 6), (CHECKSUM_FILE, 6)):  # header + 5
         lines = (sub / name).read_text().splitlines(keepends=True)
         (sub / name).write_text("".join(lines[:keep]))
-    state = json.loads((sub / "state.json").read_text())
+    state = run.state(job.optimizer)
     state.update(status="running")
-    (sub / "state.json").write_text(json.dumps(state))
+    (sub / STATE_FILE).write_text(json.dumps(state))
     out = run_job(job)
     assert not out["reused"]
-    assert json.loads((sub / "state.json").read_text())["sessions"] == 2
+    assert run.state(job.optimizer)["sessions"] == 2
     first = results["neutral"]
     assert out["history"] == first["history"] and out["best_fitness"] == first["best_fitness"]
     assert out["n_simulated"] == first["n_simulated"]

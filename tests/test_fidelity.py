@@ -221,22 +221,23 @@ def test_a_screening_table_in_a_run_config_tunes_and_its_best_is_the_full_value(
                                                                                tmp_path):
     import json
 
+    from mcatune.runs.run import Run
     from mcatune.cli import main
 
     cfg = _screened_config(Path(setup.trace_path), tmp_path)
     assert main(["tune", str(cfg), "--no-report", "--no-progress"]) == 0
-    run = tmp_path / "runs" / "screened"
-    summary = json.loads((run / "summary.json").read_text())
-    counts = summary["optimizers"]["ga"]["screening"]
+    run = Run.open(tmp_path / "runs" / "screened")
+    summary = run.summary
+    counts = summary.optimizers["ga"]["screening"]
     assert counts["cheap"] == 40 and 0 < counts["full"] < 40
-    assert "[screening]" in (run / "config.toml").read_text()  # part of the run's identity
+    assert "[screening]" in run.config_text  # part of the run's identity
     with Evaluator(setup) as ev:  # the full fidelity, independently of the run
-        full = ev.evaluate(summary["best_parameters"]).fitness
-    assert summary["best_fitness"] == full
+        full = ev.evaluate(summary.best_parameters).fitness
+    assert summary.best_fitness == full
     # run again: a finished run is never overwritten
-    before = (run / "summary.json").read_bytes()
+    before = run.summary_path.read_bytes()
     assert main(["tune", str(cfg), "--no-report", "--no-progress"]) == 2
-    assert (run / "summary.json").read_bytes() == before
+    assert run.summary_path.read_bytes() == before
 
 
 def test_a_bad_screening_key_in_a_run_config_is_one_line_exit_2(setup, tmp_path, capsys):
@@ -253,7 +254,7 @@ def test_an_interrupted_screened_run_resumes_to_the_same_records(setup, tmp_path
                                                                  monkeypatch):
     """The cheap values are not recorded: a resumed run recomputes them (deterministic) and
     takes the full ones from the records, so it ends as the uninterrupted run does."""
-    from mcatune.runs.tune import tune
+    from mcatune.runs.run import tune
     from mcatune.runs.tune_config import TuneConfig
     from mcatune.tuning.record_file import read_evaluations
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -11,6 +10,8 @@ import pandas as pd
 import pytest
 
 from mcatune.errors import ConfigError, RunError
+from mcatune.runs.layout import EVALUATIONS_FILE, FRONT_FILE
+from mcatune.runs.run import Run
 from mcatune.tuning import pareto
 from mcatune.tuning.optimizers import (
     NSGA2,
@@ -392,11 +393,10 @@ def _pareto_config(out, name="pareto"):
 def pareto_run(tmp_path_factory):
     """configs/demo_pareto.toml (NSGA-II, fidelity against peak stroke fraction, the
     workspace violation as constraint) on the bundled lap, at a reduced budget."""
-    from mcatune.runs.tune import tune
+    from mcatune.runs.run import tune
 
     cfg = _pareto_config(tmp_path_factory.mktemp("runs"))
-    result = tune(cfg, progress=False)
-    return cfg, result
+    return cfg, tune(cfg, progress=False)
 
 
 def test_a_real_nsga2_run_reports_its_front_and_the_best_feasible_set(pareto_run):
@@ -408,9 +408,9 @@ def test_a_real_nsga2_run_reports_its_front_and_the_best_feasible_set(pareto_run
     cfg, result = pareto_run
     assert cfg.objectives == ("fidelity", "peak_stroke_fraction")
     assert cfg.select == "best_feasible" and cfg.violation_column == "constraint_violation"
-    sub = cfg.run_dir / "nsga2"
+    sub = run.record_dir("nsga2")
     df = read_evaluations(sub)
-    state = json.loads((sub / "state.json").read_text())
+    state = run.state("nsga2")
     assert state["n_evaluations"] == RUN_EVALUATIONS and 0 < len(df) <= RUN_EVALUATIONS
     ok = df["error"].isna()
     feasible = df[ok & (df["constraint_violation"] == 0.0)]
@@ -422,24 +422,24 @@ def test_a_real_nsga2_run_reports_its_front_and_the_best_feasible_set(pareto_run
     le = (F[:, None, :] <= F[None, :, :]).all(axis=-1)
     lt = (F[:, None, :] < F[None, :, :]).any(axis=-1)
     expected = set(feasible["eval"][~(le & lt).any(axis=0)])
-    front = pd.read_csv(sub / "front.csv")
+    front = pd.read_csv(sub / FRONT_FILE)
     assert set(front["eval"]) == expected and len(front) >= 2
     G = front[["fidelity", "peak_stroke_fraction"]].to_numpy()
     assert not ((G[:, None] <= G[None]).all(-1) & (G[:, None] < G[None]).any(-1)).any()
     # best_feasible: 0 s at a limit and the lowest fidelity among the feasible rows
     chosen = feasible.loc[feasible["fidelity"].idxmin()]
     assert front.loc[front["chosen"] == 1, "eval"].tolist() == [chosen["eval"]]
-    best = json.loads((sub / "best.json").read_text())
+    best = run.best_record("nsga2")
     assert best["eval"] == chosen["eval"] and best["fitness"] == chosen["fitness"]
     assert best["fidelity"] == chosen["fidelity"] == chosen["fitness"]
     assert best["workspace"]["limit_time_s"] == 0.0
-    assert all(best["free"][n] == chosen[f"param:{n}"] for n in result.space.names)
-    summary = json.loads((cfg.run_dir / "summary.json").read_text())
-    assert summary["best_parameters"] == best["params"] == result.best_parameters
-    assert summary["best_fitness"] == chosen["fitness"] == result.best_fitness
-    assert summary["pareto"]["chosen"] == chosen["eval"]
-    assert summary["pareto"]["front"] == front["eval"].tolist()
-    assert summary["optimizers"]["nsga2"]["selection"]["rule"] == "best_feasible"
+    assert all(best["free"][n] == chosen[f"param:{n}"] for n in Run.check(cfg)[1].names)
+    summary = run.summary
+    assert summary.best_parameters == best["params"] == run.best.parameters
+    assert summary.best_fitness == chosen["fitness"] == run.best.fitness
+    assert summary.pareto["chosen"] == chosen["eval"]
+    assert summary.pareto["front"] == front["eval"].tolist()
+    assert summary.optimizers["nsga2"]["selection"]["rule"] == "best_feasible"
     # what simulate --run and export use is the chosen set, and re-simulating it gives
     # the recorded figures
     assert run_best_set(cfg.run_dir).values == best["params"]
@@ -454,7 +454,7 @@ def test_a_real_nsga2_run_reports_its_front_and_the_best_feasible_set(pareto_run
 def test_an_interrupted_real_nsga2_run_resumes_without_repeating_anything(
     pareto_run, tmp_path, monkeypatch
 ):
-    from mcatune.runs.tune import tune
+    from mcatune.runs.run import tune
     from mcatune.tuning import record_file, records
 
     cfg, _ = pareto_run
@@ -471,18 +471,18 @@ def test_an_interrupted_real_nsga2_run_resumes_without_repeating_anything(
     monkeypatch.setattr(records.SearchRecord, "append", interrupting_append)
     with pytest.raises(KeyboardInterrupt):
         tune(cut, progress=False)
-    assert len(record_file.read_evaluations(cut.run_dir / "nsga2")) == 30
+    assert len(record_file.read_evaluations(Run.open(cut.run_dir).record_dir("nsga2"))) == 30
     calls["n"] = -1000
-    tune(cut, progress=False)
-    a = pd.read_csv(cfg.run_dir / "nsga2" / "evaluations.csv")
-    b = pd.read_csv(cut.run_dir / "nsga2" / "evaluations.csv")
+    resumed = tune(cut, progress=False)
+    a = pd.read_csv(run.record_dir("nsga2") / EVALUATIONS_FILE)
+    b = pd.read_csv(resumed.record_dir("nsga2") / EVALUATIONS_FILE)
     assert calls["n"] == -1000 + len(a) - 30  # only the missing evaluations were computed
     cols = [c for c in a.columns if c not in ("wall_time_s", "worker")]
     pd.testing.assert_frame_equal(a[cols], b[cols])
-    assert (cut.run_dir / "nsga2" / "front.csv").read_bytes() == \
-        (cfg.run_dir / "nsga2" / "front.csv").read_bytes()
-    sa, sb = (json.loads((r / "summary.json").read_text()) for r in (cfg.run_dir, cut.run_dir))
-    assert sa["pareto"] == sb["pareto"] and sa["best_parameters"] == sb["best_parameters"]
+    assert (resumed.record_dir("nsga2") / FRONT_FILE).read_bytes() == \
+        (run.record_dir("nsga2") / FRONT_FILE).read_bytes()
+    sa, sb = run.summary, resumed.summary
+    assert sa.pareto == sb.pareto and sa.best_parameters == sb.best_parameters
 
 
 def test_the_report_of_a_real_nsga2_run_shows_the_front_and_the_chosen_set(pareto_run):
@@ -492,13 +492,13 @@ def test_the_report_of_a_real_nsga2_run_shows_the_front_and_the_chosen_set(paret
     from mcatune.runs.results import collect
     from mcatune.tuning.record_file import read_evaluations
 
-    cfg, _ = pareto_run
-    sub = cfg.run_dir / "nsga2"
-    front = pd.read_csv(sub / "front.csv")
+    cfg, run = pareto_run
+    sub = run.record_dir("nsga2")
+    front = pd.read_csv(sub / FRONT_FILE)
     chosen = front[front["chosen"] == 1].iloc[0]
-    note = json.loads((sub / "state.json").read_text())["selection"]["note"]
-    d = collect(cfg.run_dir)
-    assert d.tuned_params == json.loads((sub / "best.json").read_text())["params"]
+    note = run.state("nsga2")["selection"]["note"]
+    d = collect(Run.open(run.directory))
+    assert d.tuned_params == run.best_record("nsga2")["params"]
     assert d.after.fidelity == chosen["fidelity"]  # the report's tuned set is the chosen one
     rep = make_report(d)
     ax = next(f for key, _, f in rep.figures if key == "pareto").axes[0]

@@ -5,7 +5,6 @@ against the formulas written out here."""
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 from pathlib import Path
@@ -27,7 +26,9 @@ from mcatune.evaluation.evaluate import (
     aggregate_values,
 )
 from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET, WorkspaceSpec
-from mcatune.runs.tune import KEEP, prepare, tune
+from mcatune.runs.layout import EVALUATIONS_FILE, FRONT_FILE
+from mcatune.runs.run import Run, tune
+from mcatune.runs.tune import KEEP, prepare
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.start import MidManoeuvreWarning, fade_in
 from mcatune.signals.traces import save_trace, trace_from_arrays
@@ -359,12 +360,12 @@ def test_the_command_line_takes_several_traces_and_refuses_a_bad_one(files, tmp_
     code = main(["tune", str(config), "--trace", str(files["gentle"]), "--trace",
                  str(files["hard"]), "--no-report", "--no-progress"])
     assert code == 0
-    summary = json.loads((tmp_path / "runs" / "cli" / "summary.json").read_text())
-    assert [t["label"] for t in summary["traces"]] == ["gentle", "hard"]
-    df = record_file.read_evaluations(tmp_path / "runs" / "cli" / "montecarlo")
+    run = Run.open(tmp_path / "runs" / "cli")
+    assert [t["label"] for t in run.summary.traces] == ["gentle", "hard"]
+    df = record_file.read_evaluations(run.record_dir("montecarlo"))
     assert {"gentle.fidelity", "hard.limit_time_s"} <= set(df.columns)
     # resuming with other traces is refused (the config file alone is the same)
-    (tmp_path / "runs" / "cli" / "summary.json").unlink()
+    run.summary_path.unlink()
     code = main(["tune", str(config), "--trace", str(files["calm"]), "--no-report",
                  "--no-progress"])
     err = capsys.readouterr().err.strip()
@@ -397,7 +398,7 @@ def test_simulate_of_a_multi_trace_run_replays_every_trace(files, tmp_path, caps
 def test_a_resumed_multi_trace_run_repeats_nothing(files, tmp_path, monkeypatch):
     trace = {"files": [{"path": str(files["gentle"])}, {"path": str(files["hard"]),
                                                           "weight": 2.0}]}
-    whole = TuneConfig.from_dict(_config(files, tmp_path / "a", trace), config_text="x")
+    whole = TuneConfig.from_tables(_config(files, tmp_path / "a", trace), config_text="x")
     reference = tune(whole, progress=False)
     calls = {"n": 0}
     original = records.SearchRecord.append
@@ -408,15 +409,15 @@ def test_a_resumed_multi_trace_run_repeats_nothing(files, tmp_path, monkeypatch)
             raise KeyboardInterrupt
         return original(self, *args, **kwargs)
 
-    cfg = TuneConfig.from_dict(_config(files, tmp_path / "b", trace), config_text="x")
+    cfg = TuneConfig.from_tables(_config(files, tmp_path / "b", trace), config_text="x")
     monkeypatch.setattr(records.SearchRecord, "append", interrupting_append)
     with pytest.raises(KeyboardInterrupt):
         tune(cfg, progress=False)
     assert len(record_file.read_evaluations(tmp_path / "b" / "m" / "cmaes")) == 6
     calls["n"] = -1000
     resumed = tune(cfg, progress=False)
-    a = pd.read_csv(tmp_path / "a" / "m" / "cmaes" / "evaluations.csv")
-    b = pd.read_csv(tmp_path / "b" / "m" / "cmaes" / "evaluations.csv")
+    a = pd.read_csv(reference.record_dir("cmaes") / EVALUATIONS_FILE)
+    b = pd.read_csv(resumed.record_dir("cmaes") / EVALUATIONS_FILE)
     assert calls["n"] == -1000 + len(a) - 6  # only the missing evaluations were computed
     assert resumed.best_fitness == reference.best_fitness
     assert {"gentle.fidelity", "hard.fidelity", "hard.workspace_violation",
@@ -444,15 +445,15 @@ def test_a_run_over_two_traces_is_reported_per_trace(fmus, files, tmp_path):
         '[optimizer]\nnames = ["cmaes"]\nmax_evaluations = 16\n[execution]\nkind = "serial"\n')
     cfg = TuneConfig.from_toml(config)
     result = tune(cfg, progress=False)
-    run = tmp_path / "m"
-    summary = json.loads((run / "summary.json").read_text())
-    best = json.loads((run / "cmaes" / "best.json").read_text())
+    run = Run.open(tmp_path / "m")
+    summary = run.summary.model_dump()
+    best = run.best_record("cmaes")
     assert [t["label"] for t in summary["traces"]] == ["gentle", "hard"]
     assert [t["label"] for t in summary["validation"]] == ["calm"]
     assert set(best["per_trace"]) == {"gentle", "hard"}
     assert best["indicators"].keys() == {"f_y.NPC", "f_y.NAAD", "f_z.NPC", "f_z.NAAD"}
     tuned = summary["per_trace"]["tuning"]["tuned"]
-    assert tuned["fitness"] == result.best_fitness == best["fitness"]
+    assert tuned["fitness"] == result.best.fitness == best["fitness"]
     for label in ("gentle", "hard"):
         assert tuned["per_trace"][label]["fidelity"] == best["per_trace"][label]["fidelity"]
         assert tuned["per_trace"][label]["workspace"] == best["per_trace"][label]["workspace"]
@@ -460,7 +461,7 @@ def test_a_run_over_two_traces_is_reported_per_trace(fmus, files, tmp_path):
     setup, space = prepare(cfg)
     defaults = {p.name: p.default for p in space.parameters}
     for role, specs in (("tuning", cfg.traces), ("validation", cfg.validation)):
-        for which, params in (("defaults", defaults), ("tuned", result.best_parameters)):
+        for which, params in (("defaults", defaults), ("tuned", result.best.parameters)):
             got = summary["per_trace"][role][which]
             for spec in specs:
                 with Evaluator(EvaluationSetup(
@@ -555,15 +556,15 @@ def test_a_multi_objective_run_on_aggregate_and_per_trace_columns(files, tmp_pat
         optimizer={"names": ["nsga2"], "max_evaluations": 24,
                    "objectives": ["fidelity", "hard.peak_stroke_fraction"],
                    "options": {"nsga2": {"population_size": 8}}}), config_text="z")
-    tune(cfg, progress=False)
-    front = pd.read_csv(tmp_path / "m" / "nsga2" / "front.csv")
-    ev = record_file.read_evaluations(tmp_path / "m" / "nsga2")
+    run = tune(cfg, progress=False)
+    front = pd.read_csv(run.record_dir("nsga2") / FRONT_FILE)
+    ev = record_file.read_evaluations(run.record_dir("nsga2"))
     assert list(front.columns[2:5]) == ["fidelity", "hard.peak_stroke_fraction",
                                         "constraint_violation"]
     chosen = front[front["chosen"] == 1].iloc[0]
     row = ev[ev["eval"] == chosen["eval"]].iloc[0]
     assert chosen["hard.peak_stroke_fraction"] == row["hard.peak_stroke_fraction"]
-    best = json.loads((tmp_path / "m" / "nsga2" / "best.json").read_text())
+    best = run.best_record("nsga2")
     assert best["eval"] == int(chosen["eval"]) and set(best["per_trace"]) == {"gentle", "hard"}
     with pytest.raises(ConfigError, match=r"unknown column\(s\) 'other.fidelity'.*<trace>"):
         TuneConfig.from_dict(_config(files, tmp_path, trace, optimizer={
@@ -577,14 +578,13 @@ def test_a_trace_that_starts_mid_manoeuvre_warns_once_per_run_and_is_noted(files
     path = save_trace(trace_from_arrays(t, m, "late"), tmp_path / "late.csv")
     trace = {"files": [{"path": str(path)}, {"path": str(path), "label": "late_faded",
                                               "fade_in_s": 1.0}]}
-    cfg = TuneConfig.from_dict(_config(files, tmp_path / "runs", trace), config_text="w")
+    cfg = TuneConfig.from_tables(_config(files, tmp_path / "runs", trace), config_text="w")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         tune(cfg, progress=False)
     mid = [w for w in caught if issubclass(w.category, MidManoeuvreWarning)]
     assert len(mid) == 1 and "trace 'late' starts mid-manoeuvre" in str(mid[0].message)
-    summary = json.loads((tmp_path / "runs" / "m" / "summary.json").read_text())
-    late, faded = summary["traces"]
+    late, faded = Run.open(tmp_path / "runs" / "m").summary.traces
     assert any("starts mid-manoeuvre" in n for n in late["notes"])
     assert not any("starts mid-manoeuvre" in n for n in faded["notes"])
     assert any(n.startswith("faded in over the first 1 s") for n in faded["notes"])

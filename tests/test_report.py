@@ -4,7 +4,6 @@ platform operator must know (end stops, bounds, budget, failures, where the gain
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import shutil
@@ -36,8 +35,9 @@ from mcatune.report.plots import (
     signals_figure,
     to_svg,
 )
-from mcatune.runs.results import _optimizer_runs, collect
-from mcatune.runs.tune import tune
+from mcatune.runs.layout import FRONT_FILE
+from mcatune.runs.results import OptimizerRun, collect
+from mcatune.runs.run import Run, tune
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.runs.verdict import (
     AMBER,
@@ -56,7 +56,7 @@ from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning.executors import SerialExecutor
 from mcatune.tuning.objective import batch_objective
 from mcatune.tuning.optimizers import Budget, make_optimizer, minimize
-from mcatune.tuning.record_file import read_evaluations
+from mcatune.tuning.record_file import read_evaluations, read_records
 from mcatune.tuning.records import SearchRecord
 from mcatune.tuning.space import SearchSpace
 
@@ -102,13 +102,12 @@ kind = "serial"
 [false_cues]
 mode = "off"   # the report's figures against the plain fitness; tests/test_cues.py: the rule
 """)
-    result = tune(TuneConfig.from_toml(cfg), progress=False)
-    return result.run_dir
+    return tune(TuneConfig.from_toml(cfg), progress=False).directory
 
 
 @pytest.fixture(scope="module")
 def data(run_dir):
-    return collect(run_dir)
+    return collect(Run.open(run_dir))
 
 
 @pytest.fixture(scope="module")
@@ -152,7 +151,7 @@ def test_svg_is_inline_ready_and_ids_do_not_collide():
 
 
 def test_report_data_agree_with_the_record(run_dir, data):
-    summary = json.loads((run_dir / "summary.json").read_text())
+    summary = Run.open(run_dir).summary.model_dump()
     # re-evaluating the best parameters reproduces the recorded best fitness
     assert data.after.fitness == pytest.approx(summary["best_fitness"], rel=1e-9)
     assert data.tuned_params == pytest.approx(summary["best_parameters"])
@@ -233,11 +232,12 @@ def test_the_one_pdf_writer_is_weasyprint_and_without_it_writes_nothing(tmp_path
 def test_an_unfinished_run_is_reported_from_its_best_so_far(run_dir, tmp_path):
     copy = tmp_path / "runs" / "partial"
     shutil.copytree(run_dir, copy)
-    (copy / "summary.json").unlink()
-    d = collect(copy)
+    Run.open(copy).summary_path.unlink()
+    partial = Run.open(copy)
+    d = collect(partial)
     assert not d.finished
-    best = min(json.loads((copy / o / "best.json").read_text())["fitness"]
-               for o in ("ga", "montecarlo"))
+    best = min(partial.best_record(o)["fitness"] for o in ("ga", "montecarlo"))
+    assert best == partial.best.fitness
     assert d.recorded_best_fitness == best
     assert math.isclose(d.after.fitness, best, rel_tol=1e-9)
     assert any("not finished" in n for n in d.notes)
@@ -248,9 +248,9 @@ def test_collect_refuses_a_directory_that_is_not_a_run(tmp_path):
     from mcatune.errors import RunError
 
     with pytest.raises(RunError, match="not a run directory"):
-        collect(tmp_path)
+        collect(Run.open(tmp_path))
     with pytest.raises(RunError, match="not found"):
-        collect(tmp_path / "missing")
+        collect(Run.open(tmp_path / "missing"))
 
 
 def test_workspace_and_pose_tables(data):
@@ -300,12 +300,12 @@ points_per_dim = 2
 [execution]
 kind = "serial"
 """)
-    return tune(TuneConfig.from_toml(cfg), progress=False).run_dir
+    return tune(TuneConfig.from_toml(cfg), progress=False).directory
 
 
 @pytest.fixture(scope="module")
 def stops(stops_run):
-    return collect(stops_run)
+    return collect(Run.open(stops_run))
 
 
 def _time_at_stroke_end_s(d, result) -> float:
@@ -380,6 +380,11 @@ def _record(directory: Path, optimizer: str, spec, space, n: int, **options) -> 
 
 
 SPHERE_SPACE = SearchSpace((Parameter("a", -10.0, 10.0, 0.0), Parameter("b", -10.0, 10.0, 0.0)))
+
+
+def _optimizer_runs(directory: Path, names: tuple[str, ...]) -> list[OptimizerRun]:
+    """The verdict's view of records made without a run folder: each one's sound rows."""
+    return [OptimizerRun(n, read_records(directory / n)[0], {}, {}) for n in names]
 
 
 @pytest.mark.parametrize("fail_above, level", [(100.0, AMBER), (30.0, RED)])
@@ -484,9 +489,9 @@ def test_fidelity_gain_shares_add_up_and_a_dominant_cell_is_named(data):
 def test_omct_not_computed_says_why(run_dir, tmp_path):
     copy = tmp_path / "runs" / "no_omct"
     shutil.copytree(run_dir, copy)
-    cfg = copy / "config.toml"
+    cfg = Run.open(copy).config_path
     cfg.write_text(cfg.read_text() + '\n[frequency]\ncriteria = "no_such_criteria.toml"\n')
-    d = collect(copy)
+    d = collect(Run.open(copy))
     assert d.omct is None
     line = verdict(d).by_key("omct")
     assert line.level == GREY
@@ -672,9 +677,9 @@ population_size = 8
 [execution]
 kind = "serial"
 """)
-    run = tune(TuneConfig.from_toml(cfg), progress=False).run_dir
+    run = tune(TuneConfig.from_toml(cfg), progress=False)
     d = collect(run)
-    front = pd.read_csv(run / "nsga2" / "front.csv")
+    front = pd.read_csv(run.record_dir("nsga2") / FRONT_FILE)
     assert d.pareto is not None and d.pareto.objectives == ("fidelity", "peak_stroke_fraction")
     rep = make_report(d)
     fig = next(f for key, _, f in rep.figures if key == "pareto")
@@ -687,7 +692,7 @@ kind = "serial"
     chosen = front[front["chosen"] == 1].iloc[0]
     assert star.get_xdata()[0] == chosen["fidelity"]
     assert d.tuned_params["ta_scale_y"] == pytest.approx(chosen["param:ta_scale_y"])
-    ev = read_evaluations(run / "nsga2")
+    ev = read_evaluations(run.record_dir("nsga2"))
     n_bad = int((ev["constraint_violation"] > 0).sum())
     bad = [ln for ln in ax.get_lines() if ln.get_label() == "infeasible evaluations"]
     assert sum(len(ln.get_xdata()) for ln in bad) == n_bad

@@ -13,7 +13,7 @@ import pytest
 from mcatune.conventions import G
 from mcatune.report.build import make_report, render_html
 from mcatune.runs.results import collect
-from mcatune.runs.tune import tune
+from mcatune.runs.run import tune
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
@@ -37,8 +37,7 @@ def report_html(tmp_path_factory) -> str:
         "optimizer": {"names": ["montecarlo"], "max_evaluations": 4},
         "execution": {"kind": "serial"},
     }, config_text="x")
-    result = tune(cfg, progress=False)
-    return render_html(make_report(collect(result.run_dir)))
+    return render_html(make_report(collect(tune(cfg, progress=False))))
 
 
 def _text(html: str) -> str:

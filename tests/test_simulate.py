@@ -12,6 +12,7 @@ import pytest
 
 from mcatune.cli import main
 from mcatune.conventions import G
+from mcatune.runs.run import Run
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
 
@@ -74,7 +75,7 @@ def _blocks(printed: str) -> dict[str, str]:
 
 
 def test_simulate_replays_every_trace_of_the_run_labelled(multi_run, tmp_path, capsys):
-    summary = json.loads((multi_run / "summary.json").read_text())
+    summary = Run.open(multi_run).summary.model_dump()
     out = tmp_path / "sim"
     assert main(["simulate", "--run", str(multi_run), "--out", str(out)]) == 0
     printed = capsys.readouterr().out

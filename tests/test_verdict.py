@@ -132,7 +132,7 @@ def step_run(tmp_path_factory) -> Path:
     """A 2.5 m/s^2 surge step (1 to 5 s) tuned briefly, with the pitch tilt's rate limit
     raised to 0.1 rad/s (5.7 deg/s): the tilt coordination pitches the cabin faster than the
     3 deg/s rotation threshold while the vehicle does not rotate."""
-    from mcatune.runs.tune import tune
+    from mcatune.runs.run import tune
     from mcatune.runs.tune_config import TuneConfig
 
     tmp = tmp_path_factory.mktemp("verdict_run")
@@ -161,13 +161,13 @@ max_evaluations = 3
 [execution]
 kind = "serial"
 """)
-    return tune(TuneConfig.from_toml(cfg), progress=False).run_dir
+    return tune(TuneConfig.from_toml(cfg), progress=False).directory
 
 
 def test_real_run_false_cues_are_the_tilt_coordination(step_run):
-    from mcatune.runs.results import collect
+    from mcatune.runs.run import Run
 
-    d = collect(step_run)
+    d = Run.open(step_run).collect()
     v = verdict(d)
     rot, force = v.by_key("false_rotation"), v.by_key("false_force")
     r = d.after
