@@ -37,6 +37,7 @@ import numpy as np
 
 from mcatune.conventions import MOTION, G
 from mcatune.errors import ConfigError, FmuError
+from mcatune.models import DEFAULT_WASHOUT
 
 RESOURCE = "resources/mcatune_linear.json"
 """Member of the FMU zip with the equations (``mcatune.builder.build.LINEAR_RESOURCE``)."""
@@ -426,8 +427,8 @@ def washout_defaults(fmu_path: Path | str | None = None) -> WashoutDefaults:
     from fmpy import read_model_description
 
     if fmu_path is None:
-        from mcatune.builder import ensure_fmu
-        from mcatune.models import DEFAULT_WASHOUT
+        # the exporter only for the default washout (see omct.washout_fmu_path)
+        from mcatune.builder import ensure_fmu  # lazy: pymoca+antlr, 0.12-0.36 s
 
         fmu_path = ensure_fmu(DEFAULT_WASHOUT)
     path = Path(fmu_path)

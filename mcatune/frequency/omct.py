@@ -59,6 +59,7 @@ from mcatune.frequency.omct_catalog import (
     select_tests,
 )
 from mcatune.frequency.omct_result import OmctResult
+from mcatune.models import DEFAULT_WASHOUT
 
 PHASE_POINTS_PER_DECADE = 40
 """Density of the grid the phase is unwrapped on: a step of 6 % in frequency, so even a
@@ -83,8 +84,9 @@ def washout_fmu_path(fmu_path: Path | str | None = None,
     source = getattr(defaults, "fmu_path", None)
     if source is not None:
         return Path(source)
-    from mcatune.builder import ensure_fmu
-    from mcatune.models import DEFAULT_WASHOUT
+    # the exporter only when the default washout is asked for: measured 0.12-0.36 s of
+    # imports (pymoca, antlr) that every evaluation worker would pay
+    from mcatune.builder import ensure_fmu  # lazy: pymoca+antlr, 0.12-0.36 s
 
     return ensure_fmu(DEFAULT_WASHOUT)
 

@@ -21,6 +21,7 @@ import mcatune.report.plots as plots
 from mcatune.conventions import MOTION, POSE, ROTATIONS
 from mcatune.evaluation.cues import cue_thresholds, false_cue_samples
 from mcatune.evaluation.indicators import METRICS
+from mcatune.evaluation.parameters import declared_range
 from mcatune.evaluation.vestibular import VESTIBULAR_MODEL
 from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
 from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET
@@ -294,8 +295,6 @@ def _declared_ranges(fmu: Path, names: Sequence[str]) -> dict[str, tuple[float, 
     if not names:
         return {}
     import fmpy
-
-    from mcatune.evaluation.parameters import declared_range
 
     variables = {v.name: v for v in fmpy.read_model_description(str(fmu)).modelVariables}
     return {n: declared_range(variables[n]) for n in names if n in variables}

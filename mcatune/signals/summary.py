@@ -22,8 +22,9 @@ import numpy as np
 from mcatune.conventions import MOTION, SPECIFIC_FORCE, G
 from mcatune.errors import ConfigError, RunError
 from mcatune.perception import PERCEPTION_THRESHOLDS
+from mcatune.signals.importers import import_trace
 from mcatune.signals.start import REST, UNITS, fade_in, initial_values, starts_mid_manoeuvre
-from mcatune.signals.traces import Trace
+from mcatune.signals.traces import Trace, save_trace
 
 PLOT_SUFFIXES = (".png", ".svg", ".pdf")
 OUT_SUFFIXES = (".csv", ".parquet", ".pq")
@@ -189,9 +190,6 @@ def trace_command(
 ) -> str:
     """``mcatune trace``: import, optionally fade in, summarise; write the plot and the
     converted trace only when everything succeeded. Returns the text to print."""
-    from mcatune.signals.importers import import_trace
-    from mcatune.signals.traces import save_trace
-
     plot_path = Path(plot) if plot else None
     out_path = Path(out) if out else None
     if plot_path is not None:
