@@ -336,8 +336,6 @@ def test_tune_refuses_to_overwrite_a_finished_run(finished_run, capsys):
 
 
 def test_bode_of_a_run_uses_its_best_parameters(finished_run, tmp_path, capsys):
-    import json
-
     tmp, _ = finished_run
     run_dir = tmp / "runs" / "tiny"
     best = Run.open(run_dir).summary.best_parameters

@@ -219,11 +219,9 @@ decimation = 2
 
 def test_a_screening_table_in_a_run_config_tunes_and_its_best_is_the_full_value(setup,
                                                                                tmp_path):
-    import json
-
-    from mcatune.runs.run import Run
     from mcatune.cli import main
 
+    from mcatune.runs.run import Run
     cfg = _screened_config(Path(setup.trace_path), tmp_path)
     assert main(["tune", str(cfg), "--no-report", "--no-progress"]) == 0
     run = Run.open(tmp_path / "runs" / "screened")

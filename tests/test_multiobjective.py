@@ -405,7 +405,7 @@ def test_a_real_nsga2_run_reports_its_front_and_the_best_feasible_set(pareto_run
     from mcatune.runs.tune import prepare
     from mcatune.tuning.record_file import read_evaluations
 
-    cfg, result = pareto_run
+    cfg, run = pareto_run
     assert cfg.objectives == ("fidelity", "peak_stroke_fraction")
     assert cfg.select == "best_feasible" and cfg.violation_column == "constraint_violation"
     sub = run.record_dir("nsga2")
@@ -457,7 +457,7 @@ def test_an_interrupted_real_nsga2_run_resumes_without_repeating_anything(
     from mcatune.runs.run import tune
     from mcatune.tuning import record_file, records
 
-    cfg, _ = pareto_run
+    cfg, run = pareto_run
     calls = {"n": 0}
     original = records.SearchRecord.append
 
