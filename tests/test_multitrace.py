@@ -18,13 +18,9 @@ from mcatune.cli import main
 from mcatune.conventions import G
 from mcatune.errors import ConfigError, TraceError
 from mcatune.evaluation.cues import FalseCueSpec
-from mcatune.evaluation.evaluate import (
-    EvaluationSetup,
-    Evaluator,
-    MultiTraceResult,
-    TraceSpec,
-    aggregate_values,
-)
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.results import MultiTraceResult
+from mcatune.evaluation.trace_specs import TraceSpec, aggregate_values
 from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET, WorkspaceSpec
 from mcatune.runs.layout import EVALUATIONS_FILE, FRONT_FILE
 from mcatune.runs.run import Run, tune
@@ -268,15 +264,15 @@ def _config(files, out: Path, trace: dict, **changes) -> dict:
 
 
 def test_the_config_forms(files, tmp_path):
-    short = TuneConfig.from_dict(_config(files, tmp_path, {"path": str(files["hard"])}))
+    short = TuneConfig.from_tables(_config(files, tmp_path, {"path": str(files["hard"])}))
     assert short.labels == ("hard",) and short.trace_path == files["hard"]
-    paths = TuneConfig.from_dict(_config(files, tmp_path, {
+    paths = TuneConfig.from_tables(_config(files, tmp_path, {
         "paths": [str(files["gentle"]), str(files["hard"]), str(files["hard"])],
         "weights": [1, 2, 3], "fade_in_s": 0.5}))
     assert paths.labels == ("gentle", "hard", "hard-2")
     assert [t.weight for t in paths.traces] == [1.0, 2.0, 3.0]
     assert all(t.fade_in_s == 0.5 for t in paths.traces)
-    table = TuneConfig.from_dict(_config(files, tmp_path, {
+    table = TuneConfig.from_tables(_config(files, tmp_path, {
         "aggregate": "quantile", "quantile": 0.75, "end_s": 3.0,
         "files": [{"path": str(files["gentle"]), "label": "g", "start_s": 1.0},
                   {"path": str(files["calm"]), "end_s": 2.5, "fade_in_s": 0.2}]},
@@ -298,7 +294,8 @@ def test_the_config_forms(files, tmp_path):
      r"weights apply to aggregate = \"mean\" only"),
     ({"paths": ["a.csv"], "aggregate": "quantile", "quantile": 1.5}, r"quantile must be in"),
     ({"paths": ["a.csv"], "quantile": 0.5}, r"quantile goes with aggregate = \"quantile\""),
-    ({"paths": ["a.csv"], "aggregate": "median"}, r"aggregate must be one of mean, max"),
+    ({"paths": ["a.csv"], "aggregate": "median"}, r"aggregate: expected how the traces' "
+                                                  r'fitness combine: "mean", "max" or'),
     ({"files": [{"path": "a.csv", "label": "a.b"}]}, r"files\[0\]: .*label 'a.b' must use"),
     ({"files": [{"path": "a.csv", "label": "f_y"}]}, r"not be a DoF name"),
     ({"paths": ["a.csv"], "start_s": 3.0, "end_s": 2.0}, r"paths\[0\]: .*start_s .* before"),
@@ -309,7 +306,7 @@ def test_the_config_forms(files, tmp_path):
 ])
 def test_bad_trace_tables_are_one_line_config_errors(files, tmp_path, trace, message):
     with pytest.raises(ConfigError, match=message) as info:
-        TuneConfig.from_dict(_config(files, tmp_path, trace), where="x.toml")
+        TuneConfig.from_tables(_config(files, tmp_path, trace), where="x.toml")
     assert "\n" not in str(info.value) and str(info.value).startswith("x.toml")
 
 
@@ -337,7 +334,7 @@ def test_a_bad_second_trace_stops_the_run_before_anything_is_written(files, tmp_
         trace = {"paths": [str(files["gentle"])]}
         changes = {"validation": {"paths": [str(_bad_row(tmp_path))]}}
         message = r"bad.csv: column 'f_y', data row 3"
-    cfg = TuneConfig.from_dict(_config(files, out, trace, **changes))
+    cfg = TuneConfig.from_tables(_config(files, out, trace, **changes))
     with pytest.raises(TraceError, match=message):
         tune(cfg, progress=False)
     assert not out.exists()
@@ -551,7 +548,7 @@ def _table_rows(page: str, table_class: str) -> list[list[str]]:
 
 def test_a_multi_objective_run_on_aggregate_and_per_trace_columns(files, tmp_path):
     trace = {"paths": [str(files["gentle"]), str(files["hard"])]}
-    cfg = TuneConfig.from_dict(_config(
+    cfg = TuneConfig.from_tables(_config(
         files, tmp_path, trace,
         optimizer={"names": ["nsga2"], "max_evaluations": 24,
                    "objectives": ["fidelity", "hard.peak_stroke_fraction"],
@@ -567,7 +564,7 @@ def test_a_multi_objective_run_on_aggregate_and_per_trace_columns(files, tmp_pat
     best = run.best_record("nsga2")
     assert best["eval"] == int(chosen["eval"]) and set(best["per_trace"]) == {"gentle", "hard"}
     with pytest.raises(ConfigError, match=r"unknown column\(s\) 'other.fidelity'.*<trace>"):
-        TuneConfig.from_dict(_config(files, tmp_path, trace, optimizer={
+        TuneConfig.from_tables(_config(files, tmp_path, trace, optimizer={
             "names": ["nsga2"], "objectives": ["fidelity", "other.fidelity"]}))
 
 

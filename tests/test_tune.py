@@ -145,9 +145,10 @@ def test_a_bad_trace_stops_the_run_before_anything_is_written(tmp_path):
 @pytest.mark.parametrize(
     "workspace, message",
     [
-        ({"mode": "hard"}, r"\[workspace\] mode must be one of constraint, penalty, off"),
-        ({"max_stroke_fraction": 1.2}, r"\[workspace\] max_stroke_fraction must be in \(0, 1\]"),
-        ({"weight": -1}, r"\[workspace\] weight must be >= 0"),
+        ({"mode": "hard"}, r"\[workspace\] mode: expected one of constraint, penalty, off"),
+        ({"max_stroke_fraction": 1.2}, r"\[workspace\] max_stroke_fraction: expected a number "
+                                       r"in \(0, 1\]"),
+        ({"weight": -1}, r"\[workspace\] weight: expected a number >= 0"),
         ({"pose_limits": {"surge": 0.3}}, r"\[workspace\] pose_limits: unknown DoF\(s\) surge"),
         ({"margin": 0.1}, r"\[workspace\] margin: unknown key"),
     ],

@@ -207,9 +207,11 @@ class TuneConfig(BaseModel):
                                       "a number of seconds > 0")
     optimizer_options: dict[str, dict[str, Any]] = key(
         "optimizer.options", {}, "a table of options per optimizer")
-    objectives: Names = key("optimizer.objectives", DEFAULT_OBJECTIVES,
-                            "a list of record column names (multi-objective optimizers)")
-    select: str = key("optimizer.select", DEFAULT_SELECT,
+    objectives: Annotated[Any, BeforeValidator(as_tuple)] = key(
+        "optimizer.objectives", DEFAULT_OBJECTIVES,
+        "a list of record column names (multi-objective optimizers; checked with the traces' "
+        "labels)")
+    select: Any = key("optimizer.select", DEFAULT_SELECT,
                       f"one of {', '.join(SELECTION_RULES)} (multi-objective optimizers)")
     executor: Literal["serial", "process", "dask"] = key(
         "execution.kind", "process", 'one of "serial", "process", "dask"')
@@ -282,11 +284,6 @@ class TuneConfig(BaseModel):
     def _options_per_optimizer(cls, value: dict[str, dict[str, Any]], info: ValidationInfo
                                ) -> dict[str, dict[str, Any]]:
         """Each optimizer's options against its declared types (:func:`option_model`)."""
-        names = info.data.get("optimizers", (AUTO_OPTIMIZER,))
-        not_run = sorted(set(value) - set(names))
-        if not_run and tuple(names) != (AUTO_OPTIMIZER,):
-            raise _problem(f"for optimizer(s) not run: {', '.join(not_run)}",
-                           "optimizer.options", "")
         for name, options in value.items():
             try:
                 option_model(name).model_validate(options)
@@ -343,6 +340,10 @@ class TuneConfig(BaseModel):
         here = f"{where} [optimizer]"
         multi = [n for n in self.optimizers if n in MULTI_OBJECTIVE_OPTIMIZERS]
         labels = self.labels
+        if not isinstance(self.objectives, tuple) or not all(
+                isinstance(o, str) for o in self.objectives):
+            raise ConfigError(f"{here} objectives must be a list of record column names, "
+                              f"got {self.objectives!r}")
         objectives = list(self.objectives)
         per_trace = ([f"{label}.{c}" for label in labels for c in OBJECTIVE_COLUMNS
                       if c != "fitness"] if len(labels) > 1 else [])
@@ -360,7 +361,7 @@ class TuneConfig(BaseModel):
         if multi and len(objectives) < 2:
             raise ConfigError(f"{here} objectives: a multi-objective optimizer needs at "
                               f"least 2, got {len(objectives)}")
-        if self.select not in SELECTION_RULES:
+        if not isinstance(self.select, str) or self.select not in SELECTION_RULES:
             raise ConfigError(f"{here} select must be one of {', '.join(SELECTION_RULES)}, "
                               f"got {self.select!r}")
         for name in multi:
@@ -415,6 +416,10 @@ class TuneConfig(BaseModel):
         if not any(n in MULTI_OBJECTIVE_OPTIMIZERS for n in self.optimizers):
             flat.pop("objectives", None)
             flat.pop("select", None)
+        if tuple(self.optimizers) != (AUTO_OPTIMIZER,) and "optimizer_options" in flat:
+            # an override chose other optimizers: options of those not run do nothing
+            flat["optimizer_options"] = {k: v for k, v in flat["optimizer_options"].items()
+                                         if k in self.optimizers}
         tables: dict[str, Any] = {}
         for name, value in flat.items():
             value = _without_none(value)
@@ -633,6 +638,11 @@ def fields_from_tables(data: Any, context: Mapping[str, Any]) -> dict[str, Any]:
     names = optimizer.get("names", (AUTO_OPTIMIZER,))
     names = [names] if isinstance(names, str) else list(names) if isinstance(
         names, list | tuple) else []
+    not_run = sorted(set(optimizer.get("options") or {}) - set(names)) if isinstance(
+        optimizer.get("options"), Mapping) else []
+    if not_run and names != [AUTO_OPTIMIZER]:
+        raise ConfigError(f"{where}: [optimizer.options] for optimizer(s) not run: "
+                          f"{', '.join(not_run)}")
     given_pareto = [k for k in ("objectives", "select") if k in optimizer]
     if given_pareto and not any(n in MULTI_OBJECTIVE_OPTIMIZERS for n in names):
         verb = "apply" if len(given_pareto) > 1 else "applies"
