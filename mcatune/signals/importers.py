@@ -37,7 +37,7 @@ from mcatune.signals.import_spec import (
     load_import_spec,
 )
 from mcatune.signals.readers import READERS, detect_format
-from mcatune.signals.traces import TIME_COLUMN, Trace, _numeric_column, _validated, load_trace
+from mcatune.signals.traces import TIME_COLUMN, Trace, load_trace, numeric_column, validated_trace
 from mcatune.signals.units import known_units, si_factor
 
 
@@ -103,7 +103,7 @@ def convert(raw: RawTable, spec: ImportSpec, path: Path) -> Trace:
             raise TraceError(f"{where}: column '{column}' ({key}), header line "
                              f"{raw.header_line}: unknown unit {unit!r} for a "
                              f"{QUANTITY[key]}; use {known_units(QUANTITY[key])}")
-        v = _numeric_column(raw.frame, column, where, raw.row_label)
+        v = numeric_column(raw.frame, column, where, raw.row_label)
         bad = ~np.isfinite(v)
         if bad.any():
             i = int(np.argmax(bad))
@@ -140,5 +140,5 @@ def convert(raw: RawTable, spec: ImportSpec, path: Path) -> Trace:
     def column_label(c: str) -> str:
         return f"column '{source_name[c]}' (-> {c})" if c in source_name else f"column '{c}'"
 
-    return _validated(t, np.column_stack([force, rate]), path.stem, where, raw.row_label,
+    return validated_trace(t, np.column_stack([force, rate]), path.stem, where, raw.row_label,
                       tuple(notes), column_label)

@@ -122,7 +122,7 @@ def trace_from_arrays(
             f"{where}: motion must have shape ({t.shape[0]}, {len(MOTION)}) "
             f"(columns {', '.join(MOTION)}), got {m.shape}"
         )
-    return _validated(t, m, name, where, lambda i: f"sample {i + 1} (1-based)", tuple(notes))
+    return validated_trace(t, m, name, where, lambda i: f"sample {i + 1} (1-based)", tuple(notes))
 
 
 def load_trace(path: str | Path) -> Trace:
@@ -134,8 +134,8 @@ def load_trace(path: str | Path) -> Trace:
     if path.suffix.lower() in PARQUET_SUFFIXES:
         frame, row_label = _read_parquet(path), (lambda i: f"data row {i + 1}")
     else:
-        frame, first_data_line = _read_csv(path)
-        row_label = _csv_row_label(first_data_line)
+        frame, first_data_line = read_csv_table(path)
+        row_label = csv_row_label(first_data_line)
     missing = [c for c in (TIME_COLUMN, *MOTION) if c not in frame.columns]
     if missing:
         found = [str(c) for c in frame.columns]
@@ -148,8 +148,8 @@ def load_trace(path: str | Path) -> Trace:
     extra = [str(c) for c in frame.columns if c not in (TIME_COLUMN, *MOTION)]
     if extra:
         notes.append(f"ignored extra column(s): {', '.join(extra)}")
-    columns = [_numeric_column(frame, c, where, row_label) for c in (TIME_COLUMN, *MOTION)]
-    return _validated(
+    columns = [numeric_column(frame, c, where, row_label) for c in (TIME_COLUMN, *MOTION)]
+    return validated_trace(
         columns[0], np.column_stack(columns[1:]), path.stem, where, row_label, tuple(notes)
     )
 
@@ -171,12 +171,12 @@ def save_trace(trace: Trace, path: str | Path) -> Path:
     return path
 
 
-def _csv_row_label(first_data_line: int) -> Callable[[int], str]:
+def csv_row_label(first_data_line: int) -> Callable[[int], str]:
     """Row label for 0-based data row ``i`` of a CSV whose first data row is on that line."""
     return lambda i: f"data row {i + 1} (CSV line {i + first_data_line})"
 
 
-def _read_csv(
+def read_csv_table(
     path: Path, required: tuple[str, ...] = _REQUIRED, delimiter: str = ","
 ) -> tuple[pd.DataFrame, int]:
     """Read a CSV trace; returns the frame and the 1-based line of its first data row.
@@ -230,7 +230,7 @@ def _read_parquet(path: Path) -> pd.DataFrame:
     return frame
 
 
-def _numeric_column(
+def numeric_column(
     frame: pd.DataFrame, name: str, where: str, row_label: Callable[[int], str]
 ) -> np.ndarray:
     """Column ``name`` as floats; a non-numeric entry is an error at its row."""
@@ -248,7 +248,7 @@ def _numeric_column(
     return values
 
 
-def _validated(
+def validated_trace(
     t: np.ndarray,
     m: np.ndarray,
     name: str,

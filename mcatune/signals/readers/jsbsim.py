@@ -29,7 +29,7 @@ from pathlib import Path
 from mcatune.conventions import AXIS_SYSTEMS
 from mcatune.errors import TraceError
 from mcatune.signals.import_spec import ChannelSpec, ImportSpec, RawTable
-from mcatune.signals.traces import _csv_row_label, _read_csv
+from mcatune.signals.traces import csv_row_label, read_csv_table
 
 PREFIX = "/fdm/jsbsim/"
 """The property tree's root, which JSBSim writes in front of property columns."""
@@ -60,7 +60,7 @@ def read(path: Path, delimiter: str = ",") -> RawTable:
         header = f.readline()
     if "\t" in header:
         delimiter = "\t"
-    frame, first_data_line = _read_csv(path, required=(), delimiter=delimiter)
+    frame, first_data_line = read_csv_table(path, required=(), delimiter=delimiter)
     columns = [str(c) for c in frame.columns]
     by_short = {c[len(PREFIX):] if c.startswith(PREFIX) else c.lstrip("/"): c for c in columns}
 
@@ -68,7 +68,7 @@ def read(path: Path, delimiter: str = ",") -> RawTable:
         short = name[len(PREFIX):] if name.startswith(PREFIX) else name.lstrip("/")
         return by_short.get(short)
 
-    return RawTable(frame, _csv_row_label(first_data_line), header_line=first_data_line - 1,
+    return RawTable(frame, csv_row_label(first_data_line), header_line=first_data_line - 1,
                     match=match)
 
 
