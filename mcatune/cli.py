@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mcatune.errors import ConfigError, McatuneError
+from mcatune.models import PROJECT_MODELS
 from mcatune.version import __version__
 
 EPILOG = ("Exit codes: 0 ok, 1 inspect: contract not fulfilled, 2 bad input or a failed "
@@ -60,12 +61,13 @@ def parse_sets(items: Sequence[str] | None) -> dict[str, float]:
 
 # --------------------------------------------------------------------------- commands
 # Each command calls one function of the API and prints what it returns. The API module
-# is imported inside the command: `mcatune --help` imports none of them (figures beside
-# each import, `python -X importtime`, on top of the 0.09 s of --help).
+# is imported inside the command, so that `mcatune --help` (0.03 s of CPU for this module
+# and its parser) imports none of them: the figure beside each import is its CPU time,
+# measured with resource.getrusage around the import in a fresh process.
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    from mcatune.api.building import build_fmus  # lazy: 0.4 s (casadi, pymoca)
+    from mcatune.api.building import build_fmus  # lazy: 0.5 s (casadi, scipy)
 
     for built in build_fmus(args.models, force=args.force, out_dir=args.out_dir,
                             modelica_dir=args.modelica):
@@ -75,12 +77,8 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from mcatune.api.simulation import simulate  # lazy: 1.3 s (numpy, pandas, fmpy, matplotlib)
+    from mcatune.api.simulation import simulate  # lazy: 1.7 s (pandas, fmpy, matplotlib)
 
-    if args.run and args.config:
-        raise ConfigError("give --config or --run, not both")
-    if args.optimizer and not args.run:
-        raise ConfigError("--optimizer needs --run")
     sets = parse_sets(args.set)
     sim = simulate(args.params, args.trace, config=args.config, run=args.run,
                    optimizer=args.optimizer, values=sets, label=args.label,
@@ -133,7 +131,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from mcatune.api.delivery import export  # lazy: 1.2 s (numpy, pandas, matplotlib)
+    from mcatune.api.delivery import export  # lazy: 1.3 s (pandas, fmpy, matplotlib)
 
     done = export(args.run, args.format, args.out, optimizer=args.optimizer,
                   force=args.force, name=args.name)
@@ -147,7 +145,7 @@ def _check_name_option(name: str | None) -> None:
     """``--name`` is a plain run name (:func:`mcatune.runs.config.check_run_name`)."""
     if name is None:
         return
-    from mcatune.runs.config import check_run_name, show  # lazy: 0.2 s (pydantic)
+    from mcatune.runs.config import check_run_name, show  # lazy: 0.7 s (pandas, pydantic)
 
     try:
         check_run_name(name)
@@ -156,7 +154,7 @@ def _check_name_option(name: str | None) -> None:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    from mcatune.api.runs import tune, write_report  # lazy: 0.7 s (numpy, pandas)
+    from mcatune.api.runs import tune, write_report  # lazy: 1.1 s (pandas, fmpy, scipy)
 
     _check_name_option(args.name)
     t0 = time.perf_counter()
@@ -180,12 +178,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
 def _print_run_facts(run: Any) -> None:
     """The verdict's level (and where the run was warm-started from) in one line each."""
     summary = run.summary
-    warm = summary.get("warm_start")
-    if warm:
-        print(_warm_start_line(warm))
-    level = (summary.get("verdict") or {}).get("level")
-    if level:
-        print(f"verdict: {level} (mcatune verdict {run.directory} for its lines)")
+    if summary is None:
+        return
+    if summary.warm_start:
+        print(_warm_start_line(summary.warm_start))
+    if summary.verdict is not None:
+        print(f"verdict: {summary.verdict.level} (mcatune verdict {run.directory} for its "
+              "lines)")
 
 
 def _warm_start_line(warm: dict[str, Any]) -> str:
@@ -198,7 +197,7 @@ def _warm_start_line(warm: dict[str, Any]) -> str:
 
 
 def cmd_continue(args: argparse.Namespace) -> int:
-    from mcatune.api.runs import continue_run  # lazy: 0.7 s (numpy, pandas)
+    from mcatune.api.runs import continue_run  # lazy: 1.1 s (pandas, fmpy, scipy)
 
     t0 = time.perf_counter()
     run = continue_run(args.run_dir, args.evaluations, progress=not args.no_progress,
@@ -206,19 +205,18 @@ def cmd_continue(args: argparse.Namespace) -> int:
                        n_workers=args.workers)
     summary, entry = run.summary, run.continuations[-1]
     before = entry["before"]
-    after = {n: int(o.get("n_evaluations", 0) or 0)
-             for n, o in summary.get("optimizers", {}).items()}
+    after = {n: int(o.get("n_evaluations", 0) or 0) for n, o in summary.optimizers.items()}
     counts = ", ".join(f"{n} {before['n_evaluations'].get(n, '?')} -> {after[n]}"
                        for n in after)
     was = before.get("best_fitness")
     was_text = f" (was {was:.6g})" if isinstance(was, float) else ""
     print(f"run {run.name}: continued by {entry['evaluations']} evaluations per optimizer "
           f"({counts}; {time.perf_counter() - t0:.1f} s); best fitness "
-          f"{summary['best_fitness']:.6g}{was_text} by {summary['best_optimizer']}; "
+          f"{summary.best_fitness:.6g}{was_text} by {summary.best_optimizer}; "
           f"{run.directory}")
     for n in after:
         if after[n] < int(entry["budgets"].get(n, after[n])):
-            reasons = summary["optimizers"][n].get("stop_reasons") or {}
+            reasons = summary.optimizers[n].get("stop_reasons") or {}
             why = ", ".join(k for k in reasons if k != "max_evaluations") or "its own criteria"
             print(f"  {n} stopped by itself ({why}) after {after[n]} evaluations")
     _print_run_facts(run)
@@ -232,7 +230,7 @@ def cmd_verdict(args: argparse.Namespace) -> int:
     :data:`VERDICT_NONE` when there is none."""
     import json
 
-    from mcatune.api.runs import open_run  # lazy: 0.7 s (numpy, pandas)
+    from mcatune.api.runs import open_run  # lazy: 1.1 s (pandas, fmpy, scipy)
 
     try:
         run = open_run(args.run_dir)
@@ -247,10 +245,10 @@ def cmd_verdict(args: argparse.Namespace) -> int:
         print(f"verdict: {level} (run {run.name})")
         for line in result.get("lines", []):
             print(f"  {line['level']:<6} {line['title']}: {one_line(line['text'])}")
-        warm = run.summary.get("warm_start")
-        if warm:
-            print(_warm_start_line(warm))
-        continued = run.summary.get("continued")
+        summary = run.summary
+        if summary.warm_start:
+            print(_warm_start_line(summary.warm_start))
+        continued = summary.continued
         if continued:
             print(f"continued {continued['count']} time(s), by "
                   f"{', '.join(str(k) for k in continued['evaluations'])} evaluations")
@@ -258,7 +256,7 @@ def cmd_verdict(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from mcatune.api.runs import write_report  # lazy: 0.7 s (numpy, pandas)
+    from mcatune.api.runs import write_report  # lazy: 1.1 s (pandas, fmpy, scipy)
 
     html, pdf = write_report(args.run_dir, args.out)
     print(f"report: {html}\n        {pdf}")
@@ -266,7 +264,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_bode(args: argparse.Namespace) -> int:
-    from mcatune.api.frequency import bode  # lazy: 1.5 s (control, scipy, matplotlib)
+    from mcatune.api.frequency import bode  # lazy: 2.5 s (control, casadi, matplotlib)
 
     tests = [int(t) if t.isdigit() else t for t in args.tests] if args.tests else None
     result = bode(parse_sets(args.set), config=args.config, run=args.run,
@@ -278,7 +276,7 @@ def cmd_bode(args: argparse.Namespace) -> int:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    # lazy: 0.3 s (fmpy, pydantic)
+    # lazy: 0.4 s (fmpy, pydantic)
     from mcatune.api.inspection import inspect, mapping_template
 
     if args.out and not args.template:
@@ -294,7 +292,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from mcatune.api.delivery import compare  # lazy: 1.2 s (numpy, pandas, matplotlib)
+    from mcatune.api.delivery import compare  # lazy: 1.3 s (pandas, fmpy, matplotlib)
 
     page = compare(args.sets, args.trace, config=args.config, label=args.label,
                    out=args.out or Path.cwd() / "compare", force=args.force)
@@ -304,7 +302,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_sensitivity(args: argparse.Namespace) -> int:
-    from mcatune.api.delivery import sensitivity  # lazy: 1.2 s (numpy, pandas, matplotlib)
+    from mcatune.api.delivery import sensitivity  # lazy: 1.3 s (pandas, fmpy, matplotlib)
 
     _check_name_option(args.name)
     page = sensitivity(args.config, args.method, output=args.output,
@@ -326,7 +324,7 @@ def cmd_trace(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from mcatune.demo import run_demo  # lazy: 0.7 s (numpy, pandas)
+    from mcatune.demo import run_demo  # lazy: 1.5 s (pandas, fmpy, casadi)
 
     run_demo(progress=not args.no_progress)
     return 0
@@ -336,8 +334,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from mcatune.models import PROJECT_MODELS
-
     fmt = argparse.RawDescriptionHelpFormatter
     p = argparse.ArgumentParser(
         prog="mcatune", formatter_class=fmt, epilog=EPILOG,

@@ -131,6 +131,32 @@ def test_top_level_help_lists_every_subcommand_and_version(capsys):
     assert re.search(r"mcatune \d+\.\d+", capsys.readouterr().out)
 
 
+LOADED = ("import sys\nfrom mcatune.cli import main\ncode = main(sys.argv[1:])\n"
+          "print(code, sorted(m for m in ('numpy', 'pandas', 'matplotlib', 'fmpy', 'casadi', "
+          "'control', 'weasyprint') if m in sys.modules))\n")
+
+
+def _loaded(*argv: str) -> str:
+    """The exit code and the heavy libraries a command line loaded, in a fresh process."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", LOADED, *argv], capture_output=True,
+                         text=True, check=True, cwd=ROOT)
+    return out.stdout.strip().splitlines()[-1]
+
+
+def test_start_up_loads_only_what_the_command_needs(finished_run):
+    tmp, _ = finished_run
+    assert _loaded("--help") == "0 []"  # not one API module
+    # the run stage, not the FMU builder, the frequency stage or the report's
+    import ast
+
+    code, loaded = _loaded("verdict", str(tmp / "runs" / "tiny")).split(" ", 1)
+    assert code in ("0", "1", "2") and not {"matplotlib", "casadi", "control",
+                                            "weasyprint"} & set(ast.literal_eval(loaded))
+
+
 def test_usage_error_exits_2(capsys):
     assert main(["tune"]) == 2
     assert main(["frobnicate"]) == 2

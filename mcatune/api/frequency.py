@@ -77,9 +77,9 @@ def bode(values: Mapping[str, float] | None = None, *, config: ConfigLike | None
     fmt = _plot_format(plot)
     if run is not None:
         opened = open_run(run)
-        best = opened.summary.get("best_parameters")
-        if best is None:
+        if opened.summary is None:
             raise RunError(f"run {opened.name} is not finished (no summary.json)")
+        best = opened.summary.best_parameters
         cfg = load_config(opened.config, values={k: float(v) for k, v in best.items()})
     else:
         cfg = load_config(config, trace_path=None if config is not None else Path("none"))
