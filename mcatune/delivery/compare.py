@@ -15,7 +15,13 @@ from typing import Any
 
 import pandas as pd
 
+from mcatune.delivery import DEFAULTS, parameter_set
+from mcatune.delivery.parameter_sets import run_best_set
 from mcatune.errors import ConfigError
+from mcatune.evaluation.evaluate import Evaluator, same_path
+from mcatune.report.format import fmt
+from mcatune.runs.tune import prepare, validation_setup
+from mcatune.runs.tune_config import TuneConfig, resolve_fmu
 
 WORKSPACE_ROWS = ("peak stroke used", "time at a stroke end [s]", "workspace feasible")
 NOT_RANKED = (WORKSPACE_ROWS[0], WORKSPACE_ROWS[2])
@@ -37,8 +43,8 @@ class Comparison:
     """Per trace, its name on the page: ``<label> (<role>)`` for a config's own traces,
     the file name for ``--trace`` files (empty: the file names)."""
     combined: dict[int, Any] = field(default_factory=dict)
-    """Set index -> its :class:`~mcatune.evaluation.evaluate.MultiTraceResult` over the config's tuning
-    traces, when there are several (the fitness the run scores)."""
+    """Set index -> its :class:`~mcatune.evaluation.results.MultiTraceResult` over the
+    config's tuning traces, when there are several (the fitness the run scores)."""
 
     def trace_name(self, trace_index: int) -> str:
         """The name of a trace on the page and in the terminal."""
@@ -108,10 +114,6 @@ def compare(specs: Sequence[str | Path], traces: Sequence[str | Path] | None = N
     setup's config (its tuning traces, then its validation traces, each named by its label
     and role; ``label``: only the trace of that label). With several tuning traces each
     set's combination over them is kept too (:attr:`Comparison.combined`)."""
-    from mcatune.delivery import DEFAULTS, parameter_set
-    from mcatune.delivery.parameter_sets import run_best_set
-    from mcatune.runs.tune_config import TuneConfig, resolve_fmu
-
     if not specs:
         raise ConfigError("compare needs at least one parameter set (a run, a parameter file "
                           "or 'defaults')")
@@ -146,9 +148,6 @@ def compare(specs: Sequence[str | Path], traces: Sequence[str | Path] | None = N
 def _on_files(sets: list[Any], labels: list[str], trace_paths: list[Path], base: Any
               ) -> Comparison:
     """Every set on each trace file, one setup per file (``--trace``)."""
-    from mcatune.evaluation.evaluate import Evaluator, same_path
-    from mcatune.runs.tune import prepare
-
     results: dict[tuple[int, int], Any] = {}
     limits = []
     for i, trace in enumerate(trace_paths):
@@ -184,9 +183,6 @@ def _on_config_traces(sets: list[Any], labels: list[str], base: Any, label: str 
                       ) -> Comparison:
     """Every set on every trace of the config (tuning, then validation), one evaluator per
     role; each trace named ``<label> (<role>)``."""
-    from mcatune.evaluation.evaluate import Evaluator
-    from mcatune.runs.tune import prepare, validation_setup
-
     setup, _ = prepare(base)
     roles = [("tuning", setup)]
     vsetup = validation_setup(base, setup)
@@ -247,7 +243,6 @@ def comparison_text(c: Comparison) -> str:
 
 
 def _table_rows(df: pd.DataFrame) -> list[list[str]]:
-    from mcatune.report.format import fmt
 
     rows = []
     for name, row in df.iterrows():
@@ -267,7 +262,7 @@ def _table_rows(df: pd.DataFrame) -> list[list[str]]:
 def write_comparison_page(c: Comparison, out: Path, force: bool = False
                           ) -> tuple[Path, Path]:
     """``compare.html`` and ``compare.pdf`` in ``out``."""
-    from mcatune.report.format import fmt
+    # lazy: +1.0 s on import (matplotlib): only to write a page
     from mcatune.report.pages import (
         esc,
         figure_html,

@@ -22,7 +22,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from mcatune.delivery.parameter_sets import ParameterSet
+from mcatune.delivery.parameter_sets import ParameterSet, run_best_set
 from mcatune.errors import ConfigError, ExportError, RunError
 from mcatune.version import __version__
 
@@ -147,8 +147,12 @@ def build_tuned_fmu(pset: ParameterSet, model: str, name: str, out: Path,
     :func:`mcatune.builder.build_fmu`; checked with ``fmpy.validation.validate_fmu``."""
     from fmpy.validation import validate_fmu
 
+    # lazy: +0.5 s on import (casadi, pymoca): only to build an FMU
     from mcatune.builder import build_fmu
-    from mcatune.builder.build import DEFAULT_MODELICA_DIR, source_hash
+    from mcatune.builder.build import (
+        DEFAULT_MODELICA_DIR,
+        source_hash,
+    )
 
     lib = Path(modelica_dir or DEFAULT_MODELICA_DIR)
     info = _build_info(pset.washout_fmu)
@@ -201,7 +205,5 @@ def export_run(run_dir: str | Path, fmt: str, out: str | Path | None = None, *,
                name: str | None = None) -> Path:
     """Export a run's best set (or ``optimizer``'s): :func:`export_parameter_set` of
     :func:`~mcatune.delivery.run_best_set`."""
-    from mcatune.delivery.parameter_sets import run_best_set
-
     return export_parameter_set(run_best_set(run_dir, optimizer), fmt, out, force=force,
                                 name=name)

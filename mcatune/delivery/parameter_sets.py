@@ -24,6 +24,7 @@ from typing import Any
 
 from mcatune.errors import ConfigError, FmuError, RunError
 from mcatune.fmu.parameters import Parameter, tunable_parameters
+from mcatune.models import DEFAULT_WASHOUT
 from mcatune.runs.run import Run
 from mcatune.runs.tune_config import resolve_fmu
 
@@ -85,8 +86,9 @@ def washout_parameters(washout_fmu: Path) -> tuple[Parameter, ...]:
 
 def default_washout_fmu() -> Path:
     """The project's washout FMU (built from mcatune/modelica/ if missing)."""
-    from mcatune.builder import ensure_fmu
-    from mcatune.models import DEFAULT_WASHOUT
+    from mcatune.builder import (
+        ensure_fmu,  # lazy: +0.5 s on import (casadi, pymoca): only to build an FMU
+    )
 
     return ensure_fmu(DEFAULT_WASHOUT)
 

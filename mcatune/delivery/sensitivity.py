@@ -40,6 +40,16 @@ import numpy as np
 import pandas as pd
 
 from mcatune.errors import ConfigError
+from mcatune.evaluation.trace_specs import OMCT_CONSTRAINT_OFFSET
+from mcatune.report.format import fmt
+from mcatune.runs.tune import executor_for, prepare
+from mcatune.runs.tune_config import resolve_fmu
+from mcatune.tuning.executors import VectorSpec
+from mcatune.tuning.objective import batch_objective
+from mcatune.tuning.optimizers.base import OptimizeResult
+from mcatune.tuning.record_file import PARAM_PREFIX, read_evaluations
+from mcatune.tuning.records import SearchRecord
+from mcatune.tuning.space import search_space_from_fmu
 
 METHODS = ("morris", "sobol")
 OUTPUTS = ("fidelity", "fitness")
@@ -88,9 +98,6 @@ class SensitivityResult:
 def screening_space(cfg, parameters: Sequence[str] | None = None):
     """The config with every screened parameter free (declared ranges narrowed by the
     config's bounds); the names screened."""
-    from mcatune.runs.tune_config import resolve_fmu
-    from mcatune.tuning.space import search_space_from_fmu
-
     washout = resolve_fmu(cfg.washout_fmu, cfg.base_dir)
     everything = search_space_from_fmu(washout)
     known = list(everything.names)
@@ -146,12 +153,6 @@ def run_sensitivity(cfg, method: str = "morris", *, trajectories: int = DEFAULT_
                     output: str = "fidelity", progress: bool = False) -> SensitivityResult:
     """Screen the washout parameters of ``cfg`` (a TuneConfig) for its trace, platform
     and fitness; evaluations recorded under ``<output_dir>/<name>/<method>/``."""
-    from mcatune.runs.tune import executor_for, prepare
-    from mcatune.tuning.executors import VectorSpec
-    from mcatune.tuning.objective import batch_objective
-    from mcatune.tuning.optimizers.base import OptimizeResult
-    from mcatune.tuning.records import SearchRecord
-
     if method not in METHODS:
         raise ConfigError(f"unknown method {method!r} (use {', '.join(METHODS)})")
     if output not in OUTPUTS:
@@ -201,7 +202,6 @@ def run_sensitivity(cfg, method: str = "morris", *, trajectories: int = DEFAULT_
         notes.append(f"{int(bad.sum())} of {len(Y)} evaluations failed; counted at the worst "
                      "fitness seen")
         Y = np.where(bad, np.nanmax(np.where(bad, np.nan, Y)), Y)
-    from mcatune.evaluation.trace_specs import OMCT_CONSTRAINT_OFFSET
 
     n_offset = int(np.sum(Y >= OMCT_CONSTRAINT_OFFSET))
     if n_offset and output == "fitness":
@@ -226,8 +226,6 @@ def _recorded_fidelity(record_dir: Path, names: Sequence[str], X: np.ndarray,
                        fitness: np.ndarray) -> tuple[np.ndarray, str]:
     """Each sample's fidelity from the record (evaluated vectors are recorded once, with
     their exact values), or the fitness and a note when the record has no fidelity."""
-    from mcatune.tuning.record_file import PARAM_PREFIX, read_evaluations
-
     rows = read_evaluations(record_dir)
     if "fidelity" not in rows:
         return fitness, "the evaluations record no fidelity: the fitness is screened"
@@ -242,7 +240,7 @@ def sensitivity_figure(result: SensitivityResult):
     """Horizontal bars of the ranking measure (with sigma, or S1, as markers)."""
     import matplotlib
 
-    from mcatune.report import plots
+    from mcatune.report import plots  # lazy: +1.8 s on import (matplotlib): only to plot
 
     t = result.table
     n = len(t)
@@ -273,8 +271,7 @@ def write_sensitivity_page(result: SensitivityResult, out: Path, force: bool = F
                            ) -> tuple[Path, Path]:
     """``sensitivity.html`` and ``sensitivity.pdf`` in ``out``: the ranked table, the
     figure and the suggested ``[search] free`` line."""
-    from mcatune.report.format import fmt
-    from mcatune.report.pages import (
+    from mcatune.report.pages import (  # lazy: +1.0 s on import (matplotlib): only to write a page
         esc,
         figure_html,
         page_html,
@@ -336,6 +333,8 @@ def ranking_text(result: SensitivityResult, top: int | None = None) -> str:
 def check_out(out: Path) -> None:
     """An output directory that already holds files is refused (before any evaluation);
     the same rule and message as :func:`mcatune.report.pages.check_out_dir`."""
-    from mcatune.report.pages import check_out_dir
+    from mcatune.report.pages import (
+        check_out_dir,  # lazy: +1.0 s on import (matplotlib): only to write a page
+    )
 
     check_out_dir(out, force=False)

@@ -37,14 +37,19 @@ from mcatune.errors import McatuneError, RunError
 from mcatune.evaluation.baseline import HandBaseline, hand_scaled_baseline, meets_rules
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.evaluation.indicators import METRICS, delay_table, indicator_table
+from mcatune.evaluation.isolated import default_timeout_s
 from mcatune.evaluation.results import EvaluationResult
+from mcatune.evaluation.trace_specs import aggregate_values
 from mcatune.evaluation.workspace import WorkspaceLimits
 from mcatune.runs.layout import FRONT_FILE
 from mcatune.runs.summary import RunSummary
 from mcatune.runs.tune import prepare, validation_setup
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import Trace
+from mcatune.tuning import pareto
 from mcatune.tuning.durable import sha256_of
+from mcatune.tuning.executors import SerialExecutor
+from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS
 from mcatune.tuning.record_file import read_records
 from mcatune.tuning.space import SearchSpace
 from mcatune.version import __version__
@@ -228,7 +233,11 @@ def _optimizer_runs(run: Any, warnings: list[str] | None = None) -> list[Optimiz
 def _omct(params_before: dict[str, float], params_after: dict[str, float],
           washout: Path, head_offset_m: tuple[float, float, float],
           criteria_path: Path | None) -> OmctPair:
-    from mcatune.frequency import load_criteria, omct_model
+    # lazy: +2.3 s on import (casadi, control, scipy.signal, matplotlib): only for the OMCT tests
+    from mcatune.frequency import (
+        load_criteria,
+        omct_model,
+    )
 
     criteria = load_criteria(criteria_path)
     kw = dict(fmu_path=washout, head_offset_m=head_offset_m)
@@ -317,8 +326,6 @@ def _indicator_tables(rows: list[TraceResult], spec: Any, aggregate: str, quanti
     one tuning trace, or combined over the tuning traces like the run's fidelity (the
     aggregate cell by cell; a delay is NaN, "no clear delay", only where it is on every
     trace, else the traces' mean finite delay)."""
-    from mcatune.evaluation.trace_specs import aggregate_values
-
     tables, delays = [], []
     for which in ("before", "after"):
         results = [getattr(t, which) for t in rows]
@@ -396,9 +403,6 @@ def _re_evaluate(setup: EvaluationSetup, defaults: dict[str, float], tuned: dict
     the per-trace pairs, ``{role: (defaults, tuned)}`` as the run combines them, the
     platform's limits and, on the tuning traces, the hand-scaled baseline and the tuned
     set's envelope certificate confirmed by simulation (None without ``[envelope]``)."""
-    from mcatune.evaluation.isolated import default_timeout_s
-    from mcatune.tuning.executors import SerialExecutor
-
     duration_s = sum(t.load(quiet=True).duration_s for t in setup.traces)
     limit_s = REPORT_TIMEOUT_FACTOR * default_timeout_s(duration_s)
     spec = _ReEvaluation(setup, tuple(sorted(defaults.items())), tuple(sorted(tuned.items())),
@@ -447,9 +451,6 @@ def _pareto(run: Any, optimizers: list[OptimizerRun]) -> ParetoFront | None:
 def _provisional_pareto(optimizers: list[OptimizerRun], cfg: TuneConfig
                         ) -> ParetoFront | None:
     """The front and the rule's choice among the records of an unfinished run."""
-    from mcatune.tuning import pareto
-    from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS
-
     run = next((o for o in optimizers if o.name in MULTI_OBJECTIVE_OPTIMIZERS
                 and not o.evaluations.empty), None)
     wanted = [*cfg.objectives, *([cfg.violation_column] if cfg.violation_column else [])]

@@ -51,8 +51,13 @@ from typing import Any
 
 from mcatune.errors import ConfigError, McatuneError, RunError
 from mcatune.evaluation.evaluate import EvaluationSetup, envelope_certifier
+from mcatune.evaluation.parameters import check_platform_parameters
 from mcatune.evaluation.trace_specs import TraceSpec
 from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
+from mcatune.fmu.checks import require_platform_fmu
+from mcatune.fmu.instance import load_model_description
+from mcatune.fmu.mapping import load_mapping
+from mcatune.fmu.parameters import tunable_parameters
 from mcatune.runs.layout import BEST_FILE, CONFIG_FILE, HISTORY_FILE, STATE_FILE
 from mcatune.runs.summary import RunSummary
 from mcatune.runs.tune_config import AUTO_OPTIMIZER, TuneConfig, resolve_fmu
@@ -135,8 +140,6 @@ def _checked_platform_parameters(config: TuneConfig, platform: Path) -> dict[str
     parameter of it, inside its declared range (one ConfigError naming key and FMU)."""
     if not config.platform_parameters:
         return {}
-    from mcatune.evaluation.parameters import check_platform_parameters
-    from mcatune.fmu.instance import load_model_description
 
     md = load_model_description(platform)
     return check_platform_parameters({v.name: v for v in md.modelVariables},
@@ -172,8 +175,6 @@ def outside_range_facts(config: TuneConfig, washout: Path) -> dict[str, dict[str
     whether the value lies outside it (the summary's ``outside_range``)."""
     if not config.outside_range:
         return {}
-    from mcatune.fmu.instance import load_model_description
-    from mcatune.fmu.parameters import tunable_parameters
 
     declared = {p.name: p for p in tunable_parameters(load_model_description(washout))}
     out = {}
@@ -187,9 +188,6 @@ def outside_range_facts(config: TuneConfig, washout: Path) -> dict[str, dict[str
 def _check_platform(platform: Path, mapping: Path | None) -> None:
     """The platform FMU against the platform contract under the config's mapping (read
     here: a missing or bad mapping file is named now, not in a worker)."""
-    from mcatune.fmu.checks import require_platform_fmu
-    from mcatune.fmu.mapping import load_mapping
-
     require_platform_fmu(platform, load_mapping(mapping) if mapping is not None else None)
 
 

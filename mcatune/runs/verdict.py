@@ -77,6 +77,8 @@ from mcatune.evaluation.cues import (
     FalseCue,
     false_cues_of,
 )
+from mcatune.evaluation.indicators import REST_VALUES
+from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET, combine
 
 GREEN, AMBER, RED, GREY = "green", "amber", "red", "grey"
 LEVELS = (GREEN, AMBER, RED, GREY)
@@ -166,8 +168,6 @@ def _json_number(value: Any) -> float | None:
 def fitness_text(v: float, digits: int = 5) -> str:
     """A fitness for people: an infeasible one (``constraint`` mode: offset + violation)
     is shown as such, not as "1e+06"."""
-    from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET
-
     if math.isfinite(v) and v >= WORKSPACE_CONSTRAINT_OFFSET:
         return f"infeasible (1e6 + violation {v - WORKSPACE_CONSTRAINT_OFFSET:.3g})"
     return "-" if math.isnan(v) else f"{v:.{digits}g}"
@@ -637,6 +637,7 @@ def omct_in_range(d) -> tuple[int, int, int] | None:
     """(defaults in range, tuned in range, points checked) of a collected run's OMCT."""
     if d.omct is None:
         return None
+    # lazy: +2.3 s on import (casadi, control, scipy.signal, matplotlib): the OMCT tests only
     from mcatune.frequency import check
 
     counts = []
@@ -654,7 +655,6 @@ def verdict(d) -> Verdict:
     ws = d.config.workspace
     rows = getattr(d, "per_trace", [])
     if len(rows) > 1:
-        from mcatune.evaluation.workspace import combine
 
         wb = combine([t.before.workspace_use for t in rows])
         wa = combine([t.after.workspace_use for t in rows])
@@ -679,7 +679,6 @@ def verdict(d) -> Verdict:
     checks.append(improving_check([(o.name, o.evaluations) for o in d.optimizers],
                                   run_dir=str(d.run_dir)))
     checks.append(failed_check([(o.name, o.n_recorded, o.n_failed) for o in d.optimizers]))
-    from mcatune.evaluation.indicators import REST_VALUES
 
     def peaks(which: str, attr: str) -> dict[str, float]:
         tuning = [t for t in rows if t.role == "tuning"] or None
