@@ -365,3 +365,55 @@ def test_platform_parameters_and_an_outside_value_are_run_recorded_and_resumed(
     # the hand-made row kept (montecarlo never asks 0.3), its 4 own evaluations after it
     assert len(frame) == 5 and frame["param:ta_scale_y"].iloc[0] == 0.3
     assert frame["fitness"].iloc[0] == 1.5
+
+
+def test_a_resolved_config_reads_back_equal_and_a_run_from_it_behaves_the_same(
+        tmp_path, long_trace):
+    """The resolved config (model_dump, tomli-w) of a config that sets every table reads
+    back to an equal TuneConfig; a run made from the config its folder recorded computes
+    the same evaluations as the run made from the file."""
+    import tomllib
+
+    from mcatune.runs.run import Run
+
+    other = tmp_path / "other.csv"
+    other.write_text(long_trace.read_text())
+    text = config_text(tmp_path / "out", long_trace, "run", 'name = "first"')
+    data = tomllib.loads(text)
+    data["trace"] = {"files": [{"path": str(long_trace), "label": "main"},
+                               {"path": str(other), "label": "side", "start_s": 0.1}],
+                     "aggregate": "quantile", "quantile": 0.75}
+    data["validation"] = {"path": str(other), "label": "check"}
+    data["washout"] = {"solver_step_s": "fmu"}
+    data["search"].update(bounds={"ta_scale_y": [0.2, 0.8]}, values={"lpf_wn_y": 2.0})
+    data["fitness"] = {"metrics": ["NPC", "AAS"], "weights": {"f_y": 2.0},
+                       "thresholds": {"w_z": 0.01}}
+    data["optimizer"]["options"] = {"montecarlo": {"batch_size": 2}}
+    data["workspace"] = {"mode": "penalty", "weight": 0.5, "pose_limits": {"y": [-0.2, 0.3]}}
+    data["false_cues"] = {"mode": "off"}
+    data["frequency"] = {"weight": 0.0, "mode": "constraint"}
+    data["envelope"] = {"f_y": [-1.0, 1.0]}
+    cfg = TuneConfig.from_tables(data, base_dir=tmp_path, where="x.toml")
+    resolved = cfg.to_toml()
+    back = TuneConfig.from_tables(tomllib.loads(resolved), base_dir=Path("/"))
+    assert back == cfg and back.to_toml() == resolved
+    assert back.washout_solver_step_s is None and back.aggregate == "quantile"
+    assert back.workspace.pose_limits == (("y", (-0.2, 0.3)),)
+    assert back.envelope.f_x == (0.0, 0.0) and back.envelope.f_y == (-1.0, 1.0)
+    assert [t.label for t in back.traces] == ["main", "side"] and back.labels == cfg.labels
+    assert tomllib.loads(resolved)["trace"]["files"][1]["start_s"] == 0.1
+    assert back.quantile == 0.75
+
+    # a run: made from the file, then again from the config its folder recorded
+    run_data = tomllib.loads(text)
+    run_data["workspace"] = data["workspace"]
+    run_data["washout"] = data["washout"]
+    simple = TuneConfig.from_tables(run_data, base_dir=tmp_path, where="x.toml")
+    first = Run.start(simple)
+    first.execute(progress=False)
+    recorded = Run.open(first.directory).config
+    assert recorded == simple
+    second = Run.start(recorded.replace(name="second"))
+    second.execute(progress=False)
+    a, b = Run.open(first.directory).evaluations, Run.open(second.directory).evaluations
+    assert len(a) == 4 and a["fitness"].tolist() == b["fitness"].tolist()

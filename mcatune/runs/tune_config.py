@@ -43,7 +43,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from mcatune.errors import ConfigError
+from mcatune.errors import ConfigError, McatuneError
 from mcatune.evaluation.cues import FalseCueSpec
 from mcatune.evaluation.envelope import EnvelopeSpec
 from mcatune.evaluation.evaluate import same_path
@@ -330,7 +330,7 @@ class TuneConfig(BaseModel):
                 check_aggregate(self.aggregate, self.quantile,
                                 [t.weight for t in self.validation], "[validation]")
         except ConfigError as exc:
-            raise ConfigError(f"{where} [trace] {exc}") from None
+            raise ConfigError(f"{where} {exc}") from None
         self._check_pareto(where)
         return self
 
@@ -481,6 +481,11 @@ class TuneConfig(BaseModel):
             return cls.model_validate(data, context=context)
         except ValidationError as exc:
             raise ConfigError(file_error(exc, data, context)) from None
+        except McatuneError as exc:  # a spec's or a trace's own check: said after the file
+            text = one_line(str(exc))
+            if not text.startswith(where):
+                text = f"{where}: {text}"
+            raise ConfigError(text) from None
 
     def replace(self, **changes: Any) -> TuneConfig:
         """This config with ``changes`` (field names), checked again like a new one."""
