@@ -417,3 +417,22 @@ def test_a_resolved_config_reads_back_equal_and_a_run_from_it_behaves_the_same(
     second.execute(progress=False)
     a, b = Run.open(first.directory).evaluations, Run.open(second.directory).evaluations
     assert len(a) == 4 and a["fitness"].tolist() == b["fitness"].tolist()
+
+
+def test_docs_config_md_is_the_schema_and_lists_every_key():
+    """docs/config.md is generated from the model: every table, every key of it (the
+    specs' and each optimizer's options included), nothing else."""
+    from mcatune.runs.tune_config import TABLES, config_reference
+    from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS, OPTIMIZERS, option_model
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "config.md").read_text()
+    assert text == config_reference(), "regenerate docs/config.md (its first lines say how)"
+    sections = text.split("\n## ")
+    for table in TABLES:
+        section = next(s for s in sections if s.startswith(f"[{table}]"))
+        for name in table_keys(table):
+            assert f"| `{name}` |" in section, (table, name)
+    for name in (*OPTIMIZERS, *MULTI_OBJECTIVE_OPTIMIZERS):
+        part = text.split(f"### [optimizer.options.{name}]")[1].split("\n#")[0]
+        for option in option_model(name).model_fields:
+            assert f"| `{option}` |" in part, (name, option)
