@@ -271,7 +271,7 @@ def write_comparison_page(c: Comparison, out: Path, force: bool = False
         table_html,
         write_page,
     )
-    from mcatune.report.result_view import Curve, figures
+    from mcatune.report.result_view import Curve, figures  # lazy: as above (matplotlib)
 
     prepare_out_dir(out, force)
     spec = c.config.fitness

@@ -149,10 +149,7 @@ def build_tuned_fmu(pset: ParameterSet, model: str, name: str, out: Path,
 
     # lazy: +0.5 s on import (casadi, pymoca): only to build an FMU
     from mcatune.builder import build_fmu
-    from mcatune.builder.build import (
-        DEFAULT_MODELICA_DIR,
-        source_hash,
-    )
+    from mcatune.builder.build import DEFAULT_MODELICA_DIR, source_hash  # lazy: as above
 
     lib = Path(modelica_dir or DEFAULT_MODELICA_DIR)
     info = _build_info(pset.washout_fmu)

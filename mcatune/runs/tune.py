@@ -58,7 +58,13 @@ from mcatune.fmu.checks import require_platform_fmu
 from mcatune.fmu.instance import load_model_description
 from mcatune.fmu.mapping import load_mapping
 from mcatune.fmu.parameters import tunable_parameters
-from mcatune.runs.layout import BEST_FILE, CONFIG_FILE, HISTORY_FILE, STATE_FILE
+from mcatune.runs.layout import (
+    BEST_FILE,
+    CONFIG_FILE,
+    EVALUATIONS_FILE,
+    HISTORY_FILE,
+    STATE_FILE,
+)
 from mcatune.runs.summary import RunSummary
 from mcatune.runs.tune_config import AUTO_OPTIMIZER, TuneConfig, resolve_fmu
 from mcatune.tuning.durable import sha256_of, write_json
@@ -399,7 +405,7 @@ def _no_success_message(config: TuneConfig, per_optimizer: Mapping[str, Mapping[
         detail = ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "none evaluated"
         parts.append(f"{name}: {n} evaluation(s), failures {detail}")
     return (f"run {config.name}: no successful evaluation ({'; '.join(parts)}); see "
-            f"{config.run_dir}/<optimizer>/evaluations.csv (error, failure columns)")
+            f"{config.run_dir}/<optimizer>/{EVALUATIONS_FILE} (error, failure columns)")
 
 
 def _pareto_summary(per_optimizer: Mapping[str, Mapping[str, Any]], best_name: str
