@@ -19,7 +19,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 from pydantic import AfterValidator, BeforeValidator, Field, ValidationError
+from pydantic_core import PydanticCustomError
 
 from mcatune.errors import ConfigError
 from mcatune.evaluation.trace_specs import TraceSpec
@@ -328,3 +330,28 @@ def first_problem(exc: ValidationError) -> dict[str, Any]:
 def one_line(text: str) -> str:
     """A message on one line (a value with a newline in it is shown escaped)."""
     return text.replace("\r", "\\r").replace("\n", "\\n")
+
+
+def plain(value: Any) -> Any:
+    """numpy scalars as Python numbers, in containers too (a Python caller's values)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(plain(v) for v in value)
+    return value
+
+
+def without_none(value: Any) -> Any:
+    """``value`` with the None entries of its tables left out (TOML has no null: a key
+    left out takes its default, which is None where None is a setting)."""
+    if isinstance(value, dict):
+        return {k: without_none(v) for k, v in value.items() if v is not None}
+    return value
+
+
+def problem(text: str, table: str, at: str) -> PydanticCustomError:
+    """An error said as is, at ``[table] at`` (a key below the field's own)."""
+    return PydanticCustomError("config_problem", "{problem}",
+                               {"problem": text, "table": table, "at": at})

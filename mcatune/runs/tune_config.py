@@ -26,7 +26,6 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import numpy as np
 import tomli_w
 from pydantic import (
     BaseModel,
@@ -41,7 +40,6 @@ from pydantic import (
     model_serializer,
     model_validator,
 )
-from pydantic_core import PydanticCustomError
 
 from mcatune.errors import ConfigError, McatuneError
 from mcatune.evaluation.cues import FalseCueSpec
@@ -84,10 +82,13 @@ from mcatune.runs.config import (
     key,
     one_line,
     outside_range_without_value,
+    plain,
+    problem,
     show,
     trace_entry,
     trace_specs,
     walk,
+    without_none,
 )
 from mcatune.tuning.fidelity import ScreeningSpec
 from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS, OPTIMIZERS, option_model
@@ -130,17 +131,6 @@ def _fmu_value(spec: str, base: Path) -> str:
         p = Path(spec)
         return str((p if p.is_absolute() else base / p).resolve())
     return spec
-
-
-def _plain(value: Any) -> Any:
-    """numpy scalars as Python numbers, in containers too (a Python caller's values)."""
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return type(value)(_plain(v) for v in value)
-    return value
 
 
 class TuneConfig(BaseModel):
@@ -258,7 +248,7 @@ class TuneConfig(BaseModel):
             data = fields_from_tables(data, context)
         if not isinstance(data, Mapping):
             return data
-        data = {k: _plain(v) for k, v in data.items()}
+        data = {k: plain(v) for k, v in data.items()}
         for name in ("traces", "validation"):
             given = data.get(name)
             if name in data and not (isinstance(given, tuple)
@@ -288,7 +278,7 @@ class TuneConfig(BaseModel):
             try:
                 option_model(name).model_validate(options)
             except ConfigError as exc:  # not an optimizer
-                raise _problem(str(exc), "optimizer.options", name) from None
+                raise problem(str(exc), "optimizer.options", name) from None
             except ValidationError as exc:
                 err = first_problem(exc)
                 option = ".".join(str(p) for p in err["loc"])
@@ -299,7 +289,7 @@ class TuneConfig(BaseModel):
                     info_ = option_model(name).model_fields.get(str(err["loc"][0]))
                     text = (f"{option} must be {expected(err, info_.description or '')}, "
                             f"got {show(err.get('input'))}") if info_ else str(err["msg"])
-                raise _problem(text, f"optimizer.options.{name}", option) from None
+                raise problem(text, f"optimizer.options.{name}", option) from None
         return {k: dict(v) for k, v in value.items()}
 
     @model_validator(mode="after")
@@ -422,7 +412,7 @@ class TuneConfig(BaseModel):
                                          if k in self.optimizers}
         tables: dict[str, Any] = {}
         for name, value in flat.items():
-            value = _without_none(value)
+            value = without_none(value)
             if value is None:
                 continue
             table, _, sub = FIELD_KEYS[name].partition(".")
@@ -512,14 +502,6 @@ class TuneConfig(BaseModel):
         return VIOLATION_COLUMN if constrained else None
 
 
-def _without_none(value: Any) -> Any:
-    """``value`` with the None entries of its tables left out (TOML has no null: a key
-    left out takes its default, which is None where None is a setting)."""
-    if isinstance(value, dict):
-        return {k: _without_none(v) for k, v in value.items() if v is not None}
-    return value
-
-
 def _checked_init(self: TuneConfig, /, **data: Any) -> None:
     """``TuneConfig(**fields)``: pydantic's validation, its error one line naming the field
     and its config key (a ConfigError)."""
@@ -577,12 +559,6 @@ def field_class(field: str) -> type | None:
         else:
             todo.extend(typing.get_args(arg))
     return None
-
-
-def _problem(text: str, table: str, at: str) -> PydanticCustomError:
-    """An error said as is, at ``[table] at`` (a key below the field's own)."""
-    return PydanticCustomError("config_problem", "{problem}",
-                               {"problem": text, "table": table, "at": at})
 
 
 # --- the file's tables as fields ----------------------------------------------------
