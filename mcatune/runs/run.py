@@ -171,6 +171,8 @@ class Run:
             raise RunError(f"run {config.name} was started on other traces ({traces_file}); "
                            "resume it with those or choose another name")
         config_file = directory / CONFIG_FILE
+        if not config_file.exists():  # a folder of something else
+            raise _exists_error(directory, config)
         if _identity(config_file.read_text(encoding="utf-8"), config_file) != _identity(
                 resolved_toml(config), config_file):
             raise RunError(f"run {config.name} exists with another config ({config_file}); "
