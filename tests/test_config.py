@@ -422,7 +422,8 @@ def test_a_resolved_config_reads_back_equal_and_a_run_from_it_behaves_the_same(
 def test_docs_config_md_is_the_schema_and_lists_every_key():
     """docs/config.md is generated from the model: every table, every key of it (the
     specs' and each optimizer's options included), nothing else."""
-    from mcatune.runs.tune_config import TABLES, config_reference
+    from mcatune.runs.config_docs import config_reference
+    from mcatune.runs.tune_config import TABLES
     from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS, OPTIMIZERS, option_model
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "config.md").read_text()

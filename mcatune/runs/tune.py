@@ -66,7 +66,7 @@ from mcatune.runs.layout import (
     STATE_FILE,
 )
 from mcatune.runs.summary import RunSummary
-from mcatune.runs.tune_config import AUTO_OPTIMIZER, TuneConfig, resolve_fmu
+from mcatune.runs.tune_config import TuneConfig, resolve_fmu
 from mcatune.tuning.durable import sha256_of, write_json
 from mcatune.tuning.executor_config import executor_from_config
 from mcatune.tuning.executors import VectorSpec
@@ -75,8 +75,6 @@ from mcatune.tuning.objective import batch_objective, columns_of
 from mcatune.tuning.optimizers import (
     MULTI_OBJECTIVE_OPTIMIZERS,
     Budget,
-    default_method,
-    default_options,
     make_optimizer,
     minimize,
 )
@@ -202,13 +200,7 @@ def with_measured_optimizer(config: TuneConfig, space: SearchSpace) -> TuneConfi
     and options the time-to-quality benchmark found best for this many free parameters and
     this budget (:func:`~mcatune.tuning.optimizers.default_method`, docs/optimizers.md); the
     config's own options for that optimizer win key by key. Other configs are unchanged."""
-    if tuple(config.optimizers) != (AUTO_OPTIMIZER,):
-        return config
-    budget = config.max_evaluations if config.max_time_s is None else None
-    method = default_method(space.dim, budget)
-    options = {**default_options(method, space.dim),
-               **config.optimizer_options.get(method, {})}
-    return config.replace(optimizers=(method,), optimizer_options={method: options})
+    return config.with_optimizer_for(space.dim)
 
 
 def check_optimizers(config: TuneConfig, space: SearchSpace) -> None:

@@ -91,7 +91,12 @@ from mcatune.runs.config import (
     without_none,
 )
 from mcatune.tuning.fidelity import ScreeningSpec
-from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS, OPTIMIZERS, option_model
+from mcatune.tuning.optimizers import (
+    MULTI_OBJECTIVE_OPTIMIZERS,
+    default_method,
+    default_options,
+    option_model,
+)
 from mcatune.tuning.pareto import OBJECTIVE_COLUMNS, SELECTION_RULES
 from mcatune.tuning.record_file import CONSTRAINT_VIOLATION
 
@@ -484,6 +489,20 @@ class TuneConfig(BaseModel):
             fields["trace_path"] = None
         return type(self)(**{**fields, **changes})
 
+    def with_optimizer_for(self, n_free: int) -> TuneConfig:
+        """``names = "auto"`` (the default) resolved once the search space is known: the
+        optimizer and options the time-to-quality benchmark found best for ``n_free`` free
+        parameters and this budget (:func:`~mcatune.tuning.optimizers.default_method`,
+        docs/optimizers.md); the config's own options for it win key by key. A config that
+        names its optimizers is returned as it is."""
+        if tuple(self.optimizers) != (AUTO_OPTIMIZER,):
+            return self
+        budget = self.max_evaluations if self.max_time_s is None else None
+        method = default_method(n_free, budget)
+        options = {**default_options(method, n_free),
+                   **self.optimizer_options.get(method, {})}
+        return self.replace(optimizers=(method,), optimizer_options={method: options})
+
     @property
     def run_dir(self) -> Path:
         return self.output_dir / self.name
@@ -717,76 +736,3 @@ def file_error(exc: ValidationError, data: Mapping[str, Any], context: Mapping[s
         return f"{where}: {python_error(exc, flat)}"
     _, table, name, text = _error_parts(exc, flat)
     return one_line(f"{where}: {table} {name}: {text}" if name else f"{where}: {table}: {text}")
-
-
-# --- the reference ------------------------------------------------------------------
-
-
-def config_reference() -> str:
-    """``docs/config.md``: every table and key of the schema, what it expects and its
-    default (the test suite checks the file is this text)."""
-    defaults = TuneConfig(name="x", trace_path=Path("trace.csv")).model_dump()
-    special = {("run", "name"): "the config file's name", ("run", "output_dir"):
-               "`runs` in the current directory", ("optimizer", "max_evaluations"):
-               f"`{DEFAULT_MAX_EVALUATIONS}` (none when max_time_s is given)"}
-    lines = ["# The run config: every table and key", "",
-             "Generated from the schema, `mcatune.runs.tune_config.TuneConfig` (regenerate "
-             "with `python -c \"from mcatune.runs.tune_config import config_reference; "
-             "print(config_reference(), end='')\" > docs/config.md`; a test checks this file "
-             "is the schema's text). A key left out takes its default; a bad value is one "
-             "line naming the file and the key path, e.g. `x.toml: [run] seed: expected an "
-             "integer >= 0, got -1`. A run's `config.toml` is its config resolved: every key "
-             "explicit, every path absolute. `docs/runs.md` explains the run and its folder.",
-             ""]
-    for table, keys in TABLES.items():
-        lines += [f"## [{table}]", "", "| key | expected | default |", "|---|---|---|"]
-        for name in table_keys(table):
-            description = _describe(table, name, keys.get(name))
-            if (table, name) in special:
-                default = special[(table, name)]
-            elif table in TRACE_TABLES and name not in keys:
-                default = "-"
-            elif name in (defaults.get(table) or {}):
-                default = f"`{show(defaults[table][name])}`"
-            elif name in keys and TuneConfig.model_fields[keys[name]].default is not None:
-                default = f"`{show(TuneConfig.model_fields[keys[name]].default)}`"
-            elif table == "screening":
-                default = f"`{show(getattr(ScreeningSpec(), name))}`"
-            else:
-                default = "none"
-            lines.append(f"| `{name}` | {description} | {default} |")
-        lines.append("")
-        if table == "optimizer":
-            lines += _options_reference()
-    return "\n".join(lines)
-
-
-def _options_reference() -> list[str]:
-    """``[optimizer.options.<name>]`` of every optimizer: its constructor's keywords."""
-    lines = []
-    for name in (*OPTIMIZERS, *MULTI_OBJECTIVE_OPTIMIZERS):
-        lines += [f"### [optimizer.options.{name}]", "", "| key | expected | default |",
-                  "|---|---|---|"]
-        for option, info in option_model(name).model_fields.items():
-            expected_text = info.description or "checked by the optimizer"
-            if option == "n_objectives":
-                expected_text = "set by [optimizer] objectives (not a config key)"
-            lines.append(f"| `{option}` | {expected_text} | `{show(info.default)}` |")
-        lines.append("")
-    return lines
-
-
-def _describe(table: str, name: str, field: str | None) -> str:
-    """What a key expects, as its field (or its spec's field) describes it."""
-    if field is not None:
-        return TuneConfig.model_fields[field].description or ""
-    if table in TRACE_TABLES:
-        texts = {"label": "the trace's name in records and reports (with path)",
-                 "weights": "a number > 0 per path (with paths; the mean's weights)",
-                 **{k: f"the traces as {v}" for k, v in TRACE_FORMS.items()}}
-        return texts.get(name, f"`{name}` of every trace of the table (a "
-                               f"[[{table}.files]] entry's own wins)")
-    model = field_class(WHOLE_TABLES[table])
-    if model is not None and issubclass(model, BaseModel):
-        return model.model_fields[name].description or ""
-    return "checked by `mcatune.tuning.fidelity.ScreeningSpec` (multi-fidelity screening)"
