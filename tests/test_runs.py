@@ -284,6 +284,18 @@ def test_the_demo_tunes_a_fresh_run_and_reports_inside_it(trace_path, tmp_path, 
     assert not (tmp_path / "out" / fresh_run_name(tmp_path / "out")).exists()
 
 
+def test_a_folder_of_something_else_is_not_taken_for_a_run(trace_path, tmp_path):
+    out = tmp_path / "out"
+    (out / "r").mkdir(parents=True)
+    (out / "r" / "notes.txt").write_text("mine")
+    cfg = TuneConfig(name="r", trace_path=trace_path, output_dir=out, free=("ta_scale_y",),
+                     optimizers=("montecarlo",), max_evaluations=3, executor="serial")
+    for make in (Run.start, Run.create):
+        with pytest.raises(RunError, match="exists and is not an empty directory"):
+            make(cfg)
+    assert sorted(p.name for p in (out / "r").iterdir()) == ["notes.txt"]
+
+
 def test_a_run_folder_without_a_resolved_config_is_one_line(finished, tmp_path):
     """There is one run-folder format (0.1.0): a config.toml that Run.create did not write
     (no resolved header) is a RunError naming the file, not a guess at its paths."""
