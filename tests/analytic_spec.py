@@ -39,7 +39,10 @@ class AnalyticSpec:
     them SIGKILL the process's parent: on dask the dask worker, standing in for a fault
     that takes a whole worker down (the machine's OOM killer choosing it, a lost node);
     with the local executors the parent is the coordinator, so it is for dask tests
-    only. ``data_file``: a file read when loading (a trace, say); each value then has
+    only. ``kill_once_above`` with ``kill_once_marker`` (a file path): the first call above
+    the value creates the file and SIGKILLs its own process (a process killed from outside
+    by no fault of the set: the OOM killer, an operator); calls after it, in any process,
+    run normally. ``data_file``: a file read when loading (a trace, say); each value then has
     ``data_path`` (the path opened, after any relocation) and ``data_sha256``.
     """
 
@@ -50,6 +53,8 @@ class AnalyticSpec:
     hang_above: float | None = None
     leak_mib: float = 0.0
     kill_parent_above: float | None = None
+    kill_once_above: float | None = None
+    kill_once_marker: str = ""
     data_file: Path | None = None
 
     def load(self) -> Callable[[np.ndarray], dict[str, Any]]:
@@ -81,6 +86,14 @@ class AnalyticSpec:
             if spec.kill_parent_above is not None and f > spec.kill_parent_above:
                 os.kill(os.getppid(), signal.SIGKILL)
                 time.sleep(60.0)  # the watchdog ends this process once the parent is gone
+            if spec.kill_once_above is not None and f > spec.kill_once_above:
+                try:
+                    with open(spec.kill_once_marker, "x"):
+                        pass
+                except FileExistsError:
+                    pass
+                else:
+                    os.kill(os.getpid(), signal.SIGKILL)
             if spec.fail_above is not None and f > spec.fail_above:
                 raise FmuError(f"analytic test failure: f = {f} > {spec.fail_above}")
             return {"fitness": f, "pid": pid, "load": load_number, **data}

@@ -187,9 +187,27 @@ def test_a_crashing_task_is_a_failed_evaluation_and_no_dask_worker_is_lost(clust
         results = ex.map(AnalyticSpec("sphere", crash_above=5.0), X)
         after = ex.client.run(os.getpid)
     assert [r.failure for r in results] == [None, "crash", None, None]
-    assert results[1].error == "worker crashed with SIGSEGV"
+    assert results[1].error == "worker crashed with SIGSEGV"  # as the local executors say
     assert [results[i].value["fitness"] for i in (0, 2, 3)] == [sphere(X[i]) for i in (0, 2, 3)]
     assert after == before  # the crash was the isolated process's, not the dask worker's
+
+
+def test_an_isolated_process_killed_once_is_retried_and_its_set_not_failed(cluster, tmp_path):
+    """The evaluation process of one set is SIGKILLed (from outside, as far as the set is
+    concerned) the first time it runs: the set is run again, on the other dask worker,
+    and recorded with its value, not as a failure (issue 24, item 7); the dask workers
+    themselves live on."""
+    marker = tmp_path / "killed-once"  # the workers see tmp_path (only `hidden` is covered)
+    X = np.array([[0.5], [3.0], [0.1], [0.2]])
+    spec = AnalyticSpec("sphere", kill_once_above=5.0, kill_once_marker=str(marker))
+    with _executor(cluster) as ex:
+        before = ex.client.run(os.getpid)
+        results = ex.map(spec, X)
+        after = ex.client.run(os.getpid)
+    assert marker.exists()  # it was killed once
+    assert [r.failure for r in results] == [None] * 4
+    assert [r.value["fitness"] for r in results] == [sphere(x) for x in X]
+    assert after == before
 
 
 def test_a_task_that_kills_every_worker_it_runs_on_fails_after_allowed_failures(cluster):

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +25,7 @@ from mcatune.fmu.processes import (
     run_task,
 )
 from mcatune.tuning import executors
-from mcatune.tuning.dask_executor import DaskExecutor
+from mcatune.tuning.dask_executor import DaskExecutor, check_scheduler_address
 from mcatune.tuning.executor_config import executor_from_config
 from mcatune.tuning.executors import ProcessExecutor, SerialExecutor, VectorSpec
 from mcatune.tuning.optimizers.testfunctions import rosenbrock, sphere
@@ -181,6 +182,28 @@ def test_executor_from_config():
 def test_unreachable_scheduler_is_a_config_error():
     with pytest.raises(ConfigError, match="cannot reach the dask scheduler at tcp://127.0.0.1:1"):
         DaskExecutor("tcp://127.0.0.1:1", connect_timeout_s=1)
+
+
+@pytest.mark.parametrize("address", ["tcp://10.255.255.1:8786", "10.255.255.1:8786",
+                                     "ws://192.0.2.7:8786", "tcp://[2001:db8::1]:8786",
+                                     "tcp://scheduler.example:8786"])
+def test_a_plain_scheduler_off_this_machine_is_refused_before_any_connection(address):
+    """Whoever reaches a plain tcp:// scheduler can run code on its workers (issue 24,
+    item 8): refused at once (an address that does not answer would take the 30-s connect
+    timeout), unless allowed explicitly; loopback and tls:// pass the check."""
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match="refusing the dask scheduler at .*neither encrypted"):
+        executor_from_config("dask", scheduler=address)
+    assert time.monotonic() - t0 < 1.0
+    check_scheduler_address(address, allow_remote_plain=True)  # explicitly allowed
+    with pytest.raises(ConfigError, match="allow_remote_plain must be true or false"):
+        executor_from_config("dask", scheduler=address, allow_remote_plain="yes")
+
+
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:8786", "127.0.0.2:1", "tcp://[::1]:1",
+                                     "tcp://localhost:8786", "tls://10.0.0.5:8786"])
+def test_loopback_and_tls_schedulers_pass_the_address_check(address):
+    check_scheduler_address(address)
 
 
 @dataclass(frozen=True)
@@ -380,7 +403,8 @@ def test_spec_paths_and_relocation_cover_every_file_of_an_evaluation_setup(tmp_p
     """The FMUs, the platform mapping, the OMCT criteria and every trace (and its import
     mapping) are found; relocated, the setup names the new paths, stays consistent (the
     first trace is trace_path) and keeps what it does not relocate."""
-    from mcatune.evaluation.evaluate import EvaluationSetup, TraceSpec
+    from mcatune.evaluation.evaluate import EvaluationSetup
+    from mcatune.evaluation.trace_specs import TraceSpec
     from mcatune.tuning.dask_executor import relocate_spec, spec_paths
 
     a, b = tmp_path / "a.csv", tmp_path / "b.txt"
@@ -409,6 +433,8 @@ def test_dask_only_options_are_refused_elsewhere():
         executor_from_config("process", ship_files=False)
     with pytest.raises(ConfigError, match="allowed_failures is only for the dask executor"):
         executor_from_config("serial", allowed_failures=2)
+    with pytest.raises(ConfigError, match="allow_remote_plain is only for the dask executor"):
+        executor_from_config("process", allow_remote_plain=True)
     with pytest.raises(ConfigError, match="allowed_failures must be an integer >= 0"):
         DaskExecutor("tcp://127.0.0.1:1", allowed_failures=-1)
     with pytest.raises(ConfigError, match="no_workers_timeout_s must be a positive number"):

@@ -73,8 +73,15 @@ of 30-40 evaluations of the 90-s lap, and our FMUs do not leak
 Overhead of the isolation, measured on the 2 shared cores here: ~0.25 ms per task
 (socket round trip and pickling), against 44 ms for an evaluation of the 90-s lap.
 
-Why our own pool and not pebble's ``ProcessPool`` (which has per-task timeouts, exit
-codes of expired workers and ``max_tasks``): POOL_DECISION
+Why our own pool and not pebble's ``ProcessPool`` (per-task timeouts, exit codes of
+expired workers, ``max_tasks``), measured (benchmarks/pool.py, results/pool.md; 2 shared
+cores, load 11): pebble cannot start in a daemonic process (a dask worker under its
+nanny: "daemonic processes are not allowed to have children"); it has one timeout per
+task fixed at submission (no separate load limit, no limit tightened once derived), no
+memory recycling, no parent watch; and its spawn runs the coordinator's main script in
+every new worker: 40 demo evaluations on 2 workers from cold 18.6 s against 9.1 s,
+replacing a crashed worker 15.8 s against 1.0 s. It queues tasks ahead (0.45 against
+0.7-2.6 ms per task, 1-3 % of an evaluation); warm batches are even (2.38 against 2.66 s).
 
 Workers need no special settings under dask (no daemon-process restriction applies: the
 isolated processes are not multiprocessing children). Platform: the workers pass a socket

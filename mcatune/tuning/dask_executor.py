@@ -26,6 +26,12 @@ the whole story and the measured costs):
   retry is enough for chance and a task that does it every time costs two workers
   (which their nannies restart). Submitting one task per thread is what keeps the count
   honest: with a whole batch queued, the tasks waiting on a dying worker are charged too.
+- a crash of the isolated process (a segfault, or a kill from outside: the machine's OOM
+  killer, an operator) is retried once, on another dask worker when there is one, before
+  the evaluation is recorded as failed (the retry's "worker crashed with SIGSEGV", the
+  same record as the local executors make): a set that did nothing wrong is not failed
+  for a kill it did not cause (issue 24, item 7), and one that crashes its process every
+  time costs two processes, no dask worker.
 - a cluster left without workers for :data:`NO_WORKERS_TIMEOUT_S` ends the run with a
   RunError (it can be resumed) instead of waiting for ever.
 - dask cannot stop a task that is running, so on Ctrl-C the coordinator cancels the
@@ -41,6 +47,7 @@ from __future__ import annotations
 import atexit
 import dataclasses
 import hashlib
+import ipaddress
 import os
 import threading
 import time
@@ -49,6 +56,7 @@ from collections.abc import Callable, Hashable, Mapping
 from dataclasses import fields, is_dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import numpy as np
 
@@ -209,9 +217,12 @@ _DASK_POOLS = threading.local()
 
 
 def _dask_task(spec: TaskSpec, x: np.ndarray, limit_s: float, options: WorkerOptions,
-               files: tuple[ShippedFile, ...] = ()) -> TaskResult:
+               files: tuple[ShippedFile, ...] = ()) -> tuple[TaskResult, str]:
     """Runs on a dask worker: the task, its shipped files' paths pointing at this worker's
-    copies, in this thread's isolated worker process."""
+    copies, in this thread's isolated worker process; its result and this dask worker's
+    address (where a crash happened, so that its retry goes elsewhere)."""
+    from distributed import get_worker
+
     if files:
         spec = _local_spec(spec, files)
     pool = getattr(_DASK_POOLS, "pool", None)
@@ -221,7 +232,7 @@ def _dask_task(spec: TaskSpec, x: np.ndarray, limit_s: float, options: WorkerOpt
         pool = _DASK_POOLS.pool = options.pool(1)
         _DASK_POOLS.options = options
         atexit.register(pool.close)
-    return pool.run(spec, [x], EvaluationTimeout(limit_s), None)[0]
+    return pool.run(spec, [x], EvaluationTimeout(limit_s), None)[0], get_worker().address
 
 
 ALLOWED_FAILURES = 1
@@ -251,6 +262,37 @@ def _allowed_failures_setter(n: int) -> Callable[..., int]:
     return set_allowed_failures
 
 
+PLAIN_PROTOCOLS = ("tcp", "ws", "ucx")
+"""dask protocols without encryption or authentication (``tls``, ``wss`` have them)."""
+
+
+def check_scheduler_address(address: str, allow_remote_plain: bool = False) -> None:
+    """Refuse (:class:`ConfigError`) a plain-protocol scheduler (:data:`PLAIN_PROTOCOLS`; no
+    protocol means tcp) whose host is not a loopback address or ``localhost``, unless
+    ``allow_remote_plain``: whoever reaches such a scheduler's port can run code on its
+    workers and read the FMUs shipped to them (docs/cluster.md). Host names other than
+    localhost are not resolved (no lookup before the refusal)."""
+    protocol, sep, rest = address.partition("://")
+    if not sep:
+        protocol, rest = "tcp", address
+    if protocol.lower() not in PLAIN_PROTOCOLS or allow_remote_plain:
+        return
+    try:
+        host = urlsplit(f"scheme://{rest}").hostname or ""
+    except ValueError:
+        host = ""
+    try:
+        loopback = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = host.lower() == "localhost"
+    if not loopback:
+        raise ConfigError(
+            f"refusing the dask scheduler at {address}: {protocol}:// is neither encrypted "
+            f"nor authenticated, and whoever reaches that port can run code on the workers; "
+            f"use a scheduler on this machine (127.0.0.1), a tls:// address, or allow it "
+            f"explicitly (allow_remote_plain) on a network you trust (docs/cluster.md)")
+
+
 class DaskExecutor(Executor):
     """dask.distributed: a scheduler at ``address`` ("tcp://host:port"), or a LocalCluster.
 
@@ -260,13 +302,18 @@ class DaskExecutor(Executor):
     else: with ``ship_files`` (the default) the files a spec names (FMUs, traces,
     mappings) are sent to the workers, once each, and the workers evaluate their own
     copies. The scheduler's allowed-failures is set to ``allowed_failures``. Each task
-    runs in an isolated process on its dask worker (see the module docstring).
+    runs in an isolated process on its dask worker (see the module docstring). A plain
+    (unencrypted, unauthenticated) scheduler address off this machine is refused before
+    any connection unless ``allow_remote_plain`` (:func:`check_scheduler_address`).
     """
 
     def __init__(self, address: str | None = None, n_workers: int | None = None,
                  connect_timeout_s: float = 30.0, ship_files: bool = True,
                  allowed_failures: int = ALLOWED_FAILURES,
-                 no_workers_timeout_s: float = NO_WORKERS_TIMEOUT_S, **options: Any) -> None:
+                 no_workers_timeout_s: float = NO_WORKERS_TIMEOUT_S,
+                 allow_remote_plain: bool = False, **options: Any) -> None:
+        if address is not None:
+            check_scheduler_address(address, allow_remote_plain)
         import dask
         from distributed import Client, LocalCluster
 
@@ -360,12 +407,18 @@ class DaskExecutor(Executor):
         out: list[TaskResult | None] = [None] * n
         slots = self._slots()
         no_workers_since: float | None = None
+        crashed: dict[int, str] = {}
+        """Rows whose isolated process died once, and the dask worker it died on."""
 
         def submit() -> None:
             while todo and len(pending) < slots:
                 i = todo.popleft()
+                elsewhere = None
+                if i in crashed:  # its retry: on another worker if there is one
+                    elsewhere = [a for a in self.client.nthreads() if a != crashed[i]] or None
                 fut = self.client.submit(_dask_task, spec, rows[i], self.timeout.limit_s(spec),
-                                         self.options, files, pure=False)
+                                         self.options, files, pure=False, workers=elsewhere,
+                                         allow_other_workers=elsewhere is not None)
                 index[fut.key] = (i, time.monotonic())
                 pending.add(fut)
 
@@ -383,7 +436,11 @@ class DaskExecutor(Executor):
                 for fut in done:
                     i, submitted = index.pop(fut.key)
                     try:
-                        r = fut.result()
+                        r, where = fut.result()
+                        if r.failure == FAILURE_CRASH and i not in crashed:
+                            crashed[i] = where  # killed from outside, say: once more
+                            todo.appendleft(i)
+                            continue
                     except KilledWorker as exc:
                         r = TaskResult(None, time.monotonic() - submitted,
                                        str(getattr(exc.last_worker, "address", "?")),

@@ -22,6 +22,7 @@ def executor_from_config(
     in_process: bool = False,
     ship_files: bool | None = None,
     allowed_failures: int | None = None,
+    allow_remote_plain: bool | None = None,
     **options: Any,
 ) -> Executor:
     """Build an executor from a run's config (``scheduler`` implies dask).
@@ -29,7 +30,8 @@ def executor_from_config(
     ``timeout_s``: the per-evaluation limit in seconds (None: derived from the first
     evaluations, see the module docstring); ``in_process``: serial only, evaluate in this
     process (debugging, no isolation, no timeout); ``ship_files`` (default True) and
-    ``allowed_failures`` (default :data:`ALLOWED_FAILURES`): dask only, see
+    ``allowed_failures`` (default :data:`ALLOWED_FAILURES`) and ``allow_remote_plain``
+    (default False: a plain tcp:// scheduler off this machine is refused): dask only, see
     :class:`DaskExecutor`; ``options``: the other :class:`WorkerOptions`
     (``first_timeout_s``, ``load_timeout_s``, ``max_memory_growth_mib``).
     """
@@ -38,11 +40,13 @@ def executor_from_config(
         raise ConfigError(f"a scheduler address is only used with the dask executor, not {kind!r}")
     if in_process and kind != "serial":
         raise ConfigError(f"in_process is only for the serial executor, not {kind!r}")
-    for name, value in (("ship_files", ship_files), ("allowed_failures", allowed_failures)):
+    for name, value in (("ship_files", ship_files), ("allowed_failures", allowed_failures),
+                        ("allow_remote_plain", allow_remote_plain)):
         if value is not None and not dask:
             raise ConfigError(f"{name} is only for the dask executor, not {kind!r}")
-    if ship_files is not None and not isinstance(ship_files, bool):
-        raise ConfigError(f"ship_files must be true or false, got {ship_files!r}")
+    for name, value in (("ship_files", ship_files), ("allow_remote_plain", allow_remote_plain)):
+        if value is not None and not isinstance(value, bool):
+            raise ConfigError(f"{name} must be true or false, got {value!r}")
     unknown = sorted(set(options) - {f.name for f in fields(WorkerOptions)})
     if unknown:
         raise ConfigError(f"unknown executor option(s): {', '.join(unknown)}")
@@ -51,7 +55,8 @@ def executor_from_config(
         return DaskExecutor(scheduler, n_workers,
                             ship_files=True if ship_files is None else ship_files,
                             allowed_failures=(ALLOWED_FAILURES if allowed_failures is None
-                                              else allowed_failures), **options)
+                                              else allowed_failures),
+                            allow_remote_plain=bool(allow_remote_plain), **options)
     if kind == "serial":
         return SerialExecutor(in_process, **options)
     if kind == "process":
