@@ -28,7 +28,8 @@ BAD_VALUES: list[Any] = [
     math.nan, math.inf, -math.inf, 1e308, -1e308, 10**30, -(10**30), 2**63, [], [1], ["a"],
     [3.0, -3.0], [0.8, 0.2], [1, 2, 3], [math.nan, 1.0], ["NPC", "NPC"], {}, {"x": 1},
     {"f_x": [3.0, -3.0]}, {"ga": {"population_size": "big"}}, {"ga": {"population_size": 1e9}},
-    {"cmaes": {"restarts": [0.5]}}, {"nsga2": {"n_objectives": 3}}, {"w_z": -0.05},
+    {"cmaes": {"restarts": [0.5]}}, {"ga": {"population_size": 10**9}},
+    {"nsga2": {"n_objectives": 3}}, {"w_z": -0.05},
     {"stroke": "long"}, [{"path": 3}], [{"path": "a.csv", "weight": -1}], [{}],
 ]
 """Values a mutation puts at a key: every TOML type, the edge numbers, wrong shapes."""

@@ -96,6 +96,7 @@ from mcatune.tuning.optimizers import (
     default_method,
     default_options,
     option_model,
+    option_problem,
 )
 from mcatune.tuning.pareto import OBJECTIVE_COLUMNS, SELECTION_RULES
 from mcatune.tuning.record_file import CONSTRAINT_VIOLATION
@@ -285,15 +286,7 @@ class TuneConfig(BaseModel):
             except ConfigError as exc:  # not an optimizer
                 raise problem(str(exc), "optimizer.options", name) from None
             except ValidationError as exc:
-                err = first_problem(exc)
-                option = ".".join(str(p) for p in err["loc"])
-                if err["type"] == "extra_forbidden":
-                    text = (f"unknown option(s) {option} for optimizer {name!r}; it accepts "
-                            f"{', '.join(option_model(name).model_fields)}")
-                else:
-                    info_ = option_model(name).model_fields.get(str(err["loc"][0]))
-                    text = (f"{option} must be {expected(err, info_.description or '')}, "
-                            f"got {show(err.get('input'))}") if info_ else str(err["msg"])
+                option, text = option_problem(exc, name)
                 raise problem(text, f"optimizer.options.{name}", option) from None
         return {k: dict(v) for k, v in value.items()}
 
@@ -638,13 +631,15 @@ def fields_from_tables(data: Any, context: Mapping[str, Any]) -> dict[str, Any]:
     names = optimizer.get("names", (AUTO_OPTIMIZER,))
     names = [names] if isinstance(names, str) else list(names) if isinstance(
         names, list | tuple) else []
+    if not all(isinstance(n, str) for n in names):
+        names = []  # not names: the schema says so
     not_run = sorted(set(optimizer.get("options") or {}) - set(names)) if isinstance(
         optimizer.get("options"), Mapping) else []
-    if not_run and names != [AUTO_OPTIMIZER]:
+    if not_run and names and names != [AUTO_OPTIMIZER]:
         raise ConfigError(f"{where}: [optimizer.options] for optimizer(s) not run: "
                           f"{', '.join(not_run)}")
     given_pareto = [k for k in ("objectives", "select") if k in optimizer]
-    if given_pareto and not any(n in MULTI_OBJECTIVE_OPTIMIZERS for n in names):
+    if given_pareto and names and not any(n in MULTI_OBJECTIVE_OPTIMIZERS for n in names):
         verb = "apply" if len(given_pareto) > 1 else "applies"
         raise ConfigError(f"{where} [optimizer] {' and '.join(given_pareto)} {verb} only to "
                           f"multi-objective optimizers ({', '.join(MULTI_OBJECTIVE_OPTIMIZERS)}"
@@ -655,7 +650,10 @@ def fields_from_tables(data: Any, context: Mapping[str, Any]) -> dict[str, Any]:
         except ValidationError:
             pass  # said by the model's own check, one line naming the key
         else:  # every channel explicit: the recorded config needs no trace file
-            out["envelope"] = EnvelopeSpec(**spec.ranges(base))
+            try:
+                out["envelope"] = EnvelopeSpec(**spec.ranges(base))
+            except McatuneError as exc:
+                raise ConfigError(f"{where}: [envelope] traces: {exc}") from None
     if isinstance(out.get("screening"), Mapping):
         out["screening"] = ScreeningSpec.from_table(out["screening"], f"{where} [screening]")
     out.setdefault("name", Path(where).stem)

@@ -129,7 +129,8 @@ def option_model(name: str) -> type[BaseModel]:
         hint = hints.get(key, Any)
         if hint not in _EXPECTED and hint != dict[str, Any] | None:
             hint = Any  # an array, a tuple or a sequence: the optimizer checks its form
-        fields[key] = (hint, Field(default, description=_EXPECTED.get(hint, "")))
+        bound = {"le": MAX_COUNT_OPTION} if hint in (int, int | None) else {}
+        fields[key] = (hint, Field(default, description=_EXPECTED.get(hint, ""), **bound))
     return create_model(f"{cls.__name__}Options",
                         __config__=ConfigDict(strict=True, extra="forbid",
                                               arbitrary_types_allowed=True), **fields)
@@ -141,18 +142,26 @@ _EXPECTED: dict[Any, str] = {int: "an integer", float: "a number", bool: "true o
 """How an option's error says its declared type."""
 
 
-def option_error(exc: ValidationError, name: str) -> str:
-    """The first problem of an optimizer's options, one line naming the option."""
+MAX_COUNT_OPTION = 1_000_000
+"""The largest integer option (a population, a batch, a number of points): a typo of
+``1e9`` or ``1000000000`` would otherwise try to allocate tens of GiB."""
+
+
+def option_problem(exc: ValidationError, name: str) -> tuple[str, str]:
+    """(the option, what is wrong with it) of the first problem of an optimizer's options:
+    ``("population_size", "population_size must be an integer, got 'big'")``."""
     err = exc.errors(include_url=False)[0]
     key = ".".join(str(p) for p in err["loc"])
     model = option_model(name)
     if err["type"] == "extra_forbidden":
-        return (f"unknown option(s) {key} for optimizer {name!r}; it accepts "
-                f"{', '.join(model.model_fields)}")
+        return key, (f"unknown option(s) {key} for optimizer {name!r}; it accepts "
+                     f"{', '.join(model.model_fields)}")
     info = model.model_fields.get(str(err["loc"][0])) if err["loc"] else None
     expected = (info.description if info is not None and info.description
                 else err["msg"].lower())
-    return f"optimizer {name!r}: {key} must be {expected}, got {err.get('input')!r}"
+    if err["type"] == "less_than_equal":
+        expected = f"{expected} <= {MAX_COUNT_OPTION:,}"
+    return key, f"{key} must be {expected}, got {err.get('input')!r}"
 
 
 def make_optimizer(
@@ -167,7 +176,7 @@ def make_optimizer(
     try:
         option_model(name).model_validate(options)
     except ValidationError as exc:
-        raise ConfigError(option_error(exc, name)) from None
+        raise ConfigError(f"optimizer {name!r}: {option_problem(exc, name)[1]}") from None
     try:
         return cls(lower, upper, seed=seed, **options)
     except (TypeError, ValueError) as exc:  # a value the optimizer itself refuses
