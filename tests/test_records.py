@@ -237,6 +237,25 @@ def test_a_damaged_row_before_the_last_stops_the_resume_and_is_left_out_by_reade
                      f"{crc!r} does not match the row) and left out"]
 
 
+def test_a_sound_record_reads_as_pandas_reads_the_file_and_a_damaged_one_less_its_row(
+        tmp_path):
+    """read_records hands a sound file to pandas as it is; with a damaged row it reads the
+    other rows the same, value for value."""
+    with pytest.raises(Interrupted):
+        _run(tmp_path / "r", CountingSpec(fail_after=12))
+    path = tmp_path / "r" / "evaluations.csv"
+    df, notes = read_records(tmp_path / "r")
+    assert notes == [] and len(df) == 12
+    pd.testing.assert_frame_equal(df, pd.read_csv(path))
+    lines = path.read_text().splitlines(keepends=True)
+    lines[3] = lines[3].replace(",ga,", ",gb,", 1)
+    path.write_text("".join(lines))
+    damaged, notes = read_records(tmp_path / "r")
+    assert len(notes) == 1 and "row 4" in notes[0]
+    pd.testing.assert_frame_equal(damaged.reset_index(drop=True),
+                                  df.drop(index=2).reset_index(drop=True))
+
+
 def test_empty_and_header_only_records_are_reported(tmp_path):
     d = tmp_path / "r"
     d.mkdir()
