@@ -8,11 +8,13 @@ import math
 import re
 import shutil
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+import tomli_w
 from analytic_spec import AnalyticSpec
 
 from mcatune.conventions import MOTION, POSE, G
@@ -37,7 +39,7 @@ from mcatune.report.plots import (
 )
 from mcatune.runs.layout import FRONT_FILE
 from mcatune.runs.results import OptimizerRun, collect
-from mcatune.runs.run import Run, tune
+from mcatune.runs.run import RESOLVED_HEADER, Run, tune
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.runs.verdict import (
     AMBER,
@@ -490,7 +492,9 @@ def test_omct_not_computed_says_why(run_dir, tmp_path):
     copy = tmp_path / "runs" / "no_omct"
     shutil.copytree(run_dir, copy)
     cfg = Run.open(copy).config_path
-    cfg.write_text(cfg.read_text() + '\n[frequency]\ncriteria = "no_such_criteria.toml"\n')
+    tables = tomllib.loads(cfg.read_text())
+    tables.setdefault("frequency", {})["criteria"] = str(tmp_path / "no_such_criteria.toml")
+    cfg.write_text(f"{RESOLVED_HEADER}\n{tomli_w.dumps(tables)}")
     d = collect(Run.open(copy))
     assert d.omct is None
     line = verdict(d).by_key("omct")
@@ -747,14 +751,15 @@ def test_pareto_figure_leaves_failed_rows_out_and_says_which_objectives_it_shows
         "best_feasible: lowest fidelity (1.2) of 4 feasible"
 
 
-def test_an_unfinished_multi_objective_run_gets_a_provisional_front():
+def test_an_unfinished_multi_objective_run_gets_a_provisional_front(run_dir):
     from mcatune.runs.results import OptimizerRun, _pareto
     from mcatune.runs.tune_config import TuneConfig
 
-    cfg = TuneConfig.from_dict({"trace": {"path": "x.csv"},
+    cfg = TuneConfig.from_tables({"trace": {"path": "x.csv"},
                                 "optimizer": {"names": ["nsga2"], "select": "knee"}})
     ev = _pareto_records()
-    p = _pareto(Path("/nonexistent"), {}, [OptimizerRun("nsga2", ev, {}, {})], cfg)
+    unfinished = Run(Path("/nonexistent"), cfg)  # no folder: no summary yet
+    p = _pareto(unfinished, [OptimizerRun("nsga2", ev, {}, {})])
     assert p is not None and p.provisional and p.optimizer == "nsga2"
     # rows 0-2 are the feasible front (row 3 is dominated by row 1); the failed rows and
     # the infeasible ones are out; row 1 lies below the line through the two ends
@@ -762,4 +767,4 @@ def test_an_unfinished_multi_objective_run_gets_a_provisional_front():
     assert p.chosen == 1 and p.front["chosen"].tolist() == [0, 1, 0]
     assert p.select == "knee" and "knee of the front of 3 feasible points" in p.note
     assert p.front["param:ta_scale_y"].tolist() == ev["param:ta_scale_y"][:3].tolist()
-    assert _pareto(Path("/nonexistent"), {"best_parameters": {}}, [], cfg) is None
+    assert _pareto(Run.open(run_dir), []) is None  # finished, no multi-objective optimizer
