@@ -16,8 +16,8 @@ apply to a continuation (its budget is in evaluations).
 The run folder records it in ``continued.json``: one entry per continuation (evaluations
 added, the budgets per optimizer, the best and counts before, ``status`` running or
 finished); :meth:`mcatune.runs.run.Run.open` applies the last budgets to the run's config
-(``config.toml`` keeps the config the run started with). While a continuation runs the run
-is not finished: ``summary.json`` is moved to ``summary.before-continue-<n>.json`` and
+(its config file keeps the config the run started with). While a continuation runs the
+run is not finished: the summary is moved to ``summary.before-continue-<n>.json`` and
 written anew at the end, with ``continued``; an interrupted continuation goes on when the
 same command is run again (the same ``K``), without repeating evaluations.
 
@@ -95,7 +95,7 @@ def budgets(run_dir: str | Path) -> dict[str, int] | None:
 
 
 def with_budgets(config: Any, run_dir: str | Path) -> Any:
-    """``config`` (the run's, from its ``config.toml``) with the budget its continuations
+    """``config`` (the run's, from its config file) with the budget its continuations
     gave it: ``max_evaluations`` the largest per-optimizer budget, no time limit."""
     given = budgets(run_dir)
     if not given:

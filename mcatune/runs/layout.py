@@ -5,13 +5,13 @@ Only :class:`mcatune.runs.run.Run` and the modules it drives (:mod:`mcatune.runs
 :mod:`mcatune.runs.continuation`) build paths from these names; report/, delivery/, the API,
 the CLI and the tests read a run through ``Run``.
 
-- ``config.toml``: the resolved config (every setting explicit, every path absolute); each
+- :data:`CONFIG_FILE`: the resolved config (every setting explicit, every path absolute); each
   optimizer's record keeps a copy under the same name (:mod:`mcatune.tuning.records`);
-- ``traces.json``: the traces as the run started (a resume must use the same);
+- :data:`TRACES_FILE`: the traces as the run started (a resume must use the same);
 - ``<optimizer>/``: one record per optimizer (``evaluations.csv``, ``state.json``,
   ``best.json``, ``front.csv`` of a multi-objective optimizer) and ``history.json``, the
   search's best-so-far course;
-- ``summary.json``: written last (its presence is what "finished" means), read and written
+- :data:`SUMMARY_FILE`: written last (its presence is what "finished" means), read and written
   through :class:`mcatune.runs.summary.RunSummary`;
 - ``continued.json``, ``summary.before-continue-<n>.json``, ``warm_start.json``: the
   continuations and the warm start (:mod:`mcatune.runs.continuation`);

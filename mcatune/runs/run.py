@@ -10,7 +10,7 @@ does not block the name. :meth:`Run.execute` runs the optimizers and the final r
 (:mod:`mcatune.runs.tune`), writes the summary (:class:`~mcatune.runs.summary.RunSummary`)
 and the verdict (:mod:`mcatune.runs.verdict`); :meth:`Run.collect` gives what a report shows
 (:mod:`mcatune.runs.results`; the report itself is :func:`mcatune.api.report`, a layer
-above). :meth:`Run.open` reads a run folder back from its resolved ``config.toml``.
+above). :meth:`Run.open` reads a run folder back from its resolved config.
 """
 
 from __future__ import annotations
@@ -55,7 +55,8 @@ from mcatune.tuning.durable import write_json
 from mcatune.tuning.record_file import read_records
 
 RESOLVED_HEADER = "# mcatune run config, resolved: every setting explicit, paths absolute"
-"""The first line of a run's ``config.toml`` written by :meth:`Run.create`."""
+"""The first line of a run's resolved config (:data:`~mcatune.runs.layout.CONFIG_FILE`),
+written by :meth:`Run.create`."""
 IDENTITY_EXCLUDED = ("execution",)
 """Tables that may differ when a run is resumed (how it runs, not what it computes)."""
 
@@ -77,7 +78,7 @@ class Best:
 
 
 def resolved_toml(config: TuneConfig) -> str:
-    """The text of a run's ``config.toml``: the resolved config (every setting explicit,
+    """The text of a run's config file: the resolved config (every setting explicit,
     every path absolute, :meth:`TuneConfig.to_toml`) after :data:`RESOLVED_HEADER`."""
     return config.to_toml(RESOLVED_HEADER)
 
@@ -126,7 +127,7 @@ class Run:
     @classmethod
     def create(cls, config: Any, warm_start: str | Path | None = None) -> Run:
         """Check ``config`` (:meth:`check`), then make its run folder with the resolved
-        ``config.toml`` and ``traces.json`` (and ``warm_start.json`` when ``warm_start``
+        config and traces (and the warm start's sets when ``warm_start``
         names another run whose best sets the optimizers start from); a folder of that
         name that holds a run is an error (a finished one is never overwritten; an
         unfinished one: :meth:`start`)."""
@@ -181,7 +182,7 @@ class Run:
 
     @classmethod
     def open(cls, path: str | Path) -> Run:
-        """The run in folder ``path`` (its config read back from ``config.toml``)."""
+        """The run in folder ``path`` (its config read back from the resolved config)."""
         directory = Path(path).resolve()
         if not directory.is_dir():
             raise RunError(f"run directory not found: {directory}")
@@ -472,7 +473,7 @@ def _exists_error(directory: Path, config: Any) -> RunError:
 
 def _make_folder(directory: Path, config: Any, warm_start: Mapping[str, Any] | None = None
                  ) -> None:
-    """The run folder with ``config.toml`` and ``traces.json`` (and ``warm_start.json``),
+    """The run folder with its resolved config and traces (and the warm start's sets),
     written under a temporary name in the output folder and renamed into place (all or
     nothing)."""
     directory.parent.mkdir(parents=True, exist_ok=True)

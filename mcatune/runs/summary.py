@@ -1,5 +1,5 @@
-"""A finished run's ``summary.json`` as one pydantic model, written and read only through it
-(``docs/runs.md`` "The summary").
+"""A finished run's summary (:data:`~mcatune.runs.layout.SUMMARY_FILE`) as one pydantic
+model, written and read only through it (``docs/runs.md`` "The summary").
 
 :func:`mcatune.runs.tune.execute` builds it at the end of the optimizers and the final
 re-evaluations; :class:`mcatune.runs.run.Run` writes it (its presence is what "finished"
@@ -57,7 +57,7 @@ class VerdictRecord(_Model):
 
 
 class RunSummary(_Model):
-    """``summary.json``: the run's set and where it came from, per optimizer what it did,
+    """The run's summary: its set and where it came from, per optimizer what it did,
     the traces, the defaults and the tuned set re-run per trace, provenance, and (once
     computed) the verdict and the hand-scaled baseline."""
 

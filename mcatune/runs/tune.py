@@ -241,7 +241,7 @@ def executor_for(config: TuneConfig) -> Any:
 
 
 def traces_record(config: TuneConfig) -> dict[str, Any]:
-    """The run's traces as plain values (``traces.json``; a resume must match it)."""
+    """The run's traces as plain values (its traces file; a resume must match it)."""
     return {"traces": [_resolved(t).describe() for t in config.traces],
             "validation": [_resolved(t).describe() for t in config.validation],
             "aggregate": config.aggregate, "quantile": config.quantile}

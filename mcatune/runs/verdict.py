@@ -151,7 +151,7 @@ class Verdict:
         return [c for c in self.checks if c.level in (AMBER, RED)]
 
     def to_dict(self) -> dict[str, Any]:
-        """``{"level": overall, "lines": [line.to_dict(), ...]}``: what ``summary.json``
+        """``{"level": overall, "lines": [line.to_dict(), ...]}``: what the run's summary
         records as ``verdict`` (``docs/report.md``)."""
         return {"level": self.overall, "lines": [c.to_dict() for c in self.checks]}
 
