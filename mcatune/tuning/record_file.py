@@ -101,7 +101,7 @@ class Evaluation:
     cells (see the properties)."""
     failure: str = ""
     """The kind of a failed evaluation (``error``, ``crash``, ``timeout``:
-    :class:`~mcatune.tuning.executors.TaskResult`); "" when it succeeded."""
+    :class:`~mcatune.fmu.processes.TaskResult`); "" when it succeeded."""
 
     @property
     def fidelity(self) -> float:
