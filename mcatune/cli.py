@@ -111,7 +111,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
               f"{', '.join(one.fitness.metrics)} x {', '.join(one.fitness.dofs)})")
         if res.stroke_fraction.size:
             print(f"peak stroke used {res.peak_stroke_fraction:.3g}; time at a limit (max "
-                  f"over actuators) {float(max(res.limit_time_s)):.3g} s")
+                  f"over actuators) {float(res.limit_time_s.max()):.3g} s")
         if res.unproduced_dofs:
             print(f"not produced by the platform: {', '.join(res.unproduced_dofs)}")
         if t.out is not None:
