@@ -280,9 +280,9 @@ def test_a_job_is_a_run_that_records_its_settings(small_runs):
     assert config["search"]["values"] == {"rl_rate_limit_y": 10.0, "ta_scale_y": 1.0}
     assert config["execution"] == {"kind": "serial", "in_process": True}
     assert config["workspace"]["mode"] == "constraint"
-    outside = run.summary["outside_range"]["rl_rate_limit_y"]
+    outside = run.summary.outside_range["rl_rate_limit_y"]
     assert outside == {"value": 10.0, "declared_range": [0.0, 0.261799], "outside": True}
-    assert run.summary["platform_parameters"] == dict(job.platform_values)
+    assert run.summary.platform_parameters == dict(job.platform_values)
     # every evaluation recorded once per distinct vector, the best among them
     frame = run.evaluations
     assert len(frame) == results["neutral"]["n_simulated"] <= job.max_evaluations

@@ -13,7 +13,8 @@ from manoeuvres import smooth_manoeuvre
 
 from mcatune.builder import ensure_fmu
 from mcatune.errors import ConfigError
-from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator, TraceSpec
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.trace_specs import TraceSpec
 from mcatune.signals.traces import save_trace
 from mcatune.tuning.executors import SerialExecutor, VectorSpec
 from mcatune.tuning.fidelity import (
@@ -220,8 +221,8 @@ decimation = 2
 def test_a_screening_table_in_a_run_config_tunes_and_its_best_is_the_full_value(setup,
                                                                                tmp_path):
     from mcatune.cli import main
-
     from mcatune.runs.run import Run
+
     cfg = _screened_config(Path(setup.trace_path), tmp_path)
     assert main(["tune", str(cfg), "--no-report", "--no-progress"]) == 0
     run = Run.open(tmp_path / "runs" / "screened")
@@ -252,7 +253,7 @@ def test_an_interrupted_screened_run_resumes_to_the_same_records(setup, tmp_path
                                                                  monkeypatch):
     """The cheap values are not recorded: a resumed run recomputes them (deterministic) and
     takes the full ones from the records, so it ends as the uninterrupted run does."""
-    from mcatune.runs.run import tune
+    from mcatune.runs.run import Run, tune
     from mcatune.runs.tune_config import TuneConfig
     from mcatune.tuning.record_file import read_evaluations
 
@@ -274,12 +275,12 @@ def test_an_interrupted_screened_run_resumes_to_the_same_records(setup, tmp_path
     monkeypatch.setattr(SearchRecord, "append", interrupting_append)
     with pytest.raises(KeyboardInterrupt):
         tune(cfg, progress=False)
-    assert len(read_evaluations(tmp_path / "b" / "runs" / "screened" / "ga")) == 7
+    assert len(read_evaluations(Run.open(cfg.run_dir).record_dir("ga"))) == 7
     calls["n"] = -1000
     resumed = tune(cfg, progress=False)
-    a = read_evaluations(tmp_path / "a" / "runs" / "screened" / "ga")
-    b = read_evaluations(tmp_path / "b" / "runs" / "screened" / "ga")
+    a = read_evaluations(reference.record_dir("ga"))
+    b = read_evaluations(resumed.record_dir("ga"))
     assert calls["n"] == -1000 + len(a) - 7  # only the missing full evaluations
-    assert resumed.best_fitness == reference.best_fitness
+    assert resumed.best.fitness == reference.best.fitness
     cols = ["fitness", "best_fitness", *[c for c in a.columns if c.startswith("param:")]]
     assert len(cols) == 6 and a[cols].equals(b[cols])

@@ -416,7 +416,7 @@ def test_a_resumed_multi_trace_run_repeats_nothing(files, tmp_path, monkeypatch)
     a = pd.read_csv(reference.record_dir("cmaes") / EVALUATIONS_FILE)
     b = pd.read_csv(resumed.record_dir("cmaes") / EVALUATIONS_FILE)
     assert calls["n"] == -1000 + len(a) - 6  # only the missing evaluations were computed
-    assert resumed.best_fitness == reference.best_fitness
+    assert resumed.best.fitness == reference.best.fitness
     assert {"gentle.fidelity", "hard.fidelity", "hard.workspace_violation",
             "gentle.f_y.NPC"} <= set(b.columns)
     cols = [c for c in a.columns if c not in ("wall_time_s", "worker")]
