@@ -14,7 +14,7 @@ import pytest
 
 from mcatune.cli import main
 from mcatune.conventions import G
-from mcatune.runs.layout import EVALUATIONS_FILE, summary_before_continue
+from mcatune.runs.layout import EVALUATIONS_FILE, REPORT_HTML, summary_before_continue
 from mcatune.runs.run import Run
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning.records import SearchRecord
@@ -231,3 +231,28 @@ def test_bad_warm_starts_are_one_line_and_leave_no_folder(finished, tmp, tmp_pat
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], (case, err)
         assert set(p.name for p in out.iterdir()) == names, case
+
+
+def test_a_continued_run_that_had_a_report_gets_it_rebuilt(finished, tmp_path, monkeypatch):
+    """The run writes no report (the report is a layer above it): mt.continue_run rebuilds
+    it when the run had one, from the data the new verdict was computed from."""
+    import mcatune.report.build as build
+    from mcatune.api.runs import continue_run
+
+    run = Run.open(_copy(finished, tmp_path / "with"))
+    run.report_dir.mkdir()
+    (run.report_dir / REPORT_HTML).write_text("<html>before</html>")
+    written = []
+
+    def fake_report(data, out):  # the HTML and PDF themselves: tests/test_report.py
+        written.append((data.finished, data.run_dir, Path(out)))
+        return Path(out) / REPORT_HTML, Path(out) / "report.pdf"
+
+    monkeypatch.setattr(build, "write_report", fake_report)
+    continued = continue_run(run.directory, 2, progress=False)
+    assert continued.continuations[-1]["report"] is True
+    assert written == [(True, run.directory, run.report_dir)]
+    without = Run.open(_copy(finished, tmp_path / "without"))
+    assert continue_run(without.directory, 2, progress=False).continuations[-1]["report"] \
+        is False
+    assert len(written) == 1  # no report before, none after
