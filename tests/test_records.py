@@ -256,6 +256,20 @@ def test_a_sound_record_reads_as_pandas_reads_the_file_and_a_damaged_one_less_it
                                   df.drop(index=2).reset_index(drop=True))
 
 
+def test_a_record_of_the_format_before_the_failure_column_is_a_one_line_error(tmp_path):
+    """One record format: a header without ``failure`` (before 0.1.0) is not rewritten, it
+    is a RunError naming the columns."""
+    with pytest.raises(Interrupted):
+        _run(tmp_path / "r", CountingSpec(fail_after=3))
+    path = tmp_path / "r" / "evaluations.csv"
+    rows = list(csv.reader(path.read_text().splitlines()))
+    path.write_text("".join(",".join(r[:6] + r[7:]) + "\n" for r in rows))
+    with pytest.raises(RunError, match=r"columns \[.*'error', 'fitness'.*\] do not match"):
+        SearchRecord.resume(tmp_path / "r", SPACE, CONFIG)
+    with pytest.raises(RunError, match="do not match"):
+        read_records(tmp_path / "r")
+
+
 def test_empty_and_header_only_records_are_reported(tmp_path):
     d = tmp_path / "r"
     d.mkdir()

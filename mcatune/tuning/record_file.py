@@ -49,8 +49,6 @@ BASE_COLUMNS = (
     "fitness",
     "best_fitness",
 )
-LEGACY_BASE_COLUMNS = tuple(c for c in BASE_COLUMNS if c != "failure")
-"""The base columns of records written before ``failure`` existed (read, then rewritten)."""
 FIDELITY = "fidelity"
 CONSTRAINT_VIOLATION = "constraint_violation"
 """The record column of the summed violations of the rules in constraint mode (workspace,
@@ -160,9 +158,8 @@ class RowLayout:
     """Per row, what is wrong with it (None: sound)."""
     indicators: list[str]
     checksum: bool
-    """Whether the rows were checked against the checksum file (else: records from
-    before it, or a checksum file of another header)."""
-    legacy_failure: bool
+    """Whether the rows were checked against the checksum file (else: a crash between
+    the two replacements of a rewrite left a checksum file of another header)."""
     ends_with_newline: bool
 
     def problem(self, k: int) -> str | None:
@@ -179,16 +176,15 @@ def check_layout(text: str, checksums: str | None, path: Path, dim: int | None =
                  params: Sequence[str] | None = None) -> RowLayout:
     """Check the rows of an evaluations file against its checksum file: a row whose
     checksum is missing or differs was cut short (or altered). Without a checksum file of
-    this header (records from before it): the field count and the last line's end, as a
-    row cut inside its last field still has the right number of fields."""
+    this header (a crash between the two replacements of a rewrite): the field count and
+    the last line's end, as a row cut inside its last field still has the right number of
+    fields."""
     rows = [r for r in csv.reader(io.StringIO(text)) if r]
     header, body = (rows[0], rows[1:]) if rows else ([], [])
-    legacy = header[6:7] == ["fitness"] and header[:6] == list(BASE_COLUMNS[:6])
-    base = list(LEGACY_BASE_COLUMNS if legacy else BASE_COLUMNS)
     if params is None:
         params = [c for c in header if c.startswith(PARAM_PREFIX)]
-    n_base = len(base) + (len(params) if dim is None else dim)
-    if header[:n_base] != [*base, *params]:
+    n_base = len(BASE_COLUMNS) + (len(params) if dim is None else dim)
+    if header[:n_base] != [*BASE_COLUMNS, *params]:
         raise RunError(f"{path}: columns {header[:n_base]} do not match this run's "
                        f"{[*BASE_COLUMNS, *params]}")
     sums = (checksums or "").split("\n")
@@ -206,7 +202,7 @@ def check_layout(text: str, checksums: str | None, path: Path, dim: int | None =
         elif not checksum and k == len(body) - 1 and not ends:
             problem = "no line end: cut short"
         problems.append(problem)
-    return RowLayout(header, body, problems, header[n_base:], checksum, legacy, ends)
+    return RowLayout(header, body, problems, header[n_base:], checksum, ends)
 
 
 def read_records(directory: str | Path) -> tuple[Any, list[str]]:

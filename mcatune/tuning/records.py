@@ -22,8 +22,7 @@ A record lives in ``<run>/<optimizer>/``:
   aggregates over the traces, followed per trace by ``<label>.fidelity``,
   ``<label>.<workspace figure>`` and ``<label>.<dof>.<metric>`` (``docs/multitrace.md``;
   the labels are in ``state.json`` ``meta.traces``). A column appears when a value for it
-  first arrives, so records written before a column existed still load and resume
-  (records from before the ``failure`` column are rewritten with it on resume).
+  first arrives, so records written before a column existed still load and resume.
   Floats are written with ``repr`` so they read back bit for bit;
 - ``evaluations.crc32``: the CRC-32 of the header line, then of each row, one per line,
   written and flushed right after the row. A row cut short by a kill (however it was cut:
@@ -34,8 +33,9 @@ A record lives in ``<run>/<optimizer>/``:
   checksum and not a row count in ``state.json``: the state is saved once per batch, the
   rows one by one, so a count lags behind the file; a checksum checks each row on its
   own, and a file of its own keeps ``evaluations.csv`` a plain CSV for every reader.
-  Records from before it are checked by field count and the last line's end, and get
-  their checksums on resume;
+  A checksum file of another header (a crash between the two replacements of a rewrite)
+  leaves the rows checked by field count and the last line's end; they get their
+  checksums on resume;
 - ``state.json``: status (``running`` / ``finished``), seed, optimizer, free parameter
   names, evaluations, time spent, stop reasons, failures by kind (once finished; a
   ``note`` when no evaluation succeeded);
@@ -535,15 +535,13 @@ class SearchRecord:
         layout = check_layout(text, read_checksums(self.directory), path, self.space.dim,
                               params)
         self.indicator_columns = layout.indicators
-        rewrite = layout.legacy_failure or not layout.checksum
+        rewrite = not layout.checksum
         for k, row in enumerate(layout.body):
             line = k + 2
             problem = layout.problem(k)
             ev = None
             if problem is None:
                 try:
-                    if layout.legacy_failure:
-                        row = [*row[:6], _failure_of(row[5]), *row[6:]]
                     ev = self._parse(row, len(BASE_COLUMNS) + self.space.dim)
                 except (ValueError, IndexError) as exc:
                     problem = str(exc)
@@ -657,16 +655,6 @@ def reopen_finished(directory: str | Path) -> bool:
     finally:
         lock.close()
     return True
-
-
-def _failure_of(error: str) -> str:
-    """The failure kind of an error message in records from before the failure column."""
-    if not error:
-        return ""
-    if error.startswith("worker crashed") or error.startswith("worker exited"):
-        return "crash"
-    return "timeout" if error.startswith("timed out") else "error"
-
 
 
 def _finite_or_none(v: float) -> float | None:
