@@ -270,6 +270,25 @@ def test_a_record_of_the_format_before_the_failure_column_is_a_one_line_error(tm
         read_records(tmp_path / "r")
 
 
+def test_a_crash_between_a_rewrites_two_replacements_loses_nothing(tmp_path):
+    """A new column rewrites the CSV, then its checksum file; a crash between the two
+    leaves the new CSV beside the old header's checksums: the rows are then checked by
+    field count, all resume, and get their checksums."""
+    d = tmp_path / "r"
+    with SearchRecord.create(d, CONFIG, SPACE, optimizer="x", seed=0) as rec:
+        rec.append([0.1, 1.0], 1.5, indicators={"y.NPC": 1.5})
+        rec.append([0.2, 2.0], 1.4, indicators={"y.NPC": 1.4})
+        old_crc = (d / "evaluations.crc32").read_text()
+        rec.append([0.3, 3.0], 1.3, indicators={"y.NPC": 1.3, "y.AAS": 0.5})  # a rewrite
+    (d / "evaluations.crc32").write_text(old_crc)  # as if killed before its replacement
+    df, notes = read_records(d)
+    assert notes == [] and df["y.AAS"].isna().tolist() == [True, True, False]
+    with SearchRecord.resume(d, SPACE, CONFIG) as rec:
+        assert [e.fitness for e in rec.evaluations] == [1.5, 1.4, 1.3]
+    assert (d / "evaluations.crc32").read_text() != old_crc
+    assert read_records(d)[1] == []
+
+
 def test_empty_and_header_only_records_are_reported(tmp_path):
     d = tmp_path / "r"
     d.mkdir()
