@@ -36,7 +36,6 @@ equally weighted additive combination of NPC, NAAD and AAS: :class:`FitnessSpec`
 from __future__ import annotations
 
 import functools
-import json
 import math
 from collections.abc import Iterable, Mapping
 from typing import Annotated, Any, Literal
@@ -50,15 +49,15 @@ from pydantic import (
     ConfigDict,
     Field,
     PrivateAttr,
-    ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
-from pydantic_core import PydanticCustomError
 from scipy import fft
 
 from mcatune.conventions import MOTION, G
 from mcatune.errors import ConfigError
+from mcatune.evaluation.spec_errors import checked_init, config_problem
 from mcatune.perception import PERCEPTION_THRESHOLDS
 
 METRICS = ("NAAD", "AAS", "NPC", "ED")
@@ -667,47 +666,6 @@ the motion at the occupant's head against the vehicle's (the paper's option A, i
 ``docs/perception.md``)."""
 
 
-def config_problem(exc: Exception) -> PydanticCustomError:
-    """A spec's own ConfigError as a pydantic error: its message is said as is, after the
-    key path (``[fitness] metrics: unknown metric 'RMS' ...``)."""
-    return PydanticCustomError("config_problem", "{problem}", {"problem": str(exc).strip()})
-
-
-def first_error(exc: ValidationError, table: str, model: type[BaseModel]) -> str:
-    """The first of pydantic's errors of a spec built in Python, as one line naming the key:
-    ``[fitness] compare: expected "felt" or "perceived", got null``."""
-    err = exc.errors(include_url=False)[0]
-    loc = [str(p) for p in err["loc"]]
-    path = ".".join(loc) or "(table)"
-    if err["type"] == "config_problem":
-        return f"[{table}] {path}: {err['msg']}"
-    if err["type"] == "extra_forbidden":
-        return f"[{table}] {path}: unknown key (known: {', '.join(model.model_fields)})"
-    info = model.model_fields.get(loc[0]) if loc else None
-    expected = info.description if info is not None and info.description else \
-        err["msg"].lower()
-    try:
-        given = json.dumps(err.get("input"), default=str)
-    except (TypeError, ValueError):
-        given = repr(err.get("input"))
-    return f"[{table}] {path}: expected {expected}, got {given}"
-
-
-def checked_init(table: str) -> Any:
-    """An ``__init__`` for a spec model built in Python: pydantic's validation, its error
-    one line naming the key (a ConfigError). Set on the class after it is built, so that
-    pydantic's schema has no custom ``__init__`` and a config that holds the spec validates
-    it as a nested model (its errors located in the config)."""
-
-    def __init__(self: BaseModel, /, **data: Any) -> None:
-        try:
-            self.__pydantic_validator__.validate_python(data, self_instance=self)
-        except ValidationError as exc:
-            raise ConfigError(first_error(exc, table, type(self))) from None
-
-    return __init__
-
-
 def _as_names(value: Any) -> Any:
     """A name or a list of names as a tuple (a TOML list, a Python tuple)."""
     if isinstance(value, str):
@@ -747,19 +705,12 @@ class FitnessSpec(BaseModel):
     _thresholds: np.ndarray = PrivateAttr()
     _rests: np.ndarray = PrivateAttr()
 
-    @field_validator("metrics")
+    @field_validator("metrics", "dofs")
     @classmethod
-    def _known_metrics(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+    def _known_names(cls, value: tuple[str, ...], info: ValidationInfo) -> tuple[str, ...]:
+        known, what = (METRICS, "metric") if info.field_name == "metrics" else (MOTION, "DoF")
         try:
-            return _check_names(value, METRICS, "metric")
-        except ConfigError as exc:
-            raise config_problem(exc) from None
-
-    @field_validator("dofs")
-    @classmethod
-    def _known_dofs(cls, value: tuple[str, ...]) -> tuple[str, ...]:
-        try:
-            return _check_names(value, MOTION, "DoF")
+            return _check_names(value, known, what)
         except ConfigError as exc:
             raise config_problem(exc) from None
 

@@ -57,7 +57,7 @@ from pydantic import (
 
 from mcatune.conventions import POSE
 from mcatune.errors import ConfigError
-from mcatune.evaluation.indicators import checked_init, config_problem
+from mcatune.evaluation.spec_errors import checked_init, config_problem
 
 WORKSPACE_MODES = ("constraint", "penalty", "off")
 """``constraint``: every feasible candidate ranks ahead of every infeasible one;
