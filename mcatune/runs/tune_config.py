@@ -594,14 +594,15 @@ def fields_from_tables(data: Any, context: Mapping[str, Any]) -> dict[str, Any]:
         if not isinstance(content, Mapping):
             raise ConfigError(f"{where}: [{table}]: expected a table (key = value lines), "
                               f"got {show(content)}")
-        if table in WHOLE_TABLES and table not in TRACE_TABLES:
-            out[WHOLE_TABLES[table]] = dict(content)
-            continue
         known = table_keys(table)
-        for name, value in content.items():
+        for name in content:
             if name not in known:
                 raise ConfigError(f"{where}: [{table}] {name}: unknown key (known: "
                                   f"{', '.join(known)})")
+        if table in WHOLE_TABLES and table not in TRACE_TABLES:
+            out[WHOLE_TABLES[table]] = dict(content)
+            continue
+        for name, value in content.items():
             if name in TABLES[table]:
                 out[TABLES[table][name]] = value
     for name in ("output_dir", "platform_mapping", "omct_criteria"):
