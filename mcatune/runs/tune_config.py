@@ -582,7 +582,7 @@ def fields_from_tables(data: Any, context: Mapping[str, Any]) -> dict[str, Any]:
     forms read, the envelope's trace ranges joined in, the file's defaults (the file's
     stem as run name; no evaluation budget once a time budget is given), then
     ``context["overrides"]``."""
-    where, base = context["where"], Path(context["base_dir"])
+    where, base = context.get("where", "config"), Path(context.get("base_dir") or Path.cwd())
     overrides = dict(context.get("overrides") or {})
     if not isinstance(data, Mapping):
         raise ConfigError(f"{where}: expected tables (a parsed TOML), got {show(data)}")
