@@ -25,7 +25,8 @@ import numpy as np
 
 from mcatune.builder import DEFAULT_BUILD, LEGACY_BUILD, BuildOptions, build_fmu
 from mcatune.builder.build import DEFAULT_MODELICA_DIR
-from mcatune.evaluation.evaluate import EvaluationResult, EvaluationSetup, Evaluator
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.results import EvaluationResult
 from mcatune.signals.traces import Trace, load_trace, save_trace, trace_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -4,7 +4,8 @@
 
 Measured as a user runs it (CLI-like: nothing exported, no environment variable set): the
 project's FMUs as ``mcatune`` builds them (``fmus/``), the default sub-steps, one
-:class:`~mcatune.evaluation.evaluate.Evaluator` per washout. CPU time of the evaluating thread, medians
+:class:`~mcatune.evaluation.evaluate.Evaluator` per washout. CPU time of the evaluating thread,
+medians
 over ``--repeats`` (default 20) evaluations, the two evaluators taking turns, then each
 ``--repeats`` times in a row (as a tuning worker runs them). Timed parameter sets: the
 washouts' defaults, and the tuned set of ``_setups.py`` (the classical's feasible demo set)

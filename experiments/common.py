@@ -98,7 +98,8 @@ class Job:
     platform_solver_step_s: float | None = None
     """RK4 sub-step of the platform FMU (None: the evaluator's default)."""
     workspace_mode: str | None = None
-    """How workspace use enters the fitness (``mcatune.evaluation.workspace.WORKSPACE_MODES``; "off":
+    """How workspace use enters the fitness
+    (``mcatune.evaluation.workspace.WORKSPACE_MODES``; "off":
     the indicators alone, the paper's objective, without the false-cue rule either); None:
     the evaluator's defaults."""
 
@@ -150,8 +151,8 @@ def job_config(job: Job) -> Any:
     with the ``[search] outside_range`` opt-in, ``platform_values`` the ``[platform]
     parameters``."""
     from mcatune.evaluation.cues import FalseCueSpec
-    from mcatune.evaluation.evaluate import DEFAULT_PLATFORM_SOLVER_STEP_S
     from mcatune.evaluation.indicators import FitnessSpec
+    from mcatune.evaluation.trace_specs import DEFAULT_PLATFORM_SOLVER_STEP_S
     from mcatune.evaluation.workspace import WorkspaceSpec
     from mcatune.runs.tune_config import TuneConfig
 

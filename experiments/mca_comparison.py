@@ -152,7 +152,8 @@ def evaluator(run_dir: Path, trace: str | None = None):
     """An Evaluator with the run's own settings (optionally on another trace)."""
     import dataclasses
 
-    from mcatune.evaluation.evaluate import Evaluator, TraceSpec
+    from mcatune.evaluation.evaluate import Evaluator
+    from mcatune.evaluation.trace_specs import TraceSpec
     from mcatune.runs.run import Run
     from mcatune.runs.tune import prepare
 

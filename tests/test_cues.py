@@ -22,7 +22,8 @@ from mcatune.evaluation.cues import (
     false_cue,
     false_cues,
 )
-from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator, TraceSpec
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.trace_specs import TraceSpec
 from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET, WorkspaceSpec
 from mcatune.perception import PERCEPTION_THRESHOLDS
 from mcatune.runs.run import tune
@@ -218,7 +219,7 @@ def test_a_tuned_run_ranks_sets_with_more_false_cues_worse(fmus, tmp_path):
         "optimizer": {"names": ["cmaes"], "max_evaluations": 40},
         "execution": {"kind": "serial"},
     }
-    cfg = TuneConfig.from_dict(data, base_dir=tmp_path)
+    cfg = TuneConfig.from_tables(data, base_dir=tmp_path)
     assert cfg.false_cues.mode == "constraint"  # the default
     result = tune(cfg, progress=False)
     df = record_file.read_evaluations(tmp_path / "runs" / "cues" / "cmaes")

@@ -1,4 +1,5 @@
-"""The envelope certificate (mcatune/evaluation/envelope.py) against closed forms and the real FMUs."""
+"""The envelope certificate (mcatune/evaluation/envelope.py, certifier.py) against closed
+forms and the real FMUs."""
 
 from __future__ import annotations
 

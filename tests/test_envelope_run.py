@@ -52,7 +52,7 @@ def _tuned(traces, tmp: Path, name: str, envelope: bool):
     }
     if envelope:
         data["envelope"] = {"traces": [str(hard)]}
-    cfg = TuneConfig.from_dict(data, base_dir=tmp)
+    cfg = TuneConfig.from_tables(data, base_dir=tmp)
     result = tune(cfg, progress=False)
     setup, _ = prepare(cfg)
     on_hard = replace(setup, trace_path=hard, traces=(), envelope=None)

@@ -26,7 +26,7 @@ def report_html(tmp_path_factory) -> str:
     m[:, 1] = 1.5 * np.sin(2 * np.pi * 0.5 * t)
     m[:, 2] = G
     trace = save_trace(trace_from_arrays(t, m, name="sway"), tmp / "sway.csv")
-    cfg = TuneConfig.from_dict({
+    cfg = TuneConfig.from_tables({
         "run": {"name": "settings", "output_dir": str(tmp / "runs"), "seed": 3},
         "trace": {"path": str(trace)},
         "platform": {"fmu": "MCAPlatforms.Rig3DOF",

@@ -1,4 +1,5 @@
-"""Workspace figures and the workspace rule in the fitness (mcatune.evaluation.workspace), through real
+"""Workspace figures and the workspace rule in the fitness (mcatune.evaluation.workspace),
+through real
 evaluations of the built FMUs; each figure is recomputed independently in numpy from the
 recorded signals, the FMU's own parameters (read from its model description) and the
 formulas of docs/workspace.md."""

@@ -70,6 +70,7 @@ from mcatune.evaluation.trace_specs import (
     check_aggregate,
     unique_labels,
 )
+from mcatune.evaluation.vestibular import VESTIBULAR_MODEL, Perceiver
 from mcatune.evaluation.workspace import (
     WorkspaceLimits,
     WorkspaceSpec,
@@ -120,7 +121,7 @@ class EvaluationSetup:
     every reset; the workspace figures use the limits they give (:class:`Evaluator`)."""
     vestibular_fmu: Path | None = None
     """The vestibular FMU of ``fitness.compare = "perceived"`` (None: the project's
-    :data:`mcatune.evaluation.vestibular.VESTIBULAR_MODEL`, built here, on the coordinator, if missing,
+    :data:`mcatune.models.VESTIBULAR_MODEL`, built here, on the coordinator, if missing,
     so that worker processes only load it)."""
 
     def __post_init__(self) -> None:
@@ -139,8 +140,7 @@ class EvaluationSetup:
         if self.vestibular_fmu is not None:
             object.__setattr__(self, "vestibular_fmu", Path(self.vestibular_fmu))
         elif self.fitness.compare == "perceived":
-            from mcatune.builder import ensure_fmu
-            from mcatune.evaluation.vestibular import VESTIBULAR_MODEL
+            from mcatune.builder import ensure_fmu  # lazy: +0.2 s (pymoca, casadi)
 
             object.__setattr__(self, "vestibular_fmu", ensure_fmu(VESTIBULAR_MODEL))
 
@@ -320,7 +320,11 @@ class Evaluator:
         ).with_pose_limits(setup.workspace.pose_limits)
         self._omct = None
         if setup.omct_weight > 0 or setup.omct_mode == "constraint":
-            from mcatune.frequency import load_criteria, washout_defaults, washout_linear_model
+            from mcatune.frequency import (  # lazy: +1.3 s (python-control)
+                load_criteria,
+                washout_defaults,
+                washout_linear_model,
+            )
 
             self._omct = (load_criteria(setup.omct_criteria), washout_defaults(setup.washout_fmu))
             try:  # fail here, once, rather than on every evaluation
@@ -545,8 +549,6 @@ class Evaluator:
     def _perceiver_instance(self):
         """The vestibular FMU, loaded on first use (option B)."""
         if self._perceiver is None:
-            from mcatune.evaluation.vestibular import Perceiver
-
             self._perceiver = Perceiver(self.setup.vestibular_fmu)
         return self._perceiver
 
@@ -560,7 +562,7 @@ class Evaluator:
     def _omct_penalty(self, params: Mapping[str, float]) -> float:
         """Distance of the washout's OMCT points (python-control model, limits inactive)
         from the criteria ranges: 0 inside (``frequency.criteria_penalty``)."""
-        from mcatune.frequency import criteria_penalty, omct_model
+        from mcatune.frequency import criteria_penalty, omct_model  # lazy: +1.3 s (python-control)
 
         criteria, defaults = self._omct
         genes = {k: v for k, v in params.items() if k in defaults and k != "solver_step_s"}
@@ -599,7 +601,7 @@ def evaluate(
     workspace: WorkspaceSpec | None = None,
 ) -> EvaluationResult:
     """Evaluate one parameter set (builds our FMUs first if they are missing)."""
-    from mcatune.builder import ensure_fmu
+    from mcatune.builder import ensure_fmu  # lazy: +0.2 s (pymoca, casadi)
 
     washout_fmu = Path(washout_fmu) if washout_fmu else ensure_fmu(DEFAULT_WASHOUT)
     platform_fmu = Path(platform_fmu) if platform_fmu else ensure_fmu(DEFAULT_PLATFORM)

@@ -145,7 +145,8 @@ class MultiTraceResult:
     timings_s: dict[str, float]
     omct_penalty: float | None = None
     false_cue_use: FalseCueUse | None = None
-    """Every trace's false cues, against the allowance per trace (:mod:`mcatune.evaluation.cues`)."""
+    """Every trace's false cues, against the allowance per trace
+    (:mod:`mcatune.evaluation.cues`)."""
     constraint_violation: float = 0.0
     """The sum of the violations of the rules in constraint mode (0: feasible)."""
     envelope: EnvelopeCertificate | None = None

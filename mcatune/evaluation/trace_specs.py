@@ -16,6 +16,8 @@ import numpy as np
 
 from mcatune.conventions import MOTION, POSE
 from mcatune.errors import ConfigError, TraceError
+from mcatune.signals.importers import import_trace
+from mcatune.signals.start import prepare_start
 from mcatune.signals.traces import (
     MIN_SAMPLES,
     Trace,
@@ -126,9 +128,6 @@ class TraceSpec:
         without a fade-in, checked for a mid-manoeuvre start: a
         :class:`~mcatune.signals.start.MidManoeuvreWarning` and a note). ``quiet``: no
         warnings (a worker process; the coordinator warned once when it checked the run)."""
-        from mcatune.signals.importers import import_trace
-        from mcatune.signals.start import prepare_start
-
         with warnings.catch_warnings():
             if quiet:
                 warnings.simplefilter("ignore", TraceWarning)

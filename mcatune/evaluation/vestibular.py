@@ -18,7 +18,8 @@ and the discussion):
 evaluation's FMUs) and runs it over a (n, 6) motion array in a small C loop
 (``single_run`` of ``mcatune/fmu/cosim_loop.c``, beside the co-simulation loop): what an
 option-B evaluation adds per candidate is one such run over the felt motion; the vehicle's
-perceived motion is computed once per trace (:class:`mcatune.evaluation.evaluate.Evaluator` caches it).
+perceived motion is computed once per trace
+(:class:`mcatune.evaluation.evaluate.Evaluator` caches it).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ import numpy as np
 from mcatune.conventions import MOTION
 from mcatune.errors import ConfigError, FmuError
 from mcatune.fmu.instance import FmuInstance
-from mcatune.fmu.master import array_pointer, fmu_struct, loop_library
+from mcatune.fmu.master import array_pointer, fmu_struct, loop_library, run_single
 from mcatune.models import VESTIBULAR_MODEL
 
 VESTIBULAR_INPUTS: tuple[str, ...] = MOTION
@@ -89,7 +90,7 @@ class Perceiver:
                  parameters: Mapping[str, float] | None = None,
                  solver_step_s: float | None = DEFAULT_VESTIBULAR_SOLVER_STEP_S) -> None:
         if fmu is None:
-            from mcatune.builder import ensure_fmu
+            from mcatune.builder import ensure_fmu  # lazy: +0.3 s (pymoca, casadi)
 
             fmu = ensure_fmu(VESTIBULAR_MODEL)
         self.instance = FmuInstance(fmu, "vestibular")
@@ -142,8 +143,6 @@ class Perceiver:
         first = dict(zip(VESTIBULAR_INPUTS, u[0], strict=True))
         inst.reset_and_initialize(self.parameters, first, float(time_s[0]))
         if engine == "python":
-            from mcatune.fmu.master import run_single
-
             return run_single(inst, time_s, u, VESTIBULAR_INPUTS, PERCEIVED_OUTPUTS)
         if engine != "c":
             raise ValueError(f"engine must be 'c' or 'python', got {engine!r}")

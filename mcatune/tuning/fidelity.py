@@ -46,6 +46,8 @@ from mcatune.errors import ConfigError
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET
 from mcatune.signals.traces import MIN_SAMPLES, Trace, trace_from_arrays
+from mcatune.tuning.executors import VectorSpec
+from mcatune.tuning.objective import fitness_of
 
 POLICIES = ("improving", "top_k")
 DEFAULT_DECIMATION = 4
@@ -214,7 +216,6 @@ class ScreeningObjective:
 def executor_batch(executor: Any, spec: Any) -> BatchFn:
     """``X -> fitness per row`` through an executor's ``map`` (nothing recorded; a failed
     task is ``inf``): how the cheap fidelity runs in the tuning loop."""
-    from mcatune.tuning.objective import fitness_of
 
     def batch(X: np.ndarray) -> np.ndarray:
         return np.array([fitness_of(r) for r in executor.map(spec, X)], dtype=float)
@@ -228,7 +229,6 @@ def screening_objective(full_objective: BatchFn, executor: Any, vector_spec: Any
     of the run (``batch_objective(rec, executor, spec)``), ``vector_spec`` its
     :class:`~mcatune.tuning.executors.VectorSpec`; the cheap evaluations go through the same
     executor with the cheap spec and are not recorded."""
-    from mcatune.tuning.executors import VectorSpec
 
     cheap_spec = VectorSpec(CheapSetup(vector_spec.inner, screening.decimation,
                                        screening.washout_solver_step_s,

@@ -329,7 +329,7 @@ class MultiObjectiveOptimizer(Optimizer):
         self, X: ArrayLike, F: ArrayLike, violation: ArrayLike | None = None
     ) -> None:
         """Report the objectives (k, m) and violations (k,) of the batch last asked."""
-        from mcatune.tuning.pareto import violation_of
+        from mcatune.tuning.pareto import violation_of  # lazy: +0.5 s (pandas, via pareto)
 
         F = np.asarray(F, dtype=float)
         k = len(F) if F.ndim else 0
@@ -373,7 +373,7 @@ class MultiObjectiveOptimizer(Optimizer):
     @property
     def result(self) -> MultiObjectiveResult:
         """Best so far and the non-dominated set of every evaluation told."""
-        from mcatune.tuning.pareto import non_dominated
+        from mcatune.tuning.pareto import non_dominated  # lazy: +0.5 s (pandas, via pareto)
 
         X, F, v = self.evaluations
         return MultiObjectiveResult(
