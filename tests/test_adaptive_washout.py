@@ -305,6 +305,7 @@ def test_sustained_force_settles_at_the_analytic_gain(washout):
     assert frozen["y"][-1] == pytest.approx(u_y / wn**2, rel=1e-5)
 
 
+@pytest.mark.slow
 def test_bounds_hold_on_the_lap_with_large_adaptation_rates(washout, lap):
     t, u = lap
     genes = {**FAST_ADAPTATION, "solver_step_s": H}
@@ -358,6 +359,7 @@ def tuned(tmp_path_factory):
     return tmp
 
 
+@pytest.mark.slow
 def test_tuning_with_the_adaptive_config_runs_end_to_end(tuned, tmp_path, capsys):
     run_dir = tuned / "runs" / "adaptive"
     summary = Run.open(run_dir).summary

@@ -174,6 +174,7 @@ def test_parameters_change_the_result_and_a_typo_is_named(trace_path, defaults):
     np.testing.assert_array_equal(other.vehicle.to_numpy(), defaults.vehicle.to_numpy())
 
 
+@pytest.mark.slow
 def test_no_api_name_is_shadowed_by_a_module_of_the_package():
     """Importing a subpackage binds it to the package's attribute of the same name, which
     would hide an API function of that name (``mcatune.report``, ``mcatune.demo``): after
@@ -191,6 +192,7 @@ print(sorted(n for n in mt._API if isinstance(getattr(mt, n), types.ModuleType))
     assert callable(mt.evaluate) and callable(mt.write_report) and callable(mt.build)
 
 
+@pytest.mark.slow
 def test_simulate_isolated_or_not_gives_the_evaluation_s_numbers(trace_path, tmp_path):
     direct = mt.evaluate({"ta_scale_y": 0.3}, trace_path)
     inside = mt.simulate(trace=trace_path, values={"ta_scale_y": 0.3}, isolated=False)
@@ -233,6 +235,7 @@ def _config(trace_path: Path, out: Path) -> dict:
     }
 
 
+@pytest.mark.slow
 def test_tune_returns_its_run_and_the_best_set_re_evaluates_to_its_fitness(trace_path,
                                                                             tmp_path):
     run = mt.tune(_config(trace_path, tmp_path), progress=False, max_evaluations=12)
@@ -281,6 +284,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow
 def test_an_unguarded_script_is_told_before_a_local_dask_cluster_starts(trace_path, tmp_path):
     script = tmp_path / "s.py"
     script.write_text(GUARD_SCRIPT)
@@ -310,6 +314,7 @@ def _readme_blocks(kind: str) -> list[str]:
 NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
 
 
+@pytest.mark.slow
 def test_the_readme_python_example_runs_as_printed_and_prints_what_it_shows(tmp_path):
     code = _readme_blocks("python")
     assert len(code) == 1, "the README has one Python example"

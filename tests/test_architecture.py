@@ -129,6 +129,7 @@ def test_the_scan_finds_a_cycle_closed_by_a_function_local_import(tmp_path):
     assert cycles(import_graph(pkg)) == []
 
 
+@pytest.mark.slow
 def test_no_import_cycle_among_mcatune_modules():
     found = cycles(import_graph(PACKAGE))
     assert found == [], "import cycles (function-local imports counted):\n" + "\n".join(
@@ -162,6 +163,7 @@ def test_no_module_is_over_800_lines():
     assert long == {}
 
 
+@pytest.mark.slow
 def test_a_function_local_import_of_mcatune_says_why():
     known = modules(PACKAGE)
     unexplained = []

@@ -164,6 +164,7 @@ def test_lap_smooth_no_steps_or_spikes(lap: pd.DataFrame) -> None:
     assert (_spike(lap, ("f_x", "f_y", "f_z")) < 0.2).all()
 
 
+@pytest.mark.slow
 def test_lap_script_reproduces_csv() -> None:
     _assert_same(_script("make_lap").simulate(), LAP)
 
@@ -207,6 +208,7 @@ def test_aircraft_smooth_no_trim_jolt(aircraft: pd.DataFrame) -> None:
     assert 0.8 * G < aircraft["f_z"].min() and aircraft["f_z"].max() < 1.25 * G
 
 
+@pytest.mark.slow
 def test_aircraft_script_reproduces_csv() -> None:
     # jsbsim is a dev dependency (pyproject.toml): no skip, a missing install must fail
     module = _script("make_aircraft")

@@ -146,6 +146,7 @@ def _loaded(*argv: str) -> str:
     return out.stdout.strip().splitlines()[-1]
 
 
+@pytest.mark.slow
 def test_start_up_loads_only_what_the_command_needs(finished_run):
     tmp, _ = finished_run
     assert _loaded("--help") == "0 []"  # not one API module
@@ -222,6 +223,7 @@ def doctored(fmu: Path, out: Path, old: str, new: str) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_inspect_exit_codes(tmp_path, capsys):
     hexapod = ensure_fmu("MCAPlatforms.Hexapod6DOF")
     assert main(["inspect", str(hexapod)]) == 0
@@ -274,6 +276,7 @@ def broken_platforms(tmp_path_factory) -> dict[str, Path]:
     ("error", re.compile(r"(co-simulation failed in error_at_1\.5s\.fmu at t = 1\.5 s|"
                          r"error_at_1\.5s\.fmu: the co-simulation failed at t = 1\.5 s[^(]*)")),
 ])
+@pytest.mark.slow
 def test_simulate_on_a_broken_platform_is_one_line_naming_fmus_time_and_parameters(
         kind, failure, broken_platforms, tmp_path, capsys):
     trace = tiny_trace(tmp_path / "t.csv")
@@ -295,6 +298,7 @@ def test_simulate_on_a_broken_platform_is_one_line_naming_fmus_time_and_paramete
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_simulate_writes_outputs_and_refuses_a_non_empty_out(tmp_path, capsys):
     import json
 
@@ -333,6 +337,7 @@ def finished_run(tmp_path_factory):
     return tmp, cfg
 
 
+@pytest.mark.slow
 def test_tune_then_report_end_to_end(finished_run, tmp_path, capsys):
     tmp, _ = finished_run
     run_dir = tmp / "runs" / "tiny"
@@ -349,6 +354,7 @@ def test_tune_then_report_end_to_end(finished_run, tmp_path, capsys):
     assert (out / "report.pdf").read_bytes().startswith(b"%PDF")
 
 
+@pytest.mark.slow
 def test_tune_refuses_to_overwrite_a_finished_run(finished_run, capsys):
     tmp, cfg = finished_run
     run_dir = tmp / "runs" / "tiny"
@@ -361,6 +367,7 @@ def test_tune_refuses_to_overwrite_a_finished_run(finished_run, capsys):
     assert {p: p.read_bytes() for p in files} == before
 
 
+@pytest.mark.slow
 def test_bode_of_a_run_uses_its_best_parameters(finished_run, tmp_path, capsys):
     tmp, _ = finished_run
     run_dir = tmp / "runs" / "tiny"

@@ -24,6 +24,7 @@ def run(tmp_path_factory):
     return tmp, tmp / "runs" / "cmp"
 
 
+@pytest.mark.slow
 def test_compare_tables_are_the_evaluations_of_each_set(run, tmp_path):
     tmp, run_dir = run
     summary = Run.open(run_dir).summary
@@ -47,6 +48,7 @@ def test_compare_tables_are_the_evaluations_of_each_set(run, tmp_path):
     assert (diff["cmp"] == diff["best"]).all()
 
 
+@pytest.mark.slow
 def test_compare_command_writes_the_page_and_refuses_a_full_out(run, tmp_path, capsys):
     tmp, run_dir = run
     out = tmp_path / "page"
@@ -74,6 +76,7 @@ def test_compare_command_writes_the_page_and_refuses_a_full_out(run, tmp_path, c
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_simulate_plot_png_and_html(run, tmp_path, capsys):
     _, run_dir = run
     png = tmp_path / "sim.png"
@@ -91,6 +94,7 @@ def test_simulate_plot_png_and_html(run, tmp_path, capsys):
     assert ".png or .html" in error_line(capsys)
 
 
+@pytest.mark.slow
 def test_plot_and_html_of_one_result(run):
     _, run_dir = run
     setup, _ = prepare(Run.open(run_dir).config)
@@ -122,6 +126,7 @@ def multi_run(tmp_path_factory):
     return tmp / "runs" / "cmt"
 
 
+@pytest.mark.slow
 def test_compare_replays_every_trace_of_a_multi_trace_run(multi_run, tmp_path, capsys):
     summary = Run.open(multi_run).summary
     c = compare([str(multi_run), "defaults"])

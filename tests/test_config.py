@@ -251,6 +251,7 @@ def test_fitness_compare_reaches_the_fitness_spec(tmp_path, trace):
     assert TuneConfig.from_tables(data).fitness.compare == "felt"
 
 
+@pytest.mark.slow
 def test_the_dask_settings_reach_the_executor(tmp_path, trace):
     """[execution] ship_files / allowed_failures: into the dask executor (a LocalCluster of
     one worker here), and refused by the others (they have no dask workers)."""
@@ -314,6 +315,7 @@ def test_platform_parameters_and_outside_values_are_checked_against_the_fmus(
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_platform_parameters_and_an_outside_value_are_run_recorded_and_resumed(
         tmp_path, long_trace):
     """Accepted keys: in the resolved config (read back equal), in the summary; a resume
@@ -367,6 +369,7 @@ def test_platform_parameters_and_an_outside_value_are_run_recorded_and_resumed(
     assert frame["fitness"].iloc[0] == 1.5
 
 
+@pytest.mark.slow
 def test_a_resolved_config_reads_back_equal_and_a_run_from_it_behaves_the_same(
         tmp_path, long_trace):
     """The resolved config (model_dump, tomli-w) of a config that sets every table reads

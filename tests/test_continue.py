@@ -19,6 +19,9 @@ from mcatune.runs.run import Run
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning.records import SearchRecord
 
+# Every test here reads a run its module's fixtures tune first.
+pytestmark = pytest.mark.slow
+
 N, K = 12, 8
 OPTIMIZERS = ("cmaes", "ga")
 TIMING = {"wall_time_s", "worker"}
@@ -96,6 +99,7 @@ def _copy(run: Path, where: Path) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_continue_appends_k_evaluations_and_equals_the_longer_run(finished, longer, tmp_path,
                                                                   capsys):
     run = _copy(finished, tmp_path)
@@ -127,6 +131,7 @@ def test_continue_appends_k_evaluations_and_equals_the_longer_run(finished, long
     assert summary_before_continue(run, 1).exists()
 
 
+@pytest.mark.slow
 def test_an_interrupted_continuation_resumes_without_repeating_evaluations(
         finished, longer, tmp_path, monkeypatch, capsys):
     run = _copy(finished, tmp_path)
@@ -162,6 +167,7 @@ def test_an_interrupted_continuation_resumes_without_repeating_evaluations(
         assert _rows(run, o) == _rows(longer, o)
 
 
+@pytest.mark.slow
 def test_a_pending_continuation_is_not_resumed_as_a_plain_run(finished, tmp_path):
     from mcatune.errors import RunError
     from mcatune.runs.continuation import begin
@@ -184,6 +190,7 @@ def test_continuing_an_unfinished_run_is_refused(finished, tmp_path, capsys):
     assert main(["continue", str(finished), "--evaluations", "0"]) == 2
 
 
+@pytest.mark.slow
 def test_warm_start_seeds_the_first_generation_and_is_reproducible(finished, tmp, capsys):
     config = _config(tmp, tmp / "short.csv", name="warm", n=8)
     best = Run.open(finished).summary.best_parameters
@@ -233,6 +240,7 @@ def test_bad_warm_starts_are_one_line_and_leave_no_folder(finished, tmp, tmp_pat
         assert set(p.name for p in out.iterdir()) == names, case
 
 
+@pytest.mark.slow
 def test_a_continued_run_that_had_a_report_gets_it_rebuilt(finished, tmp_path, monkeypatch):
     """The run writes no report (the report is a layer above it): mt.continue_run rebuilds
     it when the run had one, from the data the new verdict was computed from."""

@@ -389,6 +389,7 @@ def test_not_an_fmu(tmp_path):
     assert check_platform_fmu(junk) == [f"{junk}: not an FMU (not a zip archive)"]
 
 
+@pytest.mark.slow
 def test_inspect_says_what_the_fmu_offers_and_whether_it_fulfils(rig_fmu, vendor_fmu,
                                                                   vendor_mapping):
     text = inspect_fmu(rig_fmu)

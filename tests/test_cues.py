@@ -200,6 +200,7 @@ def test_several_traces_add_their_violations(fmus, tmp_path):
     assert multi.fitness == pytest.approx(WORKSPACE_CONSTRAINT_OFFSET + want)
 
 
+@pytest.mark.slow
 def test_a_tuned_run_ranks_sets_with_more_false_cues_worse(fmus, tmp_path):
     """A small CMA-ES run on the turn, the scales and a tilt rate limit free (large scales
     and fast tilts give false cues, small ones none): every set whose false cues exceed the

@@ -25,6 +25,9 @@ from mcatune.evaluation.evaluate import Evaluator
 from mcatune.runs.run import Run
 from mcatune.runs.tune import prepare
 
+# Every test here reads a run its module's fixtures tune first.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
@@ -42,6 +45,7 @@ def fmu_parameters(fmu: Path) -> dict[str, fmpy.model_description.ScalarVariable
             if v.causality == "parameter" and v.variability == "tunable"}
 
 
+@pytest.mark.slow
 def test_best_set_of_a_run_and_of_one_optimizer(run):
     run_dir, summary = run
     best = run_best_set(run_dir)
@@ -54,6 +58,7 @@ def test_best_set_of_a_run_and_of_one_optimizer(run):
     assert mc.values == recorded["params"] and mc.fitness == recorded["fitness"]
 
 
+@pytest.mark.slow
 def test_json_and_csv_carry_values_units_bounds_and_read_back_exactly(run, tmp_path):
     run_dir, summary = run
     best = run_best_set(run_dir)
@@ -91,6 +96,7 @@ def test_modelica_extends_the_washout_with_every_value_as_a_modifier(run, tmp_pa
     assert {k: float(v) for k, v in mods.items()} == summary["best_parameters"]
 
 
+@pytest.mark.slow
 def test_exported_fmu_validates_and_reproduces_the_best_fitness_exactly(run, tmp_path):
     run_dir, summary = run
     best = run_best_set(run_dir)
@@ -142,6 +148,7 @@ def test_export_command_and_its_bad_inputs(run, tmp_path, capsys, monkeypatch):
         "ClassicalWashout_deliv.json", f"ClassicalWashout_deliv_{other}.json"]
 
 
+@pytest.mark.slow
 def test_simulate_run_reproduces_the_recorded_fitness(run, tmp_path, capsys):
     run_dir, summary = run
     assert main(["simulate", "--run", str(run_dir)]) == 0
@@ -196,6 +203,7 @@ def test_parameter_set_sources(run, tmp_path):
     assert got.changed == {"ta_scale_y": 0.25, "lpf_wn_y": 9.0}
 
 
+@pytest.mark.slow
 def test_python_export_run_and_an_unfinished_run(run, tmp_path, capsys):
     import shutil
 

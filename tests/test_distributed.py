@@ -136,6 +136,7 @@ def _local_dirs(ex: DaskExecutor) -> dict[str, str]:
                          on_error="ignore")
 
 
+@pytest.mark.slow
 def test_the_workers_cannot_see_the_coordinators_files(cluster, hidden):
     (hidden / "visible_here.txt").write_text("x")
     with _executor(cluster) as ex:
@@ -145,6 +146,7 @@ def test_the_workers_cannot_see_the_coordinators_files(cluster, hidden):
     assert sorted(Path(c).name for c in cwds.values()) == ["w1", "w2"]
 
 
+@pytest.mark.slow
 def test_files_are_shipped_once_and_used_from_the_workers_own_folders(cluster, hidden):
     """The tasks read the data file from their worker's local directory (its sha256 as
     the coordinator's); after the coordinator's copy is deleted, a worker started anew
@@ -180,6 +182,7 @@ def test_files_are_shipped_once_and_used_from_the_workers_own_folders(cluster, h
         assert {str(Path(p).parents[2]) for p in used} == set(folders.values())
 
 
+@pytest.mark.slow
 def test_a_crashing_task_is_a_failed_evaluation_and_no_dask_worker_is_lost(cluster):
     X = np.array([[0.5], [3.0], [0.1], [0.2]])  # sphere: 0.25, 9 (crashes), 0.01, 0.04
     with _executor(cluster) as ex:
@@ -210,6 +213,7 @@ def test_an_isolated_process_killed_once_is_retried_and_its_set_not_failed(clust
     assert after == before
 
 
+@pytest.mark.slow
 def test_a_task_that_kills_every_worker_it_runs_on_fails_after_allowed_failures(cluster):
     """The task SIGKILLs its dask worker (a stand-in for a fault that takes a worker down):
     dask runs it again elsewhere until allowed-failures (1) is used up, then it is a
@@ -327,6 +331,7 @@ def _check_against_serial(ev: pd.DataFrame, serial: pd.DataFrame, run_dir: Path)
     assert abs(best - best_serial) <= 1e-9
 
 
+@pytest.mark.slow
 def test_a_cli_tuning_on_the_cluster_survives_a_killed_worker_and_matches_a_serial_run(
         cluster, tuning_files, serial_run):
     """``mcatune tune --scheduler``, one worker's process group SIGKILLed while the
@@ -392,6 +397,7 @@ def _session(pid: int) -> int | None:
         return None
 
 
+@pytest.mark.slow
 def test_a_cluster_left_without_workers_ends_the_batch_with_a_run_error(cluster):
     """The last worker's process group killed: the batch waits, then stops with a
     RunError once the cluster has had no workers for the limit (1 s here)."""

@@ -198,6 +198,7 @@ def test_tilt_regimes_on_the_demo_envelope(demo, k, linear) -> None:
                           "lpf_zeta_x": 0.5, "tc_tilt_scale_y": 1.6}),
     ("k=0.1 fast tilt", {**scaled(0.1), "rl_rate_limit_x": 0.2, "rl_rate_limit_y": 0.2,
                          "tc_tilt_limit_x": 0.1, "tc_tilt_limit_y": 0.1})])
+@pytest.mark.slow
 def test_no_input_inside_the_demo_envelope_exceeds_the_bound(setup, demo, label, params
                                                              ) -> None:
     """The bound against the simulated bang-bang worst case of its linear model and against

@@ -60,6 +60,7 @@ def _tuned(traces, tmp: Path, name: str, envelope: bool):
         return cfg, result, ev.evaluate(result.best.parameters)
 
 
+@pytest.mark.slow
 def test_a_set_certified_for_a_hard_manoeuvre_keeps_it_off_the_stops(traces, tmp_path):
     cfg, result, hard = _tuned(traces, tmp_path, "enveloped", envelope=True)
     # the envelope is the hard trace's ranges, recorded explicitly in the run's config
@@ -78,6 +79,7 @@ def test_a_set_certified_for_a_hard_manoeuvre_keeps_it_off_the_stops(traces, tmp
     assert use.peak_stroke_fraction <= line["figures"]["bound_stroke_fraction"] + 1e-9
 
 
+@pytest.mark.slow
 def test_without_the_envelope_the_same_tuning_drives_the_hard_manoeuvre_onto_the_stops(
         traces, tmp_path):
     _, _, hard = _tuned(traces, tmp_path, "plain", envelope=False)

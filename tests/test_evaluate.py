@@ -312,6 +312,7 @@ def test_a_parameter_outside_its_declared_range_is_refused_like_in_a_config(fmus
         assert ev({"ta_scale_y": hi + 0.5}).fitness >= 1.0
 
 
+@pytest.mark.slow
 def test_the_default_build_flags_change_no_number_of_an_evaluation(fmus, trace_path,
                                                                   tmp_path):
     """The default build (-funroll-loops, and -flto with GCC) against the flags before them

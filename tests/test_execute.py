@@ -48,6 +48,7 @@ def _check(results, expect_workers):
     return loads
 
 
+@pytest.mark.slow
 def test_serial_executor_runs_in_one_worker_process_in_order():
     arrived = []
     with SerialExecutor() as ex:
@@ -69,6 +70,7 @@ def test_serial_in_process_mode_runs_here():
     assert {r.value["pid"] for r in results} == {os.getpid()}
 
 
+@pytest.mark.slow
 def test_process_executor_matches_serial_and_loads_once_per_worker():
     arrived = []
     with ProcessExecutor(n_workers=2, max_tasks_per_child=None) as ex:
@@ -81,6 +83,7 @@ def test_process_executor_matches_serial_and_loads_once_per_worker():
     assert all(r.value["load"] == 1 for r in again)
 
 
+@pytest.mark.slow
 def test_process_workers_are_replaced_after_max_tasks_per_child():
     tasks = defaultdict(int)
     with ProcessExecutor(n_workers=2, max_tasks_per_child=5) as ex:
@@ -95,6 +98,7 @@ def test_process_workers_are_replaced_after_max_tasks_per_child():
     assert len(tasks) >= math.ceil(24 / 5) and started == len(tasks)
 
 
+@pytest.mark.slow
 def test_a_worker_whose_memory_grows_is_replaced():
     """Each task keeps 8 MiB: with a 30 MiB limit on the growth of the resident memory a
     worker runs at most 5 tasks (its first sets the baseline; 6 allows for memory the
@@ -113,6 +117,7 @@ def test_a_worker_whose_memory_grows_is_replaced():
         assert ex.workers_started == 1
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_matches_serial():
     with DaskExecutor(n_workers=2) as ex:
         assert ex.n_workers == 2
@@ -179,6 +184,7 @@ def test_executor_from_config():
         executor_from_config("serial", timeout_s=0)
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_is_a_config_error():
     with pytest.raises(ConfigError, match="cannot reach the dask scheduler at tcp://127.0.0.1:1"):
         DaskExecutor("tcp://127.0.0.1:1", connect_timeout_s=1)
@@ -225,6 +231,7 @@ def _blas_threads(results) -> list[int]:
     return [p["num_threads"] for p in pools]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["process", "dask"])
 def test_workers_run_native_thread_pools_single_threaded(kind, monkeypatch):
     """With nothing exported (as a user runs it), each worker's BLAS/OpenMP pools have one
@@ -251,6 +258,7 @@ SQUARES = np.array([[0.5], [3.0], [0.1], [4.0], [0.2]])  # sphere: 0.25, 9, 0.01
 SPHERE = [sphere(x) for x in SQUARES]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["serial", "process"])
 def test_a_crashing_task_is_a_failed_result_and_the_worker_is_replaced(kind):
     spec = AnalyticSpec("sphere", crash_above=5.0)
@@ -268,6 +276,7 @@ def test_a_crashing_task_is_a_failed_result_and_the_worker_is_replaced(kind):
         assert ex.workers_started >= 3
 
 
+@pytest.mark.slow
 def test_a_hung_task_times_out_and_the_others_complete():
     spec = AnalyticSpec("sphere", hang_above=5.0)
     with ProcessExecutor(n_workers=2, timeout_s=1.5) as ex:
@@ -280,6 +289,7 @@ def test_a_hung_task_times_out_and_the_others_complete():
         assert len(ex.worker_pids) <= 2
 
 
+@pytest.mark.slow
 def test_a_task_hung_before_anything_was_measured_gets_the_derived_limit():
     """The hung task starts under the first-evaluation limit (300 s); once the other
     worker's evaluations succeed, the limit is the 10 s floor, from the task's start."""
@@ -341,6 +351,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["serial", "process"])
 def test_ctrl_c_during_a_hang_returns_within_seconds_and_kills_the_workers(tmp_path, kind):
     import subprocess
@@ -455,6 +466,7 @@ class _PickleCountingSpec(AnalyticSpec):
         return dict(self.__dict__)
 
 
+@pytest.mark.slow
 def test_each_spec_travels_to_a_worker_once_and_an_evicted_one_is_loaded_again(tmp_path):
     """Tasks after a worker's first carry a token, not the pickled spec; a worker that
     dropped a spec (more than MAX_LOADED_SPECS in use) loads it again, and every result is
@@ -502,6 +514,7 @@ def test_plain_tables_are_the_frame_value_for_value():
     assert executors.plain_table(1.5) == 1.5 and executors.plain_table(None) is None
 
 
+@pytest.mark.slow
 def test_a_tuning_through_workers_records_what_direct_evaluation_gives_bit_for_bit(tmp_path):
     """The paper's GA on the lap (3-DoF rig, 8 genes, 60 evaluations) through two isolated
     workers and the records, against the same GA calling the evaluator in this process and

@@ -45,6 +45,7 @@ def _simulate(inst, t, u, params=None):
     return run_single(inst, t, u, ["u"], ["y", "w2"])
 
 
+@pytest.mark.slow
 def test_built_fmu_validates_and_declares_the_model(second_order):
     assert validate_fmu(str(second_order)) == []
     md = load_model_description(second_order)
@@ -109,6 +110,7 @@ def test_initial_equation_and_elementary_functions(fmu_dir):
         assert inst.get_real(["y"])[0] == pytest.approx(expected, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_rebuild_skipped_when_unchanged_and_done_when_changed(tmp_path):
     lib = tmp_path / "lib"
     shutil.copytree(LIBRARY, lib)
@@ -153,6 +155,7 @@ def _rss_mib() -> float:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
+@pytest.mark.slow
 def test_ten_thousand_reset_cycles_do_not_crash_or_grow_memory(second_order):
     t = np.linspace(0.0, 0.05, 6)
     u = np.sin(t)
@@ -272,6 +275,7 @@ end ClampTests;
 """
 
 
+@pytest.mark.slow
 def test_build_options_keep_results_and_the_legacy_build_stays_available(tmp_path):
     """The default build (comparisons instead of libm fmin/fmax, -fno-math-errno) gives the
     same numbers as the legacy one, bit for bit; the explicit midpoint option (rk_order=2)
@@ -321,6 +325,7 @@ def _lsim(num, den, t, u):
     return y
 
 
+@pytest.mark.slow
 def test_block_diagram_chain_matches_its_transfer_function(diagram_library, fmu_dir):
     """gain -> first order -> integrator, connected: y = k / (s (T s + 1)) u; the top-level
     connectors are the FMU's input and output (with their units and descriptions), the
@@ -345,6 +350,7 @@ def test_block_diagram_chain_matches_its_transfer_function(diagram_library, fmu_
             assert np.ptp(out) > 0.5
 
 
+@pytest.mark.slow
 def test_feedback_block_diagram_equals_the_flat_model_bit_for_bit(diagram_library, fmu_dir):
     """Unit feedback around a composite block (whose connectors are connected inside it
     and outside it): closed loop k / (T s^2 + s + k), the same model written flat gives the

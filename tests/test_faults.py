@@ -159,6 +159,7 @@ class _Borrowed:
 # --- the broken FMUs are what they claim -----------------------------------------------
 
 
+@pytest.mark.slow
 def test_the_faithful_copy_matches_the_original_bit_for_bit(washout, faulty, trace_path,
                                                             reference, original):
     with Evaluator(EvaluationSetup(washout, original, trace_path)) as ev:
@@ -172,6 +173,7 @@ def test_the_faithful_copy_matches_the_original_bit_for_bit(washout, faulty, tra
 # --- crashes ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["serial", "process", "dask"])
 def test_a_parameter_dependent_crash_fails_exactly_those_sets(kind, request, washout, faulty,
                                                               trace_path, reference):
@@ -192,6 +194,7 @@ def test_a_parameter_dependent_crash_fails_exactly_those_sets(kind, request, was
     assert not any(extraction_folders(p) for p in crashed)  # their FMU folders are gone
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["serial", "process", "dask"])
 def test_a_crash_after_n_steps_fails_that_task_and_the_run_goes_on(kind, request, washout,
                                                                    faulty, trace_path,
@@ -221,6 +224,7 @@ def test_a_crash_after_n_steps_fails_that_task_and_the_run_goes_on(kind, request
 # --- hangs -----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_hang_times_out_by_the_default_derived_from_the_first_evaluations(
         washout, faulty, trace_path, reference):
     """Two quick evaluations set the limit (the 10 s floor, or 20x their median on a machine
@@ -239,6 +243,7 @@ def test_a_hang_times_out_by_the_default_derived_from_the_first_evaluations(
     assert not pid_alive(_pid(results[2]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["process", "dask"])
 def test_a_parameter_dependent_hang_times_out_and_the_others_complete(
         kind, request, washout, faulty, trace_path, reference):
@@ -260,6 +265,7 @@ def test_a_parameter_dependent_hang_times_out_and_the_others_complete(
 # --- FMU errors --------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["serial", "process", "dask"])
 def test_fmi2error_on_every_step_fails_every_task_without_an_exception(
         kind, request, washout, faulty, trace_path):
@@ -274,6 +280,7 @@ def test_fmi2error_on_every_step_fails_every_task_without_an_exception(
     assert all(r.value is None for r in results)
 
 
+@pytest.mark.slow
 def test_a_failing_step_through_the_instance_is_an_fmu_error(faulty):
     with FmuInstance(faulty("error")) as inst:
         inst.reset_and_initialize()
@@ -313,6 +320,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind, within_s", [("serial", 3.0), ("process", 3.0), ("dask", 15.0)])
 def test_ctrl_c_during_a_hung_fmu_returns_within_seconds_and_leaves_no_worker(
         kind, within_s, tmp_path, washout, faulty, trace_path):
@@ -337,6 +345,7 @@ def test_ctrl_c_during_a_hung_fmu_returns_within_seconds_and_leaves_no_worker(
 # --- temp folders --------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_temp_folders_do_not_accumulate_over_crashes_and_hangs(washout, faulty, trace_path):
     """Counted per worker pid (other processes on this machine may extract FMUs too)."""
     seen: set[int] = set()
@@ -352,6 +361,7 @@ def test_temp_folders_do_not_accumulate_over_crashes_and_hangs(washout, faulty, 
     assert len(seen) >= 9 and not any(extraction_folders(p) for p in seen)
 
 
+@pytest.mark.slow
 def test_folders_are_removed_on_close_garbage_collection_and_exit(faulty, tmp_path):
     fmu = faulty("faithful")
     inst = FmuInstance(fmu)
@@ -430,6 +440,7 @@ LOAD_ERRORS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(LOAD_ERRORS))
 def test_a_broken_binary_or_zip_is_a_one_line_fmu_error(name, faulty):
     fmu = faulty(name)
@@ -442,6 +453,7 @@ def test_a_broken_binary_or_zip_is_a_one_line_fmu_error(name, faulty):
     assert set(extraction_folders(os.getpid())) == mine  # nothing left behind
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["garbage_so", "corrupt_member"])
 def test_a_broken_platform_stops_a_batch_with_that_error_not_a_crash(name, washout, faulty,
                                                                      trace_path):

@@ -218,6 +218,7 @@ decimation = 2
     return cfg
 
 
+@pytest.mark.slow
 def test_a_screening_table_in_a_run_config_tunes_and_its_best_is_the_full_value(setup,
                                                                                tmp_path):
     from mcatune.cli import main
@@ -249,6 +250,7 @@ def test_a_bad_screening_key_in_a_run_config_is_one_line_exit_2(setup, tmp_path,
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.slow
 def test_an_interrupted_screened_run_resumes_to_the_same_records(setup, tmp_path,
                                                                  monkeypatch):
     """The cheap values are not recorded: a resumed run recomputes them (deterministic) and

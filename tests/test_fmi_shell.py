@@ -277,6 +277,7 @@ def _with_fixed_flags(lines: list[str]):
     return edit
 
 
+@pytest.mark.slow
 def test_a_numerical_parameter_is_fixed_after_initialisation(fmu_dir, tmp_path):
     """A "Numerical:" parameter is declared fixed and, with model.shell_config_lines in
     model_config.h, refused by fmi2SetReal once the FMU steps; a tunable one is not."""
@@ -324,6 +325,7 @@ def test_outputs_in_initialisation_mode_are_those_of_the_initial_state(fmu_dir, 
         s.close()
 
 
+@pytest.mark.slow
 def test_outputs_of_a_loop_in_initialisation_mode_solve_the_loop(cubic_loop, tmp_path):
     s = Slave(cubic_loop, tmp_path).instantiate()
     try:
@@ -508,6 +510,7 @@ def test_a_failing_generated_function_is_an_error_with_a_message(second_order, t
         s.close()
 
 
+@pytest.mark.slow
 def test_rk_order_default_does_not_depend_on_loop_tol(second_order, tmp_path):
     """A build that sets LOOP_TOL still integrates with RK4 unless RK_ORDER says otherwise
     (the default used to sit inside #ifndef LOOP_TOL)."""

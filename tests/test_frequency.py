@@ -166,6 +166,7 @@ def test_fit_sine_recovers_phasor_with_offset_and_trend():
     assert res < 1e-9
 
 
+@pytest.mark.slow
 def test_washout_fmu_alone_matches_the_model(washout_fmu):
     tests = ["pitch", "surge", "pitch_to_surge", "sway_to_roll"]
     res = omct_fmu(TUNED, washout_fmu, tests=tests)
@@ -178,6 +179,7 @@ def test_washout_fmu_alone_matches_the_model(washout_fmu):
     assert (df["amplitude"] > 0).all()
 
 
+@pytest.mark.slow
 def test_head_offset_through_the_fmu_matches_the_model(washout_fmu):
     w = np.array([0.398, 2.512, 10.0])
     head = (0.1, 0.2, 0.9)
@@ -188,6 +190,7 @@ def test_head_offset_through_the_fmu_matches_the_model(washout_fmu):
     assert np.max(np.abs(_phase_diff(df["phase_deg"], df["phase_model_deg"]))) < 2.0
 
 
+@pytest.mark.slow
 def test_platform_dynamics_are_named_as_the_cause(washout_fmu, servo_fmu):
     res = omct_fmu(TUNED, washout_fmu, servo_fmu, tests=["pitch", "sway"])
     df = res.points
@@ -205,6 +208,7 @@ def test_platform_dynamics_are_named_as_the_cause(washout_fmu, servo_fmu):
     assert "platform dynamics" in bode_text(res)
 
 
+@pytest.mark.slow
 def test_limits_are_named_as_the_cause(washout_fmu, servo_fmu):
     # platform: a 0.005 rad clamp; the commanded pitch is 0.001 rad at 0.1 rad/s, 0.02 at 1
     res = omct_fmu(None, washout_fmu, servo_fmu, tests=["pitch"],
@@ -298,6 +302,7 @@ def test_sinacori_bands():
         "pitch": "high", "roll": "medium", "surge": "low"}
 
 
+@pytest.mark.slow
 def test_plot_marks_points_in_and_out(defaults):
     crit = load_criteria()
     res = omct_model({"ra_scale_x": 0.1}, tests=["pitch", "surge", "heave"], defaults=defaults)
@@ -338,6 +343,7 @@ limit_time = "limit_time_{{i}}"
 """
 
 
+@pytest.mark.slow
 def test_a_three_dof_mapping_with_offsets_drives_the_rig_through_the_binding(washout_fmu,
                                                                              tmp_path):
     """omct_fmu sends only the mapping's commanded DoFs with its offsets. The rig's legs are
@@ -366,6 +372,7 @@ def test_a_three_dof_mapping_with_offsets_drives_the_rig_through_the_binding(was
     assert (surge["cause"] == "platform lacks y").any(), surge["cause"].tolist()
 
 
+@pytest.mark.slow
 def test_the_same_three_dof_mapping_with_offsets_through_evaluate_and_inspect(tmp_path):
     """The mapping of the test above through evaluate() and inspect: through
     evaluate() the heave offset on command and feedback cancels (the same actual pose as

@@ -160,6 +160,7 @@ def servos(tmp_path_factory) -> dict[str, Path]:
     return out
 
 
+@pytest.mark.slow
 def test_a_scaled_and_offset_mapping_probes_like_the_identity_on_the_plain_twin(servos):
     """Through the binding, the scaled FMU under its mapping gives the plain twin's
     measurements under the identity mapping (to rounding: 1e-12 of the step), the same
@@ -217,6 +218,7 @@ def test_a_swap_or_flip_on_one_side_of_the_mapping_is_named(fmus, vendor_data):
     assert "commanding +roll moves -roll (-1.00 of the step): flipped sign?" in problems[2]
 
 
+@pytest.mark.slow
 def test_inconsistent_scales_and_a_missing_offset_are_named(fmus, vendor_data, tmp_path):
     """An input without a declared unit scaled as cm while the FMU works in mm: x answers
     0.1 of the step; a heave output offset of 10 mm: at rest z sits at +10 mm."""
@@ -243,6 +245,7 @@ def test_inconsistent_scales_and_a_missing_offset_are_named(fmus, vendor_data, t
     (dict(swap=("cmd_z", "cmd_yaw")), ["commanding +z moves yaw", "commanding +yaw moves z"]),
     (dict(flip="cmd_roll"), ["commanding +roll moves -roll", "flipped sign?"]),
 ])
+@pytest.mark.slow
 def test_a_binary_wired_wrongly_under_right_names_fails_inspect(rewire, expected, fmus,
                                                                 tmp_path, capsys):
     """The XML says cmd_x, the binary routes it to y (or negates roll): the static checks
@@ -281,6 +284,7 @@ def test_a_binary_that_does_not_load_or_step_never_fulfils(kind, reason, fmus, t
     assert result.count("\n    - ") == 1 and reason in result, result
 
 
+@pytest.mark.slow
 def test_a_crash_in_a_later_step_is_located_in_phase_and_time(fmus, tmp_path):
     """The rest run's 150 steps and 20 of the +x step pass, the next one (t = 0.2 s of the
     +x step) crashes."""
@@ -293,6 +297,7 @@ def test_a_crash_in_a_later_step_is_located_in_phase_and_time(fmus, tmp_path):
                                 f"t = {t:.4g} s of the +x step (its process died)",)
 
 
+@pytest.mark.slow
 def test_a_hang_ends_at_the_time_limit_and_says_where(fmus, tmp_path, capsys):
     fmu = build_faulty_fmu(tmp_path / "hang.fmu", "hang", after_steps=7,
                            source=fmus["Hexapod6DOF"])

@@ -75,6 +75,7 @@ def _trace(path: Path) -> Path:
     return save_trace(trace_from_arrays(t, m, "install"), path)
 
 
+@pytest.mark.slow
 def test_a_wheel_installed_elsewhere_builds_its_fmus_and_evaluates_like_the_checkout(
         tmp_path):
     src, dist, venv = tmp_path / "src", tmp_path / "dist", tmp_path / "venv"

@@ -310,6 +310,7 @@ def test_frequency_modules_form_a_dag_without_private_imports():
 
 @pytest.mark.parametrize("module", sorted(p.stem for p in FREQUENCY.glob("*.py")
                                           if p.stem != "__init__"))
+@pytest.mark.slow
 def test_each_frequency_module_imports_alone(module):
     proc = subprocess.run([sys.executable, "-c", f"import mcatune.frequency.{module}"],
                           capture_output=True, text=True, timeout=120)

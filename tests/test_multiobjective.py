@@ -62,6 +62,7 @@ def run_zdt1(seed: int, objective=None, budget: int = BUDGET, **options) -> Mult
     return res
 
 
+@pytest.mark.slow
 def test_nsga2_reaches_the_known_zdt1_front():
     res = run_zdt1(seed=1)
     F = res.front_F
@@ -80,6 +81,7 @@ def test_nsga2_reaches_the_known_zdt1_front():
     np.testing.assert_array_equal(res.front, np.flatnonzero(~dominated))
 
 
+@pytest.mark.slow
 def test_nsga2_beats_random_search_by_far_on_the_same_budget():
     rng = np.random.default_rng(0)
     F_random = zdt1(rng.random((BUDGET, N_VAR)))
@@ -399,6 +401,7 @@ def pareto_run(tmp_path_factory):
     return cfg, tune(cfg, progress=False)
 
 
+@pytest.mark.slow
 def test_a_real_nsga2_run_reports_its_front_and_the_best_feasible_set(pareto_run):
     from mcatune.delivery import run_best_set
     from mcatune.evaluation.evaluate import Evaluator
@@ -451,6 +454,7 @@ def test_a_real_nsga2_run_reports_its_front_and_the_best_feasible_set(pareto_run
     assert again.workspace_use.peak_stroke_fraction == chosen["peak_stroke_fraction"]
 
 
+@pytest.mark.slow
 def test_an_interrupted_real_nsga2_run_resumes_without_repeating_anything(
     pareto_run, tmp_path, monkeypatch
 ):
@@ -485,6 +489,7 @@ def test_an_interrupted_real_nsga2_run_resumes_without_repeating_anything(
     assert sa.pareto == sb.pareto and sa.best_parameters == sb.best_parameters
 
 
+@pytest.mark.slow
 def test_the_report_of_a_real_nsga2_run_shows_the_front_and_the_chosen_set(pareto_run):
     import re
 

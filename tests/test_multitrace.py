@@ -173,6 +173,7 @@ def test_a_feasible_mean_does_not_hide_an_infeasible_trace(fmus, files):
     assert multi.fidelity < 2  # the fidelity itself is the weighted mean
 
 
+@pytest.mark.slow
 def test_the_fmus_are_loaded_once_for_all_traces_and_evaluations(fmus, files, monkeypatch):
     import mcatune.evaluation.evaluate as evaluate_module
 
@@ -340,6 +341,7 @@ def test_a_bad_second_trace_stops_the_run_before_anything_is_written(files, tmp_
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_the_command_line_takes_several_traces_and_refuses_a_bad_one(files, tmp_path, capsys):
     config = tmp_path / "c.toml"
     config.write_text(
@@ -369,6 +371,7 @@ def test_the_command_line_takes_several_traces_and_refuses_a_bad_one(files, tmp_
     assert code == 2 and "was started on other traces" in err
 
 
+@pytest.mark.slow
 def test_simulate_of_a_multi_trace_run_replays_every_trace(files, tmp_path, capsys):
     """``simulate --run`` replays every trace, labelled, and compares their combination
     (not one trace's fitness) with the run's aggregate (tests/test_simulate.py: more)."""
@@ -392,6 +395,7 @@ def test_simulate_of_a_multi_trace_run_replays_every_trace(files, tmp_path, caps
 # --------------------------------------------------------------------------- runs
 
 
+@pytest.mark.slow
 def test_a_resumed_multi_trace_run_repeats_nothing(files, tmp_path, monkeypatch):
     trace = {"files": [{"path": str(files["gentle"])}, {"path": str(files["hard"]),
                                                           "weight": 2.0}]}
@@ -431,6 +435,7 @@ def test_a_resumed_multi_trace_run_repeats_nothing(files, tmp_path, monkeypatch)
         ok["gentle.peak_stroke_fraction"], ok["hard.peak_stroke_fraction"]))
 
 
+@pytest.mark.slow
 def test_a_run_over_two_traces_is_reported_per_trace(fmus, files, tmp_path):
     config = tmp_path / "two.toml"
     config.write_text(
@@ -546,6 +551,7 @@ def _table_rows(page: str, table_class: str) -> list[list[str]]:
     return parser.rows
 
 
+@pytest.mark.slow
 def test_a_multi_objective_run_on_aggregate_and_per_trace_columns(files, tmp_path):
     trace = {"paths": [str(files["gentle"]), str(files["hard"])]}
     cfg = TuneConfig.from_tables(_config(
@@ -568,6 +574,7 @@ def test_a_multi_objective_run_on_aggregate_and_per_trace_columns(files, tmp_pat
             "names": ["nsga2"], "objectives": ["fidelity", "other.fidelity"]}))
 
 
+@pytest.mark.slow
 def test_a_trace_that_starts_mid_manoeuvre_warns_once_per_run_and_is_noted(files, tmp_path):
     t = np.arange(301) * 0.01
     m = _motion(t, 1.0, 0.4)

@@ -45,6 +45,7 @@ CASES = {
 METHOD = {"cmaes_bipop": "cmaes"}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(CASES))
 def test_finds_the_optimum_of_a_shifted_quadratic(name):
     options, max_evals, tol = CASES[name]
@@ -57,6 +58,7 @@ def test_finds_the_optimum_of_a_shifted_quadratic(name):
     assert np.all((res.x >= LOWER) & (res.x <= UPPER))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(OPTIMIZERS))
 def test_same_seed_same_run_other_seed_other_run(name):
     def run(seed):
@@ -354,6 +356,7 @@ def test_bipop_alternates_regimes_by_the_evaluations_each_has_used():
     assert {"small", "large"} <= {r["regime"] for r in runs}
 
 
+@pytest.mark.slow
 def test_restarts_are_reproducible_and_cma_stays_seeded():
     _, a = _run_restarts("bipop", 5, 3000, seed=5)
     _, b = _run_restarts("bipop", 5, 3000, seed=5)

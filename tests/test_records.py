@@ -645,6 +645,7 @@ def test_rows_of_unusual_floats_read_back_the_same(tmp_path):
     assert math.copysign(1.0, got[2]) == -1.0
 
 
+@pytest.mark.slow
 def test_a_record_left_open_still_reaches_the_disk_when_the_process_exits(tmp_path):
     """The background writes are drained at interpreter exit (a script that never closes
     its record still leaves its state and best on disk)."""

@@ -62,6 +62,9 @@ from mcatune.tuning.record_file import read_evaluations, read_records
 from mcatune.tuning.records import SearchRecord
 from mcatune.tuning.space import SearchSpace
 
+# Every test here reads a run its module's fixtures tune first.
+pytestmark = pytest.mark.slow
+
 EXTERNAL = re.compile(r"""(?:src|href)\s*=\s*["']?\s*(?:https?:)?//"""
                       r"""|url\(\s*["']?\s*(?:https?:)?//|@import""", re.I)
 
@@ -152,6 +155,7 @@ def test_svg_is_inline_ready_and_ids_do_not_collide():
         assert used <= defined
 
 
+@pytest.mark.slow
 def test_report_data_agree_with_the_record(run_dir, data):
     summary = Run.open(run_dir).summary.model_dump()
     # re-evaluating the best parameters reproduces the recorded best fitness
@@ -175,6 +179,7 @@ def test_report_data_agree_with_the_record(run_dir, data):
     assert data.omct.tuned.parameters["lpf_wn_x"] == pytest.approx(data.tuned_params["lpf_wn_x"])
 
 
+@pytest.mark.slow
 def test_html_is_self_contained_and_shows_the_run(data, built):
     html = built[0].read_text()
     assert html.startswith("<!DOCTYPE html>")
@@ -198,6 +203,7 @@ def test_html_is_self_contained_and_shows_the_run(data, built):
                      r"<td[^>]*>4</td> ?<td[^>]*>2</td>", flat)
 
 
+@pytest.mark.slow
 def test_build_report_writes_a_pdf(built):
     pdf = built[1].read_bytes()
     assert pdf.startswith(b"%PDF") and pdf.rstrip().endswith(b"%%EOF")
@@ -231,6 +237,7 @@ def test_the_one_pdf_writer_is_weasyprint_and_without_it_writes_nothing(tmp_path
     assert sorted(p.name for p in tmp_path.iterdir()) == ["page.pdf"]  # nothing else
 
 
+@pytest.mark.slow
 def test_an_unfinished_run_is_reported_from_its_best_so_far(run_dir, tmp_path):
     copy = tmp_path / "runs" / "partial"
     shutil.copytree(run_dir, copy)
@@ -255,6 +262,7 @@ def test_collect_refuses_a_directory_that_is_not_a_run(tmp_path):
         collect(Run.open(tmp_path / "missing"))
 
 
+@pytest.mark.slow
 def test_workspace_and_pose_tables(data):
     ws = data.after.workspace()
     assert list(ws.columns)[:2] == ["stroke_fraction", "limit_time_s"] and len(ws) == 6
@@ -320,6 +328,7 @@ def _time_at_stroke_end_s(d, result) -> float:
     return float(np.sum(np.diff(result.time_s) * 0.5 * (status[1:] + status[:-1])))
 
 
+@pytest.mark.slow
 def test_verdict_flags_a_tuned_set_on_its_end_stops(stops, stops_run, tmp_path):
     t_stop = _time_at_stroke_end_s(stops, stops.after)
     assert t_stop > 0.1  # the physics: the tuned set does sit on its stops
@@ -422,6 +431,7 @@ def test_still_improving_is_flagged_from_real_records(tmp_path):
                            ).level == GREEN
 
 
+@pytest.mark.slow
 def test_parameters_at_a_bound_are_flagged_from_the_run(stops, run_dir, data):
     # a real 2 x 2 grid run: its tuned set is a corner of the search box
     corner = {p.name: stops.tuned_params[p.name] for p in stops.space.parameters}
@@ -488,6 +498,7 @@ def test_fidelity_gain_shares_add_up_and_a_dominant_cell_is_named(data):
     assert "not better" in gain_check(spec, b, b, fb, fb).text
 
 
+@pytest.mark.slow
 def test_omct_not_computed_says_why(run_dir, tmp_path):
     copy = tmp_path / "runs" / "no_omct"
     shutil.copytree(run_dir, copy)
@@ -655,6 +666,7 @@ def test_convergence_marks_infeasible_candidates_without_stretching_the_axis(dat
     assert "infeasible (top edge)" in labels and "defaults: infeasible" in labels
 
 
+@pytest.mark.slow
 def test_a_multi_objective_run_shows_its_front(tmp_path):
     trace = _small_trace(tmp_path)
     cfg = tmp_path / "pareto.toml"

@@ -44,12 +44,14 @@ def _text(html: str) -> str:
     return re.sub(r"\s+", " ", re.sub(r"<[^>]+>", "", html))
 
 
+@pytest.mark.slow
 def test_the_report_lists_the_platform_parameters_the_config_set(report_html):
     text = _text(report_html)
     assert "[platform] parameters" in text
     assert "stroke = 0.6" in text and "v_max = 1.5" in text
 
 
+@pytest.mark.slow
 def test_the_report_marks_a_value_outside_its_declared_range(report_html):
     text = _text(report_html)
     # the FMU declares rl_rate_limit_y in [0, 0.261799] rad/s (15 deg/s); 10 is outside

@@ -25,6 +25,9 @@ from mcatune.tuning.record_file import read_evaluations
 from mcatune.tuning.records import SearchRecord
 from mcatune.tuning.space import SearchSpace
 
+# Every test here reads a run its module's fixtures tune first.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def trace_path(tmp_path_factory) -> Path:
@@ -107,6 +110,7 @@ def test_a_crash_while_the_folder_is_made_leaves_nothing_under_the_name(trace_pa
     assert run.directory == out / "r" and Run.open(out / "r").config_path.exists()
 
 
+@pytest.mark.slow
 def test_a_tune_config_built_in_python_gets_its_resolved_config(finished, trace_path):
     text = Run.open(finished).config_text
     assert text.startswith(RESOLVED_HEADER)
@@ -123,6 +127,7 @@ def test_a_tune_config_built_in_python_gets_its_resolved_config(finished, trace_
     assert Run.open(moved).config.output_dir == moved.parent
 
 
+@pytest.mark.slow
 def test_evaluations_and_best_of_every_optimizer(finished):
     run = Run.open(finished)
     ev = run.evaluations
@@ -199,6 +204,7 @@ def test_resuming_takes_other_execution_settings_but_not_another_config(trace_pa
         Run.create(TuneConfig.from_tables(tables, base_dir=tmp_path))
 
 
+@pytest.mark.slow
 def test_reports_stay_inside_their_run_folder(trace_path, tmp_path, capsys):
     """Two runs named alike in two output folders: each report lands in its own run."""
     paths = []
@@ -223,6 +229,7 @@ def test_reports_stay_inside_their_run_folder(trace_path, tmp_path, capsys):
     assert f"report: {paths[0]}" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_report_of_a_damaged_record_says_so(finished, tmp_path):
     from mcatune.runs.verdict import AMBER, verdict
 
@@ -242,6 +249,7 @@ def test_a_report_of_a_damaged_record_says_so(finished, tmp_path):
     assert "records" not in [c.key for c in verdict(collect(Run.open(finished))).checks]
 
 
+@pytest.mark.slow
 def test_a_platform_that_crashes_during_the_report_is_one_line(finished, tmp_path, capsys):
     """The report re-evaluates in an isolated worker: a platform FMU that segfaults after
     a few steps ends ``mcatune report`` with one line (exit 2), not with the process."""
@@ -266,6 +274,7 @@ def test_a_platform_that_crashes_during_the_report_is_one_line(finished, tmp_pat
     assert not Run.open(copy).report_dir.exists()
 
 
+@pytest.mark.slow
 def test_the_demo_tunes_a_fresh_run_and_reports_inside_it(trace_path, tmp_path, capsys):
     from mcatune.demo import fresh_run_name, run_demo
 

@@ -23,6 +23,7 @@ def config(tmp_path_factory):
     return tmp, tiny_config(tmp, tiny_trace(tmp / "t.csv"), name="sens")
 
 
+@pytest.mark.slow
 def test_morris_ranks_an_invisible_parameter_last(config, capsys):
     tmp, cfg_path = config
     out = tmp / "page"
@@ -49,6 +50,7 @@ def test_morris_ranks_an_invisible_parameter_last(config, capsys):
     assert f"suggested [search] {res.free_toml()}" in printed  # same seed, same answer
 
 
+@pytest.mark.slow
 def test_sobol_agrees_on_the_invisible_parameter(config):
     tmp, cfg_path = config
     cfg = TuneConfig.from_toml(cfg_path)

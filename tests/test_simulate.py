@@ -74,6 +74,7 @@ def _blocks(printed: str) -> dict[str, str]:
     return out
 
 
+@pytest.mark.slow
 def test_simulate_replays_every_trace_of_the_run_labelled(multi_run, tmp_path, capsys):
     summary = Run.open(multi_run).summary.model_dump()
     out = tmp_path / "sim"
@@ -108,6 +109,7 @@ def test_simulate_replays_every_trace_of_the_run_labelled(multi_run, tmp_path, c
                                                                 rel=1e-12)
 
 
+@pytest.mark.slow
 def test_simulate_label_picks_one_trace_and_names_the_others(multi_run, capsys):
     from test_cli import error_line
 
@@ -124,6 +126,7 @@ def test_simulate_label_picks_one_trace_and_names_the_others(multi_run, capsys):
     assert "give --trace or --label, not both" in error_line(capsys)
 
 
+@pytest.mark.slow
 def test_simulate_plot_per_trace(multi_run, tmp_path, capsys):
     png = tmp_path / "sim.png"
     assert main(["simulate", "--run", str(multi_run), "--plot", str(png)]) == 0
@@ -136,6 +139,7 @@ def test_simulate_plot_per_trace(multi_run, tmp_path, capsys):
 # ------------------------------------------------------------------ the demo's printed paths
 
 
+@pytest.mark.slow
 def test_the_demo_prints_resolved_paths(tmp_path, capsys):
     """A config in ``configs/`` writing to ``../runs`` (as ``configs/demo.toml`` does): the
     printed run and report paths are absolute and normalised, files that exist."""

@@ -657,6 +657,7 @@ def test_summary_finds_the_trim_jolt():
     assert w_y.largest_step_time_s == pytest.approx(1.05, abs=0.03)  # the trim at 1 s
 
 
+@pytest.mark.slow
 def test_cli_trace_summary_plot_and_out(tmp_path, capsys):
     plot, out = tmp_path / "x.png", tmp_path / "x.csv"
     rc = main(["trace", str(XPLANE_TXT), "--fade-in", "2", "--plot", str(plot),

@@ -44,6 +44,7 @@ def _config(trace_path: Path, out: Path, **changes) -> dict:
     return cfg
 
 
+@pytest.mark.slow
 def test_a_run_records_every_evaluation_and_improves_on_the_defaults(trace_path, tmp_path):
     from mcatune.evaluation.evaluate import Evaluator
     from mcatune.runs.tune import prepare
@@ -70,6 +71,7 @@ def test_a_run_records_every_evaluation_and_improves_on_the_defaults(trace_path,
     assert opened.summary.best_optimizer == "ga" == best.optimizer
 
 
+@pytest.mark.slow
 def test_a_finished_run_is_never_overwritten(trace_path, tmp_path):
     cfg = TuneConfig.from_tables(_config(trace_path, tmp_path), config_text="x")
     tune(cfg, progress=False)
@@ -79,6 +81,7 @@ def test_a_finished_run_is_never_overwritten(trace_path, tmp_path):
     assert {p: p.read_bytes() for p in (tmp_path / "t").rglob("*") if p.is_file()} == files
 
 
+@pytest.mark.slow
 def test_an_interrupted_run_resumes_without_repeating_evaluations(
     trace_path, tmp_path, monkeypatch
 ):
@@ -161,6 +164,7 @@ def test_bad_workspace_tables_are_one_line_config_errors(trace_path, tmp_path, w
     assert "[workspace]" in str(info.value)
 
 
+@pytest.mark.slow
 def test_the_demo_config_tunes_to_a_set_that_never_reaches_a_stroke_end(tmp_path):
     """configs/lap_gt_car.toml on the bundled lap (its washout defaults sit on the stops for most of
     the lap), CMA-ES at a reduced budget: the best set never reaches a stroke end and keeps
@@ -268,6 +272,7 @@ def _broken_config(trace_path, out, platform: Path, n: int) -> dict:
                    optimizer={"names": ["montecarlo"], "max_evaluations": n})
 
 
+@pytest.mark.slow
 def test_a_crashed_vector_is_recorded_as_such_and_not_evaluated_again_on_resume(
         trace_path, tmp_path, monkeypatch, broken_platforms):
     """On the 4-s trace the commanded surge grows with ta_scale_y and passes 0.15 m near
@@ -308,6 +313,7 @@ def test_a_crashed_vector_is_recorded_as_such_and_not_evaluated_again_on_resume(
     pd.testing.assert_frame_equal(a[cols], b[cols])
 
 
+@pytest.mark.slow
 def test_no_successful_evaluation_is_a_one_line_error_and_stays_one(trace_path, tmp_path,
                                                                     broken_platforms):
     cfg = TuneConfig.from_tables(_broken_config(trace_path, tmp_path, broken_platforms["error"],
@@ -342,6 +348,7 @@ def test_a_zero_budget_is_refused_before_anything_is_written(trace_path, tmp_pat
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_execution_settings_reach_the_executor(trace_path, tmp_path):
     """[execution] timeout_s and in_process from the config: an evaluation in this process
     (no worker) whose records name this process as the worker."""

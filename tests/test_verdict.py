@@ -164,6 +164,7 @@ kind = "serial"
     return tune(TuneConfig.from_toml(cfg), progress=False).directory
 
 
+@pytest.mark.slow
 def test_real_run_false_cues_are_the_tilt_coordination(step_run):
     from mcatune.runs.run import Run
 

@@ -17,6 +17,9 @@ from mcatune.runs.layout import REPORT_HTML
 from mcatune.runs.run import Run
 from mcatune.signals.traces import save_trace, trace_from_arrays
 
+# Every test here reads a run its module's fixtures tune first.
+pytestmark = pytest.mark.slow
+
 LEVELS = {"green", "amber", "red"}
 
 
@@ -66,6 +69,7 @@ def tuned(tmp_path_factory) -> Path:
     return tmp / "runs" / "v"
 
 
+@pytest.mark.slow
 def test_a_tune_without_a_report_writes_the_verdict_and_the_command_gates_on_it(tuned,
                                                                                 capsys):
     run = Run.open(tuned)
@@ -100,6 +104,7 @@ def _without_verdict(tuned: Path, where: Path) -> tuple[Run, dict]:
     return Run.open(old), expected
 
 
+@pytest.mark.slow
 def test_a_run_without_a_verdict_gets_it_computed_and_stored(tuned, tmp_path, capsys):
     old, expected = _without_verdict(tuned, tmp_path)
     code = main(["verdict", str(old.directory), "--json"])
@@ -110,6 +115,7 @@ def test_a_run_without_a_verdict_gets_it_computed_and_stored(tuned, tmp_path, ca
         "no temporary file left beside the summary"
 
 
+@pytest.mark.slow
 def test_report_refreshes_the_verdict_from_the_data_it_collected_once(tuned, tmp_path,
                                                                      monkeypatch, capsys):
     import mcatune.report.build as build

@@ -276,6 +276,7 @@ def test_the_felt_comparison_is_unchanged(setup_paths):
 # -- the report of a perceived run ---------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_perceived_run_report_says_so_and_plots_the_perceived_signals(tmp_path):
     """compare = "perceived" in a run config: the run's re-evaluations carry the perceived
     signals; the report's settings and indicators section name the comparison and its

@@ -150,6 +150,7 @@ def test_table1_parameters_are_tunable_with_bounds_units_descriptions(fmu_path):
     assert {v.name for v in md.modelVariables if v.causality == "output"} == set(OUTPUTS)
 
 
+@pytest.mark.slow
 def test_modelica_conventions_match_python(tmp_path):
     path = ensure_fmu("MCATune.Tests.ConventionsCheck", out_dir=tmp_path)
     fmu = Fmu(path)
