@@ -10,8 +10,6 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "mcatune"
 MAX_MODULE_LINES = 800
@@ -129,7 +127,6 @@ def test_the_scan_finds_a_cycle_closed_by_a_function_local_import(tmp_path):
     assert cycles(import_graph(pkg)) == []
 
 
-@pytest.mark.slow
 def test_no_import_cycle_among_mcatune_modules():
     found = cycles(import_graph(PACKAGE))
     assert found == [], "import cycles (function-local imports counted):\n" + "\n".join(
@@ -137,8 +134,7 @@ def test_no_import_cycle_among_mcatune_modules():
 
 
 def test_the_layers_contract_holds():
-    pytest.importorskip("importlinter")
-    from importlinter.cli import lint_imports
+    from importlinter.cli import lint_imports  # a dev dependency: missing is a failure
 
     code = lint_imports(config_filename=str(ROOT / "pyproject.toml"), no_cache=True,
                         no_logo=True)
@@ -163,7 +159,6 @@ def test_no_module_is_over_800_lines():
     assert long == {}
 
 
-@pytest.mark.slow
 def test_a_function_local_import_of_mcatune_says_why():
     known = modules(PACKAGE)
     unexplained = []
