@@ -197,7 +197,9 @@ def test_a_torn_last_row_is_found_however_it_was_cut_and_dropped_on_resume(tmp_p
         assert len(df) == 10 and notes == []
     else:
         assert len(df) == 9 and len(notes) == 1 and "row 11" in notes[0]
-    with pytest.warns(RecordWarning, match="last row") if keep != -1 else _no_warning():
+    expected = (r"row 11 is damaged .*: dropped; its vector is evaluated again" if keep != -1
+                else r"last row \(line 11\) had no line end .* kept")
+    with pytest.warns(RecordWarning, match=expected):
         with SearchRecord.resume(tmp_path / "r", SPACE, CONFIG) as rec:
             assert len(rec.evaluations) == (10 if keep == -1 else 9)
             rec.append([0.123, 4.56], 2.5)
@@ -209,32 +211,40 @@ def test_a_torn_last_row_is_found_however_it_was_cut_and_dropped_on_resume(tmp_p
         assert path.read_text().count(whole.rstrip("\n")) == 1
 
 
-class _no_warning:
-    def __enter__(self):
-        import warnings
-
-        self._cm = warnings.catch_warnings()
-        self._cm.__enter__()
-        warnings.simplefilter("error", RecordWarning)
-
-    def __exit__(self, *exc):
-        self._cm.__exit__(*exc)
-
-
-def test_a_damaged_row_before_the_last_stops_the_resume_and_is_left_out_by_readers(tmp_path):
+def test_a_damaged_row_before_the_last_is_dropped_on_resume_and_left_out_by_readers(tmp_path):
     with pytest.raises(Interrupted):
         _run(tmp_path / "r", CountingSpec(fail_after=10))
     path = tmp_path / "r" / "evaluations.csv"
     lines = path.read_text().splitlines(keepends=True)
     lines[4] = lines[4].replace(",ga,", ",gb,", 1)  # an altered row: checksum mismatch
     path.write_text("".join(lines))
-    with pytest.raises(RunError, match=r"row 5 is damaged \(checksum .* does not match"):
-        SearchRecord.resume(tmp_path / "r", SPACE, CONFIG)
     df, notes = read_records(tmp_path / "r")
     assert len(df) == 9 and 3 not in df["eval"].tolist()
     crc = (tmp_path / "r" / "evaluations.crc32").read_text().split()[4]
     assert notes == [f"{tmp_path.name}/r: row 5 of evaluations.csv is damaged (checksum "
                      f"{crc!r} does not match the row) and left out"]
+
+
+def test_a_damaged_row_before_the_last_is_dropped_and_the_rows_after_it_kept(tmp_path):
+    """An altered row, a header altered inside an indicator name: resume keeps the other
+    rows as they were, drops that row (its vector evaluated again) and says so."""
+    with pytest.raises(Interrupted):
+        _run(tmp_path / "r", CountingSpec(fail_after=10))
+    path = tmp_path / "r" / "evaluations.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    original = list(lines)
+    lines[0] = lines[0].replace("y.NPC", "y.NPX")
+    lines[4] = lines[4].replace(",ga,", ",gb,", 1)
+    path.write_text("".join(lines))
+    with pytest.warns(RecordWarning) as caught:
+        with SearchRecord.resume(tmp_path / "r", SPACE, CONFIG) as rec:
+            assert [e.index for e in rec.evaluations] == [0, 1, 2, 4, 5, 6, 7, 8, 9]
+            assert rec.append([0.123, 4.56], 2.5).index == 10  # the number 3 not reused
+    said = [str(w.message) for w in caught]
+    assert len(said) == 2 and "line 1 (the header) does not match its checksum" in said[0]
+    assert f"{path}: row 5 is damaged (checksum" in said[1]
+    after = path.read_text().splitlines(keepends=True)
+    assert after[1:10] == original[1:4] + original[5:]
 
 
 def test_a_sound_record_reads_as_pandas_reads_the_file_and_a_damaged_one_less_its_row(
@@ -601,9 +611,7 @@ def test_state_and_best_reach_the_disk_in_the_background_and_a_failed_write_is_r
         tmp_path):
     """The per-batch state and best.json are written by the record's background thread:
     after ``sync`` (and after close) the files on disk are the newest; a write that fails
-    there (a folder where its temporary file goes) is raised on the record's own thread."""
-    import os
-
+    there (a folder where the file goes) is raised on the record's own thread."""
     d = tmp_path / "r"
     with SearchRecord.create(d, CONFIG, SPACE, optimizer="ga", seed=3) as rec:
         for k in range(4):
@@ -614,10 +622,11 @@ def test_state_and_best_reach_the_disk_in_the_background_and_a_failed_write_is_r
             state = json.loads((d / "state.json").read_text())
             assert state["n_evaluations"] == state["n_recorded"] == k + 1
             assert json.loads((d / "best.json").read_text())["fitness"] == 2.0 - 0.25 * k
-        blocker = d / f".state.json.{os.getpid()}.tmp"
+        blocker = d / "state.json"  # a folder where the state goes: the rename fails
+        blocker.unlink()
         blocker.mkdir()
         rec.count_evaluations(1)  # handed over; fails in the background
-        with pytest.raises(OSError):
+        with pytest.raises(OSError, match="state.json"):
             rec.sync()
         blocker.rmdir()
         rec.count_evaluations(1)

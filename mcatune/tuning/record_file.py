@@ -12,7 +12,9 @@ written with ``repr`` so they read back bit for bit.
 
 ``evaluations.crc32`` holds the CRC-32 of the header line, then of each row, one per
 line, written and flushed right after the row: a row cut short by a kill or altered does
-not match its checksum or has none (:func:`check_layout`). The writer, resume and the
+not match its checksum or has none, a row lost leaves its checksum unmatched, a repeated
+row matches one already used (:func:`check_layout`, line by line, so one damaged row
+leaves the rows around it sound). The writer, resume and the
 rest of the record folder are :mod:`mcatune.tuning.records`'; docs/records.md says why
 the records are a CSV with a checksum file.
 """
@@ -161,9 +163,20 @@ class RowLayout:
     """Whether the rows were checked against the checksum file (else: a crash between
     the two replacements of a rewrite left a checksum file of another header)."""
     ends_with_newline: bool
+    lines: list[int] = field(default_factory=list)
+    """Per row, its line number in the file (the header is line 1)."""
+    lost: list[str] = field(default_factory=list)
+    """Rows the checksum file names that are not in the file (a cut at a row boundary, a
+    line removed): one note per gap."""
+    header_problem: str | None = None
+    """The header line does not match its checksum although the rows match theirs."""
 
     def problem(self, k: int) -> str | None:
         return self.problems[k]
+
+    def line(self, k: int) -> int:
+        """The line number of row ``k`` in the file."""
+        return self.lines[k] if self.lines else k + 2
 
 
 def read_checksums(directory: Path) -> str | None:
@@ -172,15 +185,38 @@ def read_checksums(directory: Path) -> str | None:
     return path.read_text() if path.exists() else None
 
 
+def _parse_line(line: str) -> list[str] | None:
+    """One line of the file as its fields; None when it is not one whole CSV row (a stray
+    quote would otherwise swallow the lines after it)."""
+    try:
+        rows = list(csv.reader([line], strict=True))
+    except csv.Error:
+        return None
+    return rows[0] if len(rows) == 1 else None
+
+
 def check_layout(text: str, checksums: str | None, path: Path, dim: int | None = None,
                  params: Sequence[str] | None = None) -> RowLayout:
-    """Check the rows of an evaluations file against its checksum file: a row whose
-    checksum is missing or differs was cut short (or altered). Without a checksum file of
-    this header (a crash between the two replacements of a rewrite): the field count and
-    the last line's end, as a row cut inside its last field still has the right number of
-    fields."""
-    rows = [r for r in csv.reader(io.StringIO(text)) if r]
-    header, body = (rows[0], rows[1:]) if rows else ([], [])
+    """Check the rows of an evaluations file against its checksum file, line by line.
+
+    The rows are matched to the checksums in order, each row to the next checksum equal
+    to its own: a row cut short, altered or repeated matches none and is damaged; the
+    checksums skipped over are rows lost (or the damaged rows'); the checksums left at
+    the end, rows lost at the end. A row is matched alone, so one damaged row leaves the
+    rows after it sound. Without a checksum file of this header (a crash between the
+    two replacements of a rewrite): the field count and the last line's end, as a row
+    cut inside its last field still has the right number of fields."""
+    raw = text.split("\n")
+    ends = text.endswith("\n")
+    if ends:
+        raw.pop()
+    numbered = [(n + 1, line) for n, line in enumerate(raw) if line.strip()]
+    if not numbered:
+        header: list[str] = []
+        entries: list[tuple[int, str]] = []
+    else:
+        header = _parse_line(numbered[0][1]) or []
+        entries = numbered[1:]
     if params is None:
         params = [c for c in header if c.startswith(PARAM_PREFIX)]
     n_base = len(BASE_COLUMNS) + (len(params) if dim is None else dim)
@@ -189,20 +225,60 @@ def check_layout(text: str, checksums: str | None, path: Path, dim: int | None =
                        f"{[*BASE_COLUMNS, *params]}")
     sums = (checksums or "").split("\n")
     checksum = bool(sums) and sums[0] == row_checksum(header)
-    ends = text.endswith("\n")
+    stored = sums[1:]
+    while stored and not stored[-1]:
+        stored.pop()  # the checksum file's own last line end
+    header_problem = None
+    if not checksum and checksums is not None and set(stored) & {
+            row_checksum(r) for _, line in entries if (r := _parse_line(line))}:
+        # rows match: not a checksum file of another header (whose rows have other
+        # fields) but the header line or its checksum altered; the rows are still checked
+        checksum = True
+        header_problem = (f"line 1 (the header) does not match its checksum in "
+                          f"{CHECKSUM_FILE}: the header or its checksum is damaged")
+    where: dict[str, list[int]] = {}
+    for q, s in enumerate(stored):
+        where.setdefault(s, []).append(q)
+    used: set[int] = set()
+    body: list[list[str]] = []
     problems: list[str | None] = []
-    for k, row in enumerate(body):
+    lines: list[int] = []
+    lost: list[str] = []
+    p = 0  # the next checksum not yet matched
+    damaged_since = 0  # damaged rows since the last match: they stand for skipped sums
+    for k, (number, line) in enumerate(entries):
+        row = _parse_line(line)
         problem = None
-        if len(row) != len(header):
+        if row is None:
+            row, problem = [], "not one whole CSV row (a stray quote or byte)"
+        elif len(row) != len(header):
             problem = f"{len(row)} fields, expected {len(header)}"
-        elif checksum and (k + 1 >= len(sums) or not sums[k + 1]):
-            problem = "no checksum: cut short"
-        elif checksum and sums[k + 1] != row_checksum(row):
-            problem = f"checksum {sums[k + 1]!r} does not match the row"
-        elif not checksum and k == len(body) - 1 and not ends:
+        elif checksum:
+            mine = row_checksum(row)
+            q = next((q for q in where.get(mine, ()) if q >= p), None)
+            if q is not None:
+                if q - p > damaged_since:
+                    lost.append(f"{q - p - damaged_since} row(s) lost before line {number}")
+                used.add(q)
+                p, damaged_since = q + 1, 0
+            elif any(q in used for q in where.get(mine, ())):
+                problem = "a repeat of an earlier row"
+            elif p >= len(stored):
+                problem = "no checksum: cut short"
+            else:
+                problem = f"checksum {stored[p]!r} does not match the row"
+        elif k == len(entries) - 1 and not ends:
             problem = "no line end: cut short"
+        if problem is not None and problem != "a repeat of an earlier row":
+            damaged_since += 1
+        body.append(row)
         problems.append(problem)
-    return RowLayout(header, body, problems, header[n_base:], checksum, ends)
+        lines.append(number)
+    if checksum and len(stored) - p > damaged_since:
+        lost.append(f"{len(stored) - p - damaged_since} row(s) lost at the end (the checksum "
+                    f"file has {len(stored)} rows)")
+    return RowLayout(header, body, problems, header[n_base:], checksum, ends, lines, lost,
+                     header_problem)
 
 
 def read_records(directory: str | Path) -> tuple[Any, list[str]]:
@@ -218,11 +294,15 @@ def read_records(directory: str | Path) -> tuple[Any, list[str]]:
     if not text.strip():
         return pd.DataFrame(), [f"{where}: {EVALUATIONS_FILE} is empty (not even its header)"]
     layout = check_layout(text, read_checksums(Path(directory)), path)
+    lost = [f"{where}: {EVALUATIONS_FILE}: {note} (by {CHECKSUM_FILE})" for note in layout.lost]
+    first = ([f"{where}: {EVALUATIONS_FILE}: {layout.header_problem}"]
+             if layout.header_problem else [])
     if not layout.body:
         return pd.read_csv(io.StringIO(text)), [
-            f"{where}: {EVALUATIONS_FILE} holds no evaluation (header only)"]
-    if all(problem is None for problem in layout.problems):
-        return pd.read_csv(io.StringIO(text)), []  # no row to leave out: the text as it is
+            f"{where}: {EVALUATIONS_FILE} holds no evaluation (header only)", *first, *lost]
+    if all(problem is None for problem in layout.problems) and text.count("\n") == len(
+            layout.body) + 1:  # no row to leave out, no stray line: the text as it is
+        return pd.read_csv(io.StringIO(text)), first + lost
     notes = []
     out = io.StringIO()
     w = csv.writer(out)
@@ -231,10 +311,10 @@ def read_records(directory: str | Path) -> tuple[Any, list[str]]:
         if layout.problems[k] is None:
             w.writerow(row)
         else:
-            notes.append(f"{where}: row {k + 2} of {EVALUATIONS_FILE} is damaged "
+            notes.append(f"{where}: row {layout.line(k)} of {EVALUATIONS_FILE} is damaged "
                          f"({layout.problems[k]}) and left out")
     out.seek(0)
-    return pd.read_csv(out), notes
+    return pd.read_csv(out), first + notes + lost
 
 
 def read_evaluations(directory: str | Path) -> Any:

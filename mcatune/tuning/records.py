@@ -27,9 +27,12 @@ A record lives in ``<run>/<optimizer>/``:
 - ``evaluations.crc32``: the CRC-32 of the header line, then of each row, one per line,
   written and flushed right after the row. A row cut short by a kill (however it was cut:
   inside a field, at a field's end, without its line end) or altered does not match its
-  checksum or has none. A damaged last row is dropped with a :class:`RecordWarning` on
-  resume (its vector is evaluated again); a damaged row before it stops the resume
-  (RunError); readers (:func:`read_records`) leave damaged rows out and say so. Why a
+  checksum or has none. On resume a damaged row, wherever it is, is dropped with a
+  :class:`RecordWarning` naming the file and the line (its vector is evaluated again;
+  a repeated row is only dropped), rows lost are found from the checksums the file no
+  longer has, every sound row is kept byte for byte, and the damaged file is kept
+  beside as ``evaluations.csv.damaged`` (docs/records.md, "What resume does with
+  damage"); readers (:func:`read_records`) leave damaged rows out and say so. Why a
   checksum and not a row count in ``state.json``: the state is saved once per batch, the
   rows one by one, so a count lags behind the file; a checksum checks each row on its
   own, and a file of its own keeps ``evaluations.csv`` a plain CSV for every reader.
@@ -79,7 +82,7 @@ import numpy as np
 
 from mcatune.errors import RunError
 from mcatune.tuning import pareto
-from mcatune.tuning.durable import Syncer, json_text, write_json
+from mcatune.tuning.durable import Syncer, json_text, replace_text, write_json
 from mcatune.tuning.optimizers.base import OptimizeResult
 from mcatune.tuning.record_file import (
     BASE_COLUMNS,
@@ -131,6 +134,9 @@ class SearchRecord:
         self._crc: Any = None
         self._lock: Any = None
         self._batch = 0
+        self._next_index = 0
+        """The ``eval`` of the next row: one past the last kept (a dropped row's number is
+        not reused by a row recorded after it)."""
         self._syncer = Syncer()
         self._session_start = time.perf_counter()
         self._elapsed_before = float(state.get("elapsed_s", 0.0))
@@ -322,7 +328,7 @@ class SearchRecord:
             raise ValueError(f"expected {self.space.dim} parameter values, got {len(key)}")
         prev = self.evaluations[-1].best_fitness if self.evaluations else math.inf
         ev = Evaluation(
-            index=len(self.evaluations),
+            index=self._next_index,
             optimizer=str(self.state["optimizer"]),
             batch=self._batch if batch is None else int(batch),
             wall_time_s=float(wall_time_s),
@@ -339,6 +345,7 @@ class SearchRecord:
         if clash or any(c.startswith(PARAM_PREFIX) for c in new_cols):
             raise RunError(f"indicator names clash with record columns: {sorted(clash)}")
         self.evaluations.append(ev)
+        self._next_index += 1
         self._cache.setdefault(key, ev)
         if new_cols:
             self.indicator_columns.extend(new_cols)
@@ -383,10 +390,17 @@ class SearchRecord:
         records are used, not the optimizer's result, which repeats cached vectors.
         """
         selection = None
+        chosen_row = None
         if objectives is not None:
             names = pareto.objective_names(objectives) or ()
             selection = pareto.select_rows(self.evaluations, names, rule, violation)
             self._write_front(selection["front"], selection["eval"], names, violation)
+            chosen_row = (None if selection["eval"] is None
+                          else self.evaluations[selection["eval"]])
+            # rows by their ``eval`` (the same as their place unless a damaged row was
+            # dropped on resume: then its number is missing)
+            selection.update(eval=None if chosen_row is None else chosen_row.index,
+                             front=[self.evaluations[i].index for i in selection["front"]])
         x = None if result.x is None else np.asarray(result.x, dtype=float)
         self.state.update(
             status=FINISHED,
@@ -404,8 +418,8 @@ class SearchRecord:
         if selection is not None:
             self.state["selection"] = selection
         best = self.best
-        if selection is not None and selection["eval"] is not None:
-            chosen = self.evaluations[selection["eval"]]
+        if selection is not None and chosen_row is not None:
+            chosen = chosen_row
             keep = ("rule", "feasible", "note", "objectives", "violation", "front_size")
             self._write_best(chosen, selection={k: selection[k] for k in keep})
         elif best is not None:
@@ -523,6 +537,11 @@ class SearchRecord:
         os.replace(crc_tmp, crc_path)
 
     def _load_csv(self) -> None:
+        """Read the recorded rows back: every sound row is kept as it is; a damaged one
+        (cut, altered, repeated, without its checksum), wherever it is, is dropped with a
+        :class:`RecordWarning` naming the file and its line, and its vector is evaluated
+        again. The file is then rewritten of the kept rows (a copy of the damaged one
+        kept beside it, :func:`_keep_damaged`)."""
         path = self.directory / EVALUATIONS_FILE
         if not path.exists():
             self._rewrite_csv()
@@ -532,12 +551,13 @@ class SearchRecord:
             self._rewrite_csv()
             return
         params = [PARAM_PREFIX + n for n in self.space.names]
-        layout = check_layout(text, read_checksums(self.directory), path, self.space.dim,
-                              params)
+        checksums = read_checksums(self.directory)
+        layout = check_layout(text, checksums, path, self.space.dim, params)
         self.indicator_columns = layout.indicators
-        rewrite = not layout.checksum
+        damage: list[str] = [f"{note} (by {CHECKSUM_FILE})" for note in layout.lost]
+        if layout.header_problem:
+            damage.insert(0, f"{layout.header_problem}; the header is kept as it is")
         for k, row in enumerate(layout.body):
-            line = k + 2
             problem = layout.problem(k)
             ev = None
             if problem is None:
@@ -546,18 +566,25 @@ class SearchRecord:
                 except (ValueError, IndexError) as exc:
                     problem = str(exc)
             if ev is None:
-                if k == len(layout.body) - 1:  # a row cut short by an interruption
-                    warnings.warn(f"{path}: the last row (line {line}) is damaged "
-                                  f"({problem}): dropped; its vector is evaluated again",
-                                  RecordWarning, stacklevel=2)
-                    rewrite = True
-                    break
-                raise RunError(f"{path}: row {line} is damaged ({problem}); the record "
-                               "cannot be resumed safely")
+                again = ("" if problem == "a repeat of an earlier row"
+                         else "; its vector is evaluated again")
+                damage.append(f"row {layout.line(k)} is damaged ({problem}): dropped{again}")
+                continue
             self.evaluations.append(ev)
             self._cache.setdefault(ev.x, ev)
-        if rewrite or not layout.ends_with_newline:
+        if damage:
+            kept = _keep_damaged(self.directory, text, checksums)
+            for note in damage:
+                warnings.warn(f"{path}: {note} (the file as it was: {kept})", RecordWarning,
+                              stacklevel=3)
+        elif layout.body and not layout.ends_with_newline:
+            warnings.warn(f"{path}: the last row (line {layout.line(len(layout.body) - 1)}) "
+                          "had no line end (cut after it): it matches its checksum and is "
+                          "kept", RecordWarning, stacklevel=3)
+        if (damage or not layout.checksum or not layout.ends_with_newline
+                or len(layout.body) + 1 != text.count("\n")):
             self._rewrite_csv()
+        self._next_index = max((ev.index for ev in self.evaluations), default=-1) + 1
         self.state["n_recorded"] = len(self.evaluations)
 
     def _parse(self, row: list[str], n_base: int) -> Evaluation:
@@ -655,6 +682,23 @@ def reopen_finished(directory: str | Path) -> bool:
     finally:
         lock.close()
     return True
+
+
+def _keep_damaged(directory: Path, text: str, checksums: str | None) -> str:
+    """Keep a damaged record's files as they were (``evaluations.csv.damaged``, then
+    ``.damaged-2``...; the checksum file beside it likewise) before the resume rewrites
+    them; the name of the copy of ``evaluations.csv``."""
+    n = 1
+    while True:
+        suffix = ".damaged" if n == 1 else f".damaged-{n}"
+        target = directory / (EVALUATIONS_FILE + suffix)
+        if not target.exists():
+            break
+        n += 1
+    replace_text(target, text)
+    if checksums is not None:
+        replace_text(directory / (CHECKSUM_FILE + suffix), checksums)
+    return target.name
 
 
 def _finite_or_none(v: float) -> float | None:
