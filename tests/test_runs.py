@@ -102,7 +102,8 @@ def test_a_crash_while_the_folder_is_made_leaves_nothing_under_the_name(trace_pa
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "rename", failing_rename)
-    with pytest.raises(RunError, match="cannot create run folder .*disk full"):
+    with pytest.raises(RunError, match=r"cannot create run r: writing .*out/r failed \(disk "
+                                       r"full\); \[run\] output_dir = "):
         Run.create(cfg)
     assert list(out.iterdir()) == []
     monkeypatch.undo()
@@ -301,7 +302,7 @@ def test_a_folder_of_something_else_is_not_taken_for_a_run(trace_path, tmp_path)
                      optimizers=("montecarlo",), max_evaluations=3, executor="serial")
     for make in (Run.start, Run.create):
         with pytest.raises(RunError, match="exists and is not an empty directory"):
-            make(cfg)
+            make(cfg)  # a file of another kind: not a run that never recorded
     assert sorted(p.name for p in (out / "r").iterdir()) == ["notes.txt"]
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mcatune.tuning.record_file import EVALUATIONS_FILE
+from mcatune.tuning.record_file import CHECKSUM_FILE, EVALUATIONS_FILE
 from mcatune.tuning.records import BEST_FILE, CONFIG_FILE, FRONT_FILE, STATE_FILE
 
 TRACES_FILE = "traces.json"
@@ -46,9 +46,16 @@ FOLDER_FILES = (CONFIG_FILE, TRACES_FILE, WARM_START_FILE)
 """What a new run folder holds before its first record (a folder holding only these never
 started)."""
 
+STARTUP_FILES = (".lock", CONFIG_FILE, EVALUATIONS_FILE, CHECKSUM_FILE, STATE_FILE)
+"""What an optimizer's record folder holds before its first row (``SearchRecord.create``):
+a run folder of only these and :data:`FOLDER_FILES` failed before its first record and is
+made anew by the next start (``docs/runs.md`` "A run that failed before its first
+record")."""
+
 __all__ = ["BEST_FILE", "CONFIG_FILE", "CONTINUED_FILE", "EVALUATIONS_FILE", "FOLDER_FILES",
-           "FRONT_FILE", "HISTORY_FILE", "REPORT_DIR", "REPORT_HTML", "STATE_FILE",
-           "SUMMARY_FILE", "TRACES_FILE", "WARM_START_FILE", "summary_before_continue"]
+           "FRONT_FILE", "HISTORY_FILE", "REPORT_DIR", "REPORT_HTML", "STARTUP_FILES",
+           "STATE_FILE", "SUMMARY_FILE", "TRACES_FILE", "WARM_START_FILE",
+           "summary_before_continue"]
 
 
 def summary_before_continue(run_dir: Path, index: int) -> Path:

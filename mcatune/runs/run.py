@@ -15,8 +15,11 @@ above). :meth:`Run.open` reads a run folder back from its resolved config.
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
+import secrets
 import shutil
 import tomllib
 import warnings
@@ -34,6 +37,7 @@ from mcatune.runs.layout import (
     FOLDER_FILES,
     REPORT_DIR,
     REPORT_HTML,
+    STARTUP_FILES,
     STATE_FILE,
     SUMMARY_FILE,
     TRACES_FILE,
@@ -42,7 +46,9 @@ from mcatune.runs.layout import (
 from mcatune.runs.results import ReportData, collect
 from mcatune.runs.summary import RunSummary, VerdictRecord
 from mcatune.runs.tune import (
+    check_fmus_load,
     check_optimizers,
+    check_scheduler,
     execute,
     prepare,
     traces_record,
@@ -52,7 +58,7 @@ from mcatune.runs.tune_config import TuneConfig
 from mcatune.runs.verdict import verdict as verdict_of
 from mcatune.signals.start import MidManoeuvreWarning
 from mcatune.tuning.durable import write_json
-from mcatune.tuning.record_file import read_records
+from mcatune.tuning.record_file import EVALUATIONS_FILE, read_records
 
 RESOLVED_HEADER = "# mcatune run config, resolved: every setting explicit, paths absolute"
 """The first line of a run's resolved config (:data:`~mcatune.runs.layout.CONFIG_FILE`),
@@ -116,12 +122,17 @@ class Run:
     def check(cls, config: Any) -> tuple[Any, Any, Any]:
         """Everything about ``config`` that can be checked without writing anything: the
         FMUs (built if needed) and the platform contract, the traces, the parameters, the
-        optimizers with their options, the executor settings. Returns (setup, space,
-        config with ``names = "auto"`` resolved to the measured optimizer)."""
+        optimizers with their options, the executor settings, the FMUs loaded in an
+        isolated worker (:func:`~mcatune.runs.tune.check_fmus_load`) and the dask
+        scheduler reached (:func:`~mcatune.runs.tune.check_scheduler`), each with a time
+        limit. Returns (setup, space, config with ``names = "auto"`` resolved to the
+        measured optimizer)."""
         check_run_name_of(config)
         setup, space = prepare(config)
         config = with_measured_optimizer(config, space)
         check_optimizers(config, space)
+        check_fmus_load([setup.washout_fmu, setup.platform_fmu])
+        check_scheduler(config)
         return setup, space, config
 
     @classmethod
@@ -337,14 +348,19 @@ class Run:
         setup, space = self._prepared
         self._collected = None
         warm = continuation.read_warm_start(self.directory)
-        summary = execute(
-            self.config, self.directory, setup, space, progress,
-            config_text=resolved_toml(self.config), budgets=self.budgets,
-            warm_start=None if warm is None else continuation.warm_start_vectors(
-                warm, space.names),
-            extra={"warm_start": continuation.warm_start_summary(warm),
-                   "continued": continuation.summary_entry(self.directory)})
-        summary.write(self.summary_path)
+        try:
+            summary = execute(
+                self.config, self.directory, setup, space, progress,
+                config_text=resolved_toml(self.config), budgets=self.budgets,
+                warm_start=None if warm is None else continuation.warm_start_vectors(
+                    warm, space.names),
+                extra={"warm_start": continuation.warm_start_summary(warm),
+                       "continued": continuation.summary_entry(self.directory)})
+            summary.write(self.summary_path)
+        except OSError as exc:
+            if exc.errno not in STORAGE_ERRORS:
+                raise
+            raise RunError(_storage_message(self, exc)) from None
         if not verdict:
             return self
         try:
@@ -429,21 +445,100 @@ class Run:
         return self._collected
 
 
+MAX_NAME_BYTES = 255
+"""The longest run name, in bytes: a folder name's limit on Linux file systems (ext4, xfs,
+btrfs, tmpfs: NAME_MAX); the temporary folder a run is made in has a short name of its
+own, so every name up to this works."""
+
+
 def check_run_name_of(config: Any) -> None:
-    """ConfigError when the config's run name is not a plain name."""
+    """ConfigError when the config's run name is not a plain name, or longer than
+    :data:`MAX_NAME_BYTES`."""
     try:
         check_run_name(config.name)
     except ValueError as exc:
         raise ConfigError(f"run name {config.name!r}: expected {exc}") from None
+    if len(config.name.encode()) > MAX_NAME_BYTES:
+        raise ConfigError(f"run name: expected at most {MAX_NAME_BYTES} characters (a folder "
+                          f"name's limit), got {len(config.name.encode())}")
+
+
+STORAGE_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.EROFS,
+                  errno.EFBIG, errno.ENAMETOOLONG)
+"""The errors of writing a run's files that are the storage's, not the run's: a one-line
+RunError naming the file and ``[run] output_dir``."""
+
+
+def _storage_message(run: Run, exc: OSError) -> str:
+    what = (f"cannot write {exc.filename}" if exc.filename else
+            f"a write in its folder {run.directory} failed")
+    return (f"run {run.name}: {what} ({exc.strerror or exc}); the run folder is in [run] "
+            f"output_dir = {run.directory.parent}; once that is mended, the same command "
+            "resumes the run")
 
 
 def _started(directory: Path) -> bool:
-    """Whether ``directory`` holds a run that started: anything besides the config,
-    traces and warm-start files (a folder made by a run that failed before its first
-    record, e.g. its executor did not start, is made anew)."""
-    if not directory.is_dir():
-        return False
-    return any(p.name not in FOLDER_FILES for p in directory.iterdir())
+    """Whether ``directory`` holds a run that started: anything besides what a run writes
+    before its first record (:func:`_never_recorded`; such a folder, left by a run that
+    failed early, e.g. its disk was full or its executor did not start, is made anew)."""
+    return directory.is_dir() and not _never_recorded(directory)
+
+
+def _is_temporary(name: str) -> bool:
+    """A file of an atomic write cut short (``.<name>.<pid>.tmp`` / ``.part``)."""
+    return name.startswith(".") and name.endswith((".tmp", ".part"))
+
+
+def _never_recorded(directory: Path) -> bool:
+    """Whether ``directory`` holds only what a run writes before its first record: the
+    :data:`~mcatune.runs.layout.FOLDER_FILES`, and per optimizer a folder of
+    :data:`~mcatune.runs.layout.STARTUP_FILES` whose ``evaluations.csv`` has no row past
+    its header (or is missing, or empty) and whose ``state.json``, if readable, counts no
+    recorded evaluation; the temporary files of writes cut short. Anything else (a row, a
+    summary, a continuation, a report, a file of another kind) is a run that started."""
+    for entry in directory.iterdir():
+        if entry.name in FOLDER_FILES or _is_temporary(entry.name):
+            if entry.is_file():
+                continue
+            return False
+        if not entry.is_dir() or entry.is_symlink():
+            return False
+        for inner in entry.iterdir():
+            if not inner.is_file() or not (inner.name in STARTUP_FILES
+                                           or _is_temporary(inner.name)):
+                return False
+        if _rows_in(entry / EVALUATIONS_FILE) > 0:
+            return False
+        try:
+            recorded = json.loads((entry / STATE_FILE).read_text()).get("n_recorded", 0)
+        except (OSError, ValueError, AttributeError):
+            recorded = 0  # missing or cut short: the CSV is the record, and it has no row
+        if recorded:
+            return False
+    return True
+
+
+def _rows_in(csv_file: Path) -> int:
+    """Lines past the header of a record's CSV (0 when missing or empty)."""
+    try:
+        with open(csv_file, "rb") as fh:
+            return max(sum(1 for line in fh if line.strip()) - 1, 0)
+    except FileNotFoundError:
+        return 0
+
+
+def _clear_unrecorded(directory: Path, config: Any) -> None:
+    """Remove a folder of a run that failed before its first record (:func:`_never_recorded`),
+    unless a process holds one of its records (its ``.lock``): a RunError then."""
+    for lock_path in directory.glob("*/.lock"):
+        with open(lock_path, "a") as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                raise RunError(f"run {config.name} is in use by another process "
+                               f"({lock_path.parent})") from None
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    shutil.rmtree(directory)
 
 
 def _warm_start_record(source: str | Path | None, space: Any, config: Any
@@ -474,26 +569,55 @@ def _exists_error(directory: Path, config: Any) -> RunError:
 def _make_folder(directory: Path, config: Any, warm_start: Mapping[str, Any] | None = None
                  ) -> None:
     """The run folder with its resolved config and traces (and the warm start's sets),
-    written under a temporary name in the output folder and renamed into place (all or
-    nothing)."""
-    directory.parent.mkdir(parents=True, exist_ok=True)
-    tmp = directory.parent / f".{directory.name}.creating-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
+    written under a short temporary name in the output folder and renamed into place (all
+    or nothing; a folder left by a run that failed before its first record is replaced).
+    Every failure is one RunError naming the file or folder and ``[run] output_dir``."""
+    parent = directory.parent
+    key = f"[run] output_dir = {parent}"
+    _check_output_dir(parent, key)
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunError(f"{key}: cannot make the folder ({exc.strerror or exc})") from None
+    if directory.exists() and not directory.is_dir():
+        raise RunError(f"{directory} exists and is not a folder; choose another name or "
+                       "another [run] output_dir")
+    tmp = parent / f".creating-{os.getpid()}-{secrets.token_hex(4)}"
+    try:
+        tmp.mkdir()
+    except OSError as exc:
+        raise RunError(f"{key}: cannot write in it ({exc.strerror or exc})") from None
+    writing = directory / CONFIG_FILE
     try:
         (tmp / CONFIG_FILE).write_text(resolved_toml(config), encoding="utf-8")
+        writing = directory / TRACES_FILE
         write_json(tmp / TRACES_FILE, traces_record(config))
         if warm_start is not None:
+            writing = directory / WARM_START_FILE
             write_json(tmp / WARM_START_FILE, warm_start)
-        if directory.is_dir():  # empty, or only the files of a run that never started
-            for name in FOLDER_FILES:
-                (directory / name).unlink(missing_ok=True)
-            directory.rmdir()
+        writing = directory
+        if directory.is_dir():  # empty, or the files of a run that never recorded
+            _clear_unrecorded(directory, config)
         os.rename(tmp, directory)
     except OSError as exc:
-        raise RunError(f"cannot create run folder {directory}: {exc}") from None
+        reason = exc.strerror or str(exc)
+        if exc.errno == errno.ENAMETOOLONG:
+            reason += f" (a run name of {len(directory.name)} characters)"
+        raise RunError(f"cannot create run {config.name}: writing {writing} failed "
+                       f"({reason}); {key}") from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _check_output_dir(folder: Path, key: str) -> None:
+    """A RunError naming ``key`` when ``folder`` is, or lies under, a file (nothing can be
+    made there)."""
+    for ancestor in (folder, *folder.parents):
+        if ancestor.exists() or ancestor.is_symlink():
+            if not ancestor.is_dir():
+                what = "is a file" if ancestor == folder else f"lies under the file {ancestor}"
+                raise RunError(f"{key}: the folder {what}, not a folder")
+            return
 
 
 def _read_json(path: Path) -> dict[str, Any]:

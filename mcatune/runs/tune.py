@@ -45,19 +45,21 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import socket
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from mcatune.errors import ConfigError, McatuneError, RunError
+from mcatune.errors import ConfigError, FmuError, McatuneError, RunError
 from mcatune.evaluation.evaluate import EvaluationSetup, envelope_certifier
 from mcatune.evaluation.parameters import check_platform_parameters
 from mcatune.evaluation.trace_specs import TraceSpec
 from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
 from mcatune.fmu.checks import require_platform_fmu
-from mcatune.fmu.instance import load_model_description
+from mcatune.fmu.instance import FmuInstance, load_model_description
 from mcatune.fmu.mapping import load_mapping
 from mcatune.fmu.parameters import tunable_parameters
+from mcatune.fmu.processes import run_isolated
 from mcatune.runs.layout import (
     BEST_FILE,
     CONFIG_FILE,
@@ -125,6 +127,94 @@ def prepare(config: TuneConfig) -> tuple[EvaluationSetup, SearchSpace]:
     if config.envelope is not None:
         _check_envelope(setup)
     return setup, space
+
+
+FMU_LOAD_TIMEOUT_S = 60.0
+"""Limit of the load check before a run (:func:`check_fmus_load`): a fresh worker process
+started, both FMUs extracted, loaded and instantiated (ours: ~1.5 s on 2 cores)."""
+SCHEDULER_TIMEOUT_S = 5.0
+"""Limit of reaching a dask scheduler's port before a run (:func:`check_scheduler`)."""
+_LOADED_FMUS: set[tuple[str, int, int]] = set()
+"""(path, size, mtime) of the FMUs this process has seen load (checked once per file)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class FmuLoadSpec:
+    """A worker task that extracts, loads and instantiates each FMU of ``paths`` and closes
+    it again: the binary checks of ``mcatune inspect`` (a corrupt zip, a truncated or
+    foreign binary, a missing FMI function, a crash in fmi2Instantiate) in a process that
+    may die."""
+
+    paths: tuple[str, ...]
+
+    def load(self) -> Any:
+        for path in self.paths:
+            FmuInstance(path).close()
+        return _nothing
+
+
+def _nothing(x: Any) -> None:
+    """The loaded object of :class:`FmuLoadSpec`: the check is the load itself."""
+    return None
+
+
+def _file_key(path: Path) -> tuple[str, int, int]:
+    stat = Path(path).stat()
+    return (str(Path(path).resolve()), stat.st_size, stat.st_mtime_ns)
+
+
+def check_fmus_load(paths: Sequence[Path], timeout_s: float = FMU_LOAD_TIMEOUT_S) -> None:
+    """Load and instantiate each FMU of ``paths`` in an isolated worker, killed at
+    ``timeout_s``: an FmuError naming the FMU when one does not load, crashes or hangs
+    while loading, before anything of a run is written. A file seen loading before (same
+    path, size and mtime) is not loaded again by this process."""
+    keys = [_file_key(p) for p in paths]
+    if all(k in _LOADED_FMUS for k in keys):
+        return
+    try:
+        _load_isolated(paths, timeout_s)
+    except FmuError:
+        if len(paths) == 1:
+            raise
+        for path in paths:  # which one: a crash names none
+            _load_isolated([path], timeout_s)
+        raise
+    _LOADED_FMUS.update(keys)
+
+
+def _load_isolated(paths: Sequence[Path], timeout_s: float) -> None:
+    spec = FmuLoadSpec(tuple(str(Path(p).resolve()) for p in paths))
+    try:
+        result = run_isolated(spec, timeout_s=timeout_s, load_timeout_s=timeout_s)
+    except FmuError:
+        raise
+    except McatuneError as exc:  # a crash or a hang while loading
+        reason = " ".join(str(exc).split()).removesuffix(" while loading FmuLoadSpec")
+        names = ", ".join(str(p) for p in paths)
+        raise FmuError(f"{names}: the FMU does not load ({reason})") from None
+    if result.error is not None:
+        raise FmuError(" ".join(result.error.removeprefix("FmuError: ").split()))
+
+
+def check_scheduler(config: TuneConfig, timeout_s: float = SCHEDULER_TIMEOUT_S) -> None:
+    """A ConfigError naming ``[execution] scheduler`` when the dask scheduler of the config
+    does not accept a connection within ``timeout_s`` (nothing to check without one, or
+    for a protocol other than tcp and tls)."""
+    address = config.scheduler
+    if config.executor != "dask" or not address:
+        return
+    protocol, _, rest = address.rpartition("://")
+    if protocol not in ("", "tcp", "tls"):
+        return
+    host, _, port = rest.rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except (OSError, ValueError) as exc:
+        reason = "no answer" if isinstance(exc, TimeoutError) else (
+            getattr(exc, "strerror", None) or str(exc))
+        raise ConfigError(f"[execution] scheduler: cannot reach the dask scheduler at "
+                          f"{address} within {timeout_s:g} s ({reason})") from None
 
 
 def _check_envelope(setup: EvaluationSetup) -> None:
