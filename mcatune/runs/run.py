@@ -122,17 +122,17 @@ class Run:
     def check(cls, config: Any) -> tuple[Any, Any, Any]:
         """Everything about ``config`` that can be checked without writing anything: the
         FMUs (built if needed) and the platform contract, the traces, the parameters, the
-        optimizers with their options, the executor settings, the FMUs loaded in an
-        isolated worker (:func:`~mcatune.runs.tune.check_fmus_load`) and the dask
-        scheduler reached (:func:`~mcatune.runs.tune.check_scheduler`), each with a time
+        optimizers with their options, the executor settings, the dask scheduler
+        reached (:func:`~mcatune.runs.tune.check_scheduler`, first) and the FMUs loaded in
+        an isolated worker (:func:`~mcatune.runs.tune.check_fmus_load`), each with a time
         limit. Returns (setup, space, config with ``names = "auto"`` resolved to the
         measured optimizer)."""
         check_run_name_of(config)
+        check_scheduler(config)  # first: the quickest to fail
         setup, space = prepare(config)
         config = with_measured_optimizer(config, space)
         check_optimizers(config, space)
         check_fmus_load([setup.washout_fmu, setup.platform_fmu])
-        check_scheduler(config)
         return setup, space, config
 
     @classmethod
