@@ -4,7 +4,8 @@ starts again under its name (issue 24, items 1, 3 and 5).
 Real broken FMUs (``tests/faulty_fmu``), a loopback port where nothing listens, an output
 folder that is a file or read-only (to a process that is not root), a file-size limit
 (RLIMIT_FSIZE, a real EFBIG from the kernel) standing in for a full disk, in processes of
-their own.
+their own. The tests that make a run folder or tune are marked slow (over a second on 2
+cores: each loads the FMUs once per process, or tunes).
 """
 
 from __future__ import annotations
@@ -106,10 +107,11 @@ def test_an_unreachable_scheduler_is_one_line_within_seconds_and_no_folder(trace
     elapsed_s = time.perf_counter() - start
     assert str(info.value).startswith(
         f"[execution] scheduler: cannot reach the dask scheduler at {address} within 5 s")
-    assert elapsed_s < 5.0, elapsed_s  # the FMU checks included; was 33 s
+    assert elapsed_s < 5.0, elapsed_s  # was 33 s; the scheduler is checked first
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_an_output_folder_that_is_a_file_names_the_key(trace_path, tmp_path):
     (tmp_path / "file").write_text("not a folder")
     for out, what in ((tmp_path / "file", "is a file"),
@@ -120,6 +122,7 @@ def test_an_output_folder_that_is_a_file_names_the_key(trace_path, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 
 
+@pytest.mark.slow
 def test_a_missing_output_folder_is_made_with_its_parents(trace_path, tmp_path):
     out = tmp_path / "a" / "b" / "out"
     run = Run.create(_config(trace_path, out))
@@ -149,6 +152,7 @@ SETUP = """
 """
 
 
+@pytest.mark.slow
 def test_a_read_only_output_folder_names_the_key_not_a_raw_errno(trace_path, tmp_path):
     out = tmp_path / "ro"
     out.mkdir()
@@ -229,6 +233,7 @@ def _first_record_only_header(trace_path: Path, out: Path) -> Path:
     return run.directory
 
 
+@pytest.mark.slow
 def test_a_folder_without_records_is_replaced_even_for_another_config(trace_path, tmp_path):
     out = tmp_path / "out"
     _first_record_only_header(trace_path, out)
@@ -236,6 +241,7 @@ def test_a_folder_without_records_is_replaced_even_for_another_config(trace_path
     assert run.finished and len(run.evaluations) == 3
 
 
+@pytest.mark.slow
 def test_a_folder_with_a_record_is_never_replaced(trace_path, tmp_path):
     out = tmp_path / "out"
     first = Run.start(_config(trace_path, out, max_evaluations=2)).execute(progress=False)
@@ -245,6 +251,7 @@ def test_a_folder_with_a_record_is_never_replaced(trace_path, tmp_path):
     assert len(Run.open(first.directory).evaluations) == 2
 
 
+@pytest.mark.slow
 def test_a_folder_without_records_held_by_a_process_is_not_replaced(trace_path, tmp_path):
     from mcatune.tuning.records import SearchRecord
 
@@ -258,6 +265,7 @@ def test_a_folder_without_records_held_by_a_process_is_not_replaced(trace_path, 
     assert (run.record_dir("montecarlo") / STATE_FILE).is_file()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("length", [240, MAX_NAME_BYTES])
 def test_names_up_to_255_characters_make_their_folder(trace_path, tmp_path, length):
     name = "n" * length
