@@ -23,6 +23,7 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -32,9 +33,11 @@ from analytic_spec import AnalyticSpec
 
 from mcatune.builder import ensure_fmu
 from mcatune.conventions import G
+from mcatune.errors import ConfigError
 from mcatune.fmu.instance import pid_alive
 from mcatune.runs.layout import EVALUATIONS_FILE
 from mcatune.runs.run import Run
+from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import save_trace, trace_from_arrays
 from mcatune.tuning.dask_executor import SHIPPED_DIR, DaskExecutor, spec_paths
 from mcatune.tuning.optimizers.testfunctions import sphere
@@ -45,10 +48,12 @@ START_TIMEOUT_S = 60.0
 
 class Cluster:
     """A ``dask scheduler`` and named ``dask worker`` processes under ``root``; the workers
-    cannot see ``hidden`` (an empty tmpfs over it in their mount namespace)."""
+    cannot see ``hidden`` (an empty tmpfs over it in their mount namespace). With ``tls``
+    (the ``--tls-ca-file``, ``--tls-cert``, ``--tls-key`` options) every process speaks
+    TLS only."""
 
-    def __init__(self, root: Path, hidden: Path) -> None:
-        self.root, self.hidden = root, hidden
+    def __init__(self, root: Path, hidden: Path, tls: list[str] | None = None) -> None:
+        self.root, self.hidden, self.tls = root, hidden, list(tls or [])
         self.procs: dict[str, subprocess.Popen] = {}
         self.address = ""
 
@@ -69,11 +74,13 @@ class Cluster:
         return (self.root / name / "log.txt").read_text()
 
     def start_scheduler(self) -> str:
+        protocol = ["--protocol", "tls", *self.tls] if self.tls else []
         self._start("scheduler", [str(BIN / "dask"), "scheduler", "--host", "127.0.0.1",
-                                  "--port", "0", "--no-dashboard"])
+                                  "--port", "0", "--no-dashboard", *protocol])
         deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:
-            found = re.search(r"Scheduler at:\s+(tcp://127\.0\.0\.1:\d+)", self.log("scheduler"))
+            found = re.search(r"Scheduler at:\s+((?:tcp|tls)://127\.0\.0\.1:\d+)",
+                              self.log("scheduler"))
             if found:
                 self.address = found.group(1)
                 return self.address
@@ -87,7 +94,7 @@ class Cluster:
         cwd = self.root / name
         worker = [str(BIN / "dask"), "worker", self.address, "--nworkers", "1",
                   "--nthreads", "1", "--name", name, "--no-dashboard",
-                  "--local-directory", str(cwd / "local")]
+                  "--local-directory", str(cwd / "local"), *self.tls]
         script = f'mount -t tmpfs none "{self.hidden}" && exec "$@"'
         self._start(name, ["unshare", "-m", "--propagation", "private", "sh", "-c", script,
                            "sh", *worker])
@@ -412,3 +419,254 @@ def test_a_cluster_left_without_workers_ends_the_batch_with_a_run_error(cluster)
         assert not ex.client.nthreads()
         with pytest.raises(RunError, match=r"the dask cluster has had no workers for \d+ s"):
             ex.map(AnalyticSpec("sphere"), np.zeros((3, 1)))
+
+
+# --- security: a TLS cluster, and no plain TCP off this machine ----------------------------
+
+
+def _openssl(*args: str | Path) -> None:
+    subprocess.run(["openssl", *map(str, args)], check=True, capture_output=True, timeout=60)
+
+
+def _make_ca(folder: Path, name: str) -> tuple[Path, Path]:
+    """A self-signed CA certificate and its key (EC P-256, valid a day), by openssl."""
+    cert, key = folder / f"{name}.pem", folder / f"{name}.key"
+    _openssl("req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1",
+             "-nodes", "-keyout", key, "-out", cert, "-days", "1", "-subj", f"/CN={name}")
+    return cert, key
+
+
+def _make_cert(folder: Path, name: str, ca: tuple[Path, Path]) -> tuple[Path, Path]:
+    """A certificate for ``name`` signed by ``ca``, and its unencrypted key."""
+    cert, key, request = (folder / f"{name}.pem", folder / f"{name}.key",
+                          folder / f"{name}.csr")
+    _openssl("req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes",
+             "-keyout", key, "-out", request, "-subj", f"/CN={name}")
+    _openssl("x509", "-req", "-in", request, "-CA", ca[0], "-CAkey", ca[1],
+             "-CAcreateserial", "-out", cert, "-days", "1")
+    return cert, key
+
+
+@pytest.fixture(scope="module")
+def certificates(tmp_path_factory) -> dict[str, Path]:
+    """The cluster's CA; a certificate for the cluster's nodes (scheduler and workers) and
+    one for the coordinator, both signed by it; a stranger's CA and certificate; an
+    encrypted key. Made here with the ``openssl`` command (no ``cryptography`` needed)."""
+    folder = tmp_path_factory.mktemp("tls")
+    ca = _make_ca(folder, "cluster-ca")
+    node = _make_cert(folder, "node", ca)
+    coordinator = _make_cert(folder, "coordinator", ca)
+    stranger = _make_cert(folder, "stranger", _make_ca(folder, "stranger-ca"))
+    encrypted = folder / "encrypted.key"
+    _openssl("pkey", "-in", coordinator[1], "-aes256", "-passout", "pass:secret",
+             "-out", encrypted)
+    return {"ca": ca[0], "node_cert": node[0], "node_key": node[1],
+            "cert": coordinator[0], "key": coordinator[1], "stranger_ca": folder /
+            "stranger-ca.pem", "stranger_cert": stranger[0], "stranger_key": stranger[1],
+            "encrypted_key": encrypted}
+
+
+@pytest.fixture(scope="module")
+def tls_cluster(tmp_path_factory, hidden, certificates):
+    """A scheduler and two workers on loopback that speak TLS only, with the node
+    certificate (the workers, as the others, cannot see the coordinator's files)."""
+    tls = ["--tls-ca-file", str(certificates["ca"]), "--tls-cert",
+           str(certificates["node_cert"]), "--tls-key", str(certificates["node_key"])]
+    c = Cluster(tmp_path_factory.mktemp("tls-cluster"), hidden, tls)
+    try:
+        assert c.start_scheduler().startswith("tls://127.0.0.1:")
+        for name in ("w1", "w2"):
+            c.start_worker(name)
+        yield c
+    finally:
+        c.close()
+
+
+def _tls_executor(cluster: Cluster, certificates: dict[str, Path], n: int = 2,
+                  **options) -> DaskExecutor:
+    ex = DaskExecutor(cluster.address, tls_ca_file=certificates["ca"],
+                      tls_cert_file=certificates["cert"], tls_key_file=certificates["key"],
+                      **options)
+    ex.client.wait_for_workers(n, timeout=START_TIMEOUT_S)
+    return ex
+
+
+@pytest.mark.slow
+def test_a_cli_tuning_on_a_tls_cluster_matches_a_serial_run(tls_cluster, certificates,
+                                                            tuning_files, serial_run):
+    """``mcatune tune`` with ``[execution] scheduler = "tls://..."`` and the coordinator's
+    certificate, the CA and the key named in ``[execution]`` by paths relative to the
+    config: the 36 evaluations of the serial run, vector for vector, on the TLS cluster
+    (the scheduler ran them and holds the shipped files; the workers cannot see them)."""
+    folder = tuning_files.parent / "tls"
+    folder.mkdir()
+    for name, key in (("ca.pem", "ca"), ("me.pem", "cert"), ("me.key", "key")):
+        shutil.copy(certificates[key], folder / name)
+    text = tuning_files.read_text()
+    config = tuning_files.with_name("tune_tls.toml")
+    config.write_text(text[:text.index("[execution]")] + f"""[execution]
+kind = "dask"
+scheduler = "{tls_cluster.address}"
+tls_ca_file = "tls/ca.pem"
+tls_cert_file = "tls/me.pem"
+tls_key_file = "tls/me.key"
+""")
+    _finish(_tune(config, "tls"))
+    run_dir = tuning_files.parent / "runs" / "tls"
+    run = Run.open(run_dir)
+    _check_against_serial(pd.read_csv(run.record_dir("cmaes") / EVALUATIONS_FILE),
+                          serial_run, run_dir)
+    recorded = tomllib.loads(run.config_path.read_text())["execution"]
+    assert recorded["scheduler"] == tls_cluster.address
+    assert recorded["tls_ca_file"] == str((folder / "ca.pem").resolve())  # absolute
+    assert recorded["allow_remote_plain"] is False
+    with _tls_executor(tls_cluster, certificates) as watcher:
+        ran, plugins = watcher.client.run_on_scheduler(lambda dask_scheduler: (
+            sum(len(p.all_durations) > 0 for n, p in dask_scheduler.task_prefixes.items()
+                if "dask_task" in n),
+            sorted(n for n in dask_scheduler.worker_plugins if n.startswith("mcatune-file-"))))
+    assert ran == 1 and len(plugins) >= 3  # our tasks ran there; FMUs and trace shipped
+
+
+@pytest.mark.slow
+def test_a_tls_scheduler_refuses_plain_tcp_and_strangers_certificates(tls_cluster,
+                                                                       certificates):
+    """The TLS scheduler serves the coordinator's certificate (signed by the cluster's CA)
+    and no one else: a plain tcp:// client to its port, a certificate signed by another
+    CA, and a client that trusts another CA are each one line, within seconds."""
+    with _tls_executor(tls_cluster, certificates) as ex:
+        assert ex.n_workers == 2
+        assert [r.value["fitness"] for r in ex.map(AnalyticSpec("sphere"), [[1.0], [2.0]])] \
+            == [1.0, 4.0]
+    plain = tls_cluster.address.replace("tls://", "tcp://")
+    attempts = [
+        (plain, {}),
+        (tls_cluster.address, {"tls_ca_file": certificates["ca"],
+                               "tls_cert_file": certificates["stranger_cert"],
+                               "tls_key_file": certificates["stranger_key"]}),
+        (tls_cluster.address, {"tls_ca_file": certificates["stranger_ca"],
+                               "tls_cert_file": certificates["stranger_cert"],
+                               "tls_key_file": certificates["stranger_key"]}),
+    ]
+    for address, tls in attempts:
+        started = time.monotonic()
+        with pytest.raises(ConfigError, match=f"cannot reach the dask scheduler at {address}"):
+            DaskExecutor(address, connect_timeout_s=10.0, **tls)
+        assert time.monotonic() - started < 10.0
+
+
+def _tls_config(folder: Path, scheduler: str, **keys: str) -> Path:
+    folder.mkdir(exist_ok=True)
+    lines = "".join(f'{k} = "{v}"\n' for k, v in keys.items())
+    path = folder / "tls.toml"
+    path.write_text(f'[run]\nname = "t"\n[trace]\npath = "lap.csv"\n[execution]\n'
+                    f'scheduler = "{scheduler}"\n{lines}')
+    return path
+
+
+def test_the_tls_files_are_checked_when_the_config_is_loaded(tmp_path, certificates):
+    """Relative to the config's folder, each must exist, the certificate and key must
+    belong together and load unencrypted (no password prompt), a tls:// scheduler needs
+    the CA and a certificate, and TLS files without a tls:// scheduler are a mistake:
+    each one line naming the file and the key."""
+    for name, key in (("ca.pem", "ca"), ("me.pem", "cert"), ("me.key", "key"),
+                      ("stranger.key", "stranger_key"), ("locked.key", "encrypted_key")):
+        shutil.copy(certificates[key], tmp_path / name)
+    (tmp_path / "both.pem").write_text((tmp_path / "me.pem").read_text()
+                                       + (tmp_path / "me.key").read_text())
+    tls = "tls://127.0.0.1:8786"
+    good = _tls_config(tmp_path, tls, tls_ca_file="ca.pem", tls_cert_file="me.pem",
+                       tls_key_file="me.key")
+    config = TuneConfig.from_toml(good)
+    assert config.tls_ca_file == tmp_path / "ca.pem" and config.tls_key_file == \
+        tmp_path / "me.key"
+    assert config.allow_remote_plain is False
+    one_file = _tls_config(tmp_path, tls, tls_ca_file="ca.pem", tls_cert_file="both.pem")
+    assert TuneConfig.from_toml(one_file).tls_key_file is None  # the key in the cert's file
+    where = re.escape(str(good))
+    bad = [
+        ({"tls_ca_file": "ca.pem", "tls_cert_file": "me.pem", "tls_key_file": "gone.key"},
+         tls, r"\[execution\] tls_key_file: no such file: .*gone\.key$"),
+        ({"tls_ca_file": "ca.pem", "tls_cert_file": "me.pem", "tls_key_file": "stranger.key"},
+         tls, r"\[execution\] tls_key_file: cannot load the certificate .*me\.pem with its "
+              r"private key .*stranger\.key.*KEY_VALUES_MISMATCH"),
+        ({"tls_ca_file": "ca.pem", "tls_cert_file": "me.pem", "tls_key_file": "locked.key"},
+         tls, r"\[execution\] tls_key_file: cannot load .*the unencrypted PEM key"),
+        ({"tls_ca_file": "me.key", "tls_cert_file": "me.pem", "tls_key_file": "me.key"},
+         tls, r"\[execution\] tls_ca_file: .*me\.key is not a PEM CA certificate"),
+        ({"tls_ca_file": "ca.pem"}, tls,
+         r"\[execution\] tls_cert_file: a tls:// scheduler needs tls_ca_file .* and "
+         r"tls_cert_file"),
+        ({}, tls, r"\[execution\] tls_ca_file: a tls:// scheduler needs"),
+        ({"tls_ca_file": "ca.pem", "tls_cert_file": "me.pem"}, "tcp://127.0.0.1:8786",
+         r"\[execution\] tls_ca_file: TLS files go with a tls:// scheduler address; this "
+         r"run has a tcp:// scheduler"),
+    ]
+    for keys, scheduler, message in bad:
+        path = _tls_config(tmp_path, scheduler, **keys)
+        with pytest.raises(ConfigError, match=f"^{where}: {message}") as caught:
+            TuneConfig.from_toml(path)
+        assert "\n" not in str(caught.value)
+
+
+_AUDIT = """
+import sys
+sys.addaudithook(lambda event, args: event == "socket.connect" and print(
+    "CONNECT", args[1], file=sys.stderr, flush=True))
+"""
+"""A preamble for a Python subprocess: every socket connection it attempts is printed
+(an audit hook: an observer, nothing is changed)."""
+
+REMOTE = "tcp://192.0.2.10:8786"
+"""A plain scheduler off this machine (TEST-NET-1: documentation only, routed nowhere)."""
+
+
+def test_a_plain_remote_scheduler_is_refused_before_any_connection_or_folder(tuning_files):
+    """``mcatune tune`` with a plain tcp:// scheduler that is not on loopback, in the
+    config or on the command line: one line naming the key, exit 2, no connection
+    attempted (not one ``socket.connect``), no run folder."""
+    text = tuning_files.read_text()
+    config = tuning_files.with_name("tune_remote.toml")
+    config.write_text(text[:text.index("[execution]")]
+                      + f'[execution]\nkind = "dask"\nscheduler = "{REMOTE}"\n')
+    output = tuning_files.parent / "runs"  # the config's output_dir
+    for args in ([str(config)], [str(tuning_files), "--scheduler", REMOTE]):
+        script = _AUDIT + ("from mcatune.cli import main\nsys.exit(main(sys.argv[1:]))\n")
+        proc = subprocess.run([sys.executable, "-c", script, "tune", *args, "--name", "remote",
+                               "--no-report", "--no-progress"], cwd=tuning_files.parent,
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+        assert f"[execution] scheduler: refusing the dask scheduler at {REMOTE}: tcp:// is " \
+            "neither encrypted nor authenticated" in lines[0]
+        assert not any("remote" in p.name for p in output.glob("*"))  # not even a temporary
+
+
+def test_a_plain_remote_scheduler_allowed_by_the_config_is_connected_to(tuning_files):
+    """With ``allow_remote_plain = true`` the same config loads, and the executor it names
+    tries that scheduler: run in a network namespace of its own (``unshare -n``: no
+    interface up, nothing leaves the machine), the attempt is seen and ends in one line."""
+    text = tuning_files.read_text()
+    config = tuning_files.with_name("tune_remote_allowed.toml")
+    config.write_text(text[:text.index("[execution]")] + f'[execution]\nkind = "dask"\n'
+                      f'scheduler = "{REMOTE}"\nallow_remote_plain = true\n')
+    script = _AUDIT + f"""
+from mcatune.errors import ConfigError
+from mcatune.runs.tune_config import TuneConfig
+from mcatune.tuning.executor_config import executor_from_config
+config = TuneConfig.from_toml({str(config)!r})
+print("loaded", config.scheduler, config.allow_remote_plain, flush=True)
+try:
+    executor_from_config(config.executor, scheduler=config.scheduler,
+                         allow_remote_plain=config.allow_remote_plain, connect_timeout_s=1.0)
+except ConfigError as exc:
+    print("refused:", exc, flush=True)
+"""
+    proc = subprocess.run(["unshare", "-n", sys.executable, "-c", script],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[0] == f"loaded {REMOTE} True"
+    assert "CONNECT ('192.0.2.10', 8786)" in proc.stderr
+    assert proc.stdout.splitlines()[1].startswith(
+        f"refused: cannot reach the dask scheduler at {REMOTE}:")

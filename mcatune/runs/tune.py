@@ -327,7 +327,11 @@ def executor_for(config: TuneConfig) -> Any:
                                 config.max_tasks_per_child, timeout_s=config.timeout_s,
                                 in_process=bool(config.in_process),
                                 ship_files=config.ship_files,
-                                allowed_failures=config.allowed_failures, **options)
+                                allowed_failures=config.allowed_failures,
+                                allow_remote_plain=config.allow_remote_plain,
+                                tls_ca_file=config.tls_ca_file,
+                                tls_cert_file=config.tls_cert_file,
+                                tls_key_file=config.tls_key_file, **options)
 
 
 def traces_record(config: TuneConfig) -> dict[str, Any]:

@@ -90,6 +90,7 @@ from mcatune.runs.config import (
     walk,
     without_none,
 )
+from mcatune.tuning.dask_executor import TLS_KEYS, check_cluster
 from mcatune.tuning.fidelity import ScreeningSpec
 from mcatune.tuning.optimizers import (
     MULTI_OBJECTIVE_OPTIMIZERS,
@@ -227,6 +228,10 @@ class TuneConfig(BaseModel):
                                   "true or false")
     allowed_failures: NonNegativeInt | None = key(
         "execution.allowed_failures", None, "an integer >= 0")
+    allow_remote_plain: bool = key("execution.allow_remote_plain", False, "true or false")
+    tls_ca_file: PathValue | None = key("execution.tls_ca_file", None, "a PEM file name")
+    tls_cert_file: PathValue | None = key("execution.tls_cert_file", None, "a PEM file name")
+    tls_key_file: PathValue | None = key("execution.tls_key_file", None, "a PEM file name")
     omct_criteria: PathValue | None = key(
         "frequency.criteria", None, 'a criteria TOML file name or "default"')
     omct_weight: NonNegative = key("frequency.weight", 0.0, "a number >= 0")
@@ -322,6 +327,13 @@ class TuneConfig(BaseModel):
         self._check_pareto(where)
         return self
 
+    @model_validator(mode="after")
+    def _check_cluster(self, info: ValidationInfo) -> TuneConfig:
+        """The scheduler's safety and its TLS files (docs/cluster.md), before any connection."""
+        check_cluster((info.context or {}).get("where", "TuneConfig"), self.scheduler,
+                      self.allow_remote_plain, *(getattr(self, k) for k in TLS_KEYS))
+        return self
+
     def _check_pareto(self, where: str) -> None:
         """``objectives`` and ``select`` against the optimizers named; a multi-trace run
         may also name one trace's figure, ``<label>.<column>``."""
@@ -359,7 +371,7 @@ class TuneConfig(BaseModel):
 
     # --- the resolved tables --------------------------------------------------------
 
-    @field_serializer("output_dir", "platform_mapping")
+    @field_serializer("output_dir", "platform_mapping", *TLS_KEYS)
     def _absolute(self, value: Path | None) -> str | None:
         return None if value is None else str(Path(value).resolve())
 
@@ -605,7 +617,7 @@ def fields_from_tables(data: Any, context: Mapping[str, Any]) -> dict[str, Any]:
         for name, value in content.items():
             if name in TABLES[table]:
                 out[TABLES[table][name]] = value
-    for name in ("output_dir", "platform_mapping", "omct_criteria"):
+    for name in ("output_dir", "platform_mapping", "omct_criteria", *TLS_KEYS):
         value = out.get(name)
         if isinstance(value, str) and value and value != "default":
             out[name] = base / value if not Path(value).is_absolute() else Path(value)

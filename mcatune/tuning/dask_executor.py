@@ -38,6 +38,12 @@ the whole story and the measured costs):
   batch and, for its own LocalCluster, closes the cluster (which ends the workers and,
   through the watchdog, their isolated processes); on an external scheduler a running
   evaluation goes on until it finishes or reaches its timeout.
+- security (docs/cluster.md, "Running it safely"): a worker runs whatever it is sent, so
+  a plain (unencrypted, unauthenticated) scheduler off this machine is refused before any
+  connection unless explicitly allowed (:func:`plain_remote_problem`), and a ``tls://``
+  scheduler is reached with dask's ``Security`` from the coordinator's certificate, its
+  key and the cluster's CA (:func:`tls_problem` checks the files first, without
+  connecting); the run config checks both when it is loaded (:func:`check_cluster`).
 
 distributed is imported when an executor is built, not with this module.
 """
@@ -49,6 +55,7 @@ import dataclasses
 import hashlib
 import ipaddress
 import os
+import ssl
 import threading
 import time
 from collections import OrderedDict, deque
@@ -264,19 +271,27 @@ def _allowed_failures_setter(n: int) -> Callable[..., int]:
 
 PLAIN_PROTOCOLS = ("tcp", "ws", "ucx")
 """dask protocols without encryption or authentication (``tls``, ``wss`` have them)."""
+TLS_PROTOCOLS = ("tls", "wss")
+"""dask protocols that encrypt and authenticate (both ways) with dask's ``Security``."""
+TLS_KEYS = ("tls_ca_file", "tls_cert_file", "tls_key_file")
+"""The ``[execution]`` keys of the coordinator's TLS files (:func:`tls_problem`)."""
 
 
-def check_scheduler_address(address: str, allow_remote_plain: bool = False) -> None:
-    """Refuse (:class:`ConfigError`) a plain-protocol scheduler (:data:`PLAIN_PROTOCOLS`; no
-    protocol means tcp) whose host is not a loopback address or ``localhost``, unless
-    ``allow_remote_plain``: whoever reaches such a scheduler's port can run code on its
-    workers and read the FMUs shipped to them (docs/cluster.md). Host names other than
-    localhost are not resolved (no lookup before the refusal)."""
-    protocol, sep, rest = address.partition("://")
-    if not sep:
-        protocol, rest = "tcp", address
-    if protocol.lower() not in PLAIN_PROTOCOLS or allow_remote_plain:
-        return
+def scheduler_protocol(address: str) -> str:
+    """The protocol of a dask address, lower case (``tcp`` when it names none)."""
+    protocol, sep, _ = address.partition("://")
+    return protocol.lower() if sep else "tcp"
+
+
+def plain_remote_problem(address: str, allow_remote_plain: bool = False) -> str | None:
+    """Why a plain-protocol scheduler (:data:`PLAIN_PROTOCOLS`; no protocol means tcp)
+    whose host is not a loopback address or ``localhost`` is refused, unless
+    ``allow_remote_plain``; None when it is not. Host names other than localhost are not
+    resolved (no lookup, no connection)."""
+    protocol = scheduler_protocol(address)
+    if protocol not in PLAIN_PROTOCOLS or allow_remote_plain:
+        return None
+    rest = address.partition("://")[2] if "://" in address else address
     try:
         host = urlsplit(f"scheme://{rest}").hostname or ""
     except ValueError:
@@ -285,16 +300,110 @@ def check_scheduler_address(address: str, allow_remote_plain: bool = False) -> N
         loopback = ipaddress.ip_address(host).is_loopback
     except ValueError:
         loopback = host.lower() == "localhost"
-    if not loopback:
-        raise ConfigError(
-            f"refusing the dask scheduler at {address}: {protocol}:// is neither encrypted "
+    if loopback:
+        return None
+    return (f"refusing the dask scheduler at {address}: {protocol}:// is neither encrypted "
             f"nor authenticated, and whoever reaches that port can run code on the workers; "
             f"use a scheduler on this machine (127.0.0.1), a tls:// address, or allow it "
             f"explicitly (allow_remote_plain) on a network you trust (docs/cluster.md)")
 
 
+def check_scheduler_address(address: str, allow_remote_plain: bool = False) -> None:
+    """Refuse (:class:`ConfigError`) a plain scheduler off this machine unless
+    ``allow_remote_plain`` (:func:`plain_remote_problem`): whoever reaches such a
+    scheduler's port can run code on its workers and read the FMUs shipped to them
+    (docs/cluster.md)."""
+    problem = plain_remote_problem(address, allow_remote_plain)
+    if problem is not None:
+        raise ConfigError(problem)
+
+
+def _no_password() -> bytes:
+    """An encrypted key is refused, not prompted for on the terminal."""
+    return b""
+
+
+def tls_problem(address: str | None, ca_file: str | Path | None = None,
+                cert_file: str | Path | None = None,
+                key_file: str | Path | None = None) -> tuple[str, str] | None:
+    """What is wrong with the coordinator's TLS files for the scheduler at ``address``, as
+    (the key of :data:`TLS_KEYS` or ``"scheduler"``, a line), or None. A ``tls://`` or
+    ``wss://`` scheduler needs ``ca_file`` (the cluster's CA, which signed the
+    scheduler's certificate) and ``cert_file`` (the coordinator's certificate, signed by
+    that CA: dask's TLS is mutual, the scheduler checks it as the coordinator checks the
+    scheduler's), and ``key_file`` unless the certificate's file holds the key; each file
+    must exist and they must load into a TLS context (python's ssl: no connection, no
+    password prompt). TLS files with another scheduler (or none) are a mistake too."""
+    given = {k: v for k, v in zip(TLS_KEYS, (ca_file, cert_file, key_file), strict=True)
+             if v is not None}
+    tls = address is not None and scheduler_protocol(address) in TLS_PROTOCOLS
+    if not tls:
+        if given:
+            where = f"a {scheduler_protocol(address)}:// scheduler" if address else "no scheduler"
+            return (next(iter(given)), f"TLS files go with a tls:// scheduler address; this "
+                    f"run has {where} (docs/cluster.md)")
+        return None
+    for name in TLS_KEYS[:2]:
+        if name not in given:
+            return (name, f"a {scheduler_protocol(address)}:// scheduler needs tls_ca_file "
+                    "(the cluster's CA certificate) and tls_cert_file (this machine's "
+                    "certificate signed by that CA; its key in tls_key_file or in the same "
+                    "file), all PEM (docs/cluster.md)")
+    for name, value in given.items():
+        if not Path(value).is_file():
+            return (name, f"no such file: {value}")
+    try:
+        context = ssl.create_default_context(ssl.Purpose.SERVER_AUTH, cafile=str(ca_file))
+    except (ssl.SSLError, OSError, ValueError) as exc:
+        return ("tls_ca_file", f"{ca_file} is not a PEM CA certificate ({exc})")
+    try:
+        context.load_cert_chain(str(cert_file), None if key_file is None else str(key_file),
+                                password=_no_password)
+    except (ssl.SSLError, OSError, ValueError) as exc:
+        return ("tls_cert_file" if key_file is None else "tls_key_file",
+                f"cannot load the certificate {cert_file} with its private key "
+                f"{key_file or '(in the same file)'}: a PEM certificate and the unencrypted "
+                f"PEM key that belongs to it are needed ({exc})")
+    return None
+
+
+def cluster_problem(address: str | None, allow_remote_plain: bool = False,
+                    ca_file: str | Path | None = None, cert_file: str | Path | None = None,
+                    key_file: str | Path | None = None) -> tuple[str, str] | None:
+    """What is wrong with a run's cluster settings, as (the ``[execution]`` key, a line),
+    or None: a plain scheduler off this machine not explicitly allowed
+    (:func:`plain_remote_problem`), then the TLS files (:func:`tls_problem`). Checked when
+    a config is loaded: no lookup, no connection, nothing on disk."""
+    if address is not None:
+        refused = plain_remote_problem(address, allow_remote_plain)
+        if refused is not None:
+            return ("scheduler", refused)
+    return tls_problem(address, ca_file, cert_file, key_file)
+
+
+def check_cluster(where: str, address: str | None, allow_remote_plain: bool = False,
+                  ca_file: str | Path | None = None, cert_file: str | Path | None = None,
+                  key_file: str | Path | None = None) -> None:
+    """:func:`cluster_problem` as a :class:`ConfigError`, ``<where>: [execution] <key>:
+    <line>`` (the run config's check)."""
+    problem = cluster_problem(address, allow_remote_plain, ca_file, cert_file, key_file)
+    if problem is not None:
+        raise ConfigError(f"{where}: [execution] {problem[0]}: {problem[1]}")
+
+
+def _security(ca_file: str | Path, cert_file: str | Path, key_file: str | Path | None) -> Any:
+    """dask's ``Security`` for a client of a TLS cluster: the coordinator's certificate,
+    the cluster's CA, encryption required."""
+    from distributed.security import Security
+
+    return Security(tls_ca_file=str(ca_file), tls_client_cert=str(cert_file),
+                    tls_client_key=None if key_file is None else str(key_file),
+                    require_encryption=True)
+
+
 class DaskExecutor(Executor):
-    """dask.distributed: a scheduler at ``address`` ("tcp://host:port"), or a LocalCluster.
+    """dask.distributed: a scheduler at ``address`` ("tcp://host:port", "tls://host:port"),
+    or a LocalCluster.
 
     Without an address a LocalCluster is started on 127.0.0.1 with ``n_workers``
     single-threaded worker processes and no dashboard, and closed with the executor.
@@ -304,16 +413,23 @@ class DaskExecutor(Executor):
     copies. The scheduler's allowed-failures is set to ``allowed_failures``. Each task
     runs in an isolated process on its dask worker (see the module docstring). A plain
     (unencrypted, unauthenticated) scheduler address off this machine is refused before
-    any connection unless ``allow_remote_plain`` (:func:`check_scheduler_address`).
+    any connection unless ``allow_remote_plain`` (:func:`check_scheduler_address`); a
+    ``tls://`` one is reached with dask's ``Security`` from ``tls_ca_file``,
+    ``tls_cert_file`` and ``tls_key_file`` (:func:`tls_problem` checks them first).
     """
 
     def __init__(self, address: str | None = None, n_workers: int | None = None,
                  connect_timeout_s: float = 30.0, ship_files: bool = True,
                  allowed_failures: int = ALLOWED_FAILURES,
                  no_workers_timeout_s: float = NO_WORKERS_TIMEOUT_S,
-                 allow_remote_plain: bool = False, **options: Any) -> None:
+                 allow_remote_plain: bool = False, tls_ca_file: str | Path | None = None,
+                 tls_cert_file: str | Path | None = None,
+                 tls_key_file: str | Path | None = None, **options: Any) -> None:
         if address is not None:
             check_scheduler_address(address, allow_remote_plain)
+        problem = tls_problem(address, tls_ca_file, tls_cert_file, tls_key_file)
+        if problem is not None:
+            raise ConfigError(f"{problem[0]}: {problem[1]}")
         import dask
         from distributed import Client, LocalCluster
 
@@ -343,8 +459,10 @@ class DaskExecutor(Executor):
                 )
             self.client = Client(self._cluster, timeout=connect_timeout_s)
         else:
+            security = (None if tls_ca_file is None
+                        else _security(tls_ca_file, tls_cert_file, tls_key_file))  # type: ignore[arg-type]
             try:
-                self.client = Client(address, timeout=connect_timeout_s)
+                self.client = Client(address, timeout=connect_timeout_s, security=security)
             except OSError as exc:
                 raise ConfigError(f"cannot reach the dask scheduler at {address}: {exc}") from exc
             try:
