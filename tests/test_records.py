@@ -546,6 +546,30 @@ def test_multi_objective_resume_repeats_nothing_and_tells_the_same_vectors(tmp_p
         {k: v for k, v in b.items() if k != "updated"}
 
 
+def test_multi_objective_selection_names_rows_by_eval_after_a_row_was_dropped(tmp_path):
+    """A row dropped on resume leaves its ``eval`` number missing: the selection in
+    state.json, best.json and front.csv name the chosen row by its ``eval`` all the same."""
+    with pytest.raises(Interrupted):
+        _run_mo(tmp_path / "m", TradeOffSpec(fail_after=41))
+    path = tmp_path / "m" / "evaluations.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    lines[2] = lines[2].replace(",nsga2,", ",nsgaX,", 1)  # eval 1 damaged
+    path.write_text("".join(lines))
+    with pytest.warns(RecordWarning, match="row 3 is damaged"):
+        res, selection, _ = _run_mo(tmp_path / "m", TradeOffSpec(), resume=True)
+    df = read_evaluations(tmp_path / "m")
+    assert 1 not in df["eval"].tolist() and df["eval"].max() == len(df)
+    front = pd.read_csv(tmp_path / "m" / "front.csv")
+    chosen = front.loc[front["chosen"] == 1, "eval"].tolist()
+    assert chosen == [selection["eval"]]
+    assert set(front["eval"]) == set(selection["front"])
+    best = json.loads((tmp_path / "m" / "best.json").read_text())
+    row = df.set_index("eval").loc[selection["eval"]]
+    assert best["eval"] == selection["eval"] and best["fitness"] == row["fitness"]
+    state = json.loads((tmp_path / "m" / "state.json").read_text())
+    assert state["selection"]["eval"] == selection["eval"]
+
+
 def test_cached_and_repeated_vectors_get_their_objective_vectors_back(tmp_path):
     CALLS["n"] = 0
     with SearchRecord.create(tmp_path / "c", CONFIG, SPACE, optimizer="nsga2", seed=0) as rec:

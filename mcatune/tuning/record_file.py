@@ -188,6 +188,8 @@ def read_checksums(directory: Path) -> str | None:
 def _parse_line(line: str) -> list[str] | None:
     """One line of the file as its fields; None when it is not one whole CSV row (a stray
     quote would otherwise swallow the lines after it)."""
+    if '"' not in line:  # nothing quoted: the fields are what is between the commas
+        return line.split(",")
     try:
         rows = list(csv.reader([line], strict=True))
     except csv.Error:
