@@ -519,10 +519,12 @@ def _never_recorded(directory: Path) -> bool:
 
 
 def _rows_in(csv_file: Path) -> int:
-    """Lines past the header of a record's CSV (0 when missing or empty)."""
+    """Whether a record's CSV has a line past its header: 1 if so, 0 when it has none or
+    is missing (read no further than the second line)."""
     try:
         with open(csv_file, "rb") as fh:
-            return max(sum(1 for line in fh if line.strip()) - 1, 0)
+            lines = (line for line in fh if line.strip())
+            return int(next(lines, None) is not None and next(lines, None) is not None)
     except FileNotFoundError:
         return 0
 
