@@ -37,18 +37,69 @@ def config_text(out: Path, trace: Path, table: str, line: str) -> str:
 
 
 CASES = [
-    ("run", 'seed = "abc"', '[run] seed: expected an integer >= 0, got "abc"'),
-    ("run", "seed = -1", "[run] seed: expected an integer >= 0, got -1"),
+    ("run", 'seed = "abc"', '[run] seed: expected an integer >= 0 (at most 4294967295), got '
+                           '"abc"'),
+    ("run", "seed = -1", "[run] seed: expected an integer >= 0 (at most 4294967295), got -1"),
+    ("run", "seed = 4294967296", "[run] seed: expected an integer >= 0 (at most 4294967295)"),
     ("optimizer", 'max_evaluations = "ten"',
-     '[optimizer] max_evaluations: expected an integer >= 1, got "ten"'),
+     '[optimizer] max_evaluations: expected an integer >= 1 (at most 1000000000), got "ten"'),
     ("optimizer", "max_evaluations = 0",
-     "[optimizer] max_evaluations: expected an integer >= 1, got 0"),
+     "[optimizer] max_evaluations: expected an integer >= 1 (at most 1000000000), got 0"),
     ("optimizer", "max_evaluations = -5",
-     "[optimizer] max_evaluations: expected an integer >= 1, got -5"),
+     "[optimizer] max_evaluations: expected an integer >= 1 (at most 1000000000), got -5"),
     ("optimizer", "max_evaluations = 3.7",
-     "[optimizer] max_evaluations: expected an integer >= 1, got 3.7"),
+     "[optimizer] max_evaluations: expected an integer >= 1 (at most 1000000000), got 3.7"),
+    ("optimizer", "max_evaluations = 1e9",
+     "[optimizer] max_evaluations: expected an integer >= 1 (at most 1000000000), got "
+     "1000000000.0"),
     ("optimizer", "max_time_s = -1.0",
-     "[optimizer] max_time_s: expected a number of seconds > 0, got -1.0"),
+     "[optimizer] max_time_s: expected a number of seconds > 0 (at most 366 days, 31622400), "
+     "got -1.0"),
+    ("optimizer", "max_time_s = 1e308",
+     "[optimizer] max_time_s: expected a number of seconds > 0 (at most 366 days, 31622400), "
+     "got 1e+308"),
+    ("execution", "timeout_s = 1e308",
+     "[execution] timeout_s: expected a number of seconds > 0 (at most a day, 86400), got "
+     "1e+308"),
+    ("execution", "first_timeout_s = 86401",
+     "[execution] first_timeout_s: expected a number of seconds > 0 (at most a day, 86400), "
+     "got 86401"),
+    ("execution", "max_memory_growth_mib = 1e308",
+     "[execution] max_memory_growth_mib: expected a number of MiB > 0 (at most 2^30)"),
+    ("execution", "max_tasks_per_child = 10000000000",
+     "[execution] max_tasks_per_child: expected an integer >= 1 (at most 1000000000)"),
+    ("washout", "solver_step_s = 1e30",
+     "[washout] solver_step_s: expected a number of seconds > 0 (at most 1 and the trace's "
+     "step; or \"fmu\": the FMU's own), got 1e+30"),
+    ("platform", "solver_step_s = 1e308",
+     "[platform] solver_step_s: expected a number of seconds > 0 (at most 1 and the trace's "
+     "step"),
+    ("search", "bounds = { ta_scale_y = [1e-300, 1e-299] }",
+     "[search] bounds.ta_scale_y: expected [lower, upper] with a span above float resolution "
+     "(upper - lower >= 1e-12 and > 2.2e-10 x the larger magnitude), got [1e-300, 1e-299]"),
+    ("search", "bounds = { ta_scale_y = [1.0, 1.0000000000001] }",
+     "[search] bounds.ta_scale_y: expected [lower, upper] with a span above float "
+     "resolution"),
+    ("search", "bounds = { ta_scale_y = [0.0, 1e300] }",
+     "[search] bounds.ta_scale_y: expected [lower, upper] within +-1e+12, got [0.0, 1e+300]"),
+    ("search", "free = []",
+     '[search] free: name at least one parameter (or "all": every tunable one); an empty '
+     "list leaves nothing to tune"),
+    ("frequency", "weight = 1e30", "[frequency] weight: expected a number >= 0 (at most 1e12), "
+                                   "got 1e+30"),
+    ("workspace", 'mode = "constraint"\nweight = 1e30',
+     "[workspace] weight: expected a number >= 0 (penalty mode), got 1e+30"),
+    ("false_cues", 'mode = "constraint"\nweight = 1e30',
+     "[false_cues] weight: expected a number >= 0 (penalty mode), got 1e+30"),
+    ("fitness", "weights = { f_x = 1e30 }",
+     "[fitness] weights: indicator weight 'f_x' must be a number >= 0 (at most 1e+06), got "
+     "1e+30"),
+    ("screening", "washout_solver_step_s = 1e30",
+     "[screening] washout_solver_step_s must be a positive number of seconds (at most 1), got "
+     "1e+30"),
+    ("optimizer", 'names = ["cmaes"]\noptions = { cmaes = { sigma0 = 1e300 } }',
+     "[optimizer.options.cmaes] sigma0: sigma0 must be a number (finite, within +-1e12), "
+     "got 1e+300"),
     ("optimizer", 'names = ["simplex"]',
      "[optimizer] names: expected names of known optimizers (grid, montecarlo, "),
     ("search", 'bounds = { ta_scale_y = ["a", "b"] }',
@@ -66,31 +117,41 @@ CASES = [
      '"sometimes"'),
     ("false_cues", "allowed_s = -0.5",
      "[false_cues] allowed_s: expected a number of seconds >= 0, got -0.5"),
+    ("false_cues", "allowed_s = 1e30",
+     "[false_cues] allowed_s: expected a number of seconds >= 0, got 1e+30"),
     ("envelope", "f_x = [3.0, -3.0]",
      "[envelope] f_x: expected [min, max] with min <= max, got [3.0, -3.0]"),
     ("search", 'free = "some"', '[search] free: expected "all" or a list of parameter names'),
     ("platform", 'head_offset_m = "up"',
-     '[platform] head_offset_m: expected [x, y, z]: three numbers in m, got "up"'),
+     '[platform] head_offset_m: expected [x, y, z]: three numbers in m (within +-100), got '
+     '"up"'),
+    ("platform", "head_offset_m = [0.1, 0.2, 1e30]",
+     "[platform] head_offset_m: expected [x, y, z]: three numbers in m (within +-100), got "
+     "[0.1, 0.2, 1e+30]"),
     ("platform", "head_offset_m = [0.1, 0.2]",
-     "[platform] head_offset_m: expected [x, y, z]: three numbers in m, got [0.1, 0.2]"),
+     "[platform] head_offset_m: expected [x, y, z]: three numbers in m (within +-100), got "
+     "[0.1, 0.2]"),
     ("washout", 'solver_step_s = "fast"',
-     "[washout] solver_step_s: expected a number of seconds > 0 (or \"fmu\": the FMU's own), "
-     'got "fast"'),
+     "[washout] solver_step_s: expected a number of seconds > 0 (at most 1 and the trace's "
+     'step; or "fmu": the FMU\'s own), got "fast"'),
     ("execution", "n_workers = 0", "[execution] n_workers: expected an integer >= 1 (leave "
-                                   "it out for one worker per CPU), got 0"),
+                                   "it out for one worker per CPU; more than the CPUs are "
+                                   "capped), got 0"),
     ("execution", "n_workers = -2", "[execution] n_workers: expected an integer >= 1 (leave "
-                                    "it out for one worker per CPU), got -2"),
+                                    "it out for one worker per CPU; more than the CPUs are "
+                                    "capped), got -2"),
     ("execution", "cores = 2", "[execution] cores: unknown key (known: kind, n_workers"),
     ("execution", 'kind = "mpi"',
      '[execution] kind: expected one of "serial", "process", "dask", got "mpi"'),
     ("fitness", 'compare = "smelled"',
      '[fitness] compare: expected "felt" or "perceived", got "smelled"'),
     ("fitness", 'ed_window_s = "1"', '[fitness] ed_window_s: expected a number of seconds > 0'),
-    ("frequency", "weight = -1", "[frequency] weight: expected a number >= 0, got -1"),
+    ("frequency", "weight = -1", "[frequency] weight: expected a number >= 0 (at most 1e12), "
+                                 "got -1"),
     ("execution", 'ship_files = "yes"', '[execution] ship_files: expected true or false, '
                                         'got "yes"'),
     ("execution", "allowed_failures = -1",
-     "[execution] allowed_failures: expected an integer >= 0, got -1"),
+     "[execution] allowed_failures: expected an integer >= 0 (at most 1000000000), got -1"),
     ("platform", 'parameters = { stroke = "long" }',
      '[platform] parameters.stroke: expected a number per platform FMU parameter, e.g. '
      '{ stroke = 0.4 }, got "long"'),
@@ -151,13 +212,19 @@ def test_the_same_checks_in_from_tables(tmp_path, trace, table, line, message):
 
 
 PYTHON_CASES = [
-    ({"seed": "abc"}, 'seed ([run] seed): expected an integer >= 0, got "abc"'),
+    ({"seed": "abc"}, 'seed ([run] seed): expected an integer >= 0 (at most 4294967295), got '
+                      '"abc"'),
     ({"max_evaluations": "ten"},
-     'max_evaluations ([optimizer] max_evaluations): expected an integer >= 1, got "ten"'),
+     'max_evaluations ([optimizer] max_evaluations): expected an integer >= 1 (at most '
+     '1000000000), got "ten"'),
     ({"max_evaluations": 0}, "max_evaluations ([optimizer] max_evaluations): expected an "
-                             "integer >= 1, got 0"),
+                             "integer >= 1 (at most 1000000000), got 0"),
     ({"max_evaluations": 3.7}, "max_evaluations ([optimizer] max_evaluations): expected an "
-                               "integer >= 1, got 3.7"),
+                               "integer >= 1 (at most 1000000000), got 3.7"),
+    ({"timeout_s": 1e308}, "timeout_s ([execution] timeout_s): expected a number of seconds "
+                           "> 0 (at most a day, 86400), got 1e+308"),
+    ({"bounds": {"x": (1e-300, 1e-299)}}, "bounds ([search] bounds.x): expected [lower, "
+                                          "upper] with a span above float resolution"),
     ({"bounds": {"x": ("a", "b")}}, "bounds ([search] bounds.x): expected [lower, upper] per "
                                     'parameter: two numbers, lower < upper, got ["a", "b"]'),
     ({"bounds": {"x": (2.0, 1.0)}}, "bounds ([search] bounds.x): expected [lower, upper] "
@@ -166,10 +233,13 @@ PYTHON_CASES = [
                                'got "big"'),
     ({"head_offset_m": "up"}, "head_offset_m ([platform] head_offset_m): expected [x, y, z]"),
     ({"washout_solver_step_s": "fast"}, "washout_solver_step_s ([washout] solver_step_s): "
-                                        "expected a number of seconds > 0 (or \"fmu\": the "
-                                        "FMU's own), got \"fast\""),
+                                        "expected a number of seconds > 0 (at most 1 and "
+                                        "the trace's step; or \"fmu\": the FMU's own), got "
+                                        "\"fast\""),
+    ({"washout_solver_step_s": 1e30}, "washout_solver_step_s ([washout] solver_step_s): "
+                                      "expected a number of seconds > 0 (at most 1"),
     ({"n_workers": 0}, "n_workers ([execution] n_workers): expected an integer >= 1 (leave "
-                       "it out for one worker per CPU), got 0"),
+                       "it out for one worker per CPU; more than the CPUs are capped), got 0"),
     ({"n_workers": -2}, "n_workers ([execution] n_workers): expected an integer >= 1"),
     ({"optimizers": ("simplex",)}, "optimizers ([optimizer] names): expected names of known "
                                    "optimizers"),
@@ -221,7 +291,8 @@ def test_an_override_on_the_command_line_is_checked_too(tmp_path, trace, capsys)
     assert main(["tune", str(path), "--max-evaluations", "0", "--no-report"]) == 2
     err = capsys.readouterr().err
     assert err == (f"mcatune: error: {path}: TuneConfig max_evaluations ([optimizer] "
-                   "max_evaluations): expected an integer >= 1, got 0\n")
+                   "max_evaluations): expected an integer >= 1 (at most 1000000000), got "
+                   "0\n")
     assert not (tmp_path / "out").exists()
 
 
@@ -292,7 +363,14 @@ FMU_CASES = [
     ("platform", "parameters = { solver_step_s = 0.001 }",
      "[platform] parameters: solver_step_s is set by [platform] solver_step_s, not here"),
     ("search", "values = { rl_rate_limit_y = 10.0 }",
-     "fixed value of 'rl_rate_limit_y': 10.0 lies outside its declared range [0.0, 0.261799]"),
+     "[search] values.rl_rate_limit_y: fixed value 10 lies outside its declared range [0, "
+     "0.261799] (of ClassicalWashout.fmu)"),
+    ("search", "bounds = { ta_scale_y = [0.0, 1e6] }",
+     "[search] bounds.ta_scale_y: [0, 1e+06] lies outside its declared range [0, 1] (of "
+     "ClassicalWashout.fmu)"),
+    ("washout", "solver_step_s = 0.02",
+     "[washout] solver_step_s = 0.02 s is longer than the sample step of trace 'long' (0.01 "
+     's); give at most that (or "fmu")'),
     ("search", 'values = { ta_scale_y = 0.5 }\noutside_range = ["ta_scale_y"]',
      "[search] outside_range: 'ta_scale_y' is a free parameter"),
     ("search", 'values = { rl_rate_limt_y = 10.0 }\noutside_range = ["rl_rate_limt_y"]',
@@ -311,7 +389,8 @@ def test_platform_parameters_and_outside_values_are_checked_against_the_fmus(
     assert main(["tune", str(path), "--no-report", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
-    assert err.startswith(f"mcatune: error: {message}"), err
+    assert err.startswith((f"mcatune: error: {message}", f"mcatune: error: {path}: {message}")), \
+        err
     assert not out.exists()
 
 
@@ -440,3 +519,33 @@ def test_docs_config_md_is_the_schema_and_lists_every_key():
         part = text.split(f"### [optimizer.options.{name}]")[1].split("\n#")[0]
         for option in option_model(name).model_fields:
             assert f"| `{option}` |" in part, (name, option)
+
+
+def test_n_workers_beyond_the_cpus_is_capped_with_a_warning_and_recorded_capped(tmp_path,
+                                                                                trace):
+    """A process pool cannot use more workers than CPUs: 100000 is capped to them (a
+    warning naming the file and the key), not refused; the resolved config holds the cap.
+    A dask scheduler's cluster decides its own size: kept."""
+    import os
+    import tomllib
+
+    from mcatune.runs.tune_config import ConfigWarning
+
+    data = tomllib.loads(config_text(tmp_path / "o", trace, "execution",
+                                     'kind = "process"\nn_workers = 100000'))
+    with pytest.warns(ConfigWarning, match=r"^x\.toml: \[execution\] n_workers = 100000 is "
+                                           r"more than this machine's \d+ CPU"):
+        cfg = TuneConfig.from_tables(data, where="x.toml")
+    assert cfg.n_workers == os.cpu_count()
+    assert tomllib.loads(cfg.to_toml())["execution"]["n_workers"] == os.cpu_count()
+    data["execution"].update(kind="dask", scheduler="tcp://127.0.0.1:8786")
+    assert TuneConfig.from_tables(data).n_workers == 100000
+
+
+def test_a_config_remembers_its_file_for_the_checks_of_prepare(tmp_path, trace):
+    path = tmp_path / "named.toml"
+    path.write_text(config_text(tmp_path / "o", trace, "run", 'name = "n"'))
+    cfg = TuneConfig.from_toml(path)
+    assert cfg.source == str(path)
+    assert cfg.replace(seed=5).source == str(path)  # kept by replace
+    assert TuneConfig(name="p", trace_path=trace).source == "TuneConfig"

@@ -31,6 +31,10 @@ BAD_VALUES: list[Any] = [
     {"cmaes": {"restarts": [0.5]}}, {"ga": {"population_size": 10**9}},
     {"nsga2": {"n_objectives": 3}}, {"w_z": -0.05},
     {"stroke": "long"}, [{"path": 3}], [{"path": "a.csv", "weight": -1}], [{}],
+    # the ranges: nonsense that is a valid number (issue 24)
+    100000, 86401, 1e30, 2**32, [1e-300, 1e-299], [0.0, 1e300], [1.0, 1.0 + 1e-13],
+    {"ta_scale_y": [1e-300, 1e-299]}, {"f_x": 1e30}, {"cmaes": {"sigma0": 1e300}},
+    {"cmaes": {"restarts": 2000}}, {"de": {"population_size": 10**6}},
 ]
 """Values a mutation puts at a key: every TOML type, the edge numbers, wrong shapes."""
 
@@ -89,6 +93,58 @@ def test_the_unmutated_config_is_accepted_and_reads_back_equal(base):
     cfg = TuneConfig.from_tables(base, base_dir=DEMO.parent, where=str(DEMO))
     again = TuneConfig.from_tables(tomllib.loads(cfg.to_toml()), base_dir=Path("/"))
     assert again == cfg and again.to_toml() == cfg.to_toml()
+
+
+FMU_CHECKED = {("platform", "parameters"), ("search", "values")}
+"""Numeric keys whose range is the FMU's declared one (checked by prepare, with the FMU)."""
+
+
+def _numeric_keys(tables: dict[str, Any], path: tuple[str, ...] = ()):
+    """(key path, value) of every number and list of numbers in resolved tables."""
+    for name, value in tables.items():
+        if isinstance(value, dict):
+            yield from _numeric_keys(value, (*path, name))
+        elif isinstance(value, int | float) and not isinstance(value, bool):
+            yield (*path, name), value
+        elif (isinstance(value, list) and value and all(
+                isinstance(v, int | float) and not isinstance(v, bool) for v in value)):
+            yield (*path, name), value
+
+
+@pytest.mark.parametrize("huge", [1e308, 10**30, -1e308])
+def test_every_numeric_key_has_a_range(base, huge):
+    """Each number of the resolved config set to a huge value (a list: each end) is refused
+    in one line naming its key, save those the FMU's declared ranges bound (prepare) and
+    n_workers (capped to the CPUs, with a warning)."""
+    import warnings
+
+    cfg = TuneConfig.from_tables(base, base_dir=DEMO.parent, where="demo.toml")
+    keys = [(p, v) for p, v in _numeric_keys(tomllib.loads(cfg.to_toml()))
+            if p[0] not in ("trace", "validation") and p[:2] not in FMU_CHECKED]
+    assert len(keys) > 30  # the resolved config spells out every key
+    accepted = []
+    for path, value in keys:
+        data = copy.deepcopy(base)
+        node = data
+        for part in path[:-1]:
+            node = node.setdefault(part, {})
+        node[path[-1]] = ([huge] * len(value) if isinstance(value, list) else huge)
+        if isinstance(value, list) and len(value) == 2:
+            node[path[-1]] = [-abs(huge), abs(huge)]  # a range [min, max]
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                got = TuneConfig.from_tables(data, base_dir=DEMO.parent, where="demo.toml")
+        except ConfigError as exc:
+            text = str(exc)
+            assert "\n" not in text and text.startswith("demo.toml"), (path, text)
+            assert f"[{path[0]}" in text, (path, text)
+            continue
+        if path == ("execution", "n_workers"):
+            assert got.n_workers is not None and got.n_workers <= 4096
+            continue
+        accepted.append(path)
+    assert not accepted, accepted
 
 
 def test_fuzzed_configs_are_accepted_or_one_line_naming_the_key(base):

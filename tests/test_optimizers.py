@@ -457,9 +457,14 @@ def test_default_options_of_every_optimizer_are_accepted():
 
 
 @pytest.mark.parametrize("name, options, words", [
-    ("cmaes", {"population_size": "big"}, "population_size must be an integer, got 'big'"),
+    ("cmaes", {"population_size": "big"},
+     r"population_size must be an integer \(at most 1000000\), got 'big'"),
     ("cmaes", {"restarts": [0.5, 0.5, 0.5]}, "restarts must be an integer"),
-    ("cmaes", {"population_size": 1e9}, "population_size must be an integer, got 1000000000.0"),
+    ("cmaes", {"population_size": 1e9},
+     r"population_size must be an integer \(at most 1000000\), got 1000000000.0"),
+    ("ga", {"population_size": 10**9}, r"population_size must be an integer \(at most 1000000\)"),
+    ("cmaes", {"sigma0": float("inf")}, r"sigma0 must be a number \(finite, within \+-1e12\)"),
+    ("de", {"crossover": 1e300}, r"crossover must be a number \(finite, within \+-1e12\)"),
     ("ga", {"mutation_probability": "0.2"}, "mutation_probability must be a number"),
 ])
 def test_option_values_of_the_wrong_type_are_one_line_before_the_optimizer_is_built(
@@ -469,3 +474,36 @@ def test_option_values_of_the_wrong_type_are_one_line_before_the_optimizer_is_bu
     with pytest.raises(ConfigError, match=words) as info:
         make_optimizer(name, [0.0, 0.0], [1.0, 1.0], **options)
     assert "\n" not in str(info.value)
+
+
+def test_a_population_beyond_the_machines_memory_is_refused_in_one_line_before_allocation():
+    """The estimate (population x free parameters x 8 bytes x the optimizer's factor)
+    against the memory available: CMA-ES's IPOP restarts double the population each time,
+    so 2000 restarts of a 10-gene problem ask for more than any machine has."""
+    from mcatune.tuning.optimizers import (
+        POPULATION_ARRAYS,
+        available_memory_bytes,
+        population_bytes,
+    )
+
+    have = available_memory_bytes()
+    assert have is not None and have > 0  # Linux: MemAvailable
+    assert population_bytes("ga", 18, {"population_size": 1000}) == 1000 * 18 * 8 * \
+        POPULATION_ARRAYS["ga"]
+    with pytest.raises(ConfigError, match=r"^optimizer 'cmaes': a population of .* needs inf "
+                                          r"GiB, more than this machine can hold") as info:
+        make_optimizer("cmaes", [0.0] * 10, [1.0] * 10, restarts=2000)
+    assert "\n" not in str(info.value) and "[optimizer.options.cmaes]" in str(info.value)
+    # a population just above half the available memory: refused; one well below: built
+    genes = 2000
+    too_many = int(have / (genes * 8 * POPULATION_ARRAYS["de"])) + 1
+    if too_many <= 1_000_000:
+        with pytest.raises(ConfigError, match="more than this machine can hold"):
+            make_optimizer("de", [0.0] * genes, [1.0] * genes, population_size=too_many)
+    opt = make_optimizer("de", [0.0] * 4, [1.0] * 4, population_size=1000)
+    assert opt.population_size == 1000
+
+
+def test_no_free_parameter_says_what_to_do():
+    with pytest.raises(ConfigError, match=r"\[search\] free: name at least one parameter"):
+        make_optimizer("ga", [], [])

@@ -97,9 +97,11 @@ def test_unknown_name_lists_close_matches():
 
 
 def test_inverted_bounds_name_parameter_and_numbers():
-    with pytest.raises(ConfigError, match=r"'a'.*lower 1\.5 must be below upper 0\.5"):
+    with pytest.raises(ConfigError, match=r"bounds\.a: lower 1\.5 must be below upper 0\.5"):
         search_space_from_parameters(_params(), free=["a"], bounds={"a": (1.5, 0.5)})
-    with pytest.raises(ConfigError, match=r"'b': \[0\.0, 5\.0\].*declared range \[0\.1, 10\.0\]"):
+    # numbers as numbers (%g), the key as the config spells it
+    with pytest.raises(ConfigError, match=r"^\[search\] bounds\.b: \[0, 5\] lies outside its "
+                                          r"declared range \[0\.1, 10\]$"):
         search_space_from_parameters(_params(), free=["b"], bounds={"b": (0.0, 5.0)})
     with pytest.raises(ConfigError, match="'q'.*lower bound 2.0 must be below"):
         Parameter("q", 2.0, 1.0, 1.5)
@@ -110,7 +112,7 @@ def test_other_config_mistakes_are_clear():
         search_space_from_parameters(_params(), free=["a"], bounds={"b": (1.0, 2.0)})
     with pytest.raises(ConfigError, match="'a', which is a free parameter"):
         search_space_from_parameters(_params(), free=["a"], values={"a": 1.0})
-    with pytest.raises(ConfigError, match=r"fixed value of 'b': 20\.0"):
+    with pytest.raises(ConfigError, match=r"\[search\] values\.b: fixed value 20 lies outside"):
         search_space_from_parameters(_params(), free=["a"], values={"b": 20.0})
     with pytest.raises(ConfigError, match="listed twice: a"):
         search_space_from_parameters(_params(), free=["a", "a"])

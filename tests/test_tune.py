@@ -122,11 +122,13 @@ def test_an_interrupted_run_resumes_without_repeating_evaluations(
         ({"fitness": {"metrics": ["XYZ"]}}, "XYZ"),
         ({"execution": {"cores": 2}}, r"\[execution\] cores: unknown key \(known: kind, "),
         ({"execution": {"timeout_s": "10"}},
-         r"\[execution\] timeout_s: expected a number of seconds > 0, got \"10\""),
+         r"\[execution\] timeout_s: expected a number of seconds > 0 \(at most a day, 86400\), "
+         r"got \"10\""),
         ({"execution": {"kind": "process", "in_process": True}},
          r"\[execution\] in_process is only for kind = \"serial\""),
         ({"execution": {"max_tasks_per_child": 0}},
-         r"\[execution\] max_tasks_per_child: expected an integer >= 1, got 0"),
+         r"\[execution\] max_tasks_per_child: expected an integer >= 1 \(at most 1000000000\), "
+         r"got 0"),
     ],
 )
 def test_bad_configs_are_clear_errors(trace_path, tmp_path, changes, message):
@@ -344,7 +346,7 @@ def test_a_zero_budget_is_refused_before_anything_is_written(trace_path, tmp_pat
     assert main(["tune", str(config), "--no-report", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert err == (f"mcatune: error: {config}: [optimizer] max_evaluations: expected an "
-                   "integer >= 1, got 0")
+                   "integer >= 1 (at most 1000000000), got 0")
     assert not (tmp_path / "out").exists()
 
 

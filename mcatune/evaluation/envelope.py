@@ -80,7 +80,13 @@ def _pair_message(pair: tuple[float, float]) -> str | None:
         return "two finite numbers [min, max]"
     if lo > hi:
         return "[min, max] with min <= max"
+    if max(abs(lo), abs(hi)) > MAX_ENVELOPE:
+        return f"[min, max] within +-{MAX_ENVELOPE:g} (m/s^2 or rad/s)"
     return None
+
+
+MAX_ENVELOPE = 1e4
+"""The largest envelope bound, m/s^2 or rad/s (1000 g; no vehicle's motion is near it)."""
 
 
 class EnvelopeSpec(BaseModel):

@@ -383,7 +383,7 @@ class Evaluator:
                 continue
             lo, hi = self._declared_range(name)
             if not (lo <= float(value) <= hi):
-                raise ConfigError(f"washout parameter {name} = {value!r} is outside its "
+                raise ConfigError(f"washout parameter {name} = {float(value)!r} is outside its "
                                   f"declared range [{lo:g}, {hi:g}] "
                                   f"({self.setup.washout_fmu.name})")
 

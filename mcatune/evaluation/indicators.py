@@ -468,11 +468,11 @@ def resolve_thresholds(thresholds: Mapping[str, float] | str | None = None) -> d
                 f"unknown DoF '{key}' in fitness thresholds (known: {', '.join(MOTION)})"
             )
         ok = isinstance(value, int | float) and not isinstance(value, bool)
-        ok = ok and math.isfinite(float(value)) and float(value) >= 0
-        if not ok:
+        ok = ok and math.isfinite(float(value)) and 0 <= float(value) <= 100
+        if not ok:  # 100 m/s^2 or rad/s: far above any perception threshold
             raise ConfigError(
                 f"fitness threshold '{key}' must be a finite number >= 0 (m/s^2 for f_*, "
-                f"rad/s for w_*), got {value!r}"
+                f"rad/s for w_*; at most 100), got {value!r}"
             )
         out[key] = float(value)
     return out
@@ -627,8 +627,12 @@ def _weight_grid(
     return grid
 
 
+MAX_INDICATOR_WEIGHT = 1e6
+"""The largest weight of one indicator (relative to the others: 1e6 already silences them)."""
+
+
 def _check_weights(weights: Mapping[str, float]) -> None:
-    """Each key a DoF, a metric or 'dof.metric'; each value finite and >= 0."""
+    """Each key a DoF, a metric or 'dof.metric'; each value in [0, MAX_INDICATOR_WEIGHT]."""
     cells = {f"{d}.{m}" for d in MOTION for m in METRICS}
     for key, value in weights.items():
         if key not in MOTION and key not in METRICS and key not in cells:
@@ -637,11 +641,13 @@ def _check_weights(weights: Mapping[str, float]) -> None:
                 f"a metric ({', '.join(METRICS)}) or 'dof.metric' such as 'f_y.NPC'"
             )
         try:
-            ok = np.isfinite(float(value)) and float(value) >= 0
+            ok = (not isinstance(value, bool) and np.isfinite(float(value))
+                  and 0 <= float(value) <= MAX_INDICATOR_WEIGHT)
         except (TypeError, ValueError):
             ok = False
         if not ok:
-            raise ConfigError(f"indicator weight '{key}' must be a number >= 0, got {value!r}")
+            raise ConfigError(f"indicator weight '{key}' must be a number >= 0 (at most "
+                              f"{MAX_INDICATOR_WEIGHT:g}), got {value!r}")
 
 
 def _check_names(names: Iterable[str], known: tuple[str, ...], what: str) -> tuple[str, ...]:
@@ -693,7 +699,7 @@ class FitnessSpec(BaseModel):
     dofs: Annotated[tuple[str, ...], BeforeValidator(_as_names)] = Field(
         MOTION, description=f"a list of DoF names ({', '.join(MOTION)})")
     weights: dict[str, float] | None = Field(
-        None, description="a number >= 0 per DoF, metric or 'dof.metric'")
+        None, description="a number >= 0 (at most 1e6) per DoF, metric or 'dof.metric'")
     mode: str = Field("additive", description=f"a combination mode ({', '.join(MODES)})")
     ed_window_s: float = Field(DEFAULT_ED_WINDOW_S, gt=0, le=1e6, allow_inf_nan=False,
                                description="a number of seconds > 0")

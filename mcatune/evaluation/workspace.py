@@ -92,6 +92,10 @@ FLAG_THRESHOLD = 0.5
 """A limit flag above this is "limit active" (vendor flags are 0/1)."""
 
 
+MAX_POSE_LIMIT = 100.0
+"""The largest pose limit, m or rad (no motion platform moves 100 m; 100 rad is many turns)."""
+
+
 def _number(value: Any, key: str, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ConfigError(f"{where} {key} must be a finite number, got {value!r}")
@@ -108,9 +112,9 @@ def pose_limit_pair(value: Any, dof: str, where: str) -> tuple[float, float]:
     else:
         hi = _number(value, dof, where)
         lo = -hi
-    if not lo < 0.0 < hi:
+    if not lo < 0.0 < hi or max(-lo, hi) > MAX_POSE_LIMIT:
         raise ConfigError(f"{where} {dof} must be > 0 (or [lower < 0, upper > 0]) around "
-                          f"neutral, got {value!r}")
+                          f"neutral, at most {MAX_POSE_LIMIT:g} m or rad, got {value!r}")
     return lo, hi
 
 

@@ -86,11 +86,27 @@ def _optimizer_names(names: tuple[str, ...]) -> tuple[str, ...]:
     return names
 
 
+MAX_BOUND_MAGNITUDE = 1e12
+"""The largest magnitude of a search bound: no washout parameter (a gain, a frequency in
+rad/s, a time in s, a limit in m/s^2) is near it; beyond it a bound is a typo."""
+MIN_RELATIVE_SPAN = 1e6 * float(np.finfo(float).eps)
+"""The smallest span of a search bound relative to its magnitude (2.2e-10): below it the
+optimizer's coordinates round to a handful of representable numbers."""
+MIN_SPAN = 1e-12
+"""The smallest absolute span of a search bound (no parameter is tuned finer)."""
+
+
 def _pair(value: tuple[float, float]) -> tuple[float, float]:
-    lo, hi = value
+    lo, hi = float(value[0]), float(value[1])
     if not lo < hi:
         raise ValueError("[lower, upper] with lower < upper")
-    return float(lo), float(hi)
+    if max(abs(lo), abs(hi)) > MAX_BOUND_MAGNITUDE:
+        raise ValueError(f"[lower, upper] within +-{MAX_BOUND_MAGNITUDE:g}")
+    if hi - lo <= MIN_RELATIVE_SPAN * max(abs(lo), abs(hi)) or hi - lo < MIN_SPAN:
+        raise ValueError(f"[lower, upper] with a span above float resolution (upper - lower "
+                         f">= {MIN_SPAN:g} and > {MIN_RELATIVE_SPAN:.1e} x the larger "
+                         "magnitude)")
+    return lo, hi
 
 
 def as_tuple(value: Any) -> Any:
@@ -120,20 +136,45 @@ SCHEDULER_PATTERN = re.compile(
 """A dask scheduler address: an optional protocol, a host (name, IPv4 or [IPv6]) and a
 port, e.g. ``tcp://10.0.0.5:8786`` or ``localhost:8786``."""
 
+MAX_COUNT = 1_000_000_000
+"""The largest count of the config (evaluations, failures, tasks per worker)."""
+MAX_SEED = 2**32 - 1
+"""The largest seed (what every optimizer's generator takes)."""
+DAY_S = 86_400.0
+"""The longest timeout of one evaluation (``[execution] timeout_s``, ``first_timeout_s``)."""
+MAX_RUN_TIME_S = 366 * DAY_S
+"""The longest time budget of a run (``[optimizer] max_time_s``)."""
+MAX_SOLVER_STEP_S = 1.0
+"""The longest solver step: a washout or platform solved at steps over 1 s follows no
+motion cue (their dynamics are 0.1 to 10 Hz); the trace's own step bounds it too (prepare)."""
+MAX_WEIGHT = 1e12
+"""The largest weight of a penalty or objective term."""
+MAX_MEMORY_MIB = 2.0**30
+"""The largest memory figure in MiB (1 PiB)."""
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Count = Annotated[int, Field(ge=1)]
-NonNegativeInt = Annotated[int, Field(ge=0)]
+Offset = Annotated[float, Field(ge=-100, le=100, allow_inf_nan=False)]
+"""A head offset in m (no simulator's head sits 100 m from its platform's centre)."""
+Weight = Annotated[float, Field(ge=0, le=MAX_WEIGHT, allow_inf_nan=False)]
+Timeout = Annotated[float, Field(gt=0, le=DAY_S, allow_inf_nan=False)]
+RunTime = Annotated[float, Field(gt=0, le=MAX_RUN_TIME_S, allow_inf_nan=False)]
+MemoryMiB = Annotated[float, Field(gt=0, le=MAX_MEMORY_MIB, allow_inf_nan=False)]
+Count = Annotated[int, Field(ge=1, le=MAX_COUNT)]
+NonNegativeInt = Annotated[int, Field(ge=0, le=MAX_COUNT)]
+Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
+SolverStep = Annotated[float, Field(gt=0, le=MAX_SOLVER_STEP_S, allow_inf_nan=False)]
 Text = Annotated[str, Field(min_length=1)]
 SchedulerAddress = Annotated[Text, AfterValidator(_scheduler_address)]
 RunName = Annotated[str, AfterValidator(check_run_name)]
 Pair = Annotated[tuple[Finite, Finite], BeforeValidator(as_tuple), AfterValidator(_pair)]
 Names = Annotated[tuple[Text, ...], BeforeValidator(as_tuple)]
+
 OptimizerNames = Annotated[tuple[Text, ...], BeforeValidator(_names),
                            AfterValidator(_optimizer_names)]
 PathValue = Annotated[Path, BeforeValidator(as_path)]
-Step = Annotated[Positive | None, BeforeValidator(lambda v: None if v == "fmu" else v)]
+Step = Annotated[SolverStep | None, BeforeValidator(lambda v: None if v == "fmu" else v)]
 """A solver step in s; ``"fmu"`` in the config (None here): the FMU's own step."""
 
 

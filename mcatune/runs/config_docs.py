@@ -19,6 +19,7 @@ from mcatune.runs.tune_config import (
     field_class,
     table_keys,
 )
+from mcatune.tuning.fidelity import DESCRIPTIONS as SCREENING_DESCRIPTIONS
 from mcatune.tuning.fidelity import ScreeningSpec
 from mcatune.tuning.optimizers import MULTI_OBJECTIVE_OPTIMIZERS, OPTIMIZERS, option_model
 
@@ -36,9 +37,17 @@ def config_reference() -> str:
              "print(config_reference(), end='')\" > docs/config.md`; a test checks this file "
              "is the schema's text). A key left out takes its default; a bad value is one "
              "line naming the file and the key path, e.g. `x.toml: [run] seed: expected an "
-             "integer >= 0, got -1`. A run's `config.toml` is its config resolved: every key "
-             "explicit, every path absolute. `docs/runs.md` explains the run and its folder.",
-             ""]
+             "integer >= 0 (at most 4294967295), got -1`. A run's `config.toml` is its config "
+             "resolved: every key explicit, every path absolute. `docs/runs.md` explains the "
+             "run and its folder.", "",
+             "Every number has a type and a range: an integer key takes no `1e9` or `3.7`; "
+             "timeouts are at most a day, solver steps at most 1 s and (checked with the "
+             "traces, before the run) at most the trace's sample step; a search bound lies "
+             "within +-1e12 and spans more than float resolution. `[execution] n_workers` "
+             "beyond the CPUs a process pool (or a local dask cluster) can use is capped to "
+             "them, with a warning. Before an optimizer allocates its population, its memory "
+             "(population x free parameters x 8 bytes x the optimizer's factor) is estimated; "
+             "more than half the machine's available memory is refused in one line.", ""]
     for table, keys in TABLES.items():
         lines += [f"## [{table}]", "", "| key | expected | default |", "|---|---|---|"]
         for name in table_keys(table):
@@ -90,4 +99,4 @@ def _describe(table: str, name: str, field: str | None) -> str:
     model = field_class(WHOLE_TABLES[table])
     if model is not None and issubclass(model, BaseModel):
         return model.model_fields[name].description or ""
-    return "checked by `mcatune.tuning.fidelity.ScreeningSpec` (multi-fidelity screening)"
+    return SCREENING_DESCRIPTIONS.get(name, "checked by `mcatune.tuning.fidelity.ScreeningSpec`")

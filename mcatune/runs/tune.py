@@ -53,7 +53,11 @@ from typing import Any
 from mcatune.errors import ConfigError, FmuError, McatuneError, RunError
 from mcatune.evaluation.evaluate import EvaluationSetup, envelope_certifier
 from mcatune.evaluation.parameters import check_platform_parameters
-from mcatune.evaluation.trace_specs import TraceSpec
+from mcatune.evaluation.trace_specs import (
+    DEFAULT_PLATFORM_SOLVER_STEP_S,
+    DEFAULT_WASHOUT_SOLVER_STEP_S,
+    TraceSpec,
+)
 from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
 from mcatune.fmu.checks import require_platform_fmu
 from mcatune.fmu.instance import FmuInstance, load_model_description
@@ -69,6 +73,7 @@ from mcatune.runs.layout import (
 )
 from mcatune.runs.summary import RunSummary
 from mcatune.runs.tune_config import TuneConfig, resolve_fmu
+from mcatune.signals.traces import Trace
 from mcatune.tuning.durable import sha256_of, write_json
 from mcatune.tuning.executor_config import executor_from_config
 from mcatune.tuning.executors import VectorSpec
@@ -97,7 +102,7 @@ def prepare(config: TuneConfig) -> tuple[EvaluationSetup, SearchSpace]:
     fade-in warns here, once) and the search space."""
     traces = tuple(_resolved(t) for t in config.traces)
     for spec in (*traces, *config.validation):
-        spec.load()  # fail early, with the trace's own message
+        check_solver_steps(config, spec.load())  # fail early, with the trace's own message
     washout = resolve_fmu(config.washout_fmu, config.base_dir)
     platform = resolve_fmu(config.platform_fmu, config.base_dir)
     _check_platform(platform, config.platform_mapping)
@@ -217,6 +222,22 @@ def check_scheduler(config: TuneConfig, timeout_s: float = SCHEDULER_TIMEOUT_S) 
                           f"{address} within {timeout_s:g} s ({reason})") from None
 
 
+def check_solver_steps(config: TuneConfig, trace: Trace) -> None:
+    """A solver step longer than the trace's sample step does nothing the sample step does
+    not (the FMU takes ``ceil(sample step / solver step)`` sub-steps: one): a ConfigError
+    naming the key and the trace. The default (10 ms, one sub-step per 100 Hz sample) is
+    kept for finer traces too."""
+    defaults = {"washout": DEFAULT_WASHOUT_SOLVER_STEP_S,
+                "platform": DEFAULT_PLATFORM_SOLVER_STEP_S}
+    for table in ("washout", "platform"):
+        step = getattr(config, f"{table}_solver_step_s")
+        if step is not None and step != defaults[table] and step > trace.dt_s * (1 + 1e-9):
+            raise ConfigError(f"{config.source}: [{table}] solver_step_s = {step:g} s is "
+                              "longer than the "
+                              f"sample step of trace '{trace.name}' ({trace.dt_s:g} s); "
+                              "give at most that (or \"fmu\")")
+
+
 def _check_envelope(setup: EvaluationSetup) -> None:
     """Build the envelope certifier once, here, so that a washout or platform it cannot
     certify (a washout other than the classical one, a platform without actuator outputs
@@ -246,8 +267,11 @@ def _search_space(config: TuneConfig, washout: Path) -> SearchSpace:
     be a fixed tunable parameter of the FMU)."""
     outside = {n: float(config.values[n]) for n in config.outside_range}
     inside = {k: v for k, v in config.values.items() if k not in outside}
-    space = search_space_from_fmu(washout, free=config.free, bounds=config.bounds,
-                                  values=inside)
+    try:
+        space = search_space_from_fmu(washout, free=config.free, bounds=config.bounds,
+                                      values=inside)
+    except ConfigError as exc:  # said after the config file, with the FMU it was read from
+        raise ConfigError(f"{config.source}: {exc} (of {washout.name})") from None
     for name in outside:
         if name in space.names:
             raise ConfigError(f"[search] outside_range: {name!r} is a free parameter (a "

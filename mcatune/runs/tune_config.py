@@ -20,8 +20,10 @@ parameters`` (names and declared ranges, against the platform FMU), the FMU cont
 from __future__ import annotations
 
 import dataclasses
+import os
 import tomllib
 import typing
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -33,6 +35,7 @@ from pydantic import (
     ConfigDict,
     Field,
     InstanceOf,
+    PrivateAttr,
     ValidationError,
     ValidationInfo,
     field_serializer,
@@ -64,17 +67,21 @@ from mcatune.runs.config import (
     TRACE_KEYS,
     Count,
     Finite,
+    MemoryMiB,
     Names,
-    NonNegative,
     NonNegativeInt,
+    Offset,
     OptimizerNames,
     Pair,
     PathValue,
-    Positive,
     RunName,
+    RunTime,
     SchedulerAddress,
+    Seed,
     Step,
     Text,
+    Timeout,
+    Weight,
     as_specs,
     as_tuple,
     expected,
@@ -133,6 +140,19 @@ def resolve_fmu(spec: str, base: Path) -> Path:
     return ensure_fmu(spec)
 
 
+class ConfigWarning(UserWarning):
+    """A config value the run changes to one it can use (said once, when it is read)."""
+
+
+def usable_workers(executor: str, scheduler: str | None) -> int | None:
+    """The most workers ``executor`` can use here: the machine's CPUs for a process pool
+    or a local dask cluster (each worker a process busy on one evaluation), None where the
+    cluster decides (a dask scheduler) or the count does nothing (serial)."""
+    if executor == "process" or (executor == "dask" and scheduler is None):
+        return os.cpu_count() or 1
+    return None
+
+
 def _fmu_value(spec: str, base: Path) -> str:
     if spec.endswith(".fmu"):
         p = Path(spec)
@@ -158,7 +178,7 @@ class TuneConfig(BaseModel):
     name: RunName = key("run.name", description="a plain run name")
     output_dir: PathValue = key("run.output_dir", default_factory=lambda: Path.cwd() / "runs",
                                 description="a folder name (relative to the config)")
-    seed: NonNegativeInt = key("run.seed", 1, "an integer >= 0")
+    seed: Seed = key("run.seed", 1, "an integer >= 0 (at most 4294967295)")
     trace_path: PathValue | None = Field(None, exclude=True, description=(
         "the first tuning trace's file; another file than the first trace's makes a "
         "single-trace config on it"))
@@ -175,19 +195,21 @@ class TuneConfig(BaseModel):
                             "a .fmu file name or a Modelica class name")
     washout_solver_step_s: Step = key(
         "washout.solver_step_s", DEFAULT_WASHOUT_SOLVER_STEP_S,
-        'a number of seconds > 0 (or "fmu": the FMU\'s own)')
+        'a number of seconds > 0 (at most 1 and the trace\'s step; or "fmu": the FMU\'s own)')
     platform_fmu: Text = key("platform.fmu", DEFAULT_PLATFORM,
                              "a .fmu file name or a Modelica class name")
     platform_mapping: PathValue | None = key("platform.mapping", None,
                                              "a mapping TOML file name")
-    head_offset_m: Annotated[tuple[Finite, Finite, Finite], BeforeValidator(as_tuple)] = key(
-        "platform.head_offset_m", (0.0, 0.0, 0.0), "[x, y, z]: three numbers in m")
+    head_offset_m: Annotated[tuple[Offset, Offset, Offset], BeforeValidator(as_tuple)] = key(
+        "platform.head_offset_m", (0.0, 0.0, 0.0), "[x, y, z]: three numbers in m (within "
+        "+-100)")
     platform_solver_step_s: Step = key(
         "platform.solver_step_s", DEFAULT_PLATFORM_SOLVER_STEP_S,
-        'a number of seconds > 0 (or "fmu": the FMU\'s own)')
+        'a number of seconds > 0 (at most 1 and the trace\'s step; or "fmu": the FMU\'s own)')
     platform_parameters: dict[str, Finite] = key(
         "platform.parameters", {}, "a number per platform FMU parameter, e.g. { stroke = 0.4 }")
-    free: Names | None = key("search.free", None, '"all" or a list of parameter names')
+    free: Names | None = key(
+        "search.free", None, '"all" or a list of parameter names')
     bounds: dict[str, Pair] = key("search.bounds", {},
                                   "[lower, upper] per parameter: two numbers, lower < upper")
     values: dict[str, Finite] = key("search.values", {}, "a number per parameter")
@@ -199,9 +221,9 @@ class TuneConfig(BaseModel):
     optimizers: OptimizerNames = key("optimizer.names", (AUTO_OPTIMIZER,),
                                      'a list of optimizer names (or "auto")')
     max_evaluations: Count | None = key("optimizer.max_evaluations", DEFAULT_MAX_EVALUATIONS,
-                                        "an integer >= 1")
-    max_time_s: Positive | None = key("optimizer.max_time_s", None,
-                                      "a number of seconds > 0")
+                                        "an integer >= 1 (at most 1000000000)")
+    max_time_s: RunTime | None = key("optimizer.max_time_s", None,
+                                     "a number of seconds > 0 (at most 366 days, 31622400)")
     optimizer_options: dict[str, dict[str, Any]] = key(
         "optimizer.options", {}, "a table of options per optimizer")
     objectives: Annotated[Any, BeforeValidator(as_tuple)] = key(
@@ -212,29 +234,31 @@ class TuneConfig(BaseModel):
                       f"one of {', '.join(SELECTION_RULES)} (multi-objective optimizers)")
     executor: Literal["serial", "process", "dask"] = key(
         "execution.kind", "process", 'one of "serial", "process", "dask"')
-    n_workers: Count | None = key("execution.n_workers", None,
-                                  "an integer >= 1 (leave it out for one worker per CPU)")
+    n_workers: Count | None = key(
+        "execution.n_workers", None, "an integer >= 1 (leave it out for one worker per CPU; "
+        "more than the CPUs are capped)")
     scheduler: SchedulerAddress | None = key(
         "execution.scheduler", None, "a dask scheduler address such as tcp://host:8786")
     max_tasks_per_child: Count | None = key("execution.max_tasks_per_child", None,
-                                            "an integer >= 1")
-    timeout_s: Positive | None = key("execution.timeout_s", None, "a number of seconds > 0")
-    first_timeout_s: Positive | None = key("execution.first_timeout_s", None,
-                                           "a number of seconds > 0")
+                                            "an integer >= 1 (at most 1000000000)")
+    timeout_s: Timeout | None = key("execution.timeout_s", None,
+                                    "a number of seconds > 0 (at most a day, 86400)")
+    first_timeout_s: Timeout | None = key("execution.first_timeout_s", None,
+                                          "a number of seconds > 0 (at most a day, 86400)")
     in_process: bool = key("execution.in_process", False, "true or false")
-    max_memory_growth_mib: Positive | None = key("execution.max_memory_growth_mib", None,
-                                                 "a number of MiB > 0")
+    max_memory_growth_mib: MemoryMiB | None = key("execution.max_memory_growth_mib", None,
+                                                  "a number of MiB > 0 (at most 2^30)")
     ship_files: bool | None = key("execution.ship_files", None,
                                   "true or false")
     allowed_failures: NonNegativeInt | None = key(
-        "execution.allowed_failures", None, "an integer >= 0")
+        "execution.allowed_failures", None, "an integer >= 0 (at most 1000000000)")
     allow_remote_plain: bool = key("execution.allow_remote_plain", False, "true or false")
     tls_ca_file: PathValue | None = key("execution.tls_ca_file", None, "a PEM file name")
     tls_cert_file: PathValue | None = key("execution.tls_cert_file", None, "a PEM file name")
     tls_key_file: PathValue | None = key("execution.tls_key_file", None, "a PEM file name")
     omct_criteria: PathValue | None = key(
         "frequency.criteria", None, 'a criteria TOML file name or "default"')
-    omct_weight: NonNegative = key("frequency.weight", 0.0, "a number >= 0")
+    omct_weight: Weight = key("frequency.weight", 0.0, "a number >= 0 (at most 1e12)")
     omct_mode: Literal["penalty", "constraint"] = key("frequency.mode", "penalty",
                                                       '"penalty" or "constraint"')
     workspace: WorkspaceSpec = key("workspace", default_factory=WorkspaceSpec,
@@ -245,6 +269,8 @@ class TuneConfig(BaseModel):
         "envelope", None, "the vehicle's envelope (EnvelopeSpec), every channel resolved")
     screening: InstanceOf[ScreeningSpec] | None = key(
         "screening", None, "multi-fidelity screening (ScreeningSpec; opt-in)")
+
+    _source: str = PrivateAttr("TuneConfig")
 
     # --- checks and resolution ------------------------------------------------------
 
@@ -270,6 +296,17 @@ class TuneConfig(BaseModel):
         if data.get("omct_criteria") == "default":
             data["omct_criteria"] = None
         return data
+
+    @field_validator("free")
+    @classmethod
+    def _some_free(cls, value: tuple[str, ...] | None, info: ValidationInfo
+                   ) -> tuple[str, ...] | None:
+        """A file names at least one free parameter (in Python, ``free=()`` fixes every
+        parameter: a simulation of one set)."""
+        if value == () and (info.context or {}).get("tables"):
+            raise problem('name at least one parameter (or "all": every tunable one); an '
+                          "empty list leaves nothing to tune", "search", "free")
+        return value
 
     @field_validator("outside_range")
     @classmethod
@@ -299,10 +336,17 @@ class TuneConfig(BaseModel):
     def _check(self, info: ValidationInfo) -> TuneConfig:
         """The rules across keys; the traces made consistent (``trace_path``, labels)."""
         where = (info.context or {}).get("where", "TuneConfig")
+        self._source = where
         if self.max_evaluations is None and self.max_time_s is None:
             raise ConfigError(f"{where}: [optimizer] needs max_evaluations or max_time_s")
         if self.in_process and self.executor != "serial":
             raise ConfigError(f'{where}: [execution] in_process is only for kind = "serial"')
+        usable = usable_workers(self.executor, self.scheduler)
+        if self.n_workers is not None and usable is not None and self.n_workers > usable:
+            warnings.warn(f"{where}: [execution] n_workers = {self.n_workers} is more than "
+                          f"this machine's {usable} CPU(s) can run; using {usable}",
+                          ConfigWarning, stacklevel=2)
+            object.__setattr__(self, "n_workers", usable)
         traces = self.traces
         if self.trace_path is None and not traces:
             raise ConfigError(f"{where}: [trace] path is missing (or paths = [...], or "
@@ -492,7 +536,14 @@ class TuneConfig(BaseModel):
         fields = {name: getattr(self, name) for name in type(self).model_fields}
         if "traces" in changes and "trace_path" not in changes:
             fields["trace_path"] = None
-        return type(self)(**{**fields, **changes})
+        new = type(self)(**{**fields, **changes})
+        new._source = self._source
+        return new
+
+    @property
+    def source(self) -> str:
+        """Where the config was read from (its file), for errors found later (prepare)."""
+        return self._source
 
     def with_optimizer_for(self, n_free: int) -> TuneConfig:
         """``names = "auto"`` (the default) resolved once the search space is known: the

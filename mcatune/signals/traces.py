@@ -274,8 +274,9 @@ def validated_trace(
     if (steps <= 0).any():
         i = int(np.argmax(steps <= 0)) + 1
         raise TraceError(
-            f"{where}: {column_label(TIME_COLUMN)}, {row_label(i)}: time {t[i]!r} s does not "
-            f"increase (previous {t[i - 1]!r} s); time must be strictly increasing"
+            f"{where}: {column_label(TIME_COLUMN)}, {row_label(i)}: time {float(t[i])!r} s "
+            f"does not increase (previous {float(t[i - 1])!r} s); time must be strictly "
+            "increasing"
         )
     for cols, limit, unit in (
         (SPECIFIC_FORCE, MAX_SPECIFIC_FORCE_M_S2, "m/s^2 (10 g)"),

@@ -62,6 +62,23 @@ CHEAP_AGREEMENT_RELATIVE = 1e-3
 """What the cheap fidelity is held to (tests): its fidelity within this fraction of the
 full evaluation's on a smooth trace; measured on the lap, median 2e-4 to 5e-4 (every 4th
 sample) and 3e-5 to 9e-5 (every 2nd), largest near the best known set 2e-3 and 5e-4."""
+MAX_DECIMATION = 1000
+"""The largest decimation (beyond it a trace keeps a handful of samples)."""
+MAX_STEP_S = 1.0
+"""The longest cheap solver step (as ``[washout] solver_step_s``)."""
+MAX_MARGIN = 1e6
+"""The largest relative margin (beyond it every candidate passes the screen)."""
+MAX_TOP_K = 1_000_000
+"""The largest top_k."""
+DESCRIPTIONS = {
+    "decimation": f"an integer >= 1 (keep every n-th trace sample; at most {MAX_DECIMATION})",
+    "washout_solver_step_s": f"a number of seconds > 0 (at most {MAX_STEP_S:g})",
+    "platform_solver_step_s": f"a number of seconds > 0 (at most {MAX_STEP_S:g})",
+    "policy": f"one of {', '.join(POLICIES)}",
+    "margin": f"a number >= 0 (relative; at most {MAX_MARGIN:g})",
+    "top_k": f"an integer >= 1 (at most {MAX_TOP_K})",
+}
+"""What each ``[screening]`` key expects (``docs/config.md``)."""
 KEYS = ("decimation", "washout_solver_step_s", "platform_solver_step_s", "policy", "margin",
         "top_k")
 
@@ -80,26 +97,28 @@ class ScreeningSpec:
     def __post_init__(self) -> None:
         where = "[screening]"
         d = self.decimation
-        if isinstance(d, bool) or not isinstance(d, int) or d < 1:
+        if isinstance(d, bool) or not isinstance(d, int) or not 1 <= d <= MAX_DECIMATION:
             raise ConfigError(f"{where} decimation must be an integer >= 1 (keep every n-th "
-                              f"trace sample), got {d!r}")
+                              f"trace sample; at most {MAX_DECIMATION}), got {d!r}")
         for key in ("washout_solver_step_s", "platform_solver_step_s"):
             step = getattr(self, key)
             if isinstance(step, bool) or not isinstance(step, (int, float)) \
-                    or not math.isfinite(step) or step <= 0:
-                raise ConfigError(f"{where} {key} must be a positive number of seconds, "
-                                  f"got {step!r}")
+                    or not math.isfinite(step) or not 0 < step <= MAX_STEP_S:
+                raise ConfigError(f"{where} {key} must be a positive number of seconds (at "
+                                  f"most {MAX_STEP_S:g}), got {step!r}")
             object.__setattr__(self, key, float(step))
         if self.policy not in POLICIES:
             raise ConfigError(f"{where} policy must be one of {', '.join(POLICIES)}, got "
                               f"{self.policy!r}")
         m = self.margin
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m) \
-                or m < 0:
-            raise ConfigError(f"{where} margin must be a number >= 0 (relative), got {m!r}")
+                or not 0 <= m <= MAX_MARGIN:
+            raise ConfigError(f"{where} margin must be a number >= 0 (relative, at most "
+                              f"{MAX_MARGIN:g}), got {m!r}")
         k = self.top_k
-        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
-            raise ConfigError(f"{where} top_k must be an integer >= 1, got {k!r}")
+        if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= MAX_TOP_K:
+            raise ConfigError(f"{where} top_k must be an integer >= 1 (at most {MAX_TOP_K}), "
+                              f"got {k!r}")
         object.__setattr__(self, "margin", float(m))
 
     @classmethod

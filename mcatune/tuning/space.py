@@ -154,14 +154,15 @@ def search_space_from_parameters(
                 lo, hi = (float(v) for v in bounds[name])
             except (TypeError, ValueError) as exc:
                 raise ConfigError(
-                    f"bounds of {name!r} must be two numbers, got {bounds[name]!r}"
+                    f"[search] bounds.{name}: must be two numbers, got {bounds[name]!r}"
                 ) from exc
             if not lo < hi:
-                raise ConfigError(f"bounds of {name!r}: lower {lo} must be below upper {hi}")
+                raise ConfigError(f"[search] bounds.{name}: lower {lo:g} must be below upper "
+                                  f"{hi:g}")
             if lo < p.lower or hi > p.upper:
                 raise ConfigError(
-                    f"bounds of {name!r}: [{lo}, {hi}] lie outside its declared range "
-                    f"[{p.lower}, {p.upper}]"
+                    f"[search] bounds.{name}: [{lo:g}, {hi:g}] lies outside its declared "
+                    f"range [{p.lower:g}, {p.upper:g}]"
                 )
             p = Parameter(p.name, lo, hi, p.default, p.unit, p.description)
         chosen.append(p)
@@ -173,8 +174,8 @@ def search_space_from_parameters(
         v = float(values.get(name, p.default))
         if not p.lower <= v <= p.upper:
             raise ConfigError(
-                f"fixed value of {name!r}: {v} lies outside its declared range "
-                f"[{p.lower}, {p.upper}]"
+                f"[search] values.{name}: fixed value {v:g} lies outside its declared range "
+                f"[{p.lower:g}, {p.upper:g}]"
             )
         fixed[name] = v
     return SearchSpace(tuple(chosen), fixed)

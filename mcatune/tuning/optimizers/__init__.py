@@ -12,9 +12,12 @@ from __future__ import annotations
 
 import functools
 import inspect
+import math
+import os
 import typing
 from typing import Any
 
+import numpy as np
 from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
@@ -129,22 +132,29 @@ def option_model(name: str) -> type[BaseModel]:
         hint = hints.get(key, Any)
         if hint not in _EXPECTED and hint != dict[str, Any] | None:
             hint = Any  # an array, a tuple or a sequence: the optimizer checks its form
-        bound = {"le": MAX_COUNT_OPTION} if hint in (int, int | None) else {}
+        bound: dict[str, Any] = ({"le": MAX_COUNT_OPTION} if hint in (int, int | None) else
+                                 {"ge": -MAX_FLOAT_OPTION, "le": MAX_FLOAT_OPTION,
+                                  "allow_inf_nan": False} if hint in (float, float | None)
+                                 else {})
         fields[key] = (hint, Field(default, description=_EXPECTED.get(hint, ""), **bound))
     return create_model(f"{cls.__name__}Options",
                         __config__=ConfigDict(strict=True, extra="forbid",
                                               arbitrary_types_allowed=True), **fields)
 
 
-_EXPECTED: dict[Any, str] = {int: "an integer", float: "a number", bool: "true or false",
-                             str: "a string", int | None: "an integer",
-                             float | None: "a number"}
-"""How an option's error says its declared type."""
-
-
 MAX_COUNT_OPTION = 1_000_000
 """The largest integer option (a population, a batch, a number of points): a typo of
 ``1e9`` or ``1000000000`` would otherwise try to allocate tens of GiB."""
+MAX_FLOAT_OPTION = 1e12
+"""The largest magnitude of a number option (a step size, a rate, a factor)."""
+
+_EXPECTED: dict[Any, str] = {int: "an integer (at most 1000000)",
+                             float: "a number (finite, within +-1e12)",
+                             bool: "true or false", str: "a string",
+                             int | None: "an integer (at most 1000000)",
+                             float | None: "a number (finite, within +-1e12)"}
+"""How an option's error says its declared type."""
+
 
 
 def option_problem(exc: ValidationError, name: str) -> tuple[str, str]:
@@ -159,9 +169,82 @@ def option_problem(exc: ValidationError, name: str) -> tuple[str, str]:
     info = model.model_fields.get(str(err["loc"][0])) if err["loc"] else None
     expected = (info.description if info is not None and info.description
                 else err["msg"].lower())
-    if err["type"] == "less_than_equal":
-        expected = f"{expected} <= {MAX_COUNT_OPTION:,}"
     return key, f"{key} must be {expected}, got {err.get('input')!r}"
+
+
+POPULATION_ARRAYS: dict[str, int] = {"ga": 4, "cmaes": 6, "de": 4, "nsga2": 6, "tpe": 4,
+                                     "montecarlo": 2, "grid": 2}
+"""The optimizer's factor: how many (population x free parameters) float arrays it holds at
+once (parents, offspring, their sort and selection copies; CMA-ES also its samples in both
+coordinate systems), rounded up."""
+MEMORY_SHARE = 0.5
+"""The share of the machine's available memory a population may take (the evaluations,
+the FMUs and the workers need the rest)."""
+
+
+def largest_population(name: str, dim: int, options: dict[str, Any]) -> float:
+    """The largest population (vectors held at once) ``name`` allocates with ``options`` on
+    ``dim`` free parameters: its population or batch, NSGA-II's with its offspring,
+    CMA-ES's last IPOP restart (``population_size x popsize_factor ** restarts``)."""
+    if name == "cmaes":
+        pop = float(options.get("population_size") or 4 + int(3 * math.log(max(dim, 1))))
+        if options.get("restarts") and options.get("restart_strategy", "ipop") in (
+                "ipop", "bipop"):
+            factor = float(options.get("popsize_factor", 2.0))
+            try:
+                pop *= factor ** int(options["restarts"])
+            except OverflowError:
+                return math.inf
+        return pop
+    if name == "de":
+        return float(options.get("population_size") or 15 * dim)
+    if name == "nsga2":
+        pop = int(options.get("population_size", 20))
+        return float(pop + int(options.get("n_offsprings") or pop))
+    if name in ("ga",):
+        return float(options.get("population_size", 20))
+    return float(options.get("batch_size", 20 if name != "tpe" else 8))
+
+
+def population_bytes(name: str, dim: int, options: dict[str, Any]) -> float:
+    """Memory a population takes: population x free parameters x 8 bytes x the optimizer's
+    factor (:data:`POPULATION_ARRAYS`)."""
+    return largest_population(name, dim, options) * dim * 8 * POPULATION_ARRAYS.get(name, 4)
+
+
+def available_memory_bytes() -> int | None:
+    """The memory the machine can still give (Linux ``MemAvailable``), None when unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_population_memory(name: str, dim: int, options: dict[str, Any]) -> None:
+    """A ConfigError of one line when the population ``options`` ask for does not fit in
+    :data:`MEMORY_SHARE` of the available memory (before anything is allocated)."""
+    need = population_bytes(name, dim, options)
+    have = available_memory_bytes()
+    if have is None or need <= MEMORY_SHARE * have:
+        return
+    pop = largest_population(name, dim, options)
+    size = "more than 1e300" if not math.isfinite(pop) else f"{pop:,.0f}"
+    raise ConfigError(
+        f"optimizer {name!r}: a population of {size} x {dim} parameters needs "
+        f"{_gib(need)} GiB, more than this machine can hold ({_gib(have)} GiB available); "
+        "lower population_size (or batch_size, restarts, popsize_factor) in "
+        f"[optimizer.options.{name}]")
+
+
+def _gib(n_bytes: float) -> str:
+    return "inf" if not math.isfinite(n_bytes) else f"{n_bytes / 2**30:.3g}"
 
 
 def make_optimizer(
@@ -177,6 +260,7 @@ def make_optimizer(
         option_model(name).model_validate(options)
     except ValidationError as exc:
         raise ConfigError(f"optimizer {name!r}: {option_problem(exc, name)[1]}") from None
+    check_population_memory(name, int(np.size(lower)), options)
     try:
         return cls(lower, upper, seed=seed, **options)
     except (TypeError, ValueError) as exc:  # a value the optimizer itself refuses
@@ -202,6 +286,7 @@ __all__ = [
     "Progress",
     "ProgressBar",
     "default_method",
+    "check_population_memory",
     "default_options",
     "make_optimizer",
     "minimize",

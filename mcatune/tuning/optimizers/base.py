@@ -167,6 +167,9 @@ class Optimizer(ABC):
     def __init__(self, lower: ArrayLike, upper: ArrayLike, *, seed: int = 0) -> None:
         self.lower = np.asarray(lower, dtype=float).reshape(-1)
         self.upper = np.asarray(upper, dtype=float).reshape(-1)
+        if self.lower.size == 0 and self.upper.size == 0:
+            raise ConfigError("no free parameter to tune: [search] free: name at least one "
+                              "parameter")
         if self.lower.shape != self.upper.shape or self.lower.size == 0:
             raise ConfigError(
                 f"bounds must be two non-empty vectors of equal length, got "
