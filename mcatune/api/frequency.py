@@ -17,6 +17,7 @@ import numpy as np
 
 from mcatune.api.runs import ConfigLike, load_config, open_run
 from mcatune.errors import ConfigError, RunError
+from mcatune.files import write_whole
 from mcatune.frequency.criteria import Criteria, load_criteria
 from mcatune.frequency.omct import omct_model
 from mcatune.frequency.omct_report import bode_text, plot_omct
@@ -99,5 +100,6 @@ def bode(values: Mapping[str, float] | None = None, *, config: ConfigLike | None
                             fmu_path=washout)
     out = Bode(result, ranges, dict(params), Path(plot) if plot is not None else None)
     if out.plot is not None:
-        out.figure().savefig(out.plot, format=fmt)
+        fig = out.figure()
+        write_whole(out.plot, lambda p: fig.savefig(p, format=fmt), chosen_by="--plot")
     return out

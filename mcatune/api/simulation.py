@@ -27,6 +27,7 @@ from mcatune.delivery.parameter_sets import load_parameter_file, run_best_set
 from mcatune.errors import ConfigError, RunError
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator, combine_traces
 from mcatune.evaluation.isolated import simulate_isolated
+from mcatune.files import WriteError, write_whole
 from mcatune.fmu.parameters import tunable_parameters
 from mcatune.report.result_view import check_plot_path, save_plot
 from mcatune.runs.run import Run
@@ -202,10 +203,18 @@ def result_record(res: Any, setup: EvaluationSetup) -> dict[str, Any]:
 
 
 def _write(out: Path, res: Any, setup: EvaluationSetup) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    res.signals().to_csv(out / SIGNALS_FILE, index=False, float_format="%.10g")
-    res.indicators.to_csv(out / INDICATORS_FILE)
-    write_json(out / RESULT_FILE, result_record(res, setup))  # atomic; NaN, inf as null
+    """The three files of ``out``, each whole (:func:`mcatune.files.write_whole`): a full
+    disk keeps any previous file and is one line naming the file and ``--out``."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise WriteError(out, exc, "--out") from exc
+    signals = res.signals()
+    write_whole(out / SIGNALS_FILE, lambda p: signals.to_csv(p, index=False,
+                                                             float_format="%.10g"),
+                chosen_by="--out")
+    write_whole(out / INDICATORS_FILE, lambda p: res.indicators.to_csv(p), chosen_by="--out")
+    write_json(out / RESULT_FILE, result_record(res, setup), "--out")  # NaN, inf as null
 
 
 def _evaluate(setup: EvaluationSetup, params: dict[str, float], isolated: bool,

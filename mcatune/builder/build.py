@@ -17,6 +17,7 @@ from pathlib import Path
 import casadi as ca
 
 from mcatune.errors import CompilerNotFoundError, ExportError
+from mcatune.files import write_whole
 
 from .model import (
     SOLVER_STEP_DEFAULT_S,
@@ -364,10 +365,12 @@ def _package(solved: SolvedModel, ident: str, guid: str, digest: str, compiler: 
     )
     (root / LINEAR_RESOURCE).write_text(json.dumps(linear_resource(solved)))
     # A name of this process's own: two processes building the same model at once (test
-    # workers, parallel runs) must not write into one zip; the last replace wins, whole.
-    partial = fmu_path.with_name(f"{fmu_path.name}.{os.getpid()}.part")
-    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-        for path in sorted(root.rglob("*")):
-            if path.is_file():
-                zf.write(path, path.relative_to(root).as_posix())
-    os.replace(partial, fmu_path)
+    # workers, parallel runs) must not write into one zip; the last replace wins, whole
+    # (a full disk keeps the previous FMU and names the file).
+    def _zip(partial: Path) -> None:
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+            for path in sorted(root.rglob("*")):
+                if path.is_file():
+                    zf.write(path, path.relative_to(root).as_posix())
+
+    write_whole(fmu_path, _zip)

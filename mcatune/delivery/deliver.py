@@ -13,7 +13,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import re
 import shutil
 import tempfile
@@ -24,6 +23,7 @@ from typing import Any
 
 from mcatune.delivery.parameter_sets import ParameterSet, run_best_set
 from mcatune.errors import ConfigError, ExportError, RunError
+from mcatune.files import write_whole
 from mcatune.version import __version__
 
 FORMATS: dict[str, str] = {"json": ".json", "csv": ".csv", "modelica": ".mo", "fmu": ".fmu"}
@@ -115,12 +115,6 @@ def modelica_text(pset: ParameterSet, model: str, name: str) -> str:
     return "\n".join(lines)
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    part = path.with_name(f"{path.name}.{os.getpid()}.part")
-    part.write_bytes(data)
-    os.replace(part, path)
-
-
 def _check_out(out: Path, fmt: str, force: bool) -> None:
     if out.suffix != FORMATS[fmt]:
         raise ConfigError(f"--out {out}: a {fmt} export is written to a {FORMATS[fmt]} file")
@@ -170,7 +164,7 @@ def build_tuned_fmu(pset: ParameterSet, model: str, name: str, out: Path,
         problems = validate_fmu(str(built))
         if problems:
             raise ExportError(f"the exported FMU fails fmpy's validation: {problems[0]}")
-        _write_atomic(out, built.read_bytes())
+        write_whole(out, built.read_bytes(), chosen_by="--out")
     return out
 
 
@@ -193,7 +187,7 @@ def export_parameter_set(pset: ParameterSet, fmt: str, out: str | Path | None = 
         return build_tuned_fmu(pset, model, name, path)
     text = {"json": lambda: json_text(pset, model), "csv": lambda: csv_text(pset),
             "modelica": lambda: modelica_text(pset, model, name)}[fmt]()
-    _write_atomic(path, text.encode("utf-8"))
+    write_whole(path, text, chosen_by="--out")  # whole: a full disk keeps the old file
     return path
 
 

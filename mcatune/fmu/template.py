@@ -22,6 +22,7 @@ from typing import Any
 
 from mcatune.conventions import POSE
 from mcatune.errors import ConfigError, FmuError, RunError
+from mcatune.files import write_whole
 from mcatune.fmu.mapping import CMD_PREFIX, CONTRACT_UNITS, model_description
 from mcatune.fmu.units import UNIT_SCALES, UnitDefinition, fmu_unit_scale, unit_definitions
 
@@ -250,5 +251,5 @@ def write_mapping_template(fmu: str | Path, out: str | Path | None = None,
     if not path.parent.is_dir():
         raise ConfigError(f"--out {path}: directory {path.parent} does not exist")
     text = mapping_template(fmu, path)
-    path.write_text(text, encoding="utf-8")
+    write_whole(path, text, chosen_by="--out")
     return path

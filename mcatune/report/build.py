@@ -25,6 +25,7 @@ from mcatune.evaluation.parameters import declared_range
 from mcatune.evaluation.vestibular import VESTIBULAR_MODEL
 from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_RECORD_KEYS
 from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET
+from mcatune.files import WriteError, write_whole
 from mcatune.frequency.criteria import (
     check,
     criteria_penalty,
@@ -703,13 +704,20 @@ def build_report(run_dir: str | Path, out_dir: str | Path) -> tuple[Path, Path]:
     return write_report(collect(Run.open(run_dir)), out_dir)
 
 
-def write_report(data: ReportData, out_dir: str | Path) -> tuple[Path, Path]:
-    """Write ``report.html`` and ``report.pdf`` of already collected report data."""
+def write_report(data: ReportData, out_dir: str | Path, chosen_by: str | None = None
+                 ) -> tuple[Path, Path]:
+    """Write ``report.html`` and ``report.pdf`` of already collected report data, each
+    whole (:func:`mcatune.files.write_whole`): a full disk leaves the previous report as
+    it was and is one :class:`~mcatune.files.WriteError` naming the file (and
+    ``chosen_by``, the option or key that chose ``out_dir``, when given)."""
     rep = make_report(data)
     html = render_html(rep)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise WriteError(out, exc, chosen_by) from exc
     html_path, pdf_path = out / HTML_NAME, out / PDF_NAME
-    html_path.write_text(html, encoding="utf-8")
-    write_pdf(html, pdf_path)
+    write_whole(html_path, html, chosen_by=chosen_by)
+    write_pdf(html, pdf_path, chosen_by)
     return html_path, pdf_path

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import html as html_lib
 import logging
-import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,6 +20,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from mcatune.errors import McatuneError, RunError
+from mcatune.files import WriteError, write_whole
 from mcatune.report.plots import to_svg
 
 REPORT_TEMPLATE = Path(__file__).parent / "report.html"
@@ -81,9 +81,13 @@ def check_out_dir(out: Path, force: bool) -> None:
 
 
 def prepare_out_dir(out: Path, force: bool) -> None:
-    """Create ``out`` after :func:`check_out_dir`."""
+    """Create ``out`` after :func:`check_out_dir` (a folder that cannot be made is a
+    :class:`~mcatune.files.WriteError` naming it and ``--out``)."""
     check_out_dir(out, force)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise WriteError(out, exc, "--out") from exc
 
 
 PDF_PRODUCER = "WeasyPrint"
@@ -94,13 +98,15 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
-def write_pdf(html: str, path: Path) -> str:
+def write_pdf(html: str, path: Path, chosen_by: str | None = None) -> str:
     """Write ``html`` as the PDF ``path`` with WeasyPrint (relative URLs against its
     folder); returns ``"WeasyPrint <version>"``.
 
     A WeasyPrint that cannot be imported or fails to render is a
-    :class:`~mcatune.errors.McatuneError` naming the file and the reason, and no PDF is
-    left behind (it is written to a temporary name and renamed when complete).
+    :class:`~mcatune.errors.McatuneError` naming the file and the reason; a full disk is
+    a :class:`~mcatune.files.WriteError` naming it (and ``chosen_by``, what chose the
+    folder). Either way no PDF is left behind, and a previous one stays as it was (it is
+    written whole to a temporary name and renamed, :func:`mcatune.files.write_whole`).
     """
     path = Path(path)
     try:
@@ -113,12 +119,12 @@ def write_pdf(html: str, path: Path) -> str:
     logger = logging.getLogger("weasyprint")
     level = logger.level
     logger.setLevel(logging.ERROR)
-    partial = path.with_name(f".{path.name}.{os.getpid()}.part")
     try:
-        weasyprint.HTML(string=html, base_url=str(path.parent)).write_pdf(str(partial))
-        os.replace(partial, path)
+        document = weasyprint.HTML(string=html, base_url=str(path.parent))
+        write_whole(path, lambda tmp: document.write_pdf(str(tmp)), chosen_by=chosen_by)
+    except WriteError:
+        raise
     except Exception as exc:
-        partial.unlink(missing_ok=True)
         raise McatuneError(f"{path}: WeasyPrint failed to render the PDF "
                            f"({_one_line(exc)})") from exc
     finally:
@@ -126,9 +132,12 @@ def write_pdf(html: str, path: Path) -> str:
     return f"{PDF_PRODUCER} {weasyprint.__version__}"
 
 
-def write_page(out: Path, stem: str, html: str) -> tuple[Path, Path]:
-    """Write ``<stem>.html`` and ``<stem>.pdf`` into ``out`` (prepared by the caller)."""
+def write_page(out: Path, stem: str, html: str, chosen_by: str | None = "--out"
+               ) -> tuple[Path, Path]:
+    """Write ``<stem>.html`` and ``<stem>.pdf`` into ``out`` (prepared by the caller),
+    each whole (:func:`mcatune.files.write_whole`); ``chosen_by`` names what chose
+    ``out`` in the message of a failed write."""
     html_path, pdf_path = out / f"{stem}.html", out / f"{stem}.pdf"
-    html_path.write_text(html, encoding="utf-8")
-    write_pdf(html, pdf_path)
+    write_whole(html_path, html, chosen_by=chosen_by)
+    write_pdf(html, pdf_path, chosen_by)
     return html_path, pdf_path

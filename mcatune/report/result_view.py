@@ -26,6 +26,7 @@ from mcatune.conventions import MOTION, POSE, ROTATIONS
 from mcatune.errors import ConfigError, RunError
 from mcatune.evaluation.results import EvaluationResult
 from mcatune.evaluation.workspace import WorkspaceLimits
+from mcatune.files import write_whole
 from mcatune.report.format import fmt
 from mcatune.report.pages import esc, figure_html, page_html
 
@@ -214,14 +215,15 @@ def save_plot(result: EvaluationResult, path: Path, title: str = "",
         fig = plot_result(result, limits)
         if title:
             fig.suptitle(title, fontsize=8)
-        fig.savefig(path, dpi=130)
+        write_whole(path, lambda p: fig.savefig(p, dpi=130), chosen_by="--plot",
+                    keep_suffix=True)
         return path
     figs = figures([Curve("felt", result)], limits)
     body = result_html(result) + "\n" + "\n".join(
         figure_html(f, cap, f"p{i}") for i, (cap, f) in enumerate(figs))
-    path.write_text(page_html(title or "mcatune simulation", "One evaluation: vehicle "
-                              "trace through the washout and platform FMUs.", body),
-                    encoding="utf-8")
+    write_whole(path, page_html(title or "mcatune simulation", "One evaluation: vehicle "
+                                "trace through the washout and platform FMUs.", body),
+                chosen_by="--plot")
     return path
 
 

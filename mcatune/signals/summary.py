@@ -12,8 +12,6 @@ trace starts mid-manoeuvre (:func:`mcatune.signals.start.starts_mid_manoeuvre`).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +19,7 @@ import numpy as np
 
 from mcatune.conventions import MOTION, SPECIFIC_FORCE, G
 from mcatune.errors import ConfigError, RunError
+from mcatune.files import write_whole
 from mcatune.perception import PERCEPTION_THRESHOLDS
 from mcatune.signals.importers import import_trace
 from mcatune.signals.start import REST, UNITS, fade_in, initial_values, starts_mid_manoeuvre
@@ -166,18 +165,6 @@ def check_output(path: Path, suffixes: tuple[str, ...], option: str, force: bool
         raise ConfigError(f"{option} {path}: directory {path.parent} does not exist")
 
 
-def _write_atomic(path: Path, write) -> None:
-    """``write(tmp)`` then rename onto ``path``: no half-written file if it fails."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def trace_command(
     file: str | Path,
     format: str | None = None,
@@ -205,9 +192,11 @@ def trace_command(
     if plot_path is not None:
         fig = plot_trace(trace, original if trace is not original else None)
         fmt = plot_path.suffix.lower().lstrip(".")
-        _write_atomic(plot_path, lambda p: fig.savefig(p, format=fmt, dpi=120))
+        write_whole(plot_path, lambda p: fig.savefig(p, format=fmt, dpi=120),
+                    chosen_by="--plot")
         text += f"\nplot: {plot_path}"
     if out_path is not None:
-        _write_atomic(out_path, lambda p: save_trace(trace, p))
+        write_whole(out_path, lambda p: save_trace(trace, p), chosen_by="--out",
+                    keep_suffix=True)  # .parquet or .csv
         text += f"\ntrace (project format): {out_path}"
     return text

@@ -1,5 +1,6 @@
-"""Durable writes of a run's files: a JSON file replaced whole (a crash leaves the old
-text or the new, never half), the background thread that does a record's fsyncs, and a
+"""Durable writes of a run's files: a JSON file replaced whole (a crash or a full disk
+leaves the old text or the new, never half; :func:`mcatune.files.write_whole`, the one way
+the project writes a file), the background thread that does a record's fsyncs, and a
 file's SHA-256 (the provenance of an FMU or a trace).
 
 Used by the search record (:mod:`mcatune.tuning.records`) and by the run folder around it
@@ -20,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from mcatune.files import write_whole
+
 
 def jsonable(v: Any) -> Any:
     """``v`` as plain JSON values: numpy numbers and arrays as numbers and lists, tuples as
@@ -38,11 +41,12 @@ def jsonable(v: Any) -> Any:
     return str(v)
 
 
-def write_json(path: str | Path, data: Mapping[str, Any]) -> None:
+def write_json(path: str | Path, data: Mapping[str, Any], chosen_by: str | None = None
+               ) -> None:
     """Atomically replace ``path`` with ``data`` as JSON (:func:`jsonable`: numpy values
-    as plain numbers, non-finite numbers as null): a crash leaves the old file or the new
-    one, never half of one."""
-    replace_text(Path(path), json_text(data))
+    as plain numbers, non-finite numbers as null): a crash or a full disk leaves the old
+    file or the new one, never half of one (:func:`replace_text`)."""
+    replace_text(Path(path), json_text(data), chosen_by)
 
 
 def json_text(data: Mapping[str, Any]) -> str:
@@ -50,18 +54,11 @@ def json_text(data: Mapping[str, Any]) -> str:
     return json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n"
 
 
-def replace_text(path: Path, text: str) -> None:
-    """Atomically replace ``path`` with ``text``, on disk (fsync) before the rename."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
+def replace_text(path: Path, text: str, chosen_by: str | None = None) -> None:
+    """Atomically replace ``path`` with ``text``, on disk (fsync) before the rename
+    (:func:`mcatune.files.write_whole`: a failed write is a
+    :class:`~mcatune.files.WriteError` naming the file, the old file intact)."""
+    write_whole(path, text, chosen_by=chosen_by)
 
 
 class Syncer:
