@@ -549,3 +549,20 @@ def test_a_config_remembers_its_file_for_the_checks_of_prepare(tmp_path, trace):
     assert cfg.source == str(path)
     assert cfg.replace(seed=5).source == str(path)  # kept by replace
     assert TuneConfig(name="p", trace_path=trace).source == "TuneConfig"
+
+
+def test_a_population_beyond_memory_is_one_line_naming_the_file_and_writes_nothing(
+        tmp_path, long_trace, capsys):
+    """CMA-ES with 2000 IPOP restarts (each doubling the population): refused by the memory
+    estimate before the run's folder exists."""
+    out = tmp_path / "out"
+    path = tmp_path / "big.toml"
+    path.write_text(config_text(out, long_trace, "optimizer",
+                                'names = ["cmaes"]\noptions = { cmaes = { restarts = 2000 } }'))
+    assert main(["tune", str(path), "--no-report", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"mcatune: error: {path}: [optimizer.options.cmaes]: optimizer "
+                          "'cmaes': a population of more than 1e300 x 1 parameters needs inf "
+                          "GiB, more than this machine can hold"), err
+    assert not out.exists()

@@ -493,7 +493,7 @@ def test_a_population_beyond_the_machines_memory_is_refused_in_one_line_before_a
     with pytest.raises(ConfigError, match=r"^optimizer 'cmaes': a population of .* needs inf "
                                           r"GiB, more than this machine can hold") as info:
         make_optimizer("cmaes", [0.0] * 10, [1.0] * 10, restarts=2000)
-    assert "\n" not in str(info.value) and "[optimizer.options.cmaes]" in str(info.value)
+    assert "\n" not in str(info.value) and "lower population_size" in str(info.value)
     # a population just above half the available memory: refused; one well below: built
     genes = 2000
     too_many = int(have / (genes * 8 * POPULATION_ARRAYS["de"])) + 1

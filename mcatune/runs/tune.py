@@ -326,7 +326,7 @@ def check_optimizers(config: TuneConfig, space: SearchSpace) -> None:
         try:
             make_optimizer(name, space.lower, space.upper, seed=config.seed, **options)
         except ConfigError as exc:
-            raise ConfigError(f"[optimizer.options.{name}]: {exc}") from None
+            raise ConfigError(f"{config.source}: [optimizer.options.{name}]: {exc}") from None
 
 
 def validation_setup(config: TuneConfig, setup: EvaluationSetup) -> EvaluationSetup | None:

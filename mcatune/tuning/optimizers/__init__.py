@@ -239,8 +239,7 @@ def check_population_memory(name: str, dim: int, options: dict[str, Any]) -> Non
     raise ConfigError(
         f"optimizer {name!r}: a population of {size} x {dim} parameters needs "
         f"{_gib(need)} GiB, more than this machine can hold ({_gib(have)} GiB available); "
-        "lower population_size (or batch_size, restarts, popsize_factor) in "
-        f"[optimizer.options.{name}]")
+        "lower population_size (or batch_size, restarts, popsize_factor)")
 
 
 def _gib(n_bytes: float) -> str:
