@@ -186,7 +186,7 @@ class SearchRecord:
         }
         rec = cls(d, space, state)
         rec._acquire()
-        (d / CONFIG_FILE).write_text(config_text)
+        replace_text(d / CONFIG_FILE, config_text)  # whole; a full disk names the file
         rec._rewrite_csv()
         write_json(d / STATE_FILE, state)
         return rec
