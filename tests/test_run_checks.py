@@ -208,9 +208,9 @@ def test_a_run_that_failed_writing_its_first_record_starts_again_under_its_name(
     """, trace_path, out)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == (
-        f"run r: a write in its folder {out / 'r'} failed (File too large); the run folder "
-        f"is in [run] output_dir = {out}; once that is mended, the same command resumes "
-        "the run")
+        f"run r: cannot write {out / 'r' / 'montecarlo' / CONFIG_FILE} (File too large); the "
+        f"run folder is in [run] output_dir = {out}; once that is mended, the same command "
+        "resumes the run")
     left = out / "r"
     assert (left / CONFIG_FILE).is_file() and (left / TRACES_FILE).is_file()
     assert (left / "montecarlo").is_dir() and not (left / "montecarlo" / STATE_FILE).exists()

@@ -470,9 +470,11 @@ RunError naming the file and ``[run] output_dir``."""
 
 
 def _storage_message(run: Run, exc: OSError) -> str:
-    what = (f"cannot write {exc.filename}" if exc.filename else
+    filename = exc.filename or getattr(exc, "path", None)  # a WriteError's path
+    reason = exc.strerror or getattr(exc, "reason", None) or exc
+    what = (f"cannot write {filename}" if filename else
             f"a write in its folder {run.directory} failed")
-    return (f"run {run.name}: {what} ({exc.strerror or exc}); the run folder is in [run] "
+    return (f"run {run.name}: {what} ({reason}); the run folder is in [run] "
             f"output_dir = {run.directory.parent}; once that is mended, the same command "
             "resumes the run")
 
@@ -602,7 +604,7 @@ def _make_folder(directory: Path, config: Any, warm_start: Mapping[str, Any] | N
             _clear_unrecorded(directory, config)
         os.rename(tmp, directory)
     except OSError as exc:
-        reason = exc.strerror or str(exc)
+        reason = exc.strerror or getattr(exc, "reason", None) or str(exc)  # a WriteError's
         if exc.errno == errno.ENAMETOOLONG:
             reason += f" (a run name of {len(directory.name)} characters)"
         raise RunError(f"cannot create run {config.name}: writing {writing} failed "
