@@ -170,7 +170,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
         print(f"  {name} = {best.parameters[name]:.6g}")
     _print_run_facts(run)
     if not args.no_report:
-        html, pdf = write_report(run, args.report_dir)  # the data the verdict was computed from
+        # the data the verdict was computed from
+        html, pdf = write_report(run, args.report_dir, chosen_by="--report-dir")
         print(f"report: {html}\n        {pdf}")
     return 0
 
@@ -258,7 +259,7 @@ def cmd_verdict(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from mcatune.api.runs import write_report  # lazy: 1.1 s (pandas, fmpy, scipy)
 
-    html, pdf = write_report(args.run_dir, args.out)
+    html, pdf = write_report(args.run_dir, args.out, chosen_by="--out")
     print(f"report: {html}\n        {pdf}")
     return 0
 

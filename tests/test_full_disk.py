@@ -211,7 +211,8 @@ def test_report_on_a_full_disk_leaves_the_previous_report_whole(tmp_path, full_d
     proc = run_limited(1 << 40, "report", str(run_dir), "--out", str(out), cwd=tmp_path)
     assert proc.returncode == 2
     line = one_error_line(proc)
-    assert f"cannot write {out / 'report.html'}" in line and "No space left" in line
+    assert f"cannot write {out / 'report.html'} (folder chosen by --out)" in line
+    assert "No space left" in line
     assert (out / "report.html").read_bytes() == html
     assert (out / "report.pdf").read_bytes() == pdf
     assert leftovers(out) == []
@@ -232,6 +233,7 @@ def test_report_past_a_file_size_limit_keeps_the_previous_report(tmp_path):
     proc = run_limited(300 * 1024, "report", str(run_dir), "--out", str(out), cwd=tmp_path)
     assert proc.returncode == 2
     line = one_error_line(proc)
-    assert f"cannot write {out / 'report.html'}" in line and "File too large" in line
+    assert f"cannot write {out / 'report.html'} (folder chosen by --out)" in line
+    assert "File too large" in line
     assert (out / "report.html").read_text() == "<html>the previous report</html>\n"
     assert not (out / "report.pdf").exists() and leftovers(out) == []

@@ -117,17 +117,20 @@ def verdict(path: str | Path | Run) -> dict[str, Any]:
     return open_run(path).verdict()
 
 
-def write_report(run: str | Path | Run, out: str | Path | None = None) -> tuple[Path, Path]:
+def write_report(run: str | Path | Run, out: str | Path | None = None,
+                 chosen_by: str | None = None) -> tuple[Path, Path]:
     """Write the HTML and PDF report of ``run`` (a folder or a :class:`Run`) into ``out``
     (default ``<run>/report/``); (html, pdf). The defaults and the best set are
-    re-evaluated once each (the data a verdict was just computed from is reused).
+    re-evaluated once each (the data a verdict was just computed from is reused). A
+    failed write names the file and ``chosen_by`` (the option that gave ``out``).
 
     Named ``write_report``, not ``report``: ``mcatune.report`` is the report package, which
     Python binds to that attribute of ``mcatune`` once it is imported."""
     from mcatune.report import build  # lazy: +2.3 s (matplotlib, casadi, control) on import
 
     run = open_run(run)
-    return build.write_report(run.collect(), run.report_dir if out is None else Path(out))
+    return build.write_report(run.collect(), run.report_dir if out is None else Path(out),
+                              chosen_by if out is not None else None)
 
 
 def unguarded_main_call() -> str | None:
