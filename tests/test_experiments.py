@@ -278,7 +278,8 @@ def test_a_job_is_a_run_that_records_its_settings(small_runs):
     assert config["platform"]["solver_step_s"] == 0.002
     assert config["search"]["outside_range"] == ["rl_rate_limit_y"]
     assert config["search"]["values"] == {"rl_rate_limit_y": 10.0, "ta_scale_y": 1.0}
-    assert config["execution"] == {"kind": "serial", "in_process": True}
+    assert config["execution"] == {"kind": "serial", "in_process": True,
+                                   "allow_remote_plain": False}  # resolved: every choice
     assert config["workspace"]["mode"] == "constraint"
     outside = run.summary.outside_range["rl_rate_limit_y"]
     assert outside == {"value": 10.0, "declared_range": [0.0, 0.261799], "outside": True}
