@@ -135,7 +135,9 @@ def test_a_cut_across_two_rows_drops_both_and_keeps_the_rest(runs, tmp_path):
     res, said = _resume(runs, d)
     # one line of the two halves, and the checksum of one of them matched by none
     assert len(said) == 2 and "1 row(s) lost before line 11" in said[0]
-    assert "row 10 is damaged (8 fields" in said[1]
+    # how many fields the joined halves have depends on where the cut falls in this run's
+    # numbers (wall times, worker ids): the row is what matters
+    assert re.search(r"row 10 is damaged \(\d+ fields", said[1]), said[1]
     _check(runs, d, original, [9, 10], said, res)
 
 
