@@ -152,6 +152,9 @@ def full_disk(tmp_path):
     proc = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)],
                           capture_output=True, text=True)
     if proc.returncode != 0:
+        # Mounting needs CAP_SYS_ADMIN (root here, often not in CI containers); without it
+        # there is no real full disk to make. The same writes are still checked against a
+        # real kernel refusal by the RLIMIT_FSIZE tests above, which need no privilege.
         pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
 
     def fill() -> Path:

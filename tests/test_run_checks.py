@@ -158,6 +158,9 @@ def test_a_read_only_output_folder_names_the_key_not_a_raw_errno(trace_path, tmp
     out.mkdir()
     if os.geteuid() == 0:  # root ignores permissions, not the immutable attribute
         if subprocess.run(["chattr", "+i", str(out)], capture_output=True).returncode:
+            # As root neither mode bits nor anything else short of the immutable attribute
+            # makes a folder unwritable; a file system without it (overlayfs, tmpfs) leaves
+            # no way to provoke the error, so the case cannot be checked there.
             pytest.skip("root, and no chattr +i on this file system")
     else:
         out.chmod(0o555)
