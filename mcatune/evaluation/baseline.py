@@ -4,7 +4,11 @@ Take the washout's defaults and multiply every scale factor (a parameter whose n
 ``scale``: ``ta_scale_*``, ``ra_scale_*``, ``tc_tilt_scale_*`` of the classical washout)
 by one factor ``k`` in [0, 1], the largest for which the set meets the workspace rule
 (no time at a limit, no violation of the run's stroke and velocity fractions, on every
-trace) and, where the run declares one, the envelope certificate. ``k`` is found by
+trace), gives no false cue the verdict flags (none longer than
+:data:`~mcatune.evaluation.cues.FALSE_CUE_ALLOWED_S` on any axis of any trace, whatever the
+run's ``[false_cues]`` mode) and, where the run declares one, meets the envelope
+certificate. An engineer scaling by hand stops where the seat stops feeling wrong, not only
+where the actuators stop hitting their ends. ``k`` is found by
 bisection, assuming that less scale never uses more workspace (true of the classical
 washout's linear channels; a set at ``k`` is always re-checked, so the baseline is
 feasible whatever the washout does). The verdict measures the tuned set's gain against
@@ -16,6 +20,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
+
+from mcatune.evaluation.cues import FALSE_CUE_ALLOWED_S
 
 SCALE_MARK = "scale"
 """A washout parameter whose name holds this is a scale factor of the baseline."""
@@ -94,9 +100,20 @@ def hand_scaled_baseline(evaluate: Callable[[dict[str, float]], Any],
 
 def meets_rules(result: Any) -> bool:
     """No time at a limit and no workspace violation (the run's fractions), whatever the
-    run's ``[workspace] mode``, and, where the run declares an envelope, a certificate
-    within it."""
+    run's ``[workspace] mode``; no false cue longer than the verdict's green limit on any
+    axis of any trace, whatever the run's ``[false_cues]`` mode and allowance; and, where
+    the run declares an envelope, a certificate within it."""
     use = result.workspace_use
     envelope = getattr(result, "envelope", None)
     return (float(use.limit_time_s) == 0.0 and float(use.violation) == 0.0
+            and cues_within_verdict(getattr(result, "false_cue_use", None))
             and (envelope is None or bool(envelope.feasible)))
+
+
+def cues_within_verdict(cue_use: Any) -> bool:
+    """Whether every false cue of ``cue_use`` (a ``FalseCueUse``; None: not measured) lasts
+    at most :data:`FALSE_CUE_ALLOWED_S`, the verdict's green limit."""
+    if cue_use is None:
+        return True
+    return all(c.duration_s <= FALSE_CUE_ALLOWED_S for trace in cue_use.cues
+               for c in trace.values())
