@@ -103,6 +103,8 @@ trial at 1,500 in 18 dimensions), DE's population of 15 n is a few generations a
 BEST_PLAN: dict[str, tuple[int, int]] = {
     "lap_p18": (2, 2500), "lap_p8": (1, 2000), "lap_p12": (1, 2000), "multi_aircraft": (1, 2000)}
 """Problem -> (seeds, evaluations) of the long runs for the best known fitness."""
+RUN_TAGS: dict[str, Any] = {}
+"""Added to every run's record (the auto phase: the commit of the code that ran)."""
 PARTIAL_FILE = RESULTS / "time_to_quality_partial.jsonl"
 """Every finished run, appended as it ends (a long benchmark interrupted keeps its runs)."""
 
@@ -171,6 +173,7 @@ def _pool_map(jobs: list[Any], n_jobs: int) -> list[dict[str, Any]]:
     with mp.get_context("spawn").Pool(n_jobs, maxtasksperchild=4) as pool, \
             PARTIAL_FILE.open("a") as partial:
         for i, r in enumerate(pool.imap_unordered(run_one, jobs), 1):
+            r.update(RUN_TAGS)
             out.append(r)
             partial.write(json.dumps(r) + "\n")
             partial.flush()
@@ -613,65 +616,173 @@ def _markdown_targets(out: dict[str, Any]) -> str:
     return "\n".join(rows) + "\n"
 
 
-OBJECTIVE_PROBLEMS = ("demo_objective", "lap_p12_objective")
-"""The new objective (issue 26, goal 7): false cues and the envelope certificate on, 6 and 12
-genes (``benchmarks/problems/``)."""
-OBJECTIVE_ARMS = ("ga", "cmaes", "tpe")
-"""The optimizers ``names = "auto"`` chooses among."""
-OBJECTIVE_PLAN = (2, 400)
-"""(seeds, evaluations) per arm and problem: 12 runs of 400 on the 2 shared cores."""
-OBJECTIVE_BUDGETS = (110, 220, 300, 400)
-OBJECTIVE_FILE = RESULTS / "time_to_quality_objective.json"
+AUTO_PROBLEMS = ("demo_p4", "lap_hex_p8", "lap_hex_p8_envelope", "lap_hex_p14",
+                 "lap_hex_p14_envelope")
+"""Issue 26, goal 7: the problem shapes ``names = "auto"`` distinguishes, with today's
+objective (NPC + NAAD + AAS, the workspace and false-cue constraints of configs/demo.toml):
+the demo (4 genes, the C172 flight) and the GT-car lap on the hexapod with 8 and 14 genes,
+each without and with ``[envelope]`` (``benchmarks/problems/``)."""
+AUTO_ARMS = ("ga", "cmaes", "tpe", "de")
+"""The project's single-objective optimizers, each with the options ``names = "auto"``
+would give it (:func:`mcatune.tuning.optimizers.default_options`)."""
+AUTO_PLAN = (5, 600)
+"""(seeds, evaluations) per arm and problem: 100 runs, ~36,000 evaluations, ~15-20 min of
+CPU at ~20-25 ms per evaluation."""
+AUTO_BUDGETS = (150, 300, 600)
+AUTO_FILE = RESULTS / "time_to_quality_auto.json"
+AUTO_RUNS_FILE = RESULTS / "time_to_quality_auto_runs.jsonl"
+DOCS_PAGE = ROOT / "docs" / "optimizers.md"
+TABLE_BEGIN = "<!-- time_to_quality.py --phase auto-report: table begins -->"
+TABLE_END = "<!-- time_to_quality.py --phase auto-report: table ends -->"
 
 
-def phase_objective(args: argparse.Namespace) -> None:
-    """Every arm of ``OBJECTIVE_ARMS`` on ``OBJECTIVE_PROBLEMS`` (``OBJECTIVE_PLAN``), in
-    the pool; per problem and budget the arms' median best (and how many runs are feasible:
-    fitness below the constraint offset), the arm with the lowest median, and the optimizer
-    ``default_method`` picks there."""
-    from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET as CONSTRAINT_OFFSET
+def auto_jobs(problems: list[str]) -> list[tuple[str, str, str, dict[str, Any], int, int]]:
+    """Every arm of ``AUTO_ARMS`` on ``problems`` with the options ``auto`` would give it."""
+    from mcatune.runs.tune_config import TuneConfig
+    from mcatune.tuning.optimizers import default_options
+
+    seeds, cap = AUTO_PLAN
+    jobs = []
+    for p in problems:
+        n_free = len(TuneConfig.from_toml(PROBLEMS_DIR / f"{p}.toml").free)
+        jobs += [(p, arm, arm, default_options(arm, n_free), s, cap)
+                 for arm in AUTO_ARMS for s in range(1, seeds + 1)]
+    return jobs
+
+
+def phase_auto(args: argparse.Namespace) -> None:
+    """The runs of :func:`auto_jobs` in the pool, each appended to ``AUTO_RUNS_FILE`` as it
+    ends (an interrupted benchmark keeps its runs and does not repeat them), with the
+    commit of the code that ran (``--phase auto-report`` tabulates them)."""
+    global PARTIAL_FILE
+    PARTIAL_FILE = AUTO_RUNS_FILE
+    problems = [p for p in args.problems if p in AUTO_PROBLEMS] or list(AUTO_PROBLEMS)
+    done = {(r["problem"], r["arm"], r["seed"]) for r in _partial_runs()}
+    jobs = [j for j in auto_jobs(problems) if (j[0], j[1], j[4]) not in done]
+    jobs.sort(key=lambda j: (j[1] != "tpe", -len(j[0])))  # TPE's own cost grows: first
+    RUN_TAGS["commit"] = _commit()
+    print(f"{len(jobs)} runs ({len(done)} kept from before), code at {RUN_TAGS['commit']}",
+          flush=True)
+    _pool_map(jobs, args.jobs)
+
+
+def _commit() -> str:
+    """The commit of the code this process runs (and whether its tree differs from it);
+    in a copy made by ``git archive`` (no .git), the commit its ``COMMIT`` file names."""
+    if (ROOT / "COMMIT").exists():
+        return (ROOT / "COMMIT").read_text().strip()
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                          capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "mcatune"],
+                           capture_output=True, text=True).stdout.strip()
+    return head + (" (with uncommitted changes in mcatune/)" if dirty else "") if head else \
+        "(not a git checkout)"
+
+
+def auto_table(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per problem and budget, per arm: the median best feasible fitness over the seeds that
+    found a feasible set (fitness below the constraint offset), its min and max, how many
+    seeds found one, the median violation of those that did not; the arm the rule picks
+    (:func:`~mcatune.tuning.optimizers.default_method` with the problem's genes, that
+    budget and whether it has ``[envelope]``); and the CPU time per evaluation."""
+    from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET as OFFSET
     from mcatune.runs.tune_config import TuneConfig
     from mcatune.tuning.optimizers import default_method
 
-    seeds, cap = OBJECTIVE_PLAN
-    jobs = [(p, arm, *ARMS[arm], s, cap) for p in OBJECTIVE_PROBLEMS for arm in OBJECTIVE_ARMS
-            for s in range(1, seeds + 1)]
-    t0 = time.perf_counter()
-    runs = _pool_map(jobs, args.jobs)
-    out: dict[str, Any] = {"plan": {"seeds": seeds, "cap": cap, "arms": list(OBJECTIVE_ARMS)},
-                           "wall_s": time.perf_counter() - t0,
-                           "load_average": list(os.getloadavg()), "problems": {}}
-    for p in OBJECTIVE_PROBLEMS:
+    out: dict[str, Any] = {}
+    for p in AUTO_PROBLEMS:
+        pr = [r for r in runs if r["problem"] == p]
+        if not pr:
+            continue
         cfg = TuneConfig.from_toml(PROBLEMS_DIR / f"{p}.toml")
         n_free, envelope = len(cfg.free), cfg.envelope is not None
-        table: dict[str, Any] = {"n_free": n_free, "budgets": {}}
-        for n in OBJECTIVE_BUDGETS:
+        entry: dict[str, Any] = {
+            "genes": n_free, "envelope": envelope, "budgets": {},
+            "evaluation_cpu_ms": 1e3 * statistics.median(
+                r["objective_cpu_s"] / r["n_evaluations"] for r in pr),
+            "optimizer_cpu_ms_per_evaluation": {
+                arm: 1e3 * statistics.median(r["optimizer_cpu_s_at"][-1][1] / r["n_evaluations"]
+                                             for r in pr if r["arm"] == arm)
+                for arm in AUTO_ARMS if any(r["arm"] == arm for r in pr)}}
+        for n in AUTO_BUDGETS:
             row: dict[str, Any] = {}
-            for arm in OBJECTIVE_ARMS:
-                bests = [best_at(r["history"], n) for r in runs
-                         if r["problem"] == p and r["arm"] == arm]
-                row[arm] = {"median_best": statistics.median(bests), "bests": bests,
-                            "feasible_runs": sum(b < CONSTRAINT_OFFSET for b in bests)}
-            winner = min(OBJECTIVE_ARMS, key=lambda a: row[a]["median_best"])
-            table["budgets"][str(n)] = {
-                **row, "lowest_median": winner,
-                "auto_picks": default_method(n_free, n, envelope),
-                "auto_picked_before_the_envelope_rule": default_method(n_free, n)}
-            print(f"{p} ({n_free} genes) after {n}: " + ", ".join(
-                f"{a} {row[a]['median_best']:.5f} ({row[a]['feasible_runs']}/{seeds} feasible)"
-                for a in OBJECTIVE_ARMS) + f"; lowest {winner}, auto picks "
-                f"{default_method(n_free, n, envelope)} (before the envelope rule: "
-                f"{default_method(n_free, n)})", flush=True)
-        out["problems"][p] = table
-    _write(OBJECTIVE_FILE, out)
-    print(f"written {OBJECTIVE_FILE.relative_to(ROOT)}")
+            for arm in AUTO_ARMS:
+                bests = [best_at(r["history"], n) for r in sorted(
+                    (r for r in pr if r["arm"] == arm), key=lambda r: r["seed"])]
+                if not bests:
+                    continue
+                feas = [b for b in bests if b < OFFSET]
+                infeas = [b - OFFSET for b in bests if b >= OFFSET]
+                row[arm] = {
+                    "seeds": len(bests), "feasible_seeds": len(feas), "bests": bests,
+                    "median_best_feasible": statistics.median(feas) if feas else None,
+                    "min_max_feasible": [min(feas), max(feas)] if feas else None,
+                    "median_violation_of_the_others":
+                        statistics.median(infeas) if infeas else None}
+            entry["budgets"][str(n)] = {"arms": row,
+                                        "rule_picks": default_method(n_free, n, envelope)}
+        out[p] = entry
+    return out
+
+
+def _cell(c: dict[str, Any] | None) -> str:
+    if c is None:
+        return "–"
+    count = f"{c['feasible_seeds']}/{c['seeds']}"
+    if c["median_best_feasible"] is None:
+        return f"none ({count}; violation {c['median_violation_of_the_others']:.3g})"
+    lo, hi = c["min_max_feasible"]
+    return f"{c['median_best_feasible']:.5f} [{lo:.5f}, {hi:.5f}] ({count})"
+
+
+def auto_markdown(table: dict[str, Any]) -> str:
+    """The docs page's table: one row per problem and budget."""
+    rows = ["| problem | genes | envelope | budget | " + " | ".join(
+        ARM_TITLES[a] for a in AUTO_ARMS) + " | rule picks |",
+        "|---|---|---|---|" + "---|" * len(AUTO_ARMS) + "---|"]
+    for p, e in table.items():
+        for n, b in e["budgets"].items():
+            rows.append(f"| {p} | {e['genes']} | {'on' if e['envelope'] else 'off'} | {n} | "
+                        + " | ".join(_cell(b["arms"].get(a)) for a in AUTO_ARMS)
+                        + f" | `{b['rule_picks']}` |")
+    return "\n".join(rows)
+
+
+ARM_TITLES = {"ga": "GA", "cmaes": "CMA-ES", "tpe": "TPE", "de": "DE"}
+
+
+def phase_auto_report(args: argparse.Namespace) -> None:
+    """``AUTO_RUNS_FILE`` tabulated to ``AUTO_FILE`` (.json and .md) and into the docs
+    page between ``TABLE_BEGIN`` and ``TABLE_END`` (tests/test_optimizers.py reads it back
+    and checks the rule against its last column)."""
+    runs = [json.loads(line) for line in AUTO_RUNS_FILE.read_text().splitlines() if line]
+    table = auto_table(runs)
+    md = auto_markdown(table)
+    cpu = ", ".join(f"{p} {e['evaluation_cpu_ms']:.1f} ms" for p, e in table.items())
+    _write(AUTO_FILE, {"plan": {"seeds": AUTO_PLAN[0], "cap": AUTO_PLAN[1],
+                                "budgets": list(AUTO_BUDGETS), "arms": list(AUTO_ARMS)},
+                       "runs": len(runs), "commits": sorted({r.get("commit", "?") for r in runs}),
+                       "problems": table})
+    (AUTO_FILE.with_suffix(".md")).write_text(
+        "# names = \"auto\" on today's objective (time_to_quality.py --phase auto)\n\n"
+        "Per cell: median best feasible fitness over the seeds that found a feasible set "
+        "[min, max] (seeds that found one / seeds); 'none': no seed did, with the median "
+        f"violation.\n\n{md}\n\nCPU per evaluation (median of the runs): {cpu}.\n")
+    page = DOCS_PAGE.read_text()
+    if TABLE_BEGIN in page:
+        head, rest = page.split(TABLE_BEGIN, 1)
+        page = head + TABLE_BEGIN + "\n" + md + "\n" + TABLE_END + rest.split(TABLE_END, 1)[1]
+        DOCS_PAGE.write_text(page)
+    print(md)
+    print(f"CPU per evaluation: {cpu}")
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--phase", nargs="+", default=["best", "runs", "throughput", "report",
                                                    "check", "report"],
-                    choices=["best", "runs", "throughput", "report", "check", "objective"])
+                    choices=["best", "runs", "throughput", "report", "check", "auto",
+                             "auto-report"])
     ap.add_argument("--problems", nargs="+", default=list(PROBLEMS))
     ap.add_argument("--arms", nargs="+", default=list(ARMS))
     ap.add_argument("--jobs", type=int, default=2)
@@ -679,7 +790,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--repeats", type=int, default=1)
     args = ap.parse_args(argv)
     phases = {"throughput": phase_throughput, "check": phase_check, "report": phase_report,
-              "objective": phase_objective}
+              "auto": phase_auto, "auto-report": phase_auto_report}
     if {"best", "runs"} & set(args.phase):
         phase_runs_and_best(args)
     for ph in args.phase:
