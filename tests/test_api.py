@@ -205,6 +205,18 @@ def test_simulate_isolated_or_not_gives_the_evaluation_s_numbers(trace_path, tmp
     assert apart.traces[0].out == tmp_path / "sim"
     written = json.loads((tmp_path / "sim" / "result.json").read_text())
     assert written["fitness"] == direct.fitness
+    # the false cues the objective and the verdict judge, channel by channel
+    cues = written["false_cues"]
+    (expected,) = direct.raw.false_cue_use.cues
+    table = direct.false_cues
+    assert set(cues["channels"]) == set(expected) == set(table.index) == set(MOTION)
+    dt_s = float(np.diff(direct.felt.index[:2])[0])
+    for dof, c in expected.items():
+        assert cues["channels"][dof]["duration_s"] == c.duration_s == table.loc[dof, "duration_s"]
+        assert 0.0 <= c.longest_s <= c.duration_s <= direct.felt.index[-1] + dt_s
+        assert c.against_s + c.without_s == pytest.approx(c.duration_s)
+    assert cues["feasible"] == (cues["violation"] == 0.0)
+    assert written["constraint_violation"] >= 0.0 and written["envelope"] is None
     assert "ta_scale_y=0.3" in apart.description
     with pytest.raises(ConfigError, match="simulate needs --trace"):
         mt.simulate()

@@ -58,6 +58,26 @@ def resolve_fmu(spec: str | Path) -> Path:
     return resolve_config_fmu(text, Path.cwd())
 
 
+FALSE_CUE_COLUMNS = ("duration_s", "longest_s", "peak", "threshold", "against_s",
+                     "without_s")
+
+
+def false_cue_table(use: Any) -> pd.DataFrame:
+    """One trace's ``FalseCueUse`` as a table, a row per channel (:data:`FALSE_CUE_COLUMNS`);
+    summed over the traces of a set measured on several."""
+    rows: dict[str, dict[str, float]] = {}
+    for trace in (use.cues if use is not None else ()):
+        for dof, c in trace.items():
+            row = rows.setdefault(dof, dict.fromkeys(FALSE_CUE_COLUMNS, 0.0))
+            for col in ("duration_s", "against_s", "without_s"):
+                row[col] += float(getattr(c, col))
+            row["longest_s"] = max(row["longest_s"], float(c.longest_s))
+            row["peak"] = max(row["peak"], float(c.peak))
+            row["threshold"] = float(c.threshold)
+    return pd.DataFrame.from_dict(rows, orient="index", columns=list(FALSE_CUE_COLUMNS)
+                                  ).rename_axis("dof")
+
+
 class Evaluation:
     """One evaluation with labelled results (what :func:`evaluate` returns).
 
@@ -103,6 +123,14 @@ class Evaluation:
     def feasible(self) -> bool:
         """No stroke end reached and no limit of the ``[workspace]`` rule exceeded."""
         return bool(self.raw.workspace_use.feasible)
+
+    @property
+    def false_cues(self) -> pd.DataFrame:
+        """Per motion channel (rows ``f_x`` ... ``w_z``): the felt motion flagged as a false
+        cue (``docs/false-cues.md``), what the ``[false_cues]`` rule and the verdict judge:
+        ``duration_s``, ``longest_s``, ``peak`` (SI), ``threshold``, ``against_s``,
+        ``without_s``. Empty when the evaluation measured none."""
+        return false_cue_table(self.raw.false_cue_use)
 
     @property
     def any_limit_time_s(self) -> float:

@@ -21,7 +21,7 @@ from typing import Any
 import fmpy
 import numpy as np
 
-from mcatune.api.evaluation import Evaluation
+from mcatune.api.evaluation import Evaluation, false_cue_table
 from mcatune.api.runs import ConfigLike, load_config
 from mcatune.delivery.parameter_sets import load_parameter_file, run_best_set
 from mcatune.errors import ConfigError, RunError
@@ -182,10 +182,15 @@ def _targets(cfg: TuneConfig, setup: EvaluationSetup, every: bool, label: str | 
 
 def result_record(res: Any, setup: EvaluationSetup) -> dict[str, Any]:
     """``result.json`` of one simulated trace: figures, parameters, indicators, workspace,
-    and the trace and FMUs with their SHA-256."""
+    false cues (each channel's flagged time against the allowance, what the objective and
+    the verdict judge), the constraint violation, the envelope certificate, and the trace
+    and FMUs with their SHA-256."""
     return {
         "fitness": res.fitness,
         "fidelity": res.fidelity,
+        "constraint_violation": float(res.constraint_violation),
+        "false_cues": false_cue_record(res.false_cue_use),
+        "envelope": res.envelope.to_record() if res.envelope is not None else None,
         "fitness_spec": {"metrics": list(setup.fitness.metrics),
                          "dofs": list(setup.fitness.dofs), "mode": setup.fitness.mode},
         "parameters": res.parameters,
@@ -200,6 +205,16 @@ def result_record(res: Any, setup: EvaluationSetup) -> dict[str, Any]:
         "platform_mapping": str(setup.platform_mapping) if setup.platform_mapping else None,
         "timings_s": res.timings_s,
     }
+
+
+def false_cue_record(use: Any) -> dict[str, Any] | None:
+    """A ``FalseCueUse`` as plain JSON: the allowance, whether it is met, the violation
+    and, per channel, :func:`~mcatune.api.evaluation.false_cue_table`'s row."""
+    if use is None:
+        return None
+    return {"allowed_s": float(use.allowed_s), "feasible": bool(use.feasible),
+            "violation": float(use.violation),
+            "channels": false_cue_table(use).to_dict(orient="index")}
 
 
 def _write(out: Path, res: Any, setup: EvaluationSetup) -> None:
