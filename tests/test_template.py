@@ -302,3 +302,10 @@ def test_a_unit_given_by_a_declared_type_as_other_tools_do(onboarding, tmp_path)
     assert "CHECK: LimitActive (Boolean) says limit but is not Real" in text
     assert mapping.pose_limits["y"].name == "SurgeLimit_mm"
     assert mapping.pose_limits["y"].scale == 1000.0 and mapping.inputs["cmd_y"].scale == 1000.0
+    # the contract check reads the declared type's unit as well: the skeleton's mapping
+    # passes it, and a mapping that takes the mm input for metres is refused, named
+    assert not [p for p in check_platform_fmu(dst, mapping) if "SurgeCmd" in p]
+    wrong = tomllib.loads(text)
+    wrong["inputs"]["cmd_y"] = {"name": "SurgeCmd", "scale": 1.0}
+    problems = check_platform_fmu(dst, mapping_from_dict(wrong))
+    assert any("SurgeCmd" in p and "mm" in p for p in problems), problems

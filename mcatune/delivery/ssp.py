@@ -43,7 +43,7 @@ from mcatune.errors import ConfigError, ExportError
 from mcatune.files import write_whole
 from mcatune.fmu.mapping import CMD_PREFIX, PlatformMapping, identity_mapping, load_mapping
 from mcatune.fmu.ssp_mapping import ssp_schema
-from mcatune.fmu.units import UNIT_SCALES, unit_definitions
+from mcatune.fmu.units import UNIT_SCALES, unit_definitions, unit_of
 from mcatune.runs.run import Run
 from mcatune.runs.tune import prepare
 from mcatune.tuning.durable import sha256_of
@@ -182,8 +182,8 @@ def _connectors(parent: Any, variables: list[Any], units: dict[str, dict[str, st
     for v in variables:
         c = etree.SubElement(box, _q("ssd", "Connector"), name=v.name, kind=v.causality)
         real = etree.SubElement(c, _q("ssc", "Real"))
-        if v.unit and v.unit in units:
-            real.set("unit", v.unit)
+        if (u := unit_of(v)) and u in units:
+            real.set("unit", u)
 
 
 def ssd_bytes(system: SspSystem, washout_source: str, platform_source: str) -> bytes:
@@ -195,8 +195,8 @@ def ssd_bytes(system: SspSystem, washout_source: str, platform_source: str) -> b
     for md in (wmd, pmd):
         defined = unit_definitions(md)
         for v in md.modelVariables:
-            if v.unit and v.unit not in units and (b := base_unit(v.unit, defined)):
-                units[v.unit] = b
+            if (u := unit_of(v)) and u not in units and (b := base_unit(u, defined)):
+                units[u] = b
     root = etree.Element(_q("ssd", "SystemStructureDescription"),
                          # osp declared here: libcosim reads any attribute of
                          # osp:Algorithm (xmlns:osp too) as an unknown algorithm

@@ -20,7 +20,7 @@ from mcatune.fmu.mapping import (
     model_description,
     split_actuator_name,
 )
-from mcatune.fmu.units import UnitDefinition, fmu_unit_scale, unit_definitions
+from mcatune.fmu.units import UnitDefinition, fmu_unit_scale, unit_definitions, unit_of
 
 PLATFORM_BINARY = "binaries/linux64/{}.so"
 """Where an FMU holds its linux64 binary (by its Co-Simulation model identifier)."""
@@ -83,7 +83,7 @@ def check_platform_fmu(path: str | Path, mapping: PlatformMapping | None = None)
         if v.type != "Real":
             problems.append(f"{label}: {causality} {contract} -> {var.name!r}: type {v.type}, "
                             f"must be Real{where}")
-        problems.extend(_unit_problems(label, contract, var, v.unit, units, where))
+        problems.extend(_unit_problems(label, contract, var, unit_of(v), units, where))
 
     for contract, var in mapping.mapped_inputs():
         check(contract, var, "input")
@@ -96,7 +96,7 @@ def check_platform_fmu(path: str | Path, mapping: PlatformMapping | None = None)
                 problems.append(f"{label}: [limits] {dof} -> {limit.name!r}: no such Real "
                                 f"parameter in the FMU{where}")
             else:
-                problems.extend(_unit_problems(label, f"[limits] {dof}", limit, v.unit,
+                problems.extend(_unit_problems(label, f"[limits] {dof}", limit, unit_of(v),
                                                units, where, kind=dof))
     return problems
 

@@ -19,7 +19,7 @@ from mcatune.fmu.mapping import (
     model_description,
 )
 from mcatune.fmu.probe import PROBE_TIMEOUT_S, probe_platform
-from mcatune.fmu.units import unit_definitions
+from mcatune.fmu.units import unit_definitions, unit_of
 from mcatune.fmu.workspace_sources import workspace_sources
 
 
@@ -70,7 +70,7 @@ def inspect_platform(path: str | Path, mapping: PlatformMapping | None = None,
             vs = [v for v in md.modelVariables if v.causality == causality]
             lines.append(f"  {title} ({len(vs)}):")
             for v in vs:
-                unit = f" [{v.unit}]" if v.unit else ""
+                unit = f" [{u}]" if (u := unit_of(v)) else ""
                 start = f" = {v.start}" if causality == "parameter" and v.start is not None \
                     else ""
                 bounds = ""

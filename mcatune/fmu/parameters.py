@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from mcatune.errors import ConfigError, FmuError
+from mcatune.fmu.units import unit_of
 
 EXCLUDED_PARAMETERS = frozenset({"solver_step_s"})
 """Tunable parameters that are not washout genes: the exporter's RK4 sub-step."""
@@ -68,7 +69,7 @@ def tunable_parameters(model_description: Any) -> list[Parameter]:
         hi = _to_float(var.max if var.max is not None else getattr(declared, "max", None))
         if lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi)):
             continue
-        unit = var.unit or getattr(declared, "unit", None) or ""
+        unit = unit_of(var) or ""
         start = _to_float(var.start)
         if start is None:
             raise FmuError(f"tunable parameter {var.name!r} has no numeric start value")

@@ -50,7 +50,7 @@ from pathlib import Path
 from typing import Any
 
 from mcatune.errors import ConfigError
-from mcatune.fmu.units import UNIT_SCALES, fmu_unit_scale, unit_definitions
+from mcatune.fmu.units import UNIT_SCALES, fmu_unit_scale, unit_definitions, unit_of
 
 SSP_MAPPING_SUFFIXES = (".ssm", ".ssv")
 """A mapping file with one of these suffixes is read here, not as TOML."""
@@ -119,7 +119,7 @@ def _target_units(fmu: Path | None) -> tuple[dict[str, str | None], dict[str, An
         md = fmpy.read_model_description(str(fmu))
     except Exception as exc:  # fmpy raises bare exceptions for broken archives
         raise ConfigError(f"{fmu}: cannot read the model description ({exc})") from None
-    return {v.name: v.unit for v in md.modelVariables}, unit_definitions(md)
+    return {v.name: unit_of(v) for v in md.modelVariables}, unit_definitions(md)
 
 
 def _conversion(entry: Any, si_unit: str, units: Any, path: Path) -> tuple[float, float]:

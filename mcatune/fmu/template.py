@@ -42,7 +42,13 @@ from mcatune.fmu.mapping import (
     mapping_from_dict,
     model_description,
 )
-from mcatune.fmu.units import UNIT_SCALES, UnitDefinition, fmu_unit_scale, unit_definitions
+from mcatune.fmu.units import (
+    UNIT_SCALES,
+    UnitDefinition,
+    fmu_unit_scale,
+    unit_definitions,
+    unit_of,
+)
 from mcatune.fmu.workspace_sources import workspace_sources
 
 AXIS_WORDS: dict[str, tuple[str, ...]] = {
@@ -108,12 +114,6 @@ def words(name: str) -> list[str]:
     spaced = re.sub(r"([A-Z]+)([A-Z][a-z])", r"\1 \2", name)
     spaced = re.sub(r"([a-z])([A-Z])", r"\1 \2", spaced)
     return [w.lower() for w in re.split(r"[^A-Za-z]+", spaced) if w]
-
-
-def unit_of(v: Any) -> str | None:
-    """A variable's unit: its own, else its declared type's (tools other than ours declare
-    ``declaredType="Modelica.Units.SI.Length"`` and give the unit there)."""
-    return v.unit or getattr(getattr(v, "declaredType", None), "unit", None) or None
 
 
 @dataclass

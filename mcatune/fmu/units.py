@@ -100,3 +100,9 @@ def fmu_unit_scale(fmu_unit: str | None, si_unit: str,
             return f"the FMU's unit {fmu_unit} is not a unit of {si_unit}"
         return scale, f"{fmu_unit} = {1.0 / scale:g} {si}"
     return None
+
+
+def unit_of(v: Any) -> str | None:
+    """A model variable's unit: its own, else its declared type's (tools other than ours
+    declare ``declaredType="Modelica.Units.SI.Length"`` and give the unit there)."""
+    return v.unit or getattr(getattr(v, "declaredType", None), "unit", None) or None
