@@ -32,7 +32,7 @@ _API = {
     **_names("mcatune.api.traces", "as_trace", "trace"),
     **_names("mcatune.api.building", "build", "build_fmus", "fmu_dir"),
     **_names("mcatune.api.inspection", "inspect", "mapping_template", "Inspection"),
-    **_names("mcatune.api.frequency", "bode", "Bode"),
+    **_names("mcatune.api.frequency", "bode", "Bode", "linear_model"),
     **_names("mcatune.api.runs", "load_config", "tune", "open_run", "continue_run", "verdict",
              "write_report"),
     **_names("mcatune.api.delivery", "export", "compare", "sensitivity"),

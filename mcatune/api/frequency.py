@@ -1,9 +1,14 @@
 """Frequency tests in the API: the ten OMCT-style tests of a parameter set against ranges
-(what ``mcatune bode`` does).
+(what ``mcatune bode`` does), and the washout's linear model as a python-control system.
 
 >>> import mcatune as mt
 >>> b = mt.bode(run="runs/demo", tests=["surge"])  # doctest: +SKIP
 >>> print(b.text()); b.figure().savefig("bode.svg")  # doctest: +SKIP
+>>> sys = mt.linear_model("MCATune.ClassicalWashout", {"ta_scale_y": 0.5})  # doctest: +SKIP
+
+Inside mcatune the linear model is numpy's (:class:`mcatune.frequency.lti.LinearModel`, so
+the run's path never imports python-control); here, at the API boundary, it becomes a
+``control.StateSpace`` for the user's own analysis (``control.bode_plot(sys)``, ...).
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from mcatune.api.runs import ConfigLike, load_config, open_run
 from mcatune.errors import ConfigError, RunError
 from mcatune.files import write_whole
 from mcatune.frequency.criteria import Criteria, load_criteria
+from mcatune.frequency.linear import linear_model as _linear_model
 from mcatune.frequency.omct import omct_model
 from mcatune.frequency.omct_report import bode_text, plot_omct
 from mcatune.frequency.omct_result import OmctResult
@@ -103,3 +109,19 @@ def bode(values: Mapping[str, float] | None = None, *, config: ConfigLike | None
         fig = out.figure()
         write_whole(out.plot, lambda p: fig.savefig(p, format=fmt), chosen_by="--plot")
     return out
+
+
+def linear_model(fmu: str | Path = "MCATune.ClassicalWashout",
+                 values: Mapping[str, float] | None = None, *,
+                 inputs: Mapping[str, float] | None = None) -> Any:
+    """The washout's (or any exporter-built FMU's) equations linearised at rest, as a named
+    ``control.StateSpace`` (python-control imported here, for the user).
+
+    ``fmu``: a Modelica class name (built on first use) or a ``.fmu`` path; ``values``: its
+    parameters by name (the others at their start values); ``inputs``: an operating point
+    other than rest. The same model as :func:`mcatune.frequency.linear.linear_model` (numpy,
+    what mcatune computes with), converted by ``LinearModel.to_control()``."""
+    if isinstance(fmu, Path) and fmu.suffix != ".fmu":
+        raise ConfigError(f"FMU path {fmu} must end in .fmu (or give a Modelica class name)")
+    path = resolve_fmu(str(fmu), Path.cwd())
+    return _linear_model(path, values, inputs=inputs).to_control()

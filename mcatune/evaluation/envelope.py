@@ -389,11 +389,13 @@ def impulse_norms(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray,
 
 
 def l1_norm(sys: Any) -> float:
-    """L1 norm (``|D| + int |h| dt``) of a stable SISO python-control system, by
-    :func:`impulse_norms` on its state-space form."""
-    import control
+    """L1 norm (``|D| + int |h| dt``) of a stable SISO system (a numpy or python-control
+    state space or transfer function), by :func:`impulse_norms` on its state-space form."""
+    from mcatune.frequency.lti import (
+        as_linear_model,  # lazy: the config schema imports this; +0.04 s (CasADi)
+    )
 
-    ss = control.ss(sys)
+    ss = as_linear_model(sys)
     return float(impulse_norms(ss.A, ss.B, ss.C, ss.D)["l1"][0, 0])
 
 

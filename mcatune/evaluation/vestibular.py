@@ -31,6 +31,7 @@ from __future__ import annotations
 import ctypes
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -44,6 +45,9 @@ from mcatune.evaluation.vestibular_sets import (
 from mcatune.fmu.instance import FmuInstance
 from mcatune.fmu.master import array_pointer, fmu_struct, loop_library, run_single
 from mcatune.models import VESTIBULAR_MODEL
+
+if TYPE_CHECKING:
+    from mcatune.frequency.lti import TransferFunction
 
 VESTIBULAR_INPUTS: tuple[str, ...] = MOTION
 """The FMU's inputs: motion at the head, in :data:`~mcatune.conventions.MOTION` order."""
@@ -67,23 +71,30 @@ is below 1e-6 of the peak, ``tests/test_vestibular.py``). A time constant of 0 (
 does not count."""
 
 
-def canal_transfer_function(tau_l: float, tau_a: float, tau_s: float):
-    """The canal model as a python-control transfer function (angular velocity in, perceived
-    angular velocity out): ``tau_a tau_l s^2 / ((1 + tau_a s)(1 + tau_l s)(1 + tau_s s))``.
-    Unit gain between ``1 / tau_l`` and ``1 / tau_s``; zero at DC (adaptation)."""
-    import control
+def canal_transfer_function(tau_l: float, tau_a: float, tau_s: float) -> TransferFunction:
+    """The canal model as a transfer function (angular velocity in, perceived angular
+    velocity out): ``tau_a tau_l s^2 / ((1 + tau_a s)(1 + tau_l s)(1 + tau_s s))``.
+    Unit gain between ``1 / tau_l`` and ``1 / tau_s``; zero at DC (adaptation). A numpy
+    :class:`~mcatune.frequency.lti.TransferFunction` (``.to_control()``: python-control's)."""
+    from mcatune.frequency.lti import (
+        TransferFunction,  # lazy: the frequency package (CasADi), +0.04 s per worker
+    )
 
     den = np.polymul(np.polymul([tau_a, 1.0], [tau_l, 1.0]), [tau_s, 1.0])
-    return control.tf([tau_a * tau_l, 0.0, 0.0], den)
+    return TransferFunction([tau_a * tau_l, 0.0, 0.0], den)
 
 
-def otolith_transfer_function(k: float, tau_a: float, tau_l: float, tau_s: float):
-    """The otolith model as a python-control transfer function (specific force in, perceived
-    specific force out): ``k (1 + tau_a s) / ((1 + tau_l s)(1 + tau_s s))``. Static gain k,
-    ``k tau_a / tau_l`` between ``1 / tau_l`` and ``1 / tau_s``."""
-    import control
+def otolith_transfer_function(k: float, tau_a: float, tau_l: float, tau_s: float
+                              ) -> TransferFunction:
+    """The otolith model as a transfer function (specific force in, perceived specific
+    force out): ``k (1 + tau_a s) / ((1 + tau_l s)(1 + tau_s s))``. Static gain k,
+    ``k tau_a / tau_l`` between ``1 / tau_l`` and ``1 / tau_s``. A numpy
+    :class:`~mcatune.frequency.lti.TransferFunction` (``.to_control()``: python-control's)."""
+    from mcatune.frequency.lti import (
+        TransferFunction,  # lazy: the frequency package (CasADi), +0.04 s per worker
+    )
 
-    return control.tf([k * tau_a, k], np.polymul([tau_l, 1.0], [tau_s, 1.0]))
+    return TransferFunction([k * tau_a, k], np.polymul([tau_l, 1.0], [tau_s, 1.0]))
 
 
 class Perceiver:

@@ -5,7 +5,7 @@ criteria and presentation.
 Modules, each importing only those before it (docs/frequency.md)::
 
     omct_catalog -> omct_result -> criteria -> omct_report
-    linear, omct_result -> omct -> sine_runs
+    lti -> linear, omct_result -> omct -> sine_runs
 """
 
 from .criteria import (
@@ -25,6 +25,7 @@ from .linear import (
     linear_model,
     washout_defaults,
 )
+from .lti import LinearModel, TransferFunction
 from .omct import (
     bode_data,
     felt_responses,
@@ -41,6 +42,7 @@ __all__ = [
     "DEFAULT_CRITERIA_PATH", "Criteria", "check", "criteria_penalty", "load_criteria",
     "omct_frame", "sinacori_fidelity", "ActiveLimitError", "LinearModelUnavailable",
     "frequency_response", "has_linear_model", "linear_model", "washout_defaults", "OmctResult",
+    "LinearModel", "TransferFunction",
     "bode_data", "felt_responses", "omct_model", "omct_responses", "washout_linear_model",
     "OMCT_FREQUENCIES_RAD_S", "OMCT_TESTS", "OmctTest", "bode_text", "plot_omct",
     "Agreement", "RunSettings", "SmallSignal", "fit_sine", "omct_fmu",

@@ -8,7 +8,8 @@ differentiation (exact Jacobians, no finite differences) at the rest point the F
 from: the inputs at rest (a washout's ``f_x .. w_z`` at ``(0, 0, G, 0, 0, 0)``, the
 specific force of a vehicle at rest, docs/conventions.md; any other input at its start
 value), the initial state the FMU computes from them, ``t = 0``. The result is a
-``control.StateSpace`` with the FMU's input, output and state names, so any washout the
+:class:`~mcatune.frequency.lti.LinearModel` (numpy; ``to_control()`` gives a
+``control.StateSpace``) with the FMU's input, output and state names, so any washout the
 exporter builds gets its OMCT checks from its own equations (docs/frequency.md).
 
 The point must be an equilibrium (``f = 0``) and every nonlinear limit must be inactive
@@ -32,11 +33,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
-import control
 import numpy as np
 
 from mcatune.conventions import MOTION, G
 from mcatune.errors import ConfigError, FmuError
+from mcatune.frequency.lti import LinearModel
+from mcatune.frequency.lti import frequency_response as frequency_response  # re-exported
 from mcatune.models import DEFAULT_WASHOUT
 
 RESOURCE = "resources/mcatune_linear.json"
@@ -332,7 +334,7 @@ def check_limits(eq: Equations, point: OperatingPoint) -> None:
 
 
 def linearise(eq: Equations, parameters: Mapping[str, float] | None = None,
-              inputs: Mapping[str, float] | None = None) -> control.StateSpace:
+              inputs: Mapping[str, float] | None = None) -> LinearModel:
     """:func:`linear_model` for already loaded equations."""
     pt = rest_point(eq, parameters, inputs)
     check_limits(eq, pt)
@@ -345,13 +347,15 @@ def linearise(eq: Equations, parameters: Mapping[str, float] | None = None,
         sol = np.linalg.solve(r_z, np.hstack([r_x, r_u]))
         c = c - g_z @ sol[:, :nx]
         d = d - g_z @ sol[:, nx:]
-    return control.ss(a, b, c, d, inputs=list(eq.inputs), outputs=list(eq.outputs),
-                      states=list(eq.states), name=eq.model_name.rsplit(".", 1)[-1])
+    return LinearModel(a, b, c, d, inputs=eq.inputs, outputs=eq.outputs, states=eq.states,
+                       name=eq.model_name.rsplit(".", 1)[-1])
 
 
 def linear_model(fmu_path: Path | str, parameters: Mapping[str, float] | None = None, *,
-                 inputs: Mapping[str, float] | None = None) -> control.StateSpace:
-    """The washout FMU's equations linearised at rest, as a named ``control.StateSpace``.
+                 inputs: Mapping[str, float] | None = None) -> LinearModel:
+    """The washout FMU's equations linearised at rest, as a named
+    :class:`~mcatune.frequency.lti.LinearModel` (``.to_control()``: a
+    ``control.StateSpace``; ``mt.linear_model`` returns that).
 
     Parameters
     ----------
@@ -365,7 +369,7 @@ def linear_model(fmu_path: Path | str, parameters: Mapping[str, float] | None = 
 
     Returns
     -------
-    control.StateSpace
+    LinearModel
         Continuous time, from the input deviations (m/s^2, rad/s) to the output deviations,
         with the FMU's input, output and state names (``sys.input_labels`` ...).
 
@@ -379,22 +383,6 @@ def linear_model(fmu_path: Path | str, parameters: Mapping[str, float] | None = 
         An unknown parameter, or a rest point that is not an equilibrium.
     """
     return linearise(load_equations(fmu_path), parameters, inputs)
-
-
-def frequency_response(sys: control.StateSpace, omega_rad_s: np.ndarray) -> np.ndarray:
-    """``C (j w I - A)^-1 B + D`` at every frequency: (n_w, n_outputs, n_inputs), complex,
-    by one batched linear solve (exact up to rounding; no transfer-function polynomials)."""
-    w = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
-    a, b, c, d = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
-    n = a.shape[0]
-    if n == 0:
-        return np.broadcast_to(d.astype(complex), (w.size, *d.shape)).copy()
-    m = np.empty((w.size, n, n), dtype=complex)
-    m[:] = -a
-    diag = np.arange(n)
-    m[:, diag, diag] += 1j * w[:, None]
-    x = np.linalg.solve(m, np.broadcast_to(b.astype(complex), (w.size, *b.shape)))
-    return c @ x + d[None]
 
 
 def parameter_defaults(fmu_path: Path | str) -> dict[str, float]:

@@ -44,14 +44,20 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
-import control
 import numpy as np
 import pandas as pd
 
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.errors import ConfigError
-from mcatune.frequency.linear import frequency_response, linear_model
+from mcatune.frequency.linear import linear_model
+from mcatune.frequency.lti import (
+    LinearModel,
+    as_linear_model,
+    as_transfer_function,
+    frequency_response,
+)
 from mcatune.frequency.omct_catalog import (
     GRAVITY_COUPLING,
     OMCT_FREQUENCIES_RAD_S,
@@ -93,14 +99,14 @@ def washout_fmu_path(fmu_path: Path | str | None = None,
 
 def washout_linear_model(params: Mapping[str, float] | None = None, *,
                          defaults: Mapping[str, float] | None = None,
-                         fmu_path: Path | str | None = None) -> control.StateSpace:
+                         fmu_path: Path | str | None = None) -> LinearModel:
     """:func:`~mcatune.frequency.linear.linear_model` of the washout with ``params`` over
     ``defaults`` (the FMU's start values where both are silent)."""
     values = {**(defaults or {}), **(params or {})}
     return linear_model(washout_fmu_path(fmu_path, defaults), values)
 
 
-def felt_responses(sys: control.StateSpace, omega_rad_s: np.ndarray,
+def felt_responses(sys: LinearModel | Any, omega_rad_s: np.ndarray,
                    head_offset_m: Sequence[float] = (0.0, 0.0, 0.0)) -> dict[str, np.ndarray]:
     """Vehicle motion -> motion felt at the head on an ideal platform, per channel.
 
@@ -108,7 +114,9 @@ def felt_responses(sys: control.StateSpace, omega_rad_s: np.ndarray,
     values the complex responses at ``omega_rad_s`` from the vehicle's deviation from rest
     (m/s^2, rad/s) to the felt deviation (specific force m/s^2, angular velocity rad/s,
     platform frame). ``sys`` is the washout's linear model (inputs ``f_x .. w_z``, outputs
-    including ``x y z roll pitch yaw``)."""
+    including ``x y z roll pitch yaw``): a :class:`~mcatune.frequency.lti.LinearModel` or
+    a named ``control.StateSpace``."""
+    sys = as_linear_model(sys)
     r = np.asarray(head_offset_m, dtype=float)
     if r.shape != (3,):
         raise ConfigError(f"head_offset_m must be a 3-vector, got {head_offset_m!r}")
@@ -152,7 +160,7 @@ def omct_test_response(test: OmctTest, felt: Mapping[str, np.ndarray], omega_rad
     return h
 
 
-def omct_responses(sys: control.StateSpace, omega_rad_s: np.ndarray, *,
+def omct_responses(sys: LinearModel | Any, omega_rad_s: np.ndarray, *,
                    tests: Sequence[str | int] | None = None,
                    head_offset_m: Sequence[float] = (0.0, 0.0, 0.0),
                    gravity_in_rotation_tests: bool = False) -> dict[str, np.ndarray]:
@@ -206,13 +214,25 @@ def bode_points(response: np.ndarray, grid: np.ndarray, omega_rad_s: np.ndarray
     return np.abs(response[idx]), phase[idx]
 
 
-def bode_data(tf: control.LTI, omega_rad_s: Sequence[float] | np.ndarray,
+def bode_data(tf: Any, omega_rad_s: Sequence[float] | np.ndarray,
               points_per_decade: int = 200) -> tuple[np.ndarray, np.ndarray]:
-    """Gain and natural phase (deg) of a SISO python-control system at ``omega_rad_s``
-    (:func:`natural_phase_deg`)."""
+    """Gain and natural phase (deg) of a SISO system at ``omega_rad_s``
+    (:func:`natural_phase_deg`): a :class:`~mcatune.frequency.lti.TransferFunction` or
+    python-control transfer function (evaluated as polynomials), a
+    :class:`~mcatune.frequency.lti.LinearModel` or ``control.StateSpace`` (by its state
+    space)."""
     omega = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
-    grid = phase_grid(omega, np.atleast_1d(tf.poles()), points_per_decade)
-    resp = np.asarray(control.frequency_response(tf, grid).complex).ravel()
+    if isinstance(tf, LinearModel) or all(hasattr(tf, k) for k in "ABCD"):
+        model = as_linear_model(tf)
+        if (model.noutputs, model.ninputs) != (1, 1):
+            raise ConfigError(f"bode_data needs a SISO system, {model.name} has "
+                              f"{model.noutputs} outputs and {model.ninputs} inputs")
+        grid = phase_grid(omega, model.poles(), points_per_decade)
+        resp = model.frequency_response(grid)[:, 0, 0]
+    else:
+        siso = as_transfer_function(tf)
+        grid = phase_grid(omega, siso.poles(), points_per_decade)
+        resp = siso.frequency_response(grid)
     return bode_points(resp, grid, omega)
 
 
@@ -236,23 +256,23 @@ def omct_model(
     defaults: Mapping[str, float] | None = None,
     fmu_path: Path | str | None = None,
     curve_points_per_decade: int = 40,
-    linear: control.StateSpace | None = None,
+    linear: LinearModel | Any | None = None,
 ) -> OmctResult:
     """OMCT tests from the washout's linear model (path a): limits inactive, ideal platform,
     felt at ``head_offset_m`` (platform frame, m) from the platform's reference point.
 
-    The model is ``linear`` if given, else :func:`washout_linear_model` of ``params`` over
+    The model is ``linear`` if given (a :class:`~mcatune.frequency.lti.LinearModel` or a
+    named ``control.StateSpace``), else :func:`washout_linear_model` of ``params`` over
     ``defaults`` for the washout FMU :func:`washout_fmu_path` picks. Raises
     :class:`~mcatune.frequency.linear.LinearModelUnavailable` for an FMU without equations
     and :class:`~mcatune.frequency.linear.ActiveLimitError` for a limit active at rest."""
     sel = select_tests(tests)
-    sys = linear if linear is not None else washout_linear_model(
+    sys = as_linear_model(linear) if linear is not None else washout_linear_model(
         params, defaults=defaults, fmu_path=fmu_path)
     omega = np.asarray(frequencies_rad_s, dtype=float)
     lo, hi = float(omega.min()) / 2, float(omega.max()) * 2
     dense = np.geomspace(lo, hi, max(2, int(curve_points_per_decade * np.log10(hi / lo))))
-    grid = phase_grid(np.concatenate([omega, dense]), np.linalg.eigvals(np.asarray(sys.A))
-                      if sys.nstates else np.zeros(0))
+    grid = phase_grid(np.concatenate([omega, dense]), sys.poles())
     responses = omct_responses(sys, grid, tests=[t.id for t in sel], head_offset_m=head_offset_m,
                                gravity_in_rotation_tests=gravity_in_rotation_tests)
     rows, curves = [], []

@@ -7,10 +7,10 @@ renders with Agg on ``savefig``).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
-from matplotlib.figure import Figure
 
 from mcatune.frequency.criteria import (
     Criteria,
@@ -22,6 +22,9 @@ from mcatune.frequency.criteria import (
 )
 from mcatune.frequency.omct_catalog import OmctTest
 from mcatune.frequency.omct_result import OmctResult
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 APPROXIMATE_NOTE = (
     "ranges are APPROXIMATE placeholders, not the ICAO 9625 OMCT envelopes (not public here)"
@@ -45,6 +48,10 @@ def plot_omct(result: OmctResult, criteria: Criteria | None = None) -> Figure:
     the model curve as a line, the test points marked ``o`` in range (green), ``x`` out
     (red) or ``.`` without a range (grey), the ranges shaded; gains with angles in deg
     (:func:`display_gain`)."""
+    # matplotlib only when a figure is drawn: importing it costs 0.3-0.7 s, which the
+    # verdict (it imports this package for the criteria) would pay for nothing
+    from matplotlib.figure import Figure
+
     tests = result.tests
     ncol = min(COLUMNS, max(1, len(tests)))
     nrow = 2 * math.ceil(len(tests) / ncol)

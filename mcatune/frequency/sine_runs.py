@@ -49,7 +49,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import control
 import numpy as np
 import pandas as pd
 
@@ -60,9 +59,9 @@ from mcatune.fmu.master import run_single
 from mcatune.frequency.linear import (
     ActiveLimitError,
     LinearModelUnavailable,
-    frequency_response,
     washout_defaults,
 )
+from mcatune.frequency.lti import LinearModel, channel_poles, frequency_response
 from mcatune.frequency.omct import nearest_branch_deg, omct_model, washout_linear_model
 from mcatune.frequency.omct_catalog import (
     GRAVITY_COUPLING,
@@ -266,23 +265,17 @@ def _observed_pose(test: OmctTest, head: Sequence[float]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(_FELT_FROM_POSE[test.output] + extra))
 
 
-def _slowest_decay(sys: control.StateSpace, test: OmctTest, gravity: bool,
+def _slowest_decay(sys: LinearModel, test: OmctTest, gravity: bool,
                    head: Sequence[float] = (0.0, 0.0, 0.0)) -> float:
     """Decay rate (1/s) of the slowest pole of the test's inputs -> the pose outputs its felt
-    output depends on, after
-    cancelling common factors (``TransferFunction.minreal``, tolerance 1e-7); poles within
+    output depends on, after cancelling common factors
+    (:func:`~mcatune.frequency.lti.channel_poles`, tolerance 1e-7); poles within
     1e-6 of the imaginary axis are left out (the washout's integrators, which the pose shows
     at most as an offset or trend, both part of the sine fit). 0 when a pole is unstable."""
-    ins, outs = list(sys.input_labels), list(sys.output_labels)
-    poles = []
+    poles: list[complex] = []
     for name in _test_inputs(test, gravity):
-        j = ins.index(name)
         for out in _observed_pose(test, head):
-            i = outs.index(out)
-            siso = control.ss(sys.A, sys.B[:, [j]], sys.C[[i], :], sys.D[[i], [j]])
-            tf = control.ss2tf(siso).minreal(tol=1e-7)
-            if np.any(np.abs(np.asarray(tf.num[0][0], dtype=float)) > 0):
-                poles.extend(np.atleast_1d(tf.poles()))
+            poles.extend(channel_poles(sys, out, name))
     real = np.array([p.real for p in poles], dtype=float)
     if np.any(real > 1e-6):
         return 0.0
@@ -301,7 +294,7 @@ def _input_phasors(test: OmctTest, w: float, gravity: bool) -> dict[str, complex
     return u
 
 
-def _amplitude(test: OmctTest, w: float, sys: control.StateSpace, p: Mapping[str, float],
+def _amplitude(test: OmctTest, w: float, sys: LinearModel, p: Mapping[str, float],
                small: SmallSignal, gravity: bool) -> tuple[float, str]:
     """Largest input amplitude <= nominal keeping the signals the linear model predicts
     within ``small``, and what bounded it."""
