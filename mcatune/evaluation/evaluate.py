@@ -321,7 +321,7 @@ class Evaluator:
         ).with_pose_limits(setup.workspace.pose_limits)
         self._omct = None
         if setup.omct_weight > 0 or setup.omct_mode == "constraint":
-            from mcatune.frequency import (  # lazy: +1.3 s (python-control)
+            from mcatune.frequency import (  # lazy: +0.06 s CPU (casadi)
                 load_criteria,
                 washout_defaults,
                 washout_linear_model,
@@ -564,9 +564,9 @@ class Evaluator:
         return self._perceived_vehicle[key]
 
     def _omct_penalty(self, params: Mapping[str, float]) -> float:
-        """Distance of the washout's OMCT points (python-control model, limits inactive)
+        """Distance of the washout's OMCT points (linear model, limits inactive)
         from the criteria ranges: 0 inside (``frequency.criteria_penalty``)."""
-        from mcatune.frequency import criteria_penalty, omct_model  # lazy: +1.3 s (python-control)
+        from mcatune.frequency import criteria_penalty, omct_model  # lazy: +0.06 s CPU (casadi)
 
         criteria, defaults = self._omct
         genes = {k: v for k, v in params.items() if k in defaults and k != "solver_step_s"}

@@ -77,7 +77,7 @@ def canal_transfer_function(tau_l: float, tau_a: float, tau_s: float) -> Transfe
     Unit gain between ``1 / tau_l`` and ``1 / tau_s``; zero at DC (adaptation). A numpy
     :class:`~mcatune.frequency.lti.TransferFunction` (``.to_control()``: python-control's)."""
     from mcatune.frequency.lti import (
-        TransferFunction,  # lazy: the frequency package (CasADi), +0.04 s per worker
+        TransferFunction,  # lazy: the frequency package (CasADi), +0.06 s CPU per worker
     )
 
     den = np.polymul(np.polymul([tau_a, 1.0], [tau_l, 1.0]), [tau_s, 1.0])
@@ -91,7 +91,7 @@ def otolith_transfer_function(k: float, tau_a: float, tau_l: float, tau_s: float
     ``k tau_a / tau_l`` between ``1 / tau_l`` and ``1 / tau_s``. A numpy
     :class:`~mcatune.frequency.lti.TransferFunction` (``.to_control()``: python-control's)."""
     from mcatune.frequency.lti import (
-        TransferFunction,  # lazy: the frequency package (CasADi), +0.04 s per worker
+        TransferFunction,  # lazy: the frequency package (CasADi), +0.06 s CPU per worker
     )
 
     return TransferFunction([k * tau_a, k], np.polymul([tau_l, 1.0], [tau_s, 1.0]))

@@ -143,7 +143,7 @@ def parameter_channels(washout_fmu: Path | str, parameters: Sequence[Any]) -> Pa
     every tunable one of the washout) acts on, from the FMU's linear model at the
     defaults (see the module docstring); "cannot tell" (None) for all when the FMU has no
     linear model or it cannot be linearised there."""
-    # lazy: +2.3 s on import (casadi, control): only when a violation is to be explained
+    # lazy: +0.06 s CPU on import (casadi): only when a violation is to be explained
     from mcatune.frequency.linear import frequency_response, linear_model
 
     defaults = {p.name: float(p.default) for p in parameters}

@@ -646,7 +646,7 @@ def omct_in_range(d) -> tuple[int, int, int] | None:
     """(defaults in range, tuned in range, points checked) of a collected run's OMCT."""
     if d.omct is None:
         return None
-    # lazy: +2.3 s on import (casadi, control, scipy.signal, matplotlib): the OMCT tests only
+    # lazy: +0.06 s CPU on import (casadi; 1.3 s with python-control): the OMCT tests only
     from mcatune.frequency import check
 
     counts = []
