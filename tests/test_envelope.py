@@ -107,6 +107,48 @@ def test_coarsened_grid_matches_the_closed_form_with_far_fewer_samples() -> None
     assert coarse["spread"] == pytest.approx(uniform["spread"], rel=1e-4)
 
 
+def test_block_and_mixed_norms_match_the_sampled_matrix_exponential() -> None:
+    """impulse_norms splits the model into its independent blocks and mixes the outputs
+    (``mix``) only where an input reaches several: against ``mix C expm(A t) B`` at every
+    sample time (scipy), summed by the same trapezoidal weights. The model: three blocks
+    in shuffled state order (one 2nd-order pair, one 3-state chain, one 1-state lag), an
+    input feeding two blocks, one reaching two outputs, a state no output sees, a mixing
+    matrix with a zero."""
+    import scipy.linalg
+
+    rng = np.random.default_rng(3)
+    a = np.zeros((7, 7))
+    a[np.ix_([0, 4], [0, 4])] = [[0.0, 1.0], [-4.0, -1.2]]  # block 1
+    a[np.ix_([1, 5, 2], [1, 5, 2])] = [[-3.0, 0, 0], [1.0, -0.7, 0], [0, 0.5, -2.0]]
+    a[3, 3] = -0.9  # block 3
+    a[6, 6] = -5.0  # seen by no output
+    b = np.zeros((7, 4))
+    b[4, 0] = 2.0  # block 1 only
+    b[1, 1] = 1.0  # block 2: reaches outputs 1 and 2
+    b[3, 2], b[4, 2] = 0.7, -0.3  # blocks 1 and 3
+    b[6, 3] = 1.0  # only the unseen state
+    c = np.zeros((3, 7))
+    c[0, 0] = 1.0
+    c[1, 5], c[2, 2], c[2, 3] = 1.5, 1.0, -0.4
+    d = rng.normal(size=(3, 4)) * (rng.random((3, 4)) < 0.5)
+    mix = rng.normal(size=(5, 3))
+    mix[1, 2] = 0.0
+    r = impulse_norms(a, b, c, d, keep_response=True, mix=mix)
+    ref = np.stack([mix @ c @ scipy.linalg.expm(a * t) @ b for t in r["t"]])
+    assert r["h"].shape == ref.shape
+    assert np.allclose(r["h"], ref, rtol=1e-10, atol=1e-13)
+    w = r["w"]
+    l1 = np.abs(mix @ d) + np.tensordot(w, np.abs(ref), axes=1) + np.abs(ref[-1]) / r["sigma"]
+    assert np.allclose(r["l1"], l1, rtol=1e-10, atol=1e-14)
+    assert np.allclose(r["dc"], mix @ d + np.tensordot(w, ref, axes=1), rtol=1e-10,
+                       atol=1e-14)
+    assert np.all(r["l1"][:, 3] == np.abs(mix @ d)[:, 3])  # the unseen state adds nothing
+    # the identity mix is the model itself; a subset of the responses keeps its columns
+    plain = impulse_norms(a, b, mix @ c, mix @ d, keep_response=[2, 0])
+    assert np.allclose(plain["l1"], r["l1"], rtol=1e-12)
+    assert np.allclose(plain["h"], r["h"][:, :, [2, 0]], rtol=1e-10, atol=1e-13)
+
+
 @pytest.mark.parametrize("zeta", [0.15, 0.5, 0.9, 1.0, 1.4])
 def test_low_pass_closed_forms_match_the_numerical_norms(zeta: float) -> None:
     """The tilt path's LPF: ||h||_1 and ||h'||_1 (its rate) in closed form."""
@@ -316,6 +358,24 @@ def test_spec_ranges_rest_and_traces(tmp_path) -> None:
     assert ranges["f_y"] == (0.0, 0.0)
     assert EnvelopeSpec().ranges() == {n: (r, r) for n, r in
                                       zip(MOTION, (0, 0, G, 0, 0, 0), strict=True)}
+
+
+def test_certifier_linearisation_is_the_frequency_layers(demo) -> None:
+    """The certifier's one-call linearisation (rest point, Jacobians and limit operands
+    composed) gives linearise's matrices exactly, and its errors where that raises."""
+    from mcatune.frequency.linear import ActiveLimitError, linearise
+
+    for params in ({}, {"thpf_wn_x": 3.0, "ta_scale_y": 1.0, "rhpf_zeta_z": 0.9},
+                   {**scaled(0.05), "lpf_wn_x": 1.0}):
+        fast, ref = demo._linearise(params), linearise(demo.equations, params)
+        for m in "ABCD":
+            assert np.array_equal(np.asarray(getattr(fast, m)), np.asarray(getattr(ref, m)))
+        assert list(fast.output_labels) == list(ref.output_labels)
+    with pytest.raises(ActiveLimitError) as fast_err:
+        demo._linearise({"rl_rate_limit_x": 0.0})
+    with pytest.raises(ActiveLimitError) as ref_err:
+        linearise(demo.equations, {"rl_rate_limit_x": 0.0})
+    assert str(fast_err.value) == str(ref_err.value)
 
 
 def test_adaptive_washout_is_refused_in_one_line(setup) -> None:

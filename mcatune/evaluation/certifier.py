@@ -166,6 +166,98 @@ class _Model:
     paths: tuple[TiltPath, TiltPath]
 
 
+def _close(a: np.ndarray, b: np.ndarray) -> bool:
+    """``np.allclose(a, b, rtol=1e-12, atol=1e-15)`` without its overhead (a pass of the
+    fixed point below makes two of these checks)."""
+    with np.errstate(invalid="ignore"):
+        return bool(np.all((a == b) | (np.abs(a - b) <= 1e-15 + 1e-12 * np.abs(b))))
+
+
+@dataclass(frozen=True)
+class _Linear:
+    """A linear model as :meth:`EnvelopeCertifier._cut` reads it (``control``'s names)."""
+
+    A: np.ndarray  # noqa: N815
+    B: np.ndarray  # noqa: N815
+    C: np.ndarray  # noqa: N815
+    D: np.ndarray  # noqa: N815
+    output_labels: tuple[str, ...]
+
+
+class _RestLinearisation:
+    """``linearise(equations, parameters)`` for many parameter sets: the rest point, the
+    equilibrium check, the limits' operands and the Jacobians in one CasADi call (the
+    washout's ``init``, ``jacobians`` and ``kink_operands`` functions composed over the
+    parameter vector; before, four calls and their conversions, ~0.5 ms a set).
+
+    The same values as :func:`mcatune.frequency.linear.linearise` (the same functions at
+    the same point; tests/test_envelope.py compares them). Where that function would raise
+    (not at rest, a limit active or at a corner: checked here conservatively, without the
+    guards of if-branches) it is called instead, so its errors and messages stay the only
+    ones. A model with an output loop (Newton's method at rest) always takes that path."""
+
+    def __init__(self, equations: Any) -> None:
+        import casadi as ca  # with the equations (the lazy frequency.linear imports it)
+
+        from mcatune.frequency.linear import (  # lazy: python-control and CasADi, 2.7 s cold
+            EQUILIBRIUM_TOL,
+        )
+
+        eq = self.equations = equations
+        self.tol = EQUILIBRIUM_TOL
+        self.fn = None
+        if eq.loop_variables:
+            return
+        nx, nu, ny = len(eq.states), len(eq.inputs), len(eq.outputs)
+        self.sizes = (nx, nx * nx, nx * nu, ny * nx, ny * nu)
+        p = ca.MX.sym("p", len(eq.parameters))
+        u = ca.DM(eq.rest_inputs())
+        z = ca.MX(0, 1)
+        x0, _ = eq.init(u, p, 0.0)
+        res = eq.jacobians(x0, u, p, 0.0, z)
+        outs = [x0, res[0], res[3], res[4], res[5], res[6]]
+        self.n_kinks = 0
+        if eq.kink_operands is not None:
+            first, second, _ = eq.kink_operands(x0, u, p, 0.0, z)
+            outs += [first, second]
+            kinks = eq.kinks
+            self.n_kinks = len(kinks)
+            self.any_signal = np.array([any(k.signal) for k in kinks], dtype=bool)
+            self.is_min = np.array([k.op == "min" for k in kinks], dtype=bool)
+            self.is_limit = np.array([k.op in ("min", "max") for k in kinks], dtype=bool)
+            self.signal = np.array([k.signal for k in kinks], dtype=bool).reshape(-1, 2)
+        flat = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
+        self.fn = ca.Function("mcatune_certifier_linearise", [p], [flat])
+
+    def __call__(self, parameters: Mapping[str, float]) -> Any:
+        from mcatune.frequency.linear import (  # lazy: python-control and CasADi, 2.7 s cold
+            linearise,
+        )
+
+        eq = self.equations
+        if self.fn is None:
+            return linearise(eq, parameters)
+        values = np.asarray(self.fn(eq.parameter_vector(parameters)), dtype=float).ravel()
+        nx, n_a, n_b, n_c, n_d = self.sizes
+        cut = np.cumsum([0, nx, nx, n_a, n_b, n_c, n_d])
+        x0, dx = values[:nx], values[nx:2 * nx]
+        if dx.size and np.max(np.abs(dx)) > self.tol * (1.0 + np.max(np.abs(x0))):
+            return linearise(eq, parameters)  # raises: not at rest
+        if self.n_kinks:
+            a_val = values[cut[-1]:cut[-1] + self.n_kinks]
+            b_val = values[cut[-1] + self.n_kinks:]
+            tie = np.abs(a_val - b_val) <= 1e-12 * (1.0 + np.abs(a_val) + np.abs(b_val))
+            first = (a_val < b_val) == self.is_min
+            chosen = np.where(first, self.signal[:, 0], self.signal[:, 1])
+            if np.any(self.any_signal & (tie | (self.is_limit & ~chosen))):
+                return linearise(eq, parameters)  # raises, unless in a branch not taken
+        ny, nu = len(eq.outputs), len(eq.inputs)
+        return _Linear(values[cut[2]:cut[3]].reshape(nx, nx, order="F"),
+                       values[cut[3]:cut[4]].reshape(nx, nu, order="F"),
+                       values[cut[4]:cut[5]].reshape(ny, nx, order="F"),
+                       values[cut[5]:cut[6]].reshape(ny, nu, order="F"), eq.outputs)
+
+
 FIXED_POINT_TRY = 1e-5
 """The rotation remainders' iteration tries to stop once a pass changes the attitude bounds
 by less than this (relative; :meth:`EnvelopeCertifier._bounds`)."""
@@ -222,6 +314,7 @@ class EnvelopeCertifier:
             raise ConfigError(f"{setup.washout_fmu.name}: its scale factors do not enter as "
                               f"input gains; the envelope certificate supports the "
                               f"classical washout only")
+        self._linearise = _RestLinearisation(self.equations)
         rest = np.tile([REST_VALUES[n] for n in MOTION], (3, 1))
         trace = trace_from_arrays(np.arange(3) * 0.01, rest, "rest")
         with evaluator(setup, trace=trace, quiet=True) as ev:
@@ -295,25 +388,23 @@ class EnvelopeCertifier:
                  **{k: float(v) for k, v in parameters.items()}}
         given.pop("solver_step_s", None)
         values = {**self._starts, **given}
-        from mcatune.frequency.linear import (
-            linearise,  # lazy: python-control and CasADi, 2.7 s cold
-        )
-
         paths = [tilt_path(values, axis, self._mid[k], self._rad[k])
                  for axis, k in zip(TILT_AXES, (0, 1), strict=True)]
         linear = (paths[0].linear, paths[1].linear)
-        cut = self._cut(linearise(self.equations, self._unit_scales(
-            self._tilt_free(given, linear))), linear)
+        cut = self._cut(self._linearise(self._unit_scales(self._tilt_free(given, linear))),
+                        linear)
         kin = self.platform
         scales = np.array([values[k] for k in SCALE_PARAMETERS])
         b_all = np.hstack([cut["b_u"] * scales, cut["b_t"], cut["b_inj"]])
         d_pose = np.hstack([cut["d_u"] * scales, cut["d_t"], cut["d_u"]])
-        c_all = np.vstack([cut["c"], kin.jacobian @ cut["c"]])
-        d_all = np.vstack([d_pose, kin.jacobian @ d_pose])
-        free = not all(linear)
-        norms = impulse_norms(cut["a"], b_all, c_all, d_all, keep_response or free,
-                              uniform=keep_response)
+        mix = np.vstack([np.eye(len(POSE)), kin.jacobian])  # pose rows, platform rows
+        d_all = mix @ d_pose
         n_in = len(MOTION)
+        # the free tilt axes' columns are the responses free_tilt_spread needs
+        kept = [n_in + j for j, lin in enumerate(linear) if not lin]
+        norms = impulse_norms(cut["a"], b_all, cut["c"], d_pose,
+                              True if keep_response else (kept or False), uniform=keep_response,
+                              mix=mix)
         tilt_rad = []
         spread = np.zeros(d_all.shape[0])
         for j, (axis, path) in enumerate(zip(TILT_AXES, paths, strict=True)):
@@ -325,7 +416,8 @@ class EnvelopeCertifier:
             if not norms["stable"]:
                 spread = spread + math.inf
                 continue
-            h = None if norms["h"] is None else norms["h"][:, :, n_in + j]
+            h = None if norms["h"] is None else norms["h"][
+                :, :, n_in + j if keep_response else kept.index(n_in + j)]
             spread = spread + free_tilt_spread(h, d_all[:, n_in + j], norms["l1"][:, n_in + j],
                                                norms["t"], norms["sigma"], path.angle,
                                                path.rate)
@@ -356,10 +448,16 @@ class EnvelopeCertifier:
                 spread = model.l1 @ r + model.tilt_spread
             return centre - spread, centre + spread
 
+        dc_att, l1_att = model.dc[att_idx], model.l1[att_idx]
+        spread_att = model.tilt_spread[att_idx]
+
         def attitude(m: np.ndarray, r: np.ndarray) -> np.ndarray:
-            """The commanded attitude's bounds (|roll|, |pitch|, |yaw|) for the inputs."""
-            lo, hi = rows(m, r)
-            return np.maximum(np.abs(lo[att_idx]), np.abs(hi[att_idx]))
+            """The commanded attitude's bounds (|roll|, |pitch|, |yaw|) for the inputs (the
+            attitude rows of :func:`rows`)."""
+            with np.errstate(invalid="ignore"):
+                centre = dc_att @ m
+                spread = l1_att @ r + spread_att
+            return np.maximum(np.abs(centre - spread), np.abs(centre + spread))
 
         def injections(att: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             trans, rot = rotation_remainders(tuple(float(v) for v in att), force, rate)
@@ -397,8 +495,7 @@ class EnvelopeCertifier:
                             mid[inj], rad[inj] = m_g, r_g
                             break
             m_new, r_new = injections(att)
-            done = np.allclose(m_new, mid[inj], rtol=1e-12, atol=1e-15) and \
-                np.allclose(r_new, rad[inj], rtol=1e-12, atol=1e-15)
+            done = _close(m_new, mid[inj]) and _close(r_new, rad[inj])
             mid[inj], rad[inj] = m_new, r_new
             history.append(attitude(mid, rad))
             if done:

@@ -28,7 +28,7 @@ The method, in short:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -223,27 +223,52 @@ def rotation_remainders(attitude_bound_rad: tuple[float, float, float],
     ``rate``: the RA-scaled rate ranges ``x y z``. Returns the ranges of
     ``R fs - G e_z - (fs_x + G roll, fs_y - G pitch, fs_z - G)`` (x, y, z) and of the Euler
     rates minus the scaled rates (pitch rate from w_x, roll rate from w_y, yaw rate from
-    w_z), each written so that the terms that cancel at rest cancel exactly."""
-    phi, th, psi = (_angle_terms(b) for b in attitude_bound_rad)
+    w_z), each written so that the terms that cancel at rest cancel exactly.
+
+    Interval arithmetic on (lo, hi) pairs written out with local functions: the
+    certifier's fixed point calls this ~12 times per parameter set (it was 0.1 ms a call
+    through the helpers above; the operations and their order are theirs)."""
+    def mul(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
+        p0, p1, p2, p3 = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
+        return (min(p0, p1, p2, p3), max(p0, p1, p2, p3))
+
+    def neg(a: tuple[float, float]) -> tuple[float, float]:  # scaled_interval(-1, a)
+        lo, hi = -a[0], -a[1]
+        return (lo, hi) if lo <= hi else (hi, lo)
+
+    def add(*ivs: tuple[float, float]) -> tuple[float, float]:
+        lo = hi = 0
+        for a in ivs:
+            lo += a[0]
+            hi += a[1]
+        return (lo, hi)
+
+    half_pi = 0.5 * math.pi
+    terms = []
+    for bound in attitude_bound_rad:  # _angle_terms: sin a, cos a - 1, sin a - a
+        b = min(bound, half_pi)
+        sin_b = math.sin(b)
+        terms.append(((-sin_b, sin_b), (math.cos(b) - 1.0, 0.0), (sin_b - b, b - sin_b)))
+    (phi_s, phi_c1, phi_sa), (th_s, th_c1, th_sa), (psi_s, psi_c1, _) = terms
     vx, vy, vz = force["x"], force["y"], force["z"]
     vz_g = (vz[0] - G, vz[1] - G)
-    a_x = _add(_mul(_add((1.0, 1.0), phi["c1"]), vx), _mul(phi["s"], vz))
-    a_z = _add(_mul(scaled_interval(-1.0, phi["s"]), vx), _mul(_add((1.0, 1.0), phi["c1"]), vz))
-    b_y = _add(_mul(_add((1.0, 1.0), th["c1"]), vy), _mul(scaled_interval(-1.0, th["s"]), a_z))
-    az_g = _add(_mul(scaled_interval(-1.0, phi["s"]), vx), _mul(phi["c1"], vz), vz_g)
-    rho_x = _add(_mul(psi["c1"], a_x), _mul(scaled_interval(-1.0, psi["s"]), b_y),
-                 _mul(phi["c1"], vx), _mul(phi["s"], vz_g), scaled_interval(G, phi["s_a"]))
-    rho_y = _add(_mul(psi["s"], a_x), _mul(psi["c1"], b_y), _mul(th["c1"], vy),
-                 _mul(scaled_interval(-1.0, th["s"]), az_g), scaled_interval(-G, th["s_a"]))
-    rho_z = _add(_mul(th["s"], vy), _mul(th["c1"], a_z),
-                 _mul(scaled_interval(-1.0, phi["s"]), vx), _mul(phi["c1"], vz))
+    one_phi = add((1.0, 1.0), phi_c1)
+    neg_phi_s, neg_th_s = neg(phi_s), neg(th_s)
+    a_x = add(mul(one_phi, vx), mul(phi_s, vz))
+    a_z = add(mul(neg_phi_s, vx), mul(one_phi, vz))
+    b_y = add(mul(add((1.0, 1.0), th_c1), vy), mul(neg_th_s, a_z))
+    az_g = add(mul(neg_phi_s, vx), mul(phi_c1, vz), vz_g)
+    rho_x = add(mul(psi_c1, a_x), mul(neg(psi_s), b_y), mul(phi_c1, vx), mul(phi_s, vz_g),
+                scaled_interval(G, phi_sa))
+    rho_y = add(mul(psi_s, a_x), mul(psi_c1, b_y), mul(th_c1, vy), mul(neg_th_s, az_g),
+                scaled_interval(-G, th_sa))
+    rho_z = add(mul(th_s, vy), mul(th_c1, a_z), mul(neg_phi_s, vx), mul(phi_c1, vz))
     wx, wz = rate["x"], rate["z"]
-    cos_th = math.cos(min(attitude_bound_rad[1], 0.5 * math.pi))
+    cos_th = math.cos(min(attitude_bound_rad[1], half_pi))
     inv_c = (1.0, 1.0 / cos_th if cos_th > 0 else math.inf)
-    rho_pitch_rate = _add(_mul(phi["c1"], wx), _mul(phi["s"], wz))
-    rho_yaw_rate = _mul(_add(_mul(scaled_interval(-1.0, phi["s"]), wx),
-                             _mul(_iv(phi["c1"][0], -th["c1"][0]), wz)), inv_c)
-    rho_roll_rate = _mul(scaled_interval(-1.0, th["s"]), _add(wz, rho_yaw_rate))
+    rho_pitch_rate = add(mul(phi_c1, wx), mul(phi_s, wz))
+    rho_yaw_rate = mul(add(mul(neg_phi_s, wx), mul(_iv(phi_c1[0], -th_c1[0]), wz)), inv_c)
+    rho_roll_rate = mul(neg_th_s, add(wz, rho_yaw_rate))
     return [rho_x, rho_y, rho_z], [rho_pitch_rate, rho_roll_rate, rho_yaw_rate]
 
 
@@ -269,13 +294,17 @@ def _coarsening(moving: np.ndarray, dt0: float, horizon: float) -> list[tuple[fl
     the fastest pole has so decayed."""
     speed, decay = np.abs(moving), -moving.real
     dt_cap = max(dt0, min(IMPULSE_DT_COARSE_MAX_S, horizon / 64.0))
-    earliest = math.log(1.0 / IMPULSE_INACTIVE) / float(np.max(decay))
+    life = math.log(1.0 / IMPULSE_INACTIVE) / decay  # when each mode has so decayed
+    order = np.argsort(-speed, kind="stable")
+    # the poles too fast for a step: the first ones by speed; their latest decay time
+    speed_sorted = speed[order].tolist()
+    latest = np.maximum.accumulate(life[order]).tolist()
+    earliest = float(np.min(life))
     out = [(0.0, dt0)]
     dt = dt0
     while 2.0 * dt <= dt_cap:
-        fast = speed * 2.0 * dt * IMPULSE_COARSE_STEPS_PER_RAD > 1.0
-        start = float(np.max(math.log(1.0 / IMPULSE_INACTIVE) / decay[fast])) if fast.any() \
-            else 0.0
+        n_fast = sum(1 for v in speed_sorted if v * 2.0 * dt * IMPULSE_COARSE_STEPS_PER_RAD > 1.0)
+        start = latest[n_fast - 1] if n_fast else 0.0
         # never before the fastest mode has died out: the start of a response (its largest
         # curvature, e.g. t exp(-t) of a double pole) keeps the first step
         start = max(start, out[-1][0], earliest)
@@ -292,27 +321,155 @@ def _coarsening(moving: np.ndarray, dt0: float, horizon: float) -> list[tuple[fl
     return out
 
 
-def _states(phi: np.ndarray, x0: np.ndarray, n: int) -> np.ndarray:
-    """``phi^k x0`` for ``k = 0 .. n-1``, state-major (``(states, n, inputs)``), by
-    doubling: log2(n) matrix products (one BLAS call each) instead of n small ones."""
-    n_x, n_u = x0.shape
-    out = np.empty((n_x, n, n_u))
-    out[:, 0] = x0
-    flat = out.reshape(n_x, n * n_u)
-    m, p = 1, phi
+def _states(phi: np.ndarray, x0: np.ndarray, n: int, powers: list[np.ndarray] | None = None,
+            level: int = 0) -> np.ndarray:
+    """``phi^k x0`` for ``k = 0 .. n-1``, state-major (``(..., states, n, inputs)``; leading
+    dimensions: a stack of independent systems), by doubling: log2(n) matrix products (one
+    BLAS call each per system) instead of n small ones. ``powers``: ``phi0^(2^i)`` so far,
+    ``phi`` being ``powers[level]``; the squares are taken from it (and added to it), so the
+    stretches of a coarsening grid share them."""
+    *lead, n_x, n_u = x0.shape
+    out = np.empty((*lead, n_x, n, n_u))
+    out[..., 0, :] = x0
+    flat = out.reshape(*lead, n_x, n * n_u)
+    m, p, i = 1, phi, level
     while m < n:
         k = min(m, n - m)
-        np.matmul(p, flat[:, :k * n_u], out=flat[:, m * n_u:(m + k) * n_u])
+        np.matmul(p, flat[..., :k * n_u], out=flat[..., m * n_u:(m + k) * n_u])
         m += k
-        p = p @ p
+        i += 1
+        if powers is None:
+            p = p @ p
+        else:
+            if len(powers) <= i:
+                powers.append(powers[-1] @ powers[-1])
+            p = powers[i]
     return out
 
 
+@dataclass(frozen=True)
+class _Structure:
+    """The independent sub-systems of ``x' = A x + B u, y = C x`` and which outputs each
+    input's response reaches, from where A, B, C are non-zero (:func:`_structure`).
+
+    The sub-systems are the connected components of the graph of states, inputs and
+    outputs; they are stacked, padded to the largest (index ``n`` of a padded axis points at
+    an appended zero row or column): ``states (nb, s)`` (numbered among the kept states),
+    ``cols (nb, k)``, ``rows (nb, r)``. ``single``: the inputs whose response reaches one
+    output (block, local row, local column, input, output); ``multi``: the others, with the
+    local rows reached (padded with ``r``, a zero row of the response) and the outputs they
+    are."""
+
+    keep: np.ndarray  # (n_x,) the states kept
+    states: np.ndarray
+    cols: np.ndarray
+    rows: np.ndarray
+    place: dict[int, tuple[int, int]]  # input -> (block, local column)
+    single: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    multi: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+_STRUCTURES: dict[bytes, _Structure] = {}
+
+
+def _structure(pattern: np.ndarray, b_on: np.ndarray, c_on: np.ndarray) -> _Structure:
+    """:class:`_Structure` of the non-zero patterns (the states no input reaches or no
+    output sees left out), kept per pattern (a parameter set changes the values, seldom the
+    pattern)."""
+    key = b"".join((np.array(pattern.shape + b_on.shape + c_on.shape).tobytes(),
+                    pattern.tobytes(), b_on.tobytes(), c_on.tobytes()))
+    if key in _STRUCTURES:
+        return _STRUCTURES[key]
+    n_x, n_u = b_on.shape
+    n_y = c_on.shape[0]
+    n = n_x + n_u + n_y
+    # states that no input reaches or no output sees are left out
+    keep = reachable(pattern, b_on.any(axis=1)) & reachable(pattern.T, c_on.any(axis=0))
+    pattern = pattern & keep[:, None] & keep[None, :]
+    b_on, c_on = b_on & keep[:, None], c_on & keep[None, :]
+    graph = np.zeros((n, n), dtype=bool)
+    graph[:n_x, :n_x] = pattern
+    graph[:n_x, n_x:n_x + n_u] = b_on
+    graph[n_x + n_u:, :n_x] = c_on
+    graph |= graph.T
+    left = np.ones(n, dtype=bool)
+    blocks = []
+    while left.any():
+        start = np.zeros(n, dtype=bool)
+        start[int(np.argmax(left))] = True
+        comp = reachable(graph, start)
+        left &= ~comp
+        idx = np.flatnonzero((comp[:n_x] & keep)[keep])  # numbered among the kept
+        cols = np.flatnonzero(comp[n_x:n_x + n_u])
+        rows = np.flatnonzero(comp[n_x + n_u:])
+        if idx.size and cols.size and rows.size:
+            blocks.append((idx, cols, rows))
+    size = [max((len(b[i]) for b in blocks), default=1) for i in range(3)]
+
+    def padded(i: int, fill: int) -> np.ndarray:
+        out = np.full((len(blocks), size[i]), fill, dtype=np.intp)
+        for j, b in enumerate(blocks):
+            out[j, :len(b[i])] = b[i]
+        return out
+
+    single: list[tuple[int, int, int, int, int]] = []
+    multi: list[tuple[int, list[int], int, int, list[int]]] = []
+    place: dict[int, tuple[int, int]] = {}
+    for j, (idx, cols, rows) in enumerate(blocks):
+        # the block's rows each column's response reaches: the states reachable from its
+        # column of B
+        full = np.flatnonzero(keep)[idx]
+        local = pattern[np.ix_(full, full)]
+        for k, col in enumerate(cols):
+            place[int(col)] = (j, k)
+            reached = reachable(local, b_on[full, col])
+            outs = np.flatnonzero(c_on[np.ix_(rows, full)][:, reached].any(axis=1))
+            if outs.size == 1:
+                single.append((j, int(outs[0]), k, int(col), int(rows[outs[0]])))
+            elif outs.size:
+                multi.append((j, outs.tolist(), k, int(col), rows[outs].tolist()))
+    width = max((len(m[1]) for m in multi), default=1)
+    multi_rows = np.full((len(multi), width), size[2], dtype=np.intp)
+    multi_outs = np.full((len(multi), width), n_y, dtype=np.intp)
+    for i, m in enumerate(multi):
+        multi_rows[i, :len(m[1])] = m[1]
+        multi_outs[i, :len(m[4])] = m[4]
+    out = _Structure(
+        keep, padded(0, int(keep.sum())), padded(1, n_u), padded(2, n_y), place,
+        tuple(np.array([v[i] for v in single], dtype=np.intp) for i in range(5)),
+        (np.array([m[0] for m in multi], dtype=np.intp), multi_rows,
+         np.array([m[2] for m in multi], dtype=np.intp),
+         np.array([m[3] for m in multi], dtype=np.intp), multi_outs))
+    if len(_STRUCTURES) > 32:
+        _STRUCTURES.clear()
+    _STRUCTURES[key] = out
+    return out
+
+
+def _pair_norms(h: np.ndarray, w: np.ndarray, sigma: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(L1 with the exponential tail, DC part, finite) of each response of ``h`` (..., n_t)
+    on the trapezoidal weights ``w``; a response that has not decayed to 1e-3 of its peak
+    by the horizon is not finite (``inf``)."""
+    absh = np.abs(h)
+    l1_h = absh @ w
+    dc_h = h @ w
+    last = absh[..., -1]
+    decayed = last <= 1e-3 * absh.max(axis=-1) + 1e-12
+    return np.where(decayed, l1_h + last / sigma, math.inf), dc_h, decayed
+
+
 def impulse_norms(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray,
-                  keep_response: bool = False, uniform: bool = False) -> dict[str, Any]:
+                  keep_response: bool | Sequence[int] = False, uniform: bool = False,
+                  mix: np.ndarray | None = None) -> dict[str, Any]:
     """DC gains ``H(0)`` and L1 norms ``|D| + int |h| dt`` of every input/output pair of a
     continuous state-space model, from its impulse response sampled exactly
     (``expm(A dt)``) and integrated by the trapezoidal rule.
+
+    ``mix`` (rows x outputs): the outputs are ``mix (C x + D u)`` (the certifier's platform
+    rows, the Jacobian times the pose); None: the identity. An input whose response reaches
+    one output of ``C`` has the L1 norms of that output times ``|mix|`` (exact: ``|m h| =
+    |m| |h|``), so only the inputs that reach several are mixed sample by sample.
 
     States that no input reaches or no output sees are dropped first (structurally); the
     poles at 0 left (the washout's integrators behind its high-passes) are cancelled by
@@ -324,21 +481,24 @@ def impulse_norms(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray,
     too fast for the doubled step have decayed to 1e-6 of their start (:func:`_coarsening`;
     ``uniform``: one step throughout, what the worst-case trace samples): the slow tail
     takes a few hundred samples instead of thousands (the demo's model: 8,335 -> ~600,
-    the L1 norms within 1e-4, benchmarks/evaluation.py). ``t``: the sample times;
-    ``w``: their trapezoidal weights."""
+    the L1 norms within 1e-4, benchmarks/evaluation.py). The states are propagated per
+    connected component of ``A`` (the washout's channels: blocks of 3-8 states instead of
+    one 28-state system; ``expm`` of the whole ``A`` is block-diagonal, so the same grid
+    and transition matrices). ``t``: the sample times; ``w``: their trapezoidal weights;
+    ``h`` (``keep_response``: True, or the input columns to keep): the sampled response
+    ``(n_t, rows, inputs)`` without the feedthrough."""
     a, b, c, d = (np.asarray(m, dtype=float) for m in (a, b, c, d))
     n_out, n_in = d.shape
-    dc = d.copy()
-    l1 = np.abs(d)
-    if a.shape[0]:
-        pattern = np.abs(a) > 0
-        reach = reachable(pattern, (np.abs(b) > 0).any(axis=1))
-        see = reachable(pattern.T, (np.abs(c) > 0).any(axis=0))
-        keep = reach & see
-        a, b, c = a[np.ix_(keep, keep)], b[keep], c[:, keep]
-    if a.shape[0] == 0:
+    mix = np.eye(n_out) if mix is None else np.asarray(mix, dtype=float)
+    dc = mix @ d
+    l1 = np.abs(dc)
+    n_x = a.shape[0]
+    st = _structure(np.abs(a) > 0, np.abs(b) > 0, np.abs(c) > 0)
+    if not len(st.states):
         return {"dc": dc, "l1": l1, "dt": IMPULSE_DT_MAX_S, "h": None, "stable": True,
                 "sigma": 1.0, "t": None, "w": None}
+    a, b, c = a[np.ix_(st.keep, st.keep)], b[st.keep], c[:, st.keep]
+    n_x = a.shape[0]
     lam = np.linalg.eigvals(a)
     moving = lam[np.abs(lam) > 1e-8]
     if moving.size and np.max(moving.real) >= -1e-12:
@@ -353,39 +513,86 @@ def impulse_norms(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray,
     stretches = [(0.0, dt)] if uniform or not moving.size else _coarsening(moving, dt, horizon)
     import scipy.linalg  # with the linear model: the config schema imports this module
 
+    # expm of the whole (kept) A: block-diagonal up to the order of the states, so each
+    # block's transition matrix is its slice, the one the whole system would use
     phi = scipy.linalg.expm(a * dt)
-    x = b.copy()
-    parts, times = [], []
+    sizes, times = [], []
     for j, (start, step) in enumerate(stretches):
-        while step > dt * (1 + 1e-12):  # the doubled step's transition, squared
-            phi = phi @ phi
-            dt *= 2.0
         end = stretches[j + 1][0] if j + 1 < len(stretches) else start + step * math.ceil(
             (horizon - start) / step - 1e-9)
-        n = int(round((end - start) / step)) + (j + 1 == len(stretches))
-        xs = _states(phi, x, n)
-        x = phi @ xs[:, -1]
-        parts.append((c @ xs.reshape(xs.shape[0], -1)).reshape(n_out, n, n_in))
-        times.append(start + step * np.arange(n))
-    h = np.moveaxis(np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0], 1, 0)
+        sizes.append(int(round((end - start) / step)) + (j + 1 == len(stretches)))
+        times.append(start + step * np.arange(sizes[-1]))
     t = np.concatenate(times) if len(times) > 1 else times[0]
-    if uniform:
-        h, t = h[: n_steps + 1], t[: n_steps + 1]
+    n_t = t.size if not uniform else min(t.size, n_steps + 1)
+    t = t[:n_t]
     gaps = np.diff(t)
     w = np.empty(t.size)
     w[0], w[-1] = 0.5 * gaps[0], 0.5 * gaps[-1]
     w[1:-1] = 0.5 * (gaps[:-1] + gaps[1:])
-    absh = np.abs(h)
-    l1_h = np.tensordot(w, absh, axes=1)
-    dc_h = np.tensordot(w, h, axes=1)
-    tail = absh[-1] / sigma
-    peak = absh.max(axis=0)
-    stable = bool(np.all(absh[-1] <= 1e-3 * peak + 1e-12))
-    if not stable:
-        l1_h = np.where(absh[-1] <= 1e-3 * peak + 1e-12, l1_h, math.inf)
-    return {"dc": dc + dc_h, "l1": l1 + l1_h + tail, "dt": float(t[1] - t[0]),
-            "stable": stable, "h": h if keep_response else None, "sigma": sigma,
-            "t": t, "w": w}
+    # the transition matrix per block (blocks, states, states), padded with zero rows and
+    # columns (their states stay 0), and its squares: a stretch whose step is 2^j the first
+    # starts from the j-th
+    ext = np.zeros((n_x + 1, n_x + 1))
+    ext[:n_x, :n_x] = phi
+    powers = [ext[st.states[:, :, None], st.states[:, None, :]]]
+    levels, level = [], 0
+    for _, step in stretches:
+        while step > dt * (1 + 1e-12):  # the doubled step
+            dt *= 2.0
+            level += 1
+        levels.append(level)
+    n_mix = mix.shape[0]
+    l1_h = np.zeros_like(l1)
+    dc_h = np.zeros_like(dc)
+    h = None
+    stable = True
+    wanted = list(range(n_in)) if keep_response is True else list(keep_response or [])
+    if True:
+        # the stacked blocks' responses (blocks, rows + a zero row, n_t, columns)
+        b_ext = np.zeros((n_x + 1, n_in + 1))
+        b_ext[:n_x, :n_in] = b
+        c_ext = np.zeros((n_out + 1, n_x + 1))
+        c_ext[:n_out, :n_x] = c
+        x = b_ext[st.states[:, :, None], st.cols[:, None, :]]
+        rows_z = np.hstack([st.rows, np.full((len(st.rows), 1), n_out)])  # + a zero row
+        c_blk = c_ext[rows_z[:, :, None], st.states[:, None, :]]
+        parts, left = [], n_t
+        for size, level in zip(sizes, levels, strict=True):
+            while len(powers) <= level:
+                powers.append(powers[-1] @ powers[-1])
+            xs = _states(powers[level], x, size, powers, level)
+            x = powers[level] @ xs[..., -1, :]
+            y = (c_blk @ xs.reshape(*xs.shape[:2], -1)).reshape(*c_blk.shape[:2], size,
+                                                                x.shape[-1])
+            parts.append(y[:, :, :left])
+            left -= size
+            if left <= 0:
+                break
+        y = np.concatenate(parts, axis=2) if len(parts) > 1 else parts[0]
+        blk, row, col, inp, out = st.single
+        if blk.size:  # one output of C: the mixed rows are multiples of it
+            l1_k, dc_k, ok = _pair_norms(y[blk, row, :, col], w, sigma)
+            m = mix[:, out]
+            l1_h[:, inp] = np.where(m == 0, 0.0, np.abs(m) * l1_k)
+            dc_h[:, inp] = m * dc_k
+            stable = bool(np.all(ok | (m == 0)))
+        blk, rows, col, inp, outs = st.multi
+        if blk.size:  # mixed sample by sample: (inputs, mixed rows, n_t)
+            mix_ext = np.hstack([mix, np.zeros((n_mix, 1))])
+            mixed = mix_ext[:, outs].transpose(1, 0, 2) @ y[blk[:, None], rows, :, col[:, None]]
+            l1_m, dc_m, ok = _pair_norms(mixed, w, sigma)
+            l1_h[:, inp], dc_h[:, inp] = l1_m.T, dc_m.T
+            stable = stable and bool(np.all(ok))
+        if wanted:
+            mix_ext = np.hstack([mix, np.zeros((n_mix, 1))])
+            h = np.zeros((len(wanted), n_mix, n_t))
+            for i, inp in enumerate(wanted):
+                if inp in st.place:
+                    j, k = st.place[inp]
+                    h[i] = mix_ext[:, st.rows[j]] @ y[j, :-1, :, k]
+            h = h.transpose(2, 1, 0)  # (n_t, rows, inputs)
+    return {"dc": dc + dc_h, "l1": l1 + l1_h, "dt": float(t[1] - t[0]),
+            "stable": stable, "h": h, "sigma": sigma, "t": t, "w": w}
 
 
 def l1_norm(sys: Any) -> float:
