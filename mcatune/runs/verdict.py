@@ -481,7 +481,8 @@ def gain_check(spec, before: pd.DataFrame, after: pd.DataFrame, fidelity_before:
         figures.update(fidelity_baseline=fb, baseline_scale=k, gain_over_baseline=gain)
         text = (f"fidelity {a:.4g} against {fb:.4g} for the hand-scaled baseline (the "
                 f"defaults' scale factors x {k:.3g}, the largest that meets the workspace "
-                f"rule and any envelope): {_pct(gain) if math.isfinite(gain) else 'n/a'} "
+                f"rule and any envelope without a false cue over "
+                f"{_s(FALSE_CUE_ALLOWED_S)}): {_pct(gain) if math.isfinite(gain) else 'n/a'} "
                 f"of its distance to perfect removed (green from {_pct(REQUIRED_GAIN)}); "
                 + text)
         if not (math.isfinite(gain) and gain >= REQUIRED_GAIN):
