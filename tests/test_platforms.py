@@ -339,3 +339,75 @@ def test_hexapod_reset_reproduces_a_run_exactly(hexapod):
     second = hexapod.run(_busy_command, 2.0)
     for name in hexapod.outputs:
         np.testing.assert_array_equal(first[name], second[name])
+
+
+# ------------------------------------------------------------------ fewer operations per step
+
+TUNED = {
+    "ta_scale_x": 0.38774525599668913, "ta_scale_y": 0.13199251603962386,
+    "thpf_wn_x": 6.232899103824542, "thpf_wn_y": 9.780631578891244,
+    "lpf_wn_x": 33.996843747627835, "lpf_wn_y": 40.62799071730516,
+    "tc_tilt_scale_x": 0.031878554819980434, "tc_tilt_scale_y": 1.4668520954389217,
+}
+"""A feasible set of the demo's genes (benchmarks/_setups.py TUNED: the best of a CMA-ES run
+of configs/demo.toml), beside the washout's defaults, which reach the stroke ends."""
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:trace .* starts mid-manoeuvre")
+@pytest.mark.parametrize("trace", ["lap_gt_car.csv", "aircraft_c172_turns_climb.csv"])
+def test_default_builds_at_10_ms_keep_the_fitness_of_1_ms_rk4_sub_steps(trace, tmp_path):
+    """The project's default builds (ClassicalWashout with the explicit midpoint rule, the
+    hexapod with RK4, mdl_ode_pre once per sub-step, interpolated at the middle) at the 10 ms
+    sub-steps of a tuning against RK4 builds at 1 ms sub-steps in both FMUs, with the demo's
+    objective terms (workspace and false cues as constraints): the fitness within 1e-4
+    relative (issue 26), the fidelity within 1e-4 too, the feasibility the same, for the
+    washout's defaults and a tuned set."""
+    from pathlib import Path
+
+    from mcatune.builder import BuildOptions, build_fmu
+    from mcatune.evaluation.cues import FalseCueSpec
+    from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+    from mcatune.evaluation.workspace import WorkspaceSpec
+
+    path = Path(__file__).parents[1] / "traces" / trace
+    rk4 = {m: build_fmu(m, out_dir=tmp_path, options=BuildOptions(rk_order=4))
+           for m in ("MCATune.ClassicalWashout", "MCAPlatforms.Hexapod6DOF")}
+    default = {m: ensure_fmu(m) for m in rk4}
+
+    def setup(fmus, step_s):
+        return EvaluationSetup(
+            washout_fmu=fmus["MCATune.ClassicalWashout"],
+            platform_fmu=fmus["MCAPlatforms.Hexapod6DOF"], trace_path=path,
+            washout_solver_step_s=step_s, platform_solver_step_s=step_s,
+            workspace=WorkspaceSpec(mode="constraint", max_stroke_fraction=0.9),
+            false_cues=FalseCueSpec(mode="constraint", allowed_s=0.25))
+
+    with Evaluator(setup(rk4, 1e-3)) as ref_ev, Evaluator(setup(default, 1e-2)) as ev:
+        for params in ({}, TUNED):
+            ref, res = ref_ev.evaluate(params), ev.evaluate(params)
+            assert abs(res.fitness - ref.fitness) <= 1e-4 * abs(ref.fitness)
+            assert abs(res.fidelity - ref.fidelity) <= 1e-4 * abs(ref.fidelity)
+            assert res.workspace_use.feasible == ref.workspace_use.feasible
+            assert np.abs(res.actual_pose - ref.actual_pose).max() < 2e-3  # m or rad
+
+
+def test_hexapod_forward_kinematics_converged_with_interpolated_commands(hexapod):
+    """Driven as the evaluation drives it (the command's slope set every step, so the
+    inverse kinematics is interpolated at the middle of each sub-step and the step's start
+    reuses the previous end), the pose still is the forward kinematics of the legs at every
+    step, and the run follows the held-command one closely."""
+    from mcatune.fmu.instance import FmuInstance
+    from mcatune.fmu.master import run_single
+
+    t = np.arange(0.0, 3.0 + H / 2, H)
+    cmd = np.array([_busy_command(x) for x in t])
+    with FmuInstance(ensure_fmu("MCAPlatforms.Hexapod6DOF")) as inst:
+        assert inst.can_interpolate_inputs
+        inst.reset_and_initialize({"solver_step_s": H}, dict(zip(CMD, cmd[0], strict=True)))
+        names = [*POSE, *(f"l_{i}" for i in range(1, 7))]
+        out = run_single(inst, t, cmd, CMD, names)
+    g = geometry(hexapod)
+    worst = max(np.abs(hexapod_ik(row[:6], g) - row[6:]).max() for row in out)
+    assert worst < 1e-10
+    assert np.ptp(out[:, 5]) > 0.3  # yaw moved

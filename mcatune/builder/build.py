@@ -5,12 +5,13 @@ from __future__ import annotations
 import functools
 import json
 import os
+import re
 import shutil
 import subprocess
 import tempfile
 import uuid
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import casadi as ca
@@ -27,10 +28,12 @@ from mcatune.errors import CompilerNotFoundError, ExportError
 from mcatune.files import write_whole
 
 from .model import (
+    KINKS,
     SOLVER_STEP_DEFAULT_S,
     SolvedModel,
     shell_config_lines,
     solve_model,
+    strip_comments,
 )
 from .model_description import model_description_xml
 
@@ -53,7 +56,8 @@ class BuildOptions:
     diverging state is still caught. No ``-ffast-math`` (it would break the shell's
     ``isfinite`` checks) and no ``-march=native`` (the FMU must run on other machines).
     ``rk_order``: 4, the classical Runge-Kutta method, or 2, the explicit midpoint rule
-    (half the right-hand-side evaluations; measured in ``benchmarks/substeps.py``).
+    (half the right-hand-side evaluations; measured in ``benchmarks/substeps.py``); None
+    (the default): the order the model declares (:func:`declared_rk_order`), else 4.
 
     ``-funroll-loops`` and ``lto`` (``-flto``, link-time optimisation: the shell and the
     generated model functions are two C files, and LTO lets the compiler inline across
@@ -67,11 +71,11 @@ class BuildOptions:
 
     cflags: tuple[str, ...] = ("-O2", "-fno-math-errno", "-funroll-loops")
     inline_min_max: bool = True
-    rk_order: int = 4
+    rk_order: int | None = None
     lto: bool = True
 
     def __post_init__(self) -> None:
-        if self.rk_order not in (2, 4):
+        if self.rk_order not in (2, 4, None):
             raise ExportError(f"BuildOptions.rk_order must be 2 or 4, got {self.rk_order!r}")
 
     def tag(self) -> str:
@@ -82,7 +86,7 @@ class BuildOptions:
         """The flags for ``compiler`` (``-flto`` only when it is GCC)."""
         lto = ["-flto"] if self.lto and compiler is not None and _is_gcc(compiler) else []
         return [*self.cflags, *lto,
-                *([f"-DRK_ORDER={self.rk_order}"] if self.rk_order != 4 else [])]
+                *([f"-DRK_ORDER={self.rk_order}"] if self.rk_order == 2 else [])]
 
 
 @functools.lru_cache(maxsize=8)
@@ -99,7 +103,7 @@ def _is_gcc(compiler: str) -> bool:
 
 
 DEFAULT_BUILD = BuildOptions()
-LEGACY_BUILD = BuildOptions(cflags=("-O2",), inline_min_max=False, lto=False)
+LEGACY_BUILD = BuildOptions(cflags=("-O2",), inline_min_max=False, rk_order=4, lto=False)
 """The compilation before issue 17 (kept so the benchmarks and tests can compare)."""
 
 
@@ -164,6 +168,8 @@ def build_fmu(
     digest = source_hash(model, modelica_dir, options)
     if not force and fmu_path.exists() and cached_hash(fmu_path) == digest:
         return fmu_path
+    if options.rk_order is None:
+        options = replace(options, rk_order=declared_rk_order(model, modelica_dir) or 4)
     compiler = find_c_compiler()
     solved = solve_model(modelica_dir, model)
     guid = str(uuid.uuid5(uuid.NAMESPACE_URL, f"mcatune:{model}:{digest}"))
@@ -172,6 +178,27 @@ def build_fmu(
         tmp_path = Path(tmp)
         _package(solved, ident, guid, digest, compiler, tmp_path, fmu_path, options)
     return fmu_path
+
+
+_RK_ORDER = re.compile(r"\b__MCATune\s*\(\s*rkOrder\s*=\s*([^\s)]+)\s*\)")
+
+
+def declared_rk_order(model: str, modelica_dir: Path | str | None = None) -> int | None:
+    """The integration order the model's class declares in its own file
+    (``<Package>/<Name>.mo``) with the vendor annotation ``annotation(__MCATune(rkOrder =
+    2));`` (2: the explicit midpoint rule, 4: RK4), or None. A per-model choice because the
+    accuracy is: the classical washout's filters are as accurate at 10 ms with RK2 as with
+    RK4 against 1 ms RK4 sub-steps, the hexapod's end stops are not (docs/exporter.md)."""
+    path = Path(modelica_dir or DEFAULT_MODELICA_DIR).joinpath(*model.split(".")).with_suffix(".mo")
+    if not path.is_file():
+        return None
+    found = _RK_ORDER.search(strip_comments(path.read_text(encoding="utf-8")))
+    if found is None:
+        return None
+    if found.group(1) not in ("2", "4"):
+        raise ExportError(f"{path}: __MCATune(rkOrder = {found.group(1)}): the order must be 2 "
+                          f"or 4")
+    return int(found.group(1))
 
 
 def ensure_fmu(model: str, modelica_dir: Path | str | None = None,
@@ -229,6 +256,28 @@ def linear_resource(solved: SolvedModel) -> dict:
     }
 
 
+def w_interpolates(ode_pre: ca.Function) -> bool:
+    """Whether the shell may take ``mdl_ode_pre(u, p, t)`` at the middle of a sub-step as
+    the mean of its values at the ends (``fmi2_shell.c`` ``pre_sub_step``), the inputs being
+    linear in time inside a step: when it is affine in the inputs and the time (its
+    Jacobian by them does not depend on them: exact up to rounding, a washout's filter
+    inputs), or an SX function without a kink (``model.smooth_parametric`` moved a clamp of
+    the command into the right-hand side: a platform's inverse kinematics, O(dt^2), within
+    the 1 ms reference's accuracy: docs/exporter.md)."""
+    if ode_pre.numel_out(0) == 0:
+        return True
+    kind = ca.SX if ode_pre.is_a("SXFunction") else ca.MX
+    u = kind.sym("u", ode_pre.size1_in(0))
+    p = kind.sym("p", ode_pre.size1_in(1))
+    t = kind.sym("t")
+    ut = ca.vertcat(u, t)
+    if not ca.depends_on(ca.jacobian(ode_pre(u, p, t), ut), ut):
+        return True
+    if kind is not ca.SX:
+        return False
+    return not any(ode_pre.instruction_id(k) in KINKS for k in range(ode_pre.n_instructions()))
+
+
 def _c_array(name: str, values: list[float]) -> str:
     body = ", ".join(repr(float(v)) for v in values) if values else "0.0"
     return f"static const double {name}[] = {{{body}}};"
@@ -269,6 +318,7 @@ def _write_sources(solved: SolvedModel, guid: str, src: Path,
         f"#define N_X {len(solved.states)}",
         f"#define N_Z {len(solved.loop_variables)}",
         f"#define N_W {solved.ode_pre.size1_out(0)}",
+        f"#define W_INTERPOLATE {int(w_interpolates(solved.ode_pre))}",
         f'#define LOOP_NAMES "{loop_names}"',
         f"#define SOLVER_STEP_DEFAULT {SOLVER_STEP_DEFAULT_S!r}",
         _c_array("P_DEFAULT", [v.start for v in solved.params]),

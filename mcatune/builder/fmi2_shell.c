@@ -9,7 +9,8 @@
  * (calculated) parameters, the inputs and the outputs, contiguous in that order.
  * fmi2DoStep integrates with fixed-step RK4 in ceil(h / solver_step_s) equal sub-steps
  * (the explicit midpoint rule when compiled with -DRK_ORDER=2). The state-independent part
- * of the right-hand side (mdl_ode_pre) is evaluated once per distinct time inside a step.
+ * of the right-hand side (mdl_ode_pre) is evaluated at the end of each sub-step (its start
+ * is the previous end), at the middle it is the mean of the two (pre_sub_step).
  * Inputs are interpolated linearly inside a step when the master gave their first
  * derivative with fmi2SetRealInputDerivatives; the derivatives apply to the next step only
  * (they are cleared after it), so a master that never sets them gets held inputs.
@@ -62,6 +63,9 @@
 #ifndef RK_ORDER
 #define RK_ORDER 4
 #endif
+#ifndef W_INTERPOLATE
+#define W_INTERPOLATE 0 /* unknown: evaluate mdl_ode_pre at the middle of a sub-step */
+#endif
 #define LOOP_MAX_ITER 50
 #define LOOP_SLOW 0.25 /* contraction per iteration above which the Jacobian is refreshed */
 
@@ -112,6 +116,11 @@ typedef struct {
     double z_hist[3][NZ(N_Z)]; /* the last solutions, at t_hist[0] > t_hist[1] > t_hist[2] */
     double t_hist[3];
     int n_hist;
+    /* mdl_ode_pre at the end of the last sub-step (inputs w_u, time w_t), while w_valid:
+     * the start of the next step reuses it when the master set the same inputs. Part of
+     * the data (and so of an FMU state) so that a restored state replays bit for bit. */
+    double w_end[NZ(N_W)], w_u[NZ(N_U)], w_t;
+    int w_valid;
     double time;
     int p_dirty;
     int y_dirty;
@@ -137,9 +146,9 @@ typedef struct {
     unsigned log_mask;
     /* RK4 scratch */
     double k1[NZ(N_X)], k2[NZ(N_X)], k3[NZ(N_X)], k4[NZ(N_X)], xt[NZ(N_X)], ut[NZ(N_U)];
-    /* the state-independent part of the derivatives, valid at time w_t while w_valid */
-    double wv[NZ(N_W)], w_t;
-    int w_valid;
+    /* the state-independent part of the derivatives at the start and the middle of a
+     * sub-step (its end is d.w_end) */
+    double w_a[NZ(N_W)], w_m[NZ(N_W)];
     /* Newton scratch: residual, Jacobian (column-major, LU-factorised in place), pivots */
     double r[NZ(N_Z)], jac[NZ(N_Z * N_Z)], inv_diag[NZ(N_Z)];
     int perm[NZ(N_Z)];
@@ -334,6 +343,7 @@ static int update_derived(Instance *c) {
     if (!c->d.p_dirty) return 1;
     if (N_PD > 0 && !CALL1(c, mdl_derive, c->d.p, c->d.p + N_P)) return 0;
     c->d.p_dirty = 0;
+    c->d.w_valid = 0; /* mdl_ode_pre depends on the parameters */
     c->d.y_dirty = 1;
     return 1;
 }
@@ -359,6 +369,7 @@ static int update_initial(Instance *c) {
         return 0;
     }
     c->d.n_hist = 0;
+    c->d.w_valid = 0;
     c->d.x_dirty = 0;
     c->d.y_dirty = 1;
     return 1;
@@ -382,15 +393,66 @@ static int update_outputs(Instance *c) {
     return 1;
 }
 
-static int rhs(Instance *c, double t, const double *x, double *dx, double t0) {
+/* The inputs at time t of the step that starts at t0 (linear when the master gave their
+ * derivatives), into c->ut. */
+static void inputs_at(Instance *c, double t, double t0) {
     int i;
     for (i = 0; i < N_U; i++) c->ut[i] = c->d.u[i] + c->d.du[i] * (t - t0);
-    if (N_W > 0 && !(c->w_valid && c->w_t == t)) {
-        if (!CALL3(c, mdl_ode_pre, c->ut, c->d.p, &t, c->wv)) return 0;
-        c->w_t = t;
-        c->w_valid = 1;
+}
+
+/* The same input within rounding: the end of a step computes u + du h, the master then
+ * sets the next sample itself; both differ in the last bits only. */
+static int same_inputs(const double *a, const double *b) {
+    int i;
+    for (i = 0; i < N_U; i++)
+        if (!(fabs(a[i] - b[i]) <= 1e-12 * (fabs(a[i]) + fabs(b[i])))) return 0;
+    return 1;
+}
+
+/* mdl_ode_pre (the state-independent part of the right-hand side: for a platform the
+ * inverse kinematics of the commanded pose) at the end t1 of a sub-step into d.w_end,
+ * the start's value moved to c->w_a first, and at the middle into c->w_m. The inputs are
+ * linear in time inside a step, so where w is affine in the inputs and the time the
+ * middle's w is the mean of the start's and the end's, the same value up to rounding (a
+ * washout's filter inputs); where it is smooth the mean differs by O(dt^2) (a platform's
+ * inverse kinematics, its clamp to the stroke moved into mdl_ode by the exporter). Then
+ * (W_INTERPOLATE, decided by the exporter) one evaluation per sub-step, else two.
+ * The step's start reuses the previous step's end when the master set the same inputs
+ * (before: 2n + 1 evaluations per step of n sub-steps). */
+static int pre_sub_step(Instance *c, double t, double t1, double t0, int first) {
+    Data *d = &c->d;
+    int i;
+    if (N_W == 0) return 1;
+    if (first) {
+        inputs_at(c, t, t0);
+        if (!(d->w_valid && fabs(d->w_t - t) <= 1e-9 * (1.0 + fabs(t)) &&
+              same_inputs(d->w_u, c->ut))) {
+            if (!CALL3(c, mdl_ode_pre, c->ut, d->p, &t, d->w_end)) return 0;
+        }
     }
-    return CALL5(c, mdl_ode, x, c->ut, c->d.p, &t, c->wv, dx, NULL);
+    memcpy(c->w_a, d->w_end, sizeof c->w_a);
+    inputs_at(c, t1, t0);
+    d->w_valid = 0;
+    if (!CALL3(c, mdl_ode_pre, c->ut, d->p, &t1, d->w_end)) return 0;
+    memcpy(d->w_u, c->ut, sizeof d->w_u);
+    d->w_t = t1;
+    d->w_valid = 1;
+#if W_INTERPOLATE
+    for (i = 0; i < N_W; i++) c->w_m[i] = 0.5 * (c->w_a[i] + d->w_end[i]);
+#else
+    {
+        double tm = 0.5 * (t + t1);
+        (void)i;
+        inputs_at(c, tm, t0);
+        if (!CALL3(c, mdl_ode_pre, c->ut, d->p, &tm, c->w_m)) return 0;
+    }
+#endif
+    return 1;
+}
+
+static int rhs(Instance *c, double t, const double *x, double *dx, double t0, const double *w) {
+    inputs_at(c, t, t0);
+    return CALL5(c, mdl_ode, x, c->ut, c->d.p, &t, w, dx, NULL);
 }
 
 static void defaults(Instance *c) {
@@ -557,7 +619,6 @@ fmi2Status fmi2Terminate(fmi2Component comp) {
 fmi2Status fmi2Reset(fmi2Component comp) {
     BEGIN("fmi2Reset", ST_ANY);
     c->d = c->saved_init;
-    c->w_valid = 0;
     c->state = ST_INSTANTIATED;
     return fmi2OK;
 }
@@ -692,7 +753,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueRefer
 
 fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t0, fmi2Real h, fmi2Boolean no_prior) {
     int n, k, i;
-    double dt, t;
+    double dt, t, t1;
     BEGIN("fmi2DoStep", ST_STEP);
     (void)no_prior;
     if (!(h > 0) || !isfinite(h)) FAIL(c, "fmi2DoStep: step size must be > 0, got %g", h);
@@ -702,28 +763,30 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t0, fmi2Real h, fmi2Boolean n
         c->state = ST_ERROR;
         return fmi2Error;
     }
-    c->w_valid = 0; /* inputs, their derivatives or parameters may have changed */
     n = (int)ceil(h / c->d.solver_step - 1e-9);
     if (n < 1) n = 1;
     dt = h / n;
 #if RK_ORDER == 2 /* explicit midpoint rule: a build option (BuildOptions.rk_order) */
     for (k = 0; k < n && N_X > 0; k++) {
         t = t0 + k * dt;
-        if (!rhs(c, t, c->d.x, c->k1, t0)) goto failed;
+        if (!pre_sub_step(c, t, k + 1 == n ? t0 + h : t + dt, t0, k == 0)) goto failed;
+        if (!rhs(c, t, c->d.x, c->k1, t0, c->w_a)) goto failed;
         for (i = 0; i < N_X; i++) c->xt[i] = c->d.x[i] + 0.5 * dt * c->k1[i];
-        if (!rhs(c, t + 0.5 * dt, c->xt, c->k2, t0)) goto failed;
+        if (!rhs(c, t + 0.5 * dt, c->xt, c->k2, t0, c->w_m)) goto failed;
         for (i = 0; i < N_X; i++) c->d.x[i] += dt * c->k2[i];
     }
 #else
     for (k = 0; k < n && N_X > 0; k++) {
         t = t0 + k * dt;
-        if (!rhs(c, t, c->d.x, c->k1, t0)) goto failed;
+        t1 = k + 1 == n ? t0 + h : t + dt;
+        if (!pre_sub_step(c, t, t1, t0, k == 0)) goto failed;
+        if (!rhs(c, t, c->d.x, c->k1, t0, c->w_a)) goto failed;
         for (i = 0; i < N_X; i++) c->xt[i] = c->d.x[i] + 0.5 * dt * c->k1[i];
-        if (!rhs(c, t + 0.5 * dt, c->xt, c->k2, t0)) goto failed;
+        if (!rhs(c, t + 0.5 * dt, c->xt, c->k2, t0, c->w_m)) goto failed;
         for (i = 0; i < N_X; i++) c->xt[i] = c->d.x[i] + 0.5 * dt * c->k2[i];
-        if (!rhs(c, t + 0.5 * dt, c->xt, c->k3, t0)) goto failed;
+        if (!rhs(c, t + 0.5 * dt, c->xt, c->k3, t0, c->w_m)) goto failed;
         for (i = 0; i < N_X; i++) c->xt[i] = c->d.x[i] + dt * c->k3[i];
-        if (!rhs(c, t + dt, c->xt, c->k4, t0)) goto failed;
+        if (!rhs(c, t1, c->xt, c->k4, t0, c->d.w_end)) goto failed;
         for (i = 0; i < N_X; i++)
             c->d.x[i] += dt / 6.0 * (c->k1[i] + 2.0 * c->k2[i] + 2.0 * c->k3[i] + c->k4[i]);
     }
@@ -776,7 +839,6 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate s) {
     if (!valid_state(st)) FAIL(c, "fmi2SetFMUstate: not a state of this FMU");
     c->d = st->d;
     c->state = st->state;
-    c->w_valid = 0;
     return fmi2OK;
 }
 

@@ -123,7 +123,7 @@ def mo_files(modelica_dir: Path) -> list[Path]:
 
 def check_supported(files: list[Path], root: Path) -> None:
     """Fail on the first construct outside the exporter's subset, naming file and line."""
-    texts = {path: _strip_comments(path.read_text(encoding="utf-8")) for path in files}
+    texts = {path: strip_comments(path.read_text(encoding="utf-8")) for path in files}
 
     def fail(path: Path, offset_or_line: int, what: str, *, is_line: bool = False) -> None:
         rel = path.relative_to(root.parent) if root.parent in path.parents else path
@@ -169,7 +169,7 @@ def check_supported(files: list[Path], root: Path) -> None:
                 fail(path, offset, "'connect' inside a for-loop (write each connect out)")
 
 
-def _strip_comments(text: str) -> str:
+def strip_comments(text: str) -> str:
     """Blank out comments and string literals, keeping line numbers."""
 
     def blank(m: re.Match) -> str:
@@ -537,6 +537,48 @@ def _to_sx(mx_syms: list[ca.MX], groups: list[list[ca.MX]]):
     return sx_syms, out
 
 
+KINKS = frozenset({ca.OP_FMIN, ca.OP_FMAX, ca.OP_FABS, ca.OP_IF_ELSE_ZERO, ca.OP_SIGN,
+                     ca.OP_FLOOR, ca.OP_CEIL, ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE,
+                     ca.OP_NOT, ca.OP_AND, ca.OP_OR, ca.OP_FMOD, ca.OP_REMAINDER,
+                     ca.OP_COPYSIGN})
+"""CasADi operations whose result has a kink or a jump in their arguments."""
+
+
+def smooth_parametric(dx, w_syms: list, w_exprs: list, varying) -> tuple[object, list, list]:
+    """The state-independent parts ``w`` of ``dx`` (``casadi.extract_parametric``), with
+    every kink that varies with ``varying`` (the inputs and the time) at the top of one --
+    ``min``, ``max``, ``abs``, comparisons, if-else: a platform's command clamped to the
+    stroke -- moved back into ``dx``, and identical parts merged. What stays in ``w`` is
+    smooth in the inputs, so the shell may take its value at the middle of a sub-step from
+    the values at the ends (``fmi2_shell.c`` ``pre_sub_step``); a clamp costs ``dx`` two
+    comparisons. Returns ``(dx, w_syms, w_exprs)``."""
+    if not w_exprs:
+        return dx, w_syms, w_exprs
+    new_syms: list = []
+    new_exprs: list = []
+
+    def leaf(e):
+        if e.is_constant():
+            return e
+        for sym, known in zip(new_syms, new_exprs, strict=True):
+            if ca.is_equal(known, e, 64):
+                return sym
+        new_syms.append(ca.SX.sym(f"w_{len(new_syms)}"))
+        new_exprs.append(e)
+        return new_syms[-1]
+
+    def split(e):
+        if e.op() in KINKS and ca.depends_on(e, varying):
+            deps = [split(e.dep(i)) for i in range(e.n_dep())]
+            return ca.SX.unary(e.op(), deps[0]) if len(deps) == 1 else \
+                ca.SX.binary(e.op(), deps[0], deps[1])
+        return leaf(e)
+
+    replaced = [split(e) for e in w_exprs]
+    dx = ca.substitute(dx, ca.vertcat(*w_syms), ca.vertcat(*replaced))
+    return dx, new_syms, new_exprs
+
+
 def _is_default(value: object) -> bool:
     """Whether pymoca filled in this attribute (no ``start`` declared): it marks its
     defaults with an int subclass ``_DefaultValue`` (pymoca 0.12; a private name, so
@@ -630,6 +672,8 @@ def solve_model(modelica_dir: Path, model: str) -> SolvedModel:
     w_exprs: list = []
     if kind is ca.SX and dx.numel() > 0:
         dx, w_syms, w_exprs = ca.extract_parametric(dx, ca.vertcat(u_sym, p_sym, t))
+        dx, w_syms, w_exprs = smooth_parametric(dx, list(w_syms), list(w_exprs),
+                                                ca.vertcat(u_sym, t))
         w_sym = ca.vertcat(*w_syms) if w_syms else kind.sym("w", 0)
     else:
         w_sym = kind.sym("w", 0)

@@ -211,4 +211,8 @@ equation
   roll = int_roll.y + tilt_roll;
   pitch = int_pitch.y + tilt_pitch;
   yaw = int_yaw.y;
+  // Integrated with the explicit midpoint rule (RK2), not RK4: at the 10 ms sub-steps of a
+  // tuning its fitness stays within 1e-6 relative of 1 ms RK4 sub-steps on the lap and the
+  // C172 trace, for half the right-hand sides (docs/exporter.md, "Integration order").
+  annotation(__MCATune(rkOrder = 2));
 end ClassicalWashout;
