@@ -23,18 +23,10 @@ from mcatune.conventions import MOTION, POSE
 from mcatune.errors import ConfigError
 from mcatune.evaluation.envelope import impulse_norms, l1_norm
 from mcatune.evaluation.vestibular import canal_transfer_function, otolith_transfer_function
-from mcatune.frequency import OMCT_TESTS, bode_data, linear_model, washout_defaults
-from mcatune.frequency.lti import (
-    LinearModel,
-    TransferFunction,
-    as_linear_model,
-    channel_model,
-    channel_poles,
-)
-from mcatune.frequency.sine_runs import _observed_pose, _slowest_decay, _test_inputs
+from mcatune.frequency import bode_data, linear_model, washout_defaults
+from mcatune.frequency.lti import LinearModel, TransferFunction, as_linear_model
+from mcatune.frequency.sine_runs import _slowest_decay
 
-pytestmark = pytest.mark.filterwarnings(  # scipy's ss2tf, on the old whole-model path
-    "ignore:Badly conditioned filter coefficients")
 OMEGA = np.geomspace(0.05, 100.0, 80)
 TUNED = {"ta_scale_y": 0.7, "thpf_wn_y": 1.2, "thpf_zeta_y": 0.8, "thpf_wb_y": 0.2,
          "rhpf_wn_x": 0.3, "lpf_wn_y": 4.0, "lpf_zeta_y": 0.9, "rl_rate_limit_y": 0.1}
@@ -51,21 +43,6 @@ def washout(request) -> tuple[str, LinearModel]:
     model, params = WASHOUTS[request.param]
     fmu = ensure_fmu(model)
     return request.param, linear_model(fmu, {**washout_defaults(fmu), **params})
-
-
-def _control_channel_poles(ss: control.StateSpace) -> np.ndarray:
-    """python-control's poles of a SISO state space after ``ss2tf`` and ``minreal(1e-7)``
-    (what sine_runs computed on the whole model before)."""
-    tf = control.ss2tf(ss).minreal(tol=1e-7)
-    if not np.any(np.abs(np.asarray(tf.num[0][0], dtype=float)) > 0):
-        return np.zeros(0, complex)
-    return np.atleast_1d(tf.poles()).astype(complex)
-
-
-REPEATED_RTOL = 1e-6
-"""Poles from polynomial roots: a double pole (a critically damped filter, zeta = 1) is
-found to sqrt(machine epsilon), 1e-8 relative, by numpy and by python-control alike (and
-re-rooted once more by python-control's ``poles()``); simple poles agree to 1e-10."""
 
 
 def _same_roots(got: np.ndarray, want: np.ndarray, rtol: float) -> None:
@@ -110,80 +87,42 @@ def test_the_round_trip_keeps_names_and_matrices(washout):
     assert back.inputs == sys_.inputs and back.outputs == sys_.outputs
 
 
-def test_a_channel_reduced_to_its_reachable_observable_states_is_the_same_channel(washout):
-    """The reduction is exact: the reduced channel's response is python-control's of the
-    whole model; and its poles after cancellation are python-control's (ss2tf, minreal)
-    of that reduced channel."""
+def test_a_subsystem_by_names_is_python_controls_slice(washout):
     name, sys_ = washout
-    ss = sys_.to_control()
-    for out in POSE:
-        for inp in MOTION:
-            i, j = sys_.outputs.index(out), sys_.inputs.index(inp)
-            red = channel_model(sys_, out, inp)
-            assert red.nstates <= sys_.nstates
-            ref = control.frequency_response(ss[i, j], OMEGA).complex.ravel()
-            got = red.frequency_response(OMEGA)[:, 0, 0]
-            peak = np.max(np.abs(ref))
-            assert np.max(np.abs(got - ref)) <= 1e-10 * peak + 1e-300, (name, out, inp)
-            want = _control_channel_poles(red.to_control()) if red.nstates else np.zeros(0)
-            simple = _simple(want)
-            _same_roots(channel_poles(sys_, out, inp), want,
-                        1e-10 if simple else REPEATED_RTOL)
+    sub = sys_.subsystem(list(POSE), list(MOTION))
+    assert sub.outputs == POSE and sub.inputs == MOTION
+    i = [sys_.outputs.index(n) for n in POSE]
+    j = [sys_.inputs.index(n) for n in MOTION]
+    ref = control.frequency_response(sys_.to_control()[i, j], OMEGA).complex
+    got = np.moveaxis(sub.frequency_response(OMEGA), 0, -1)
+    scale = np.max(np.abs(ref), axis=-1, keepdims=True)
+    assert np.max(np.abs(got - ref) / np.where(scale > 0, scale, 1.0)) < 1e-10, name
+    with pytest.raises(KeyError, match="no output 'nope'"):
+        sys_.subsystem("nope", "f_x")
 
 
-def _simple(poles: np.ndarray) -> bool:
-    return all(np.sum(np.abs(poles - p) < 1e-4 * (1 + abs(p))) == 1 for p in poles)
+def test_settling_decay_is_the_slowest_stable_pole_python_control_finds(washout):
+    """The sine runs' settling decay: the slowest stable pole of the whole washout (poles
+    within 1e-6 of the imaginary axis, the integrators, left out), python-control's."""
+    name, sys_ = washout
+    real = np.real(control.poles(sys_.to_control()))
+    assert not np.any(real > 1e-6), name
+    want = float(np.min(-real[real < -1e-6]))
+    assert _slowest_decay(sys_) == pytest.approx(want, rel=1e-10), name
 
 
-def test_channel_poles_are_the_classical_washouts_filters():
-    """Independent facts: at the defaults, surge -> pitch is the tilt low-pass (a double
-    pole at -lpf_wn_y, zeta = 1) and the tilt tracker (-1/tilt_track_T); roll rate -> pitch
-    the rotational high-pass (double pole at -rhpf_wn_x); surge -> y adds the translational
-    high-pass (-thpf_wn_y twice, -thpf_wb_y) and the integrators (0, left out of the
-    settling time)."""
+def test_the_classical_washouts_slowest_pole_is_its_high_pass_break():
+    """Independent fact: of the classical washout's filters the slowest is the translational
+    high-pass's first-order break ``thpf_wb`` (0.3 rad/s at the defaults; 0.2 in TUNED),
+    below every ``wn`` (second-order poles at -zeta wn, zeta = 1)."""
     fmu = ensure_fmu("MCATune.ClassicalWashout")
     p = washout_defaults(fmu)
-    sys_ = linear_model(fmu, p)
-    assert p["lpf_zeta_y"] == p["rhpf_zeta_x"] == p["thpf_zeta_y"] == 1.0
-    lpf, track = p["lpf_wn_y"], 1.0 / p["tilt_track_T"]
-    _same_roots(channel_poles(sys_, "pitch", "f_y"), np.array([-lpf, -lpf, -track]),
-                REPEATED_RTOL)
-    _same_roots(channel_poles(sys_, "pitch", "w_x"), -np.array([p["rhpf_wn_x"]] * 2),
-                REPEATED_RTOL)
-    got = channel_poles(sys_, "y", "f_y")
-    want = np.array([-lpf, -lpf, -track, -p["thpf_wn_y"], -p["thpf_wn_y"], -p["thpf_wb_y"]])
-    _same_roots(got[np.abs(got) > 1e-4], want, REPEATED_RTOL)
-
-
-def test_settling_decay_of_every_test_is_its_channels_slowest_pole(washout):
-    """The OMCT runs' settling decay: the slowest stable pole python-control finds on the
-    test's reduced channels (and, for the classical washout, shorter runs than before
-    only where the whole model's other axes were counted: the old figure is never larger)."""
-    name, sys_ = washout
-    seen = set()
-    for test in OMCT_TESTS:
-        for gravity in (False, True):
-            for head in ((0.0, 0.0, 0.0), (0.0, 0.0, 0.9)):
-                poles = [p for inp in _test_inputs(test, gravity)
-                         for out in _observed_pose(test, head)
-                         for p in _control_channel_poles(
-                             channel_model(sys_, out, inp).to_control())]
-                real = np.array([p.real for p in poles])
-                stable = real[real < -1e-6]
-                want = 0.0 if np.any(real > 1e-6) else (
-                    float(np.min(-stable)) if stable.size else np.inf)
-                got = _slowest_decay(sys_, test, gravity, head)
-                assert got == pytest.approx(want, rel=REPEATED_RTOL), (name, test.id)
-                old = [p for inp in _test_inputs(test, gravity)
-                       for out in _observed_pose(test, head)
-                       for p in _control_channel_poles(sys_.to_control()[
-                           sys_.outputs.index(out), sys_.inputs.index(inp)])]
-                old_real = np.array([p.real for p in old])
-                old_stable = old_real[old_real < -1e-6]
-                if old_stable.size and not np.any(old_real > 1e-6):
-                    assert float(np.min(-old_stable)) <= got * (1 + 1e-3), (name, test.id)
-                seen.add(round(got, 6))
-    assert len(seen) > 1  # the tests do differ (not one constant for all)
+    slow = min(min(p[f"thpf_wb_{a}"] for a in "xyz"),
+               min(p[f"{f}_zeta_{a}"] * p[f"{f}_wn_{a}"] for f in ("thpf", "rhpf", "lpf")
+                   for a in "xyz" if f"{f}_wn_{a}" in p))
+    assert slow == p["thpf_wb_y"] == 0.3
+    assert _slowest_decay(linear_model(fmu, p)) == pytest.approx(0.3, rel=1e-9)
+    assert _slowest_decay(linear_model(fmu, {**p, **TUNED})) == pytest.approx(0.2, rel=1e-9)
 
 
 def test_l1_norm_of_a_washout_channel_is_the_same_through_either_library():

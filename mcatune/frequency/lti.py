@@ -2,8 +2,8 @@
 
 :class:`LinearModel` (a named continuous-time state space) and :class:`TransferFunction` (a
 SISO ratio of polynomials) carry what the tune, verdict and report paths need: frequency
-responses (one batched solve, or polynomial evaluation), poles, the poles a channel shows
-after cancelling common factors, sub-systems by name. They are written here rather than
+responses (one batched solve, or polynomial evaluation), poles, sub-systems by name, a
+transfer function's state-space form. They are written here rather than
 taken from python-control because importing python-control imports scipy.signal and
 matplotlib.pyplot, 1.2 s of the tune command's 2.3 s of imports for 0.07 s of arithmetic
 (issue 26, docs/frequency.md); ``to_control()`` gives the python-control object for users
@@ -20,11 +20,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
-CANCEL_TOL = 1e-7
-"""Distance below which a zero cancels a pole in :func:`channel_poles` (the tolerance the
-OMCT runs' settling time has used since it was computed with python-control's
-``TransferFunction.minreal(tol=1e-7)``)."""
 
 
 def _matrix(value: Any, shape: tuple[int, int], what: str) -> np.ndarray:
@@ -280,59 +275,5 @@ def as_transfer_function(sys: Any) -> TransferFunction:
     return TransferFunction(num[0][0], den[0][0])
 
 
-def _reachable(adjacency: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """States reachable from ``start`` along ``adjacency[to, from] != 0`` (start included)."""
-    seen = start.copy()
-    frontier = start.copy()
-    while frontier.any():
-        frontier = adjacency[:, frontier].any(axis=1) & ~seen
-        seen |= frontier
-    return seen
-
-
-def channel_model(model: LinearModel, output: str | int, input: str | int  # noqa: A002
-                  ) -> LinearModel:
-    """The SISO model ``input -> output`` without the states the input cannot reach, or
-    that cannot reach the output, through the nonzero pattern of ``A``: an exact reduction
-    (the transfer function is the same), usually to a few of a washout's dozens of states."""
-    sub = model.subsystem(output, input)
-    pattern = sub.A != 0
-    keep = (_reachable(pattern, sub.B[:, 0] != 0)
-            & _reachable(pattern.T, sub.C[0, :] != 0))
-    return LinearModel(sub.A[np.ix_(keep, keep)], sub.B[keep], sub.C[:, keep], sub.D,
-                       inputs=sub.inputs, outputs=sub.outputs,
-                       states=[n for n, k in zip(sub.states, keep, strict=True) if k],
-                       name=sub.name)
-
-
-def channel_poles(model: LinearModel, output: str | int, input: str | int,  # noqa: A002
-                  tol: float = CANCEL_TOL) -> np.ndarray:
-    """The poles the channel ``input -> output`` shows: those of its transfer function
-    after cancelling every zero within ``tol`` of a pole; none for a zero channel.
-
-    On :func:`channel_model` (the exactly reduced channel), the transfer function
-    python-control's ``ss2tf`` builds (``scipy.signal.ss2tf``: ``den = poly(A)``,
-    ``num = poly(A - b c) + (d - 1) den``, by ``det(sI - A + b c) = det(sI - A) (1 +
-    c (sI - A)^-1 b)``) and the cancellation of ``TransferFunction.minreal(tol)``: each
-    zero cancels the first pole within ``tol``. Without the reduction the polynomials have
-    the whole model's degree (30 for the classical washout, every filter repeated on its
-    axes), their roots lose digits, and poles of other axes stay uncancelled: what the OMCT
-    runs' settling time used before (docs/frequency.md)."""
-    sub = channel_model(model, output, input)
-    if sub.nstates == 0:
-        return np.zeros(0, complex)
-    a, b, c, d = sub.A, sub.B, sub.C, float(sub.D[0, 0])
-    den = np.poly(a)
-    num = _trim(np.poly(a - b @ c) + (d - 1.0) * den)
-    if not np.any(num):
-        return np.zeros(0, complex)
-    poles = list(np.roots(_trim(den)))
-    for z in np.roots(num):
-        near = [k for k, p in enumerate(poles) if abs(z - p) < tol]
-        if near:
-            del poles[near[0]]
-    return np.asarray(poles, dtype=complex)
-
-
-__all__ = ["CANCEL_TOL", "LinearModel", "TransferFunction", "as_linear_model",
-           "as_transfer_function", "channel_model", "channel_poles", "frequency_response"]
+__all__ = ["LinearModel", "TransferFunction", "as_linear_model", "as_transfer_function",
+           "frequency_response"]

@@ -8,7 +8,7 @@ loop) is run, the motion felt at the head is computed with
 (sine, cosine, offset and linear trend) of input and output over whole periods after the
 transient has decayed.
 
-Run length. The transient decays with the slowest pole ``sigma`` of the test's linear model;
+Run length. The transient decays with the slowest pole ``sigma`` of the washout's linear model;
 the run settles for ``(ln(1/settle_tol) + ln(peak gain / gain at w)) / sigma`` (plus
 ``platform_settle_s`` with a platform), rounded up to whole periods, then fits over at least
 one whole period and ``min_window_s``. The step is ``period / steps_per_period`` or less
@@ -61,7 +61,7 @@ from mcatune.frequency.linear import (
     LinearModelUnavailable,
     washout_defaults,
 )
-from mcatune.frequency.lti import LinearModel, channel_poles, frequency_response
+from mcatune.frequency.lti import LinearModel, frequency_response
 from mcatune.frequency.omct import nearest_branch_deg, omct_model, washout_linear_model
 from mcatune.frequency.omct_catalog import (
     GRAVITY_COUPLING,
@@ -189,7 +189,9 @@ def omct_fmu(
     except (LinearModelUnavailable, ActiveLimitError) as exc:
         sys, no_model = None, str(exc)
     model = None
+    sigma = -1.0
     if sys is not None:
+        sigma = _slowest_decay(sys)
         model = omct_model(
             params, tests=[t.id for t in sel], frequencies_rad_s=omega,
             head_offset_m=head_offset_m, gravity_in_rotation_tests=gravity_in_rotation_tests,
@@ -211,7 +213,6 @@ def omct_fmu(
                 mp = model.points[model.points["test"] == test.id]
                 dense = model.curves[model.curves["test"] == test.id]
                 peak = float(np.nanmax(dense["gain"])) if len(dense) else 1.0
-                sigma = _slowest_decay(sys, test, gravity_in_rotation_tests, head_offset_m)
             for k, w in enumerate(omega):
                 if model is None:
                     g_m = p_m = math.nan
@@ -246,37 +247,15 @@ def omct_fmu(
     )
 
 
-def _test_inputs(test: OmctTest, gravity: bool) -> list[str]:
-    """The washout inputs a test drives."""
-    names = [test.input]
-    if test.input_kind == "angle" and gravity and test.input in GRAVITY_COUPLING:
-        names.append(GRAVITY_COUPLING[test.input][0])
-    return names
-
-
-_FELT_FROM_POSE = {"f_x": ("x", "roll"), "f_y": ("y", "pitch"), "f_z": ("z",),
-                   "w_x": ("pitch",), "w_y": ("roll",), "w_z": ("yaw",)}
-"""The pose outputs a felt quantity depends on at the reference point (omct module)."""
-
-
-def _observed_pose(test: OmctTest, head: Sequence[float]) -> tuple[str, ...]:
-    """The pose outputs the test's felt output depends on (a head offset adds the angles)."""
-    extra = ("roll", "pitch", "yaw") if test.output_kind == "force" and any(head) else ()
-    return tuple(dict.fromkeys(_FELT_FROM_POSE[test.output] + extra))
-
-
-def _slowest_decay(sys: LinearModel, test: OmctTest, gravity: bool,
-                   head: Sequence[float] = (0.0, 0.0, 0.0)) -> float:
-    """Decay rate (1/s) of the slowest pole of the test's inputs -> the pose outputs its felt
-    output depends on, after cancelling common factors
-    (:func:`~mcatune.frequency.lti.channel_poles`, tolerance 1e-7); poles within
-    1e-6 of the imaginary axis are left out (the washout's integrators, which the pose shows
-    at most as an offset or trend, both part of the sine fit). 0 when a pole is unstable."""
-    poles: list[complex] = []
-    for name in _test_inputs(test, gravity):
-        for out in _observed_pose(test, head):
-            poles.extend(channel_poles(sys, out, name))
-    real = np.array([p.real for p in poles], dtype=float)
+def _slowest_decay(sys: LinearModel) -> float:
+    """Decay rate (1/s) of the washout's slowest pole, an eigenvalue of its linear model:
+    what a sine run waits out before its fit. The whole model's, not only the test's
+    channel's: at a finite amplitude the FMU excites, at second order, states a channel does
+    not show to first order (an adaptive washout's gains), and the longer wait costs only
+    run time. Poles within 1e-6 of the imaginary axis are left out (the washout's
+    integrators, which the pose shows at most as an offset or trend, both part of the sine
+    fit). 0 when a pole is unstable."""
+    real = sys.poles().real
     if np.any(real > 1e-6):
         return 0.0
     real = real[real < -1e-6]
