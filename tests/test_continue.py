@@ -258,3 +258,46 @@ def test_a_continued_run_that_had_a_report_gets_it_rebuilt(finished, tmp_path, m
     assert continue_run(without.directory, 2, progress=False).continuations[-1]["report"] \
         is False
     assert len(written) == 1  # no report before, none after
+
+
+@pytest.mark.slow
+def test_a_continuation_reads_each_record_file_once(finished, tmp_path):
+    """Issue 26, goal 6: the resume reads the rows, the verdict after it takes the text the
+    record's writer left (the file unchanged since), not the file again; the rows it
+    shows are those a fresh read of the file gives."""
+    import pandas as pd
+
+    from mcatune.tuning import record_file
+
+    run_dir = _copy(finished, tmp_path)
+    folders = {o: str((run_dir / o).resolve()) for o in OPTIMIZERS}
+    before = {o: record_file.DISK_READS.get(f, 0) for o, f in folders.items()}
+    run = Run.open(run_dir).continue_by(K, progress=False)
+    reads = {o: record_file.DISK_READS.get(f, 0) - before[o] for o, f in folders.items()}
+    assert reads == {o: 1 for o in OPTIMIZERS}
+    collected = {o.name: o.evaluations for o in run.collect().optimizers}
+    assert {o: record_file.DISK_READS.get(f, 0) - before[o]
+            for o, f in folders.items()} == reads  # collect() kept the verdict's data
+    for o in OPTIMIZERS:
+        fresh, problems = record_file.read_records(run_dir / o)
+        assert problems == [] and len(fresh) == len(_rows(run_dir, o))
+        pd.testing.assert_frame_equal(collected[o], fresh)
+    assert len(collected["cmaes"]) == N + K
+    assert record_file.DISK_READS[folders["cmaes"]] - before["cmaes"] == 2  # and that one
+
+
+@pytest.mark.slow
+def test_a_record_file_changed_after_its_writer_finished_is_read_again(finished, tmp_path):
+    """The writer's text stands in for the file only while the file is as it left it."""
+    from mcatune.tuning import record_file
+
+    run_dir = _copy(finished, tmp_path)
+    Run.open(run_dir).continue_by(K, progress=False)
+    path = run_dir / "ga" / EVALUATIONS_FILE
+    folder = str((run_dir / "ga").resolve())
+    text = path.read_text()
+    path.write_text(text + "not,a,row\n")  # changed behind the writer's back
+    before = record_file.DISK_READS.get(folder, 0)
+    rows, problems = record_file.read_records(run_dir / "ga")
+    assert record_file.DISK_READS[folder] == before + 1
+    assert len(rows) == len(_rows(run_dir, "ga")) - 1 and any("damaged" in p for p in problems)

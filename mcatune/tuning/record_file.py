@@ -185,6 +185,57 @@ def read_checksums(directory: Path) -> str | None:
     return path.read_text() if path.exists() else None
 
 
+_WRITTEN: dict[str, tuple[Any, str, str | None]] = {}
+"""Per record folder: the text of its two files as this process's writer left them when it
+finished the record (:func:`remember_written`), with the files' stat keys then."""
+DISK_READS: dict[str, int] = {}
+"""Per record folder (its path), how often this process read its ``evaluations.csv`` from
+disk (:func:`read_record_file`); benchmarks/scale.py and the tests count the reads."""
+
+
+def _stat_keys(directory: Path) -> tuple[tuple[int, int, int] | None, ...]:
+    """(inode, size, mtime) of the evaluations file and of its checksum file (None: none)."""
+    keys = []
+    for name in (EVALUATIONS_FILE, CHECKSUM_FILE):
+        try:
+            st = (directory / name).stat()
+        except FileNotFoundError:
+            keys.append(None)
+            continue
+        keys.append((st.st_ino, st.st_size, st.st_mtime_ns))
+    return tuple(keys)
+
+
+def remember_written(directory: Path, text: str, checksums: str | None) -> None:
+    """Say what the writer of a finished record has just left in its files (every row
+    flushed and synced): the next :func:`read_record_file` of this process takes the text
+    from here instead of reading the file again, once, if neither file has changed since
+    (the same inode, size and mtime). A run's verdict follows its tuning in the same
+    process: the records of a resumed 20,000-row run were read twice, once to resume, once
+    for the verdict (benchmarks/scale.py)."""
+    # as read_text() returns it: universal newlines (the csv writer ends its lines "\r\n")
+    text = text.replace("\r\n", "\n").replace("\r", "\n")
+    _WRITTEN[str(Path(directory).resolve())] = (_stat_keys(Path(directory)), text, checksums)
+
+
+def read_record_file(directory: str | Path) -> tuple[str | None, str | None]:
+    """The text of a record's ``evaluations.csv`` (None: no file) and of its checksum file
+    (None: none): the one reader of the two files (the resume and every reader of the
+    rows). The text a finished record's writer has just left (:func:`remember_written`)
+    is taken instead of reading the files, once; else they are read, and the read counted
+    in :data:`DISK_READS`."""
+    d = Path(directory)
+    key = str(d.resolve())
+    known = _WRITTEN.pop(key, None)
+    if known is not None and known[0] == _stat_keys(d):
+        return known[1], known[2]
+    path = d / EVALUATIONS_FILE
+    if not path.exists():
+        return None, read_checksums(d)
+    DISK_READS[key] = DISK_READS.get(key, 0) + 1
+    return path.read_text(), read_checksums(d)
+
+
 def _parse_line(line: str) -> list[str] | None:
     """One line of the file as its fields; None when it is not one whole CSV row (a stray
     quote would otherwise swallow the lines after it)."""
@@ -290,12 +341,12 @@ def read_records(directory: str | Path) -> tuple[Any, list[str]]:
 
     path = Path(directory) / EVALUATIONS_FILE
     where = f"{Path(directory).parent.name}/{Path(directory).name}"
-    if not path.exists():
+    text, checksums = read_record_file(directory)
+    if text is None:
         return pd.DataFrame(), [f"{where}: no {EVALUATIONS_FILE}"]
-    text = path.read_text()
     if not text.strip():
         return pd.DataFrame(), [f"{where}: {EVALUATIONS_FILE} is empty (not even its header)"]
-    layout = check_layout(text, read_checksums(Path(directory)), path)
+    layout = check_layout(text, checksums, path)
     lost = [f"{where}: {EVALUATIONS_FILE}: {note} (by {CHECKSUM_FILE})" for note in layout.lost]
     first = ([f"{where}: {EVALUATIONS_FILE}: {layout.header_problem}"]
              if layout.header_problem else [])

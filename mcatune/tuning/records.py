@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import csv
 import fcntl
+import io
 import json
 import math
 import os
@@ -93,7 +94,8 @@ from mcatune.tuning.record_file import (
     RecordWarning,
     check_layout,
     flatten,
-    read_checksums,
+    read_record_file,
+    remember_written,
     row_checksum,
 )
 from mcatune.tuning.space import SearchSpace
@@ -138,6 +140,12 @@ class SearchRecord:
         """The ``eval`` of the next row: one past the last kept (a dropped row's number is
         not reused by a row recorded after it)."""
         self._syncer = Syncer()
+        self._written: tuple[list[str], list[str]] | None = None
+        """The text of the evaluations file and of its checksum file as this record has
+        read and written them (line by line), handed to the next reader once the record is
+        finished (:func:`~mcatune.tuning.record_file.remember_written`)."""
+        self._line = io.StringIO()
+        self._line_writer = csv.writer(self._line)
         self._session_start = time.perf_counter()
         self._elapsed_before = float(state.get("elapsed_s", 0.0))
 
@@ -426,6 +434,9 @@ class SearchRecord:
             self._write_best(best)
         self._save_state()
         self.close()
+        if self._written is not None:  # every row written, flushed and synced by close()
+            remember_written(self.directory, "".join(self._written[0]),
+                             "".join(self._written[1]))
         return selection
 
     def _write_front(self, order: Sequence[int], chosen: int | None, names: Sequence[str],
@@ -501,11 +512,10 @@ class SearchRecord:
             + ["" if (v := get(c)) is None else repr(v) for c in self.indicator_columns]
         )
 
-    def _writer(self) -> Any:
+    def _open_row_files(self) -> None:
         if self._file is None:
             self._file = open(self.directory / EVALUATIONS_FILE, "a", newline="")
             self._crc = open(self.directory / CHECKSUM_FILE, "a")
-        return csv.writer(self._file)
 
     def _close_files(self) -> None:
         self._syncer.drain()  # nothing of the background thread's left on these files
@@ -525,16 +535,22 @@ class SearchRecord:
         crc_path = self.directory / CHECKSUM_FILE
         tmp, crc_tmp = path.with_suffix(".csv.tmp"), crc_path.with_suffix(".tmp")
         rows = [self._row(ev) for ev in self.evaluations]
+        buffer = io.StringIO()
+        w = csv.writer(buffer)
+        w.writerow(self._columns())
+        w.writerows(rows)
+        text = buffer.getvalue()
+        sums = "".join(row_checksum(r) + "\n" for r in [self._columns(), *rows])
+        self._written = None
         with open(tmp, "w", newline="") as fh, open(crc_tmp, "w") as ch:
-            w = csv.writer(fh)
-            w.writerow(self._columns())
-            w.writerows(rows)
-            ch.write("".join(row_checksum(r) + "\n" for r in [self._columns(), *rows]))
+            fh.write(text)
+            ch.write(sums)
             for f in (fh, ch):
                 f.flush()
                 os.fsync(f.fileno())
         os.replace(tmp, path)
         os.replace(crc_tmp, crc_path)
+        self._written = ([text], [sums])
 
     def _load_csv(self) -> None:
         """Read the recorded rows back: every sound row is kept as it is; a damaged one
@@ -543,15 +559,11 @@ class SearchRecord:
         again. The file is then rewritten of the kept rows (a copy of the damaged one
         kept beside it, :func:`_keep_damaged`)."""
         path = self.directory / EVALUATIONS_FILE
-        if not path.exists():
-            self._rewrite_csv()
-            return
-        text = path.read_text()
-        if not text.strip():
+        text, checksums = read_record_file(self.directory)
+        if text is None or not text.strip():
             self._rewrite_csv()
             return
         params = [PARAM_PREFIX + n for n in self.space.names]
-        checksums = read_checksums(self.directory)
         layout = check_layout(text, checksums, path, self.space.dim, params)
         self.indicator_columns = layout.indicators
         damage: list[str] = [f"{note} (by {CHECKSUM_FILE})" for note in layout.lost]
@@ -584,6 +596,8 @@ class SearchRecord:
         if (damage or not layout.checksum or not layout.ends_with_newline
                 or len(layout.body) + 1 != text.count("\n")):
             self._rewrite_csv()
+        else:  # the files as they are: the rows appended next follow this text
+            self._written = ([text], [checksums or ""])
         self._next_index = max((ev.index for ev in self.evaluations), default=-1) + 1
         self.state["n_recorded"] = len(self.evaluations)
 
@@ -646,10 +660,18 @@ class SearchRecord:
         """Append ``ev``'s row and its checksum, each flushed to the operating system (a
         killed process loses no row written; the fsync follows with the batch's state)."""
         row = self._row(ev)
-        self._writer().writerow(row)
+        self._open_row_files()
+        self._line.seek(0)
+        self._line.truncate()
+        self._line_writer.writerow(row)  # the csv writer's line, written whole
+        line, check = self._line.getvalue(), row_checksum(row) + "\n"
+        self._file.write(line)
         self._file.flush()
-        self._crc.write(row_checksum(row) + "\n")
+        self._crc.write(check)
         self._crc.flush()
+        if self._written is not None:
+            self._written[0].append(line)
+            self._written[1].append(check)
 
     def _flushed_row_files(self) -> tuple[Any, ...]:
         """The open row files, flushed, for the background fsync."""
