@@ -110,9 +110,12 @@ PHASES = {
     "imports before the run (mcatune.api.runs)": ("api/runs.py", "<module>"),
     "Run.check (config, traces, cma, the FMUs' load)": ("runs/run.py", "check"),
     "tuning (the optimizer's batches)": ("tuning/optimizers/base.py", "minimize"),
+    "final re-runs (defaults, tuned set, baseline)": ("runs/re_evaluation.py", "re_evaluate"),
     "verdict (runs.results.collect)": ("runs/results.py", "collect"),
-    "  its re-evaluation in a worker": ("runs/results.py", "_re_evaluate"),
+    "  its re-evaluation (none: the re-runs taken)": ("runs/results.py", "_re_evaluate"),
     "  its OMCT tests (mcatune.frequency)": ("runs/results.py", "_omct"),
+    "  its lines (runs.verdict.verdict)": ("runs/verdict.py", "verdict"),
+    "the command (mcatune.cli.main)": ("mcatune/cli.py", "main"),
 }
 """Phases of the serial command: (file ending, function) whose cumulative time cProfile
 gives."""
@@ -134,6 +137,10 @@ def phase_profile(name: str) -> dict[str, float]:
     for label, (ending, function) in PHASES.items():
         found[label] = sum(v[3] for (file, _, fn), v in stats.items()
                            if file.endswith(ending) and fn == function)
+    # the interpreter's start, the module-level imports of mcatune.cli, the exit (atexit,
+    # the workers' stop, teardown): what the profile of main() does not hold
+    found["outside main (start, cli imports, exit)"] = (
+        out["wall_s"] - found["the command (mcatune.cli.main)"])
     return found
 
 

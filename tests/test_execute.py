@@ -403,7 +403,11 @@ def test_evicted_and_cleared_objects_are_closed(monkeypatch):
     _Closable.closed = []
     obj = VectorSpec(_ClosableSpec(7), space).load()
     assert obj([0.5]) == {"fitness": 7.0}
-    obj.close()  # a VectorSpec object closes what it wraps
+    # what a VectorSpec wraps is the cache's (other specs on it share it): closed by the
+    # cache, when it drops it or at the worker's exit, not with the VectorSpec's object
+    assert processes.loaded_object(_ClosableSpec(7)) is processes._LOADED[_ClosableSpec(7)]
+    assert _Closable.closed == []
+    processes.clear_loaded()
     assert _Closable.closed == [7]
 
 

@@ -364,3 +364,80 @@ def test_execution_settings_reach_the_executor(trace_path, tmp_path):
     tune(cfg, progress=False)
     df = record_file.read_evaluations(tmp_path / "t" / "ga")
     assert (df["worker"] == f"{socket.gethostname()}:{os.getpid()}").all()
+
+
+@pytest.fixture(scope="module")
+def fixed_fmus(tmp_path_factory) -> dict:
+    """Copies of the washout and the hexapod FMU, as ``[washout]``/``[platform]`` tables:
+    runs compared bit for bit must not see an FMU rebuilt between them (a source edited
+    meanwhile)."""
+    import shutil
+
+    from mcatune.builder import ensure_fmu
+
+    folder = tmp_path_factory.mktemp("fmus")
+    out = {}
+    for table, model in (("washout", "MCATune.ClassicalWashout"),
+                         ("platform", "MCAPlatforms.Hexapod6DOF")):
+        path = ensure_fmu(model)
+        out[table] = {"fmu": str(shutil.copy(path, folder / path.name))}
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["serial", "process"])
+def test_the_verdict_takes_the_runs_own_final_re_runs(trace_path, tmp_path, kind, fixed_fmus):
+    """The run's final re-runs of the defaults and the tuned set (two tasks through its
+    executor, side by side in a pool of two) are what its verdict shows: the same signals,
+    figures and baseline, bit for bit, as the report of the run read back from its folder,
+    which re-evaluates both in an isolated worker of its own."""
+    from mcatune.runs.results import collect
+
+    cfg = TuneConfig.from_tables(_config(trace_path, tmp_path, execution={
+        "kind": kind, "n_workers": 2}, **fixed_fmus), config_text="x")
+    run = tune(cfg, progress=False)
+    mine = run.collect()  # what the verdict was computed from
+    fresh = collect(Run.open(tmp_path / "t"))  # re-evaluated anew
+    assert run.summary.verdict is not None
+    assert mine.from_run and not fresh.from_run
+    for which in ("before", "after"):
+        a, b = getattr(mine, which), getattr(fresh, which)
+        assert a.fitness == b.fitness and a.fidelity == b.fidelity
+        for name in ("felt", "actual_pose", "actuator_length_m", "actuator_velocity_m_s"):
+            assert np.array_equal(getattr(a, name), getattr(b, name))
+        pd.testing.assert_frame_equal(a.indicators, b.indicators)
+    assert mine.before.parameters == fresh.before.parameters
+    assert mine.after.fitness == run.summary.best_fitness  # the tuned set, as recorded
+    assert mine.baseline.to_dict() == fresh.baseline.to_dict()
+    assert mine.limits == fresh.limits
+    figures = run.summary.per_trace["tuning"]
+    assert figures["defaults"]["fitness"] == fresh.before.fitness
+    assert figures["tuned"]["fitness"] == fresh.after.fitness
+
+
+@pytest.mark.slow
+def test_a_pool_of_two_gives_the_serial_runs_records_and_summary(trace_path, tmp_path,
+                                                                 fixed_fmus):
+    """The same seed through one worker and through two: the same vectors asked batch by
+    batch, the same figures, the same set and summary figures, bit for bit (only the
+    arrival order within a batch, the timings and the workers differ)."""
+    runs = {}
+    for kind in ("serial", "process"):
+        cfg = TuneConfig.from_tables(_config(trace_path, tmp_path / kind, execution={
+            "kind": kind, "n_workers": 2}, **fixed_fmus), config_text="x")
+        runs[kind] = tune(cfg, progress=False)
+    rows = {}
+    for kind, run in runs.items():
+        ev = record_file.read_evaluations(run.record_dir("ga"))
+        ev = ev.drop(columns=["eval", "wall_time_s", "worker", "best_fitness"])
+        rows[kind] = ev.sort_values([c for c in ev.columns if c.startswith("param:")]
+                                    + ["batch"], kind="stable").reset_index(drop=True)
+    pd.testing.assert_frame_equal(rows["serial"], rows["process"])
+    a, b = runs["serial"].summary, runs["process"].summary
+    assert a.best_parameters == b.best_parameters and a.best_fitness == b.best_fitness
+    assert a.per_trace == b.per_trace and a.baseline == b.baseline
+    # every verdict line but "still improving", which reads the rows in the order they
+    # arrived (the pool's last batch arrives in another order: noted in docs/speed.md)
+    serial, pool = ([line for line in s.verdict.lines if line["key"] != "improving"]
+                    for s in (a, b))
+    assert serial == pool and len(serial) == len(a.verdict.lines) - 1

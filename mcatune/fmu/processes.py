@@ -465,6 +465,21 @@ class _Worker:
         return code
 
 
+_STOPPING: list[_Worker] = []
+"""Workers asked to stop whose exit is not waited for yet (:meth:`WorkerPool.stop_later`)."""
+
+
+def finish_stopping() -> None:
+    """Wait for the workers asked to stop by :meth:`WorkerPool.stop_later` (within one
+    grace period, then killed): none is left running. Also at this process's exit."""
+    deadline = time.monotonic() + STOP_GRACE_S
+    while _STOPPING:
+        _STOPPING.pop().finish_stop(deadline)
+
+
+atexit.register(finish_stopping)
+
+
 def _stop_all(workers: list[_Worker]) -> None:
     """Stop the workers together: each is asked first, then each is waited for (they close
     their FMUs at the same time, not one after the other), within one grace period."""
@@ -690,6 +705,17 @@ class WorkerPool:
     def close(self) -> None:
         """Stop the workers (idempotent; also done when the pool is garbage)."""
         self._finalizer()
+
+    def stop_later(self) -> None:
+        """Ask every worker to stop, and leave the wait for their exit to
+        :func:`finish_stopping`: they close their FMUs and exit (~0.1 s each, measured)
+        while this process goes on, e.g. with the verdict after a tuning. The pool is
+        empty afterwards (a later task starts a worker)."""
+        finish_stopping()
+        for w in self.workers:
+            w.ask_to_stop()
+        _STOPPING.extend(self.workers)
+        self.workers.clear()
 
     def kill_all(self) -> None:
         """SIGKILL every worker at once."""

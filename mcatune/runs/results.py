@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import platform
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -34,14 +35,15 @@ import pandas as pd
 
 from mcatune.conventions import MOTION
 from mcatune.errors import McatuneError, RunError
-from mcatune.evaluation.baseline import HandBaseline, hand_scaled_baseline, meets_rules
-from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.baseline import HandBaseline
+from mcatune.evaluation.evaluate import EvaluationSetup
 from mcatune.evaluation.indicators import METRICS, delay_table, indicator_table
 from mcatune.evaluation.isolated import default_timeout_s
 from mcatune.evaluation.results import EvaluationResult
 from mcatune.evaluation.trace_specs import aggregate_values
 from mcatune.evaluation.workspace import WorkspaceLimits
 from mcatune.runs.layout import FRONT_FILE
+from mcatune.runs.re_evaluation import ReEvaluated, re_evaluate
 from mcatune.runs.summary import RunSummary
 from mcatune.runs.tune import prepare, validation_setup
 from mcatune.runs.tune_config import TuneConfig
@@ -188,6 +190,9 @@ class ReportData:
     """The tuned set's envelope certificate with its worst-case input simulated
     (:meth:`mcatune.evaluation.evaluate.Evaluator.confirm_certificate`; None without
     ``[envelope]``)."""
+    from_run: bool = False
+    """Whether the defaults and the tuned set are the run's own final re-runs (a verdict
+    right after its tuning), not re-evaluated for this report."""
 
     @property
     def multi(self) -> bool:
@@ -244,9 +249,11 @@ def _omct(params_before: dict[str, float], params_after: dict[str, float],
     return OmctPair(omct_model(params_before, **kw), omct_model(params_after, **kw), criteria)
 
 
-def collect(run: Any) -> ReportData:
+def collect(run: Any, re_runs: Mapping[str, ReEvaluated] | None = None) -> ReportData:
     """Read a run (a :class:`~mcatune.runs.run.Run`) and re-evaluate its defaults and best
-    parameters."""
+    parameters (``re_runs``: the run's own final re-runs by role, with their signals, used
+    where they are of the same setup and sets: :func:`_re_evaluate`)."""
+    re_runs = re_runs or {}
     run_dir = run.directory
     cfg, text, summary = run.config, run.config_text, run.summary
     setup, space = prepare(cfg)
@@ -268,13 +275,14 @@ def collect(run: Any) -> ReportData:
         notes.append("the run is not finished (no summary yet): best parameters so far")
     defaults = {p.name: p.default for p in space.parameters}
     defaults.update(space.fixed)
-    per_trace, aggregates, limits, baseline, confirmed = _re_evaluate(setup, defaults, tuned,
-                                                                       "tuning")
+    per_trace, aggregates, limits, baseline, confirmed, from_run = _re_evaluate(
+        setup, defaults, tuned, "tuning", re_runs.get("tuning"))
     before, after = per_trace[0].before, per_trace[0].after
     trace = per_trace[0].trace
     vsetup = validation_setup(cfg, setup)
     if vsetup is not None:
-        v_rows, v_agg, *_ = _re_evaluate(vsetup, defaults, tuned, "validation")
+        v_rows, v_agg, *_ = _re_evaluate(vsetup, defaults, tuned, "validation",
+                                         re_runs.get("validation"))
         per_trace += v_rows
         aggregates.update(v_agg)
     re_evaluated = aggregates["tuning"][1].fitness
@@ -317,6 +325,7 @@ def collect(run: Any) -> ReportData:
         created=datetime.now(UTC).isoformat(timespec="seconds"),
         environment=_environment(), per_trace=per_trace, aggregates=aggregates,
         warnings=warnings, baseline=baseline, envelope_confirmed=confirmed,
+        from_run=from_run,
     )
 
 
@@ -353,73 +362,44 @@ this many times the isolated simulation's default limit for those traces
 (:func:`mcatune.evaluation.isolated.default_timeout_s`)."""
 
 
-@dataclass(frozen=True)
-class _ReEvaluation:
-    """The defaults and the tuned set on every trace of ``setup``, in a worker process."""
-
-    setup: EvaluationSetup
-    defaults: tuple[tuple[str, float], ...]
-    tuned: tuple[tuple[str, float], ...]
-    baseline: bool = False
-    """Whether to find the hand-scaled baseline too (:mod:`mcatune.evaluation.baseline`)."""
-
-    def load(self) -> Any:
-        return _ReEvaluator(Evaluator(self.setup), self)
-
-
-class _ReEvaluator:
-    def __init__(self, evaluator: Evaluator, spec: _ReEvaluation) -> None:
-        self.evaluator, self.spec = evaluator, spec
-
-    def __call__(self, x: np.ndarray) -> dict[str, Any]:
-        ev, setup = self.evaluator, self.spec.setup
-        defaults, tuned = dict(self.spec.defaults), dict(self.spec.tuned)
-        one = len(setup.traces) == 1
-        evaluate = ev.evaluate if one else ev.evaluate_traces
-        baseline = (hand_scaled_baseline(evaluate, defaults, meets_rules)
-                    if self.spec.baseline else None)
-        confirmed = ev.confirm_certificate(tuned) if self.spec.baseline else None
-        if one:
-            before, after = ev.evaluate(defaults), ev.evaluate(tuned)
-            return {"pairs": [(setup.traces[0].label, ev.trace, before, after)],
-                    "aggregate": (before, after), "limits": ev.workspace_limits,
-                    "baseline": baseline, "confirmed": confirmed}
-        mb, ma = ev.evaluate_traces(defaults), ev.evaluate_traces(tuned)
-        return {"pairs": [(t.label, ev.traces[t.label], mb.results[t.label],
-                           ma.results[t.label]) for t in setup.traces],
-                "aggregate": (mb, ma), "limits": ev.workspace_limits, "baseline": baseline,
-                "confirmed": confirmed}
-
-    def close(self) -> None:
-        self.evaluator.close()
-
-
 def _re_evaluate(setup: EvaluationSetup, defaults: dict[str, float], tuned: dict[str, float],
-                 role: str) -> tuple[list[TraceResult], dict[str, tuple[Any, Any]], Any,
-                                     HandBaseline | None, Any]:
-    """Defaults and tuned set on every trace of ``setup`` (one evaluator, the FMUs loaded
-    once), in an isolated worker with a time limit: a vendor FMU that crashes or hangs
-    ends the report with one line (RunError) instead of taking the process down. Returns
-    the per-trace pairs, ``{role: (defaults, tuned)}`` as the run combines them, the
-    platform's limits and, on the tuning traces, the hand-scaled baseline and the tuned
-    set's envelope certificate confirmed by simulation (None without ``[envelope]``)."""
-    duration_s = sum(t.load(quiet=True).duration_s for t in setup.traces)
-    limit_s = REPORT_TIMEOUT_FACTOR * default_timeout_s(duration_s)
-    spec = _ReEvaluation(setup, tuple(sorted(defaults.items())), tuple(sorted(tuned.items())),
-                         baseline=role == "tuning")
-    with SerialExecutor(timeout_s=limit_s, first_timeout_s=limit_s) as executor:
-        result = executor.map(spec, [np.zeros(0)])[0]
-    if result.error is not None:
-        raise RunError(f"the report's re-evaluation of the defaults and the tuned set on the "
-                       f"{role} traces failed ({result.failure}): {result.error} (washout "
-                       f"{Path(setup.washout_fmu).name}, platform "
-                       f"{Path(setup.platform_fmu).name})")
-    value = result.value
+                 role: str, done: ReEvaluated | None = None
+                 ) -> tuple[list[TraceResult], dict[str, tuple[Any, Any]], Any,
+                            HandBaseline | None, Any, bool]:
+    """Defaults and tuned set on every trace of ``setup``: the run's own final re-runs
+    when ``done`` is those of this setup and these two sets
+    (:meth:`~mcatune.runs.re_evaluation.ReEvaluated.matches`: a verdict right after its
+    tuning); else (one evaluator, the FMUs loaded once) in an isolated worker with a time
+    limit: a vendor FMU that crashes or hangs ends the report with one line (RunError)
+    instead of taking the process down. Returns the per-trace pairs, ``{role: (defaults,
+    tuned)}`` as the run combines them, the platform's limits and, on the tuning traces,
+    the hand-scaled baseline and the tuned set's envelope certificate confirmed by
+    simulation (None without ``[envelope]``), and whether they were the run's own."""
+    reused = done is not None and done.matches(setup, defaults, tuned)
+    if done is None or not reused:
+        duration_s = sum(t.load(quiet=True).duration_s for t in setup.traces)
+        limit_s = REPORT_TIMEOUT_FACTOR * default_timeout_s(duration_s)
+        with SerialExecutor(timeout_s=limit_s, first_timeout_s=limit_s) as executor:
+            done = re_evaluate(executor, setup, defaults, tuned, role == "tuning")
+    for result in (done.defaults, done.tuned):
+        if result.error is not None:
+            raise RunError(f"the report's re-evaluation of the defaults and the tuned set on "
+                           f"the {role} traces failed ({result.failure}): {result.error} "
+                           f"(washout {Path(setup.washout_fmu).name}, platform "
+                           f"{Path(setup.platform_fmu).name})")
+    first, second = done.defaults.value, done.tuned.value
+    before, after = first["result"], second["result"]
     weights = {t.label: t.weight for t in setup.traces}
-    rows = [TraceResult(label, role, trace, weights[label], before, after)
-            for label, trace, before, after in value["pairs"]]
-    return (rows, {role: tuple(value["aggregate"])}, value["limits"], value["baseline"],
-            value["confirmed"])
+    traces = first["traces"]
+    if len(setup.traces) == 1:
+        label = setup.traces[0].label
+        rows = [TraceResult(label, role, traces[label], weights[label], before, after)]
+    else:
+        rows = [TraceResult(t.label, role, traces[t.label], weights[t.label],
+                            before.results[t.label], after.results[t.label])
+                for t in setup.traces]
+    return (rows, {role: (before, after)}, first["limits"], first["baseline"],
+            second["confirmed"], reused)
 
 
 def _pareto(run: Any, optimizers: list[OptimizerRun]) -> ParetoFront | None:

@@ -30,6 +30,7 @@ from typing import Any
 
 from mcatune.errors import ConfigError, McatuneError, RunError
 from mcatune.evaluation.workspace import require_checkable_rule
+from mcatune.fmu.processes import finish_stopping
 from mcatune.runs import continuation
 from mcatune.runs.config import check_run_name
 from mcatune.runs.layout import (
@@ -115,6 +116,7 @@ class Run:
         self.config = config
         self._prepared = prepared  # (setup, space) once checked, for execute()
         self._collected: ReportData | None = None  # what the verdict was computed from
+        self._re_runs: dict[str, Any] = {}  # the final re-runs, with signals, for the verdict
 
     def __repr__(self) -> str:
         state = "finished" if self.finished else "not finished"
@@ -365,27 +367,29 @@ class Run:
         self._collected = None
         warm = continuation.read_warm_start(self.directory)
         try:
-            summary = execute(
+            summary, self._re_runs = execute(
                 self.config, self.directory, setup, space, progress,
                 config_text=resolved_toml(self.config), budgets=self.budgets,
                 warm_start=None if warm is None else continuation.warm_start_vectors(
                     warm, space.names),
                 extra={"warm_start": continuation.warm_start_summary(warm),
-                       "continued": continuation.summary_entry(self.directory)},
-                keep_worker=verdict)
+                       "continued": continuation.summary_entry(self.directory)})
             summary.write(self.summary_path)
         except OSError as exc:
             if exc.errno not in STORAGE_ERRORS:
                 raise
             raise RunError(_storage_message(self, exc)) from None
-        if not verdict:
-            return self
         try:
+            if not verdict:
+                self._re_runs = {}
+                return self
             self.refresh_verdict()
         except McatuneError as exc:
             warnings.warn(f"run {self.name}: no verdict in its summary ({exc}); mcatune "
                           f"verdict {self.directory} tries again", VerdictWarning,
                           stacklevel=2)
+        finally:
+            finish_stopping()  # the run's workers, asked to stop before the verdict
         return self
 
     def resume(self, progress: bool = True) -> Run:
@@ -427,7 +431,8 @@ class Run:
         if data is None:
             with warnings.catch_warnings():  # the run warned once already; notes keep it
                 warnings.simplefilter("ignore", MidManoeuvreWarning)
-                data = collect(self)
+                data = collect(self, self._re_runs)
+            self._re_runs = {}  # used (or not the run's any more): their signals go
         result = verdict_of(data).to_dict()
         baseline = data.baseline
         self.summary.model_copy(update={
@@ -455,7 +460,8 @@ class Run:
         there is one (not collected twice); else collected now, and a finished run's
         verdict in the summary refreshed from it."""
         if self._collected is None:
-            data = collect(self)
+            data = collect(self, self._re_runs)
+            self._re_runs = {}
             if data.finished and self.finished:
                 self.refresh_verdict(data)
             self._collected = data

@@ -73,12 +73,13 @@ from mcatune.runs.layout import (
     HISTORY_FILE,
     STATE_FILE,
 )
+from mcatune.runs.re_evaluation import ReEvaluated, re_evaluate
 from mcatune.runs.summary import RunSummary
 from mcatune.runs.tune_config import TuneConfig, resolve_fmu
 from mcatune.signals.traces import Trace
 from mcatune.tuning.durable import sha256_of, write_json
 from mcatune.tuning.executor_config import executor_from_config
-from mcatune.tuning.executors import VectorSpec
+from mcatune.tuning.executors import VectorSpec, kept
 from mcatune.tuning.fidelity import screening_objective
 from mcatune.tuning.objective import batch_objective, columns_of
 from mcatune.tuning.optimizers import (
@@ -451,17 +452,17 @@ def _trace_info(specs: Sequence[TraceSpec]) -> list[dict[str, Any]]:
 def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: SearchSpace,
             progress: bool = True, *, config_text: str,
             budgets: Mapping[str, int] | None = None, warm_start: Any = None,
-            extra: Mapping[str, Any] | None = None, keep_worker: bool = False) -> RunSummary:
+            extra: Mapping[str, Any] | None = None
+            ) -> tuple[RunSummary, dict[str, ReEvaluated]]:
     """The optimizers of a checked run whose folder exists
     (:meth:`mcatune.runs.run.Run.execute`), then the defaults and the tuned set re-run on
-    every tuning and validation trace: the run's summary (the run writes it).
-    ``config_text``: the resolved config a new record keeps; ``budgets``: per optimizer,
-    an evaluation budget that replaces the config's (a continuation,
-    :mod:`mcatune.runs.continuation`); ``warm_start``: a (k, dim) array of sets every
-    optimizer starts from; ``extra``: more summary entries (``warm_start``,
-    ``continued``); ``keep_worker``: leave one idle worker running for the verdict's
-    re-evaluation that follows (:meth:`~mcatune.tuning.executors.SerialExecutor.
-    keep_warm`)."""
+    every tuning and validation trace (:mod:`mcatune.runs.re_evaluation`, through the
+    run's executor): the run's summary (the run writes it) and, per role, those re-runs
+    with their signals (the verdict's). ``config_text``: the resolved config a new record
+    keeps; ``budgets``: per optimizer, an evaluation budget that replaces the config's (a
+    continuation, :mod:`mcatune.runs.continuation`); ``warm_start``: a (k, dim) array of
+    sets every optimizer starts from; ``extra``: more summary entries (``warm_start``,
+    ``continued``)."""
     info = {"traces": _trace_info(config.traces), "validation": _trace_info(config.validation)}
     spec = VectorSpec(setup, space, KEEP)
     text = config_text
@@ -477,9 +478,10 @@ def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: Se
             raise RunError(_no_success_message(config, per_optimizer))
         best_name = min(ok, key=lambda n: ok[n]["fitness"])
         best = per_optimizer[best_name]
-        final = _final_evaluations(config, setup, space, executor, best["parameters"])
-        if keep_worker and hasattr(executor, "keep_warm"):
-            executor.keep_warm(1)  # booted and imported: the verdict's re-evaluation takes it
+        final, re_runs = _final_evaluations(config, setup, space, executor,
+                                            best["parameters"])
+        if hasattr(executor, "close_later"):  # they exit while the verdict is computed
+            executor.close_later()  # (Run.execute waits for them: finish_stopping)
     notes = _final_notes(final, best["fitness"])
     return RunSummary.model_validate({
         "name": config.name,
@@ -512,7 +514,7 @@ def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: Se
             "trace": sha256_of(setup.trace_path),
         },
         **{k: v for k, v in (extra or {}).items() if v is not None},
-    })
+    }), re_runs
 
 
 def _none_if_nan(v: Any) -> Any:
@@ -544,23 +546,33 @@ def _figures(result: Any, labels: Sequence[str]) -> dict[str, Any]:
 
 
 def _final_evaluations(config: TuneConfig, setup: EvaluationSetup, space: SearchSpace,
-                       executor: Any, tuned: Mapping[str, float]) -> dict[str, Any]:
+                       executor: Any, tuned: Mapping[str, float]
+                       ) -> tuple[dict[str, Any], dict[str, ReEvaluated]]:
     """The washout defaults (free parameters at their defaults, the others as the config
     fixes them) and the tuned set, re-run on the tuning traces and on the validation
-    traces through the run's executor: ``{"tuning"|"validation": {"defaults"|"tuned":
-    figures}}``."""
+    traces through the run's executor, with the hand-scaled baseline and the envelope
+    confirmation the verdict needs (:func:`~mcatune.runs.re_evaluation.re_evaluate`):
+    ``{"tuning"|"validation": {"defaults"|"tuned": figures}}`` and the re-runs by role."""
     import numpy as np
 
-    X = np.array([[p.default for p in space.parameters],
-                  [float(tuned[n]) for n in space.names]], dtype=float).reshape(2, space.dim)
+    defaults = space.to_params(np.array([p.default for p in space.parameters], dtype=float))
+    best = space.to_params(np.array([float(tuned[n]) for n in space.names], dtype=float))
     out: dict[str, Any] = {}
+    re_runs: dict[str, ReEvaluated] = {}
     for role, s in (("tuning", setup), ("validation", validation_setup(config, setup))):
         if s is None:
             continue
-        results = executor.map(VectorSpec(s, space, KEEP), X)
-        out[role] = {which: _figures(r, s.labels)
-                     for which, r in zip(("defaults", "tuned"), results, strict=True)}
-    return out
+        done = re_runs[role] = re_evaluate(executor, s, defaults, best, role == "tuning")
+        out[role] = {which: _figures(_kept(r), s.labels)
+                     for which, r in (("defaults", done.defaults), ("tuned", done.tuned))}
+    return out, re_runs
+
+
+def _kept(result: Any) -> Any:
+    """A re-run's task result with what a tuning task sends back of it (:data:`KEEP`)."""
+    if result.error is not None:
+        return result
+    return dataclasses.replace(result, value=kept(result.value["result"], KEEP))
 
 
 def _final_notes(final: Mapping[str, Any], best_fitness: float) -> list[str]:

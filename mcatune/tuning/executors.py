@@ -25,7 +25,7 @@ from mcatune.fmu.processes import (
     TaskResult,
     TaskSpec,
     WorkerOptions,
-    close_object,
+    loaded_object,
     run_task,
 )
 from mcatune.tuning.space import SearchSpace
@@ -89,6 +89,12 @@ class _PoolExecutor(Executor):
         release_idle`); how many."""
         return self._pool.release_idle(n)
 
+    def close_later(self) -> None:
+        """Ask the workers to stop without waiting for them
+        (:meth:`~mcatune.fmu.processes.WorkerPool.stop_later`;
+        :func:`~mcatune.fmu.processes.finish_stopping` waits)."""
+        self._pool.stop_later()
+
     def close(self) -> None:
         self._pool.close()
 
@@ -137,6 +143,10 @@ class VectorSpec:
     it, for a fraction of the cost of pickling the frame and reading it back (the lap's
     indicator table: unpickling and reading the columns took the coordinator 0.70 ms per
     evaluation as a frame, 0.08 ms as dicts; docs/tuning-loop.md).
+
+    The inner object is the worker cache's (:func:`~mcatune.fmu.processes.loaded_object`
+    of ``inner``, looked up per call): other specs on the same inner spec (the run's final
+    re-runs, :mod:`mcatune.runs.re_evaluation`) use the FMUs this one loaded.
     """
 
     inner: TaskSpec
@@ -144,7 +154,8 @@ class VectorSpec:
     keep: tuple[str, ...] | None = ("fitness", "fidelity", "indicators", "workspace_use")
 
     def load(self) -> Callable[[np.ndarray], Any]:
-        return _VectorObject(self.inner.load(), self.space, self.keep)
+        loaded_object(self.inner)  # loaded now: a load failure is the load's, not a task's
+        return _VectorObject(self.inner, self.space, self.keep)
 
 
 def plain_table(value: Any) -> Any:
@@ -163,23 +174,25 @@ def plain_table(value: Any) -> Any:
             for i, row in zip(value.index, rows, strict=True)}
 
 
-class _VectorObject:
-    """What :meth:`VectorSpec.load` returns: callable with ``x``, closes the inner object."""
+def kept(result: Any, keep: tuple[str, ...]) -> dict[str, Any]:
+    """What a :class:`VectorSpec` with ``keep`` sends back of ``result`` (an evaluation
+    result or a mapping): those attributes, tables as plain dicts (:func:`plain_table`)."""
+    if isinstance(result, Mapping):
+        found = {k: result[k] for k in keep if k in result}
+    else:
+        found = {k: getattr(result, k) for k in keep if hasattr(result, k)}
+    return {k: plain_table(v) for k, v in found.items()}
 
-    def __init__(self, obj: Any, space: SearchSpace, keep: tuple[str, ...] | None) -> None:
-        self.obj, self.space, self.keep = obj, space, keep
+
+class _VectorObject:
+    """What :meth:`VectorSpec.load` returns: callable with ``x``; the inner object is the
+    worker cache's (it closes it when it drops it)."""
+
+    def __init__(self, inner: TaskSpec, space: SearchSpace, keep: tuple[str, ...] | None
+                 ) -> None:
+        self.inner, self.space, self.keep = inner, space, keep
 
     def __call__(self, x: np.ndarray) -> Any:
-        result = self.obj(self.space.to_params(x))
-        keep = self.keep
-        if keep is None:
-            return result
-        if isinstance(result, Mapping):
-            kept = {k: result[k] for k in keep if k in result}
-        else:
-            kept = {k: getattr(result, k) for k in keep if hasattr(result, k)}
-        return {k: plain_table(v) for k, v in kept.items()}
-
-    def close(self) -> None:
-        close_object(self.obj)
+        result = loaded_object(self.inner)(self.space.to_params(x))
+        return result if self.keep is None else kept(result, self.keep)
 

@@ -1,0 +1,121 @@
+"""The re-runs of the washout defaults and the tuned set at the end of a run: once, for both
+the run's summary and its verdict.
+
+A run ends by re-running its defaults and its tuned set on every tuning and validation
+trace (the summary's ``per_trace`` figures); its verdict and report need the same two
+evaluations again with their signals, the hand-scaled baseline (whose first evaluation, at
+scale 1, *is* the defaults) and, with ``[envelope]``, the tuned set's certificate
+confirmed by simulation. They used to be computed twice, in two worker processes, the
+second loading the FMUs anew: five evaluations where two are distinct. Now
+:func:`re_evaluate` sends two tasks to the run's own executor, one per set, on the
+evaluator its workers have loaded already (the evaluation setup's loaded object is shared:
+:func:`~mcatune.fmu.processes.loaded_object`): a pool of two runs them side by side. The
+run keeps what they return (:class:`ReEvaluated`, the full results, signals included) and
+hands it to the verdict (:func:`mcatune.runs.results.collect`), which uses it only for the
+same setup and the same two parameter sets (:meth:`ReEvaluated.matches`); else it
+re-evaluates in a worker of its own, as a report of a run read back from its folder does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mcatune.evaluation.baseline import hand_scaled_baseline, meets_rules
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.fmu.processes import TaskResult, loaded_object
+
+DEFAULTS, TUNED = 0.0, 1.0
+"""The two tasks of a :class:`ReEvaluation` (its ``x``): the defaults' side (with the
+hand-scaled baseline) and the tuned set's (with its envelope certificate confirmed)."""
+
+
+def _items(params: Mapping[str, float]) -> tuple[tuple[str, float], ...]:
+    return tuple(sorted((str(k), float(v)) for k, v in params.items()))
+
+
+@dataclass(frozen=True)
+class ReEvaluation:
+    """The worker task of the final re-runs: ``x = [DEFAULTS]`` evaluates the defaults (and
+    finds the hand-scaled baseline when ``baseline``), ``x = [TUNED]`` the tuned set (and
+    confirms its envelope certificate when ``baseline``), each on every trace of
+    ``setup``; each returns the full result, signals included."""
+
+    setup: EvaluationSetup
+    defaults: tuple[tuple[str, float], ...]
+    tuned: tuple[tuple[str, float], ...]
+    baseline: bool = False
+    """Whether to find the hand-scaled baseline and confirm the certificate (the tuning
+    traces)."""
+
+    @classmethod
+    def of(cls, setup: EvaluationSetup, defaults: Mapping[str, float],
+           tuned: Mapping[str, float], baseline: bool) -> ReEvaluation:
+        return cls(setup, _items(defaults), _items(tuned), bool(baseline))
+
+    def load(self) -> Callable[[np.ndarray], dict[str, Any]]:
+        # the evaluator the run's tasks use (VectorSpec shares it): no second FMU load
+        return _ReEvaluator(loaded_object(self.setup), self)
+
+
+class _ReEvaluator:
+    """What :meth:`ReEvaluation.load` returns (the evaluator is the worker cache's)."""
+
+    def __init__(self, evaluator: Evaluator, spec: ReEvaluation) -> None:
+        self.evaluator, self.spec = evaluator, spec
+
+    def __call__(self, x: np.ndarray) -> dict[str, Any]:
+        ev, spec = self.evaluator, self.spec
+        one = len(spec.setup.traces) == 1
+        evaluate = ev.evaluate if one else ev.evaluate_traces
+        out: dict[str, Any] = {"limits": ev.workspace_limits,
+                               "traces": {label: ev.traces[label] for label in ev.labels}}
+        if float(x[0]) == TUNED:
+            tuned = dict(spec.tuned)
+            out["result"] = evaluate(tuned)
+            out["confirmed"] = ev.confirm_certificate(tuned) if spec.baseline else None
+            return out
+        defaults = dict(spec.defaults)
+        seen: dict[tuple[tuple[str, float], ...], Any] = {}
+
+        def once(params: Mapping[str, float]) -> Any:
+            """The same parameters evaluate to the same result (the FMUs are reset per
+            evaluation): the baseline's scale 1 is the defaults' evaluation."""
+            key = _items(params)
+            if key not in seen:
+                seen[key] = evaluate(params)
+            return seen[key]
+
+        out["baseline"] = (hand_scaled_baseline(once, defaults, meets_rules)
+                           if spec.baseline else None)
+        out["result"] = once(defaults)
+        return out
+
+
+@dataclass
+class ReEvaluated:
+    """The two tasks' results of one :class:`ReEvaluation` (TaskResults: a failed one has
+    its ``error``)."""
+
+    spec: ReEvaluation
+    defaults: TaskResult
+    tuned: TaskResult
+
+    def matches(self, setup: EvaluationSetup, defaults: Mapping[str, float],
+                tuned: Mapping[str, float]) -> bool:
+        """Whether these are the re-runs of ``setup`` with these two sets, both succeeded."""
+        return (self.defaults.error is None and self.tuned.error is None
+                and self.spec.setup == setup and self.spec.defaults == _items(defaults)
+                and self.spec.tuned == _items(tuned))
+
+
+def re_evaluate(executor: Any, setup: EvaluationSetup, defaults: Mapping[str, float],
+                tuned: Mapping[str, float], baseline: bool) -> ReEvaluated:
+    """The defaults and the tuned set on every trace of ``setup`` through ``executor`` (two
+    tasks: side by side on a pool of two)."""
+    spec = ReEvaluation.of(setup, defaults, tuned, baseline)
+    first, second = executor.map(spec, np.array([[DEFAULTS], [TUNED]]))
+    return ReEvaluated(spec, first, second)
