@@ -8,13 +8,21 @@ platform probe), the linearisation alone and ``confirm``.
 Bound against simulation: the demo envelope of docs/envelope.md, the washout's defaults and
 scaled-down sets (every TA scale and the yaw RA scale times k, tilt limits 0.02 rad).
 
-Run: .venv/bin/python benchmarks/envelope.py [--repeats N]
+A/B (``--baseline COMMIT``): the certifier of that commit (its envelope.py and
+certifier.py, loaded beside today's) against today's in this process, the two taking turns
+per call: ``bound`` of the sets above and of the demo's tuned set, and the whole
+``Evaluator.evaluate`` (the tuned set, the demo's 90 s objective of
+benchmarks/evaluation.py) with either certifier; medians, their ratio, and the largest
+difference of the bounds (relative).
+
+Run: .venv/bin/python benchmarks/envelope.py [--repeats N] [--baseline COMMIT]
 Figures are printed and written to benchmarks/results/envelope.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import statistics
@@ -48,9 +56,87 @@ def cpu(fn, *args) -> float:
     return time.thread_time() - t0
 
 
+def baseline_certifier(commit: str, setup: EvaluationSetup, spec: EnvelopeSpec):
+    """The EnvelopeCertifier of ``commit`` (its envelope.py and certifier.py written to a
+    temporary folder as two modules of their own; the rest of mcatune is today's)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    folder = Path(tempfile.mkdtemp(prefix="mcatune-baseline-"))
+    for name in ("envelope", "certifier"):
+        text = subprocess.run(["git", "show", f"{commit}:mcatune/evaluation/{name}.py"],
+                              cwd=ROOT, check=True, capture_output=True, text=True).stdout
+        text = text.replace("from mcatune.evaluation.envelope import",
+                            "from _baseline_envelope import")
+        (folder / f"_baseline_{name}.py").write_text(text)
+    sys.path.insert(0, str(folder))
+    import _baseline_certifier  # noqa: PLC0415 (written just now)
+
+    return _baseline_certifier.EnvelopeCertifier(setup, spec, Evaluator)
+
+
+def ab_figures(commit: str, setup: EvaluationSetup, spec: EnvelopeSpec,
+               cert: EnvelopeCertifier, repeats: int) -> dict[str, object]:
+    """Today's certifier against ``commit``'s, in turns (module docstring)."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from _setups import NEW_STEPS_S, TUNED, scratch, trace_90s
+    from evaluation import objective_setup
+
+    old = baseline_certifier(commit, setup, spec)
+    sets = [{}, TUNED] + [scaled(k) for k in SCALED_K]
+    t_old, t_new = [], []
+    diff = 0.0
+    for _ in range(repeats):
+        for p in sets:
+            t_old.append(cpu(old.bound, p))
+            t_new.append(cpu(cert.bound, p))
+    for p in sets:
+        a, b = old.bound(p).bound_stroke_fraction, cert.bound(p).bound_stroke_fraction
+        diff = max(diff, abs(a - b) / abs(a))
+
+    class Fmus:
+        washout = setup.washout_fmu
+        platforms = {"hexapod": setup.platform_fmu}
+
+    trace = trace_90s(scratch())
+    ev_new = Evaluator(objective_setup(Fmus, trace, NEW_STEPS_S), trace)
+    ev_old = Evaluator(objective_setup(Fmus, trace, NEW_STEPS_S), trace)
+    ev_new.evaluate(TUNED)
+    ev_old._certifier = baseline_certifier(
+        commit, dataclasses.replace(ev_old.setup, envelope=None), ev_old.setup.envelope)
+    e_old, e_new = [], []
+    for _ in range(repeats):
+        e_old.append(cpu(ev_old.evaluate, TUNED))
+        e_new.append(cpu(ev_new.evaluate, TUNED))
+    same = ev_old.evaluate(TUNED).fitness == ev_new.evaluate(TUNED).fitness
+    ev_new.close()
+    ev_old.close()
+    med = statistics.median
+    out = {"baseline": commit, "calls_each": len(t_old),
+           "bound_cpu_median_ms": {"baseline": 1e3 * med(t_old), "now": 1e3 * med(t_new)},
+           "bound_now_over_baseline": med(t_new) / med(t_old),
+           "bound_max_relative_difference": diff,
+           "evaluate_90s_objective_cpu_median_ms": {"baseline": 1e3 * med(e_old),
+                                                    "now": 1e3 * med(e_new)},
+           "evaluate_now_over_baseline": med(e_new) / med(e_old),
+           "evaluate_same_fitness": bool(same)}
+    print(f"A/B against {commit}, in turns: bound {out['bound_cpu_median_ms']['baseline']:.2f}"
+          f" -> {out['bound_cpu_median_ms']['now']:.2f} ms CPU "
+          f"({out['bound_now_over_baseline']:.2f}x; bounds within {diff:.1e} relative); "
+          f"whole evaluation of the 90 s objective "
+          f"{out['evaluate_90s_objective_cpu_median_ms']['baseline']:.2f} -> "
+          f"{out['evaluate_90s_objective_cpu_median_ms']['now']:.2f} ms "
+          f"({out['evaluate_now_over_baseline']:.2f}x; the same fitness: {same})", flush=True)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--baseline", help="a commit whose certifier to time against today's")
     args = parser.parse_args()
     setup = EvaluationSetup(washout_fmu=ensure_fmu("MCATune.ClassicalWashout"),
                             platform_fmu=ensure_fmu("MCAPlatforms.Hexapod6DOF"),
@@ -95,6 +181,9 @@ def main() -> None:
         "sets": rows,
         "load_average": os.getloadavg(),
     }
+    if args.baseline:
+        out["ab"] = ab_figures(args.baseline, setup, spec, cert, args.repeats)
+        out["load_average_after"] = os.getloadavg()
     c = out["cpu_ms"]
     print(f"CPU per call (median of {args.repeats}): evaluate {c['evaluate_median']:.2f} ms "
           f"({out['trace_duration_s']:.0f} s lap), bound {c['bound_median']:.2f} ms "

@@ -62,7 +62,11 @@ from _setups import (  # noqa: E402
 from mcatune.builder import BuildOptions  # noqa: E402
 from mcatune.evaluation.cues import FalseCueSpec, FalseCueUse, false_cues  # noqa: E402
 from mcatune.evaluation.envelope import EnvelopeSpec  # noqa: E402
-from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator  # noqa: E402
+from mcatune.evaluation.evaluate import (  # noqa: E402
+    EvaluationSetup,
+    Evaluator,
+    _one_blas_thread,
+)
 from mcatune.evaluation.workspace import WorkspaceSpec  # noqa: E402
 from mcatune.signals.traces import trace_from_arrays  # noqa: E402
 
@@ -142,11 +146,12 @@ def objective_figures(fmus: dict, trace, repeats: int) -> dict[str, object]:
             acc = {k: accuracy(ev.evaluate(p), refs[k]) for k, p in PARAMETER_SETS.items()}
             ev.evaluate(TUNED)  # warm (the certifier is built on first use)
             whole, phases = [], []
+            phased = _one_blas_thread(phase_cpu)  # as evaluate runs: BLAS on one thread
             for _ in range(repeats):
                 c0 = time.thread_time()
                 ev.evaluate(TUNED)
                 whole.append(time.thread_time() - c0)
-                phases.append(phase_cpu(ev, TUNED))
+                phases.append(phased(ev, TUNED))
         floor_ns = {"washout": bare_step_ns(variant.washout, rk),
                     "hexapod": bare_step_ns(variant.platforms["hexapod"], rk)}
         steps = trace.n_samples - 1

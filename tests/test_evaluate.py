@@ -359,3 +359,37 @@ def test_a_process_that_runs_evaluations_keeps_its_freed_memory():
                          check=True).stdout
     pages = 3_000_000 * 8 // resource.getpagesize()
     assert int(out.split()[-1]) < 0.05 * pages
+
+
+def test_an_evaluation_runs_blas_on_one_thread_and_gives_it_back(fmus, trace_path):
+    """Evaluator.evaluate limits numpy's BLAS to one thread while it runs (its products are
+    small; split over threads they wait for each other on a busy host) and restores the
+    limit after; the numbers are those of the unlimited call."""
+    from threadpoolctl import ThreadpoolController
+
+    seen = []
+
+    class Spy(FitnessSpec):
+        """A fitness whose table records the BLAS threads in force when it runs."""
+
+        def table(self, vehicle, felt, dt_s):
+            seen.append([lib["num_threads"] for lib in ThreadpoolController().info()
+                         if lib["user_api"] == "blas"])
+            return super().table(vehicle, felt, dt_s)
+
+    def blas_threads() -> list[int]:
+        return [lib["num_threads"] for lib in ThreadpoolController().info()
+                if lib["user_api"] == "blas"]
+
+    # two threads in force (the test may run with OPENBLAS_NUM_THREADS=1)
+    with ThreadpoolController().limit(limits=2, user_api="blas"), \
+            Evaluator(_setup(fmus, trace_path)) as ev:
+        before = blas_threads()
+        limited = ev.evaluate({"ta_scale_y": 0.4}, fitness=Spy())
+        after = blas_threads()
+        raw = Evaluator.evaluate.__wrapped__(ev, {"ta_scale_y": 0.4})
+    assert before and all(n == 2 for n in before)
+    assert seen and all(n == 1 for n in seen[0])
+    assert after == before
+    assert limited.fitness == raw.fitness
+    assert np.array_equal(limited.felt, raw.felt)

@@ -162,6 +162,32 @@ def same_path(a: Path | str, b: Path | str) -> bool:
 
 
 
+_BLAS: list[Any] = []
+
+
+def _one_blas_thread(method: Any) -> Any:
+    """Run ``method`` with numpy's BLAS on one thread (threadpoolctl; ~10 us a call).
+
+    An evaluation's products are small (the workspace integrals are (6, n) by n, the
+    certificate's norms (72, ~1,000) by ~1,000): above OpenBLAS's thresholds they are split
+    over its threads, which on a busy host wait for each other. Measured as a user runs a
+    serial tuning (nothing exported), the envelope certificate took 29 ms of CPU per set
+    at load ~10 with the products of before and 2 threads (benchmarks/envelope.py); worker
+    processes run one thread already (:func:`mcatune.fmu.processes.limit_native_threads`)."""
+    import functools
+
+    @functools.wraps(method)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if not _BLAS:
+            from threadpoolctl import ThreadpoolController
+
+            _BLAS.append(ThreadpoolController())
+        with _BLAS[0].limit(limits=1, user_api="blas"):
+            return method(*args, **kwargs)
+
+    return wrapper
+
+
 class _WithParameters:
     """A platform FMU instance whose resets apply ``parameters`` first (a reset's own
     parameters win): what :func:`bind_platform` is given, so the limits it reads after an
@@ -422,6 +448,7 @@ class Evaluator:
                               f"{', '.join(self._replays)})")
         return self._replays[trace]
 
+    @_one_blas_thread
     def evaluate(self, params: Mapping[str, float], fitness: FitnessSpec | None = None,
                  trace: str | int | None = None) -> EvaluationResult:
         """One trace (its label or index; default the first) with ``params``."""
@@ -446,6 +473,7 @@ class Evaluator:
             return None
         return self._certifier.confirm(self._all_parameters(params))
 
+    @_one_blas_thread
     def evaluate_traces(self, params: Mapping[str, float], fitness: FitnessSpec | None = None
                         ) -> MultiTraceResult:
         """Every trace with ``params``, the same FMU instances reset per trace, and their
