@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -166,13 +166,6 @@ class _Model:
     paths: tuple[TiltPath, TiltPath]
 
 
-def _close(a: np.ndarray, b: np.ndarray) -> bool:
-    """``np.allclose(a, b, rtol=1e-12, atol=1e-15)`` without its overhead (a pass of the
-    fixed point below makes two of these checks)."""
-    with np.errstate(invalid="ignore"):
-        return bool(np.all((a == b) | (np.abs(a - b) <= 1e-15 + 1e-12 * np.abs(b))))
-
-
 @dataclass(frozen=True)
 class _Linear:
     """A linear model as :meth:`EnvelopeCertifier._cut` reads it (``control``'s names)."""
@@ -228,6 +221,15 @@ class _RestLinearisation:
             self.signal = np.array([k.signal for k in kinks], dtype=bool).reshape(-1, 2)
         flat = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
         self.fn = ca.Function("mcatune_certifier_linearise", [p], [flat])
+        # evaluated in place through numpy buffers: converting the DM result to numpy
+        # cost ~85 us, the call itself ~15 us (CasADi >= 3.6; else the plain call)
+        self._p = np.zeros(len(eq.parameters))
+        self._out = np.zeros(self.fn.nnz_out(0))
+        self._buffer = None
+        if hasattr(self.fn, "buffer"):
+            self._buffer, self._run = self.fn.buffer()
+            self._buffer.set_arg(0, memoryview(self._p))
+            self._buffer.set_res(0, memoryview(self._out))
 
     def __call__(self, parameters: Mapping[str, float]) -> Any:
         from mcatune.frequency.linear import (  # lazy: python-control and CasADi, 2.7 s cold
@@ -237,7 +239,12 @@ class _RestLinearisation:
         eq = self.equations
         if self.fn is None:
             return linearise(eq, parameters)
-        values = np.asarray(self.fn(eq.parameter_vector(parameters)), dtype=float).ravel()
+        if self._buffer is not None:
+            self._p[:] = eq.parameter_vector(parameters)
+            self._run()
+            values = self._out.copy()
+        else:
+            values = np.asarray(self.fn(eq.parameter_vector(parameters)), dtype=float).ravel()
         nx, n_a, n_b, n_c, n_d = self.sizes
         cut = np.cumsum([0, nx, nx, n_a, n_b, n_c, n_d])
         x0, dx = values[:nx], values[nx:2 * nx]
@@ -448,25 +455,40 @@ class EnvelopeCertifier:
                 spread = model.l1 @ r + model.tilt_spread
             return centre - spread, centre + spread
 
-        dc_att, l1_att = model.dc[att_idx], model.l1[att_idx]
-        spread_att = model.tilt_spread[att_idx]
+        # The attitude rows of rows() with the injection columns free: the fixed point
+        # below works on these 3 x 6 numbers in plain floats (~12 passes of a dozen numpy
+        # calls each were 0.5-0.9 ms of the certificate)
+        fixed = inj.start
+        with np.errstate(invalid="ignore"):
+            base_c = (model.dc[att_idx, :fixed] @ mid[:fixed]).tolist()
+            base_s = (model.l1[att_idx, :fixed] @ rad[:fixed]
+                      + model.tilt_spread[att_idx]).tolist()
+        dc_inj, l1_inj = model.dc[att_idx, inj].tolist(), model.l1[att_idx, inj].tolist()
 
-        def attitude(m: np.ndarray, r: np.ndarray) -> np.ndarray:
-            """The commanded attitude's bounds (|roll|, |pitch|, |yaw|) for the inputs (the
-            attitude rows of :func:`rows`)."""
-            with np.errstate(invalid="ignore"):
-                centre = dc_att @ m
-                spread = l1_att @ r + spread_att
-            return np.maximum(np.abs(centre - spread), np.abs(centre + spread))
+        def attitude(m: list[float], r: list[float]) -> list[float]:
+            """The commanded attitude's bounds (|roll|, |pitch|, |yaw|) with the injections'
+            midpoints ``m`` and radii ``r`` (NaN where a bound is; as np.maximum)."""
+            out = []
+            for c, w, dc_i, l1_i in zip(base_c, base_s, dc_inj, l1_inj, strict=True):
+                for a, x in zip(dc_i, m, strict=True):
+                    c += a * x
+                for a, x in zip(l1_i, r, strict=True):
+                    w += a * x
+                lo, hi = abs(c - w), abs(c + w)
+                out.append(math.nan if lo != lo or hi != hi else max(lo, hi))
+            return out
 
-        def injections(att: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            trans, rot = rotation_remainders(tuple(float(v) for v in att), force, rate)
+        def injections(att: list[float]) -> tuple[list[float], list[float]]:
+            trans, rot = rotation_remainders(tuple(att), force, rate)
             ivs = trans + rot  # columns: f_x f_y f_z w_x w_y w_z injections
-            return (np.array([0.5 * (a + b) for a, b in ivs]),
-                    np.array([0.5 * (b - a) for a, b in ivs]))
+            return [0.5 * (a + b) for a, b in ivs], [0.5 * (b - a) for a, b in ivs]
 
-        def usable(att: np.ndarray) -> bool:
-            return bool(np.all(np.isfinite(att)) and att[1] < 0.5 * math.pi)
+        def usable(att: Sequence[float]) -> bool:
+            return all(math.isfinite(v) for v in att) and att[1] < 0.5 * math.pi
+
+        def close(a: list[float], b: list[float]) -> bool:  # np.allclose(rtol 1e-12, atol 1e-15)
+            return all(x == y or abs(x - y) <= 1e-15 + 1e-12 * abs(y)
+                       for x, y in zip(a, b, strict=True))
 
         # The least fixed point of att -> attitude(injections(att)), from att = 0: the map is
         # monotone (wider attitude bounds widen every remainder's interval and so every
@@ -476,30 +498,32 @@ class EnvelopeCertifier:
         # bounds by less than 1e-5 (relative), the iterate raised by its geometric tail
         # (last change x q/(1-q), q 1.5x the observed ratio) is tried, and kept if it
         # passes that test: ~10 passes, the bounds at most ~1e-5 (relative) wider.
-        history = [attitude(mid, rad)]
+        m_inj, r_inj = mid[inj].tolist(), rad[inj].tolist()
+        history = [attitude(m_inj, r_inj)]
         for _ in range(60):
             att = history[-1]
             if not usable(att):
                 return -inf, inf, rad
             if len(history) >= 3:
-                step, before = (float(np.max(np.abs(history[-1] - history[-2]))),
-                                float(np.max(np.abs(history[-2] - history[-3]))))
-                scale = float(np.max(np.abs(att))) or 1.0
+                step = max(abs(x - y) for x, y in zip(history[-1], history[-2], strict=True))
+                before = max(abs(x - y) for x, y in zip(history[-2], history[-3],
+                                                        strict=True))
+                scale = max(abs(v) for v in att) or 1.0
                 if step <= FIXED_POINT_TRY * scale and step < before:
                     q = min(0.95, 1.5 * step / before)
-                    guess = att + (step * q / (1.0 - q) + 1e-12 * scale)
+                    guess = [v + (step * q / (1.0 - q) + 1e-12 * scale) for v in att]
                     if usable(guess):
                         m_g, r_g = injections(guess)
-                        if np.all(attitude(np.r_[mid[:inj.start], m_g], np.r_[
-                                rad[:inj.start], r_g]) <= guess):
-                            mid[inj], rad[inj] = m_g, r_g
+                        if all(a <= g for a, g in zip(attitude(m_g, r_g), guess, strict=True)):
+                            m_inj, r_inj = m_g, r_g
                             break
             m_new, r_new = injections(att)
-            done = _close(m_new, mid[inj]) and _close(r_new, rad[inj])
-            mid[inj], rad[inj] = m_new, r_new
-            history.append(attitude(mid, rad))
+            done = close(m_new, m_inj) and close(r_new, r_inj)
+            m_inj, r_inj = m_new, r_new
+            history.append(attitude(m_inj, r_inj))
             if done:
                 break
+        mid[inj], rad[inj] = m_inj, r_inj
         lo, hi = rows(mid, rad)
         if not usable(np.maximum(np.abs(lo[att_idx]), np.abs(hi[att_idx]))):
             return -inf, inf, rad

@@ -547,50 +547,49 @@ def impulse_norms(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray,
     h = None
     stable = True
     wanted = list(range(n_in)) if keep_response is True else list(keep_response or [])
-    if True:
-        # the stacked blocks' responses (blocks, rows + a zero row, n_t, columns)
-        b_ext = np.zeros((n_x + 1, n_in + 1))
-        b_ext[:n_x, :n_in] = b
-        c_ext = np.zeros((n_out + 1, n_x + 1))
-        c_ext[:n_out, :n_x] = c
-        x = b_ext[st.states[:, :, None], st.cols[:, None, :]]
-        rows_z = np.hstack([st.rows, np.full((len(st.rows), 1), n_out)])  # + a zero row
-        c_blk = c_ext[rows_z[:, :, None], st.states[:, None, :]]
-        parts, left = [], n_t
-        for size, level in zip(sizes, levels, strict=True):
-            while len(powers) <= level:
-                powers.append(powers[-1] @ powers[-1])
-            xs = _states(powers[level], x, size, powers, level)
-            x = powers[level] @ xs[..., -1, :]
-            y = (c_blk @ xs.reshape(*xs.shape[:2], -1)).reshape(*c_blk.shape[:2], size,
-                                                                x.shape[-1])
-            parts.append(y[:, :, :left])
-            left -= size
-            if left <= 0:
-                break
-        y = np.concatenate(parts, axis=2) if len(parts) > 1 else parts[0]
-        blk, row, col, inp, out = st.single
-        if blk.size:  # one output of C: the mixed rows are multiples of it
-            l1_k, dc_k, ok = _pair_norms(y[blk, row, :, col], w, sigma)
-            m = mix[:, out]
-            l1_h[:, inp] = np.where(m == 0, 0.0, np.abs(m) * l1_k)
-            dc_h[:, inp] = m * dc_k
-            stable = bool(np.all(ok | (m == 0)))
-        blk, rows, col, inp, outs = st.multi
-        if blk.size:  # mixed sample by sample: (inputs, mixed rows, n_t)
-            mix_ext = np.hstack([mix, np.zeros((n_mix, 1))])
-            mixed = mix_ext[:, outs].transpose(1, 0, 2) @ y[blk[:, None], rows, :, col[:, None]]
-            l1_m, dc_m, ok = _pair_norms(mixed, w, sigma)
-            l1_h[:, inp], dc_h[:, inp] = l1_m.T, dc_m.T
-            stable = stable and bool(np.all(ok))
-        if wanted:
-            mix_ext = np.hstack([mix, np.zeros((n_mix, 1))])
-            h = np.zeros((len(wanted), n_mix, n_t))
-            for i, inp in enumerate(wanted):
-                if inp in st.place:
-                    j, k = st.place[inp]
-                    h[i] = mix_ext[:, st.rows[j]] @ y[j, :-1, :, k]
-            h = h.transpose(2, 1, 0)  # (n_t, rows, inputs)
+    # the stacked blocks' responses (blocks, rows + a zero row, n_t, columns)
+    b_ext = np.zeros((n_x + 1, n_in + 1))
+    b_ext[:n_x, :n_in] = b
+    c_ext = np.zeros((n_out + 1, n_x + 1))
+    c_ext[:n_out, :n_x] = c
+    x = b_ext[st.states[:, :, None], st.cols[:, None, :]]
+    rows_z = np.hstack([st.rows, np.full((len(st.rows), 1), n_out)])  # + a zero row
+    c_blk = c_ext[rows_z[:, :, None], st.states[:, None, :]]
+    parts, left = [], n_t
+    for size, level in zip(sizes, levels, strict=True):
+        while len(powers) <= level:
+            powers.append(powers[-1] @ powers[-1])
+        xs = _states(powers[level], x, size, powers, level)
+        x = powers[level] @ xs[..., -1, :]
+        y = (c_blk @ xs.reshape(*xs.shape[:2], -1)).reshape(*c_blk.shape[:2], size,
+                                                            x.shape[-1])
+        parts.append(y[:, :, :left])
+        left -= size
+        if left <= 0:
+            break
+    y = np.concatenate(parts, axis=2) if len(parts) > 1 else parts[0]
+    blk, row, col, inp, out = st.single
+    if blk.size:  # one output of C: the mixed rows are multiples of it
+        l1_k, dc_k, ok = _pair_norms(y[blk, row, :, col], w, sigma)
+        m = mix[:, out]
+        l1_h[:, inp] = np.where(m == 0, 0.0, np.abs(m) * l1_k)
+        dc_h[:, inp] = m * dc_k
+        stable = bool(np.all(ok | (m == 0)))
+    blk, rows, col, inp, outs = st.multi
+    if blk.size:  # mixed sample by sample: (inputs, mixed rows, n_t)
+        mix_ext = np.hstack([mix, np.zeros((n_mix, 1))])
+        mixed = mix_ext[:, outs].transpose(1, 0, 2) @ y[blk[:, None], rows, :, col[:, None]]
+        l1_m, dc_m, ok = _pair_norms(mixed, w, sigma)
+        l1_h[:, inp], dc_h[:, inp] = l1_m.T, dc_m.T
+        stable = stable and bool(np.all(ok))
+    if wanted:
+        mix_ext = np.hstack([mix, np.zeros((n_mix, 1))])
+        h = np.zeros((len(wanted), n_mix, n_t))
+        for i, inp in enumerate(wanted):
+            if inp in st.place:
+                j, k = st.place[inp]
+                h[i] = mix_ext[:, st.rows[j]] @ y[j, :-1, :, k]
+        h = h.transpose(2, 1, 0)  # (n_t, rows, inputs)
     return {"dc": dc + dc_h, "l1": l1 + l1_h, "dt": float(t[1] - t[0]),
             "stable": stable, "h": h, "sigma": sigma, "t": t, "w": w}
 
