@@ -684,7 +684,8 @@ def test_convergence_marks_infeasible_candidates_without_stretching_the_axis(dat
     lo, hi = ax.get_ylim()
     assert hi < 2 * float(feasible.max()) and lo <= float(feasible.min())
     marks = [ln for ln in ax.get_lines() if ln.get_marker() == "x"]
-    assert len(marks) == 1 and len(marks[0].get_xdata()) == 1
+    n_infeasible = int((ev["fitness"] >= WORKSPACE_CONSTRAINT_OFFSET).sum())  # row 0, others
+    assert len(marks) == 1 and len(marks[0].get_xdata()) == n_infeasible >= 1
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert "infeasible (top edge)" in labels and "defaults: infeasible" in labels
 

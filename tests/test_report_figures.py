@@ -130,6 +130,60 @@ def test_the_helper_gives_the_same_files_and_its_death_costs_nothing(tmp_path, k
     assert _children() <= children_before
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(not render.can_fork(), reason="no fork here")
+@pytest.mark.parametrize("kill_pdf_helper", [False, True])
+def test_a_pdf_helper_started_ahead_gives_the_same_files(tmp_path, kill_pdf_helper):
+    """With the PDF helper forked ahead (it imports WeasyPrint while the data are being
+    collected) the figures' helper only draws: the HTML is byte for byte the serial one,
+    the PDF has its pages, a PDF helper that died leaves the PDF to this process, and no
+    process is left; one the block did not use is stopped at its end."""
+    children_before = _children()
+    serial, ahead = tmp_path / "serial", tmp_path / "ahead"
+    serial.mkdir()
+    ahead.mkdir()
+    n = 6
+    render.render_report_files(_jobs(n), _page, serial / "r.html", serial / "r.pdf",
+                               parallel=False)
+    with render.pdf_helper_ahead():
+        assert len(render._AHEAD) == 1
+        if kill_pdf_helper:
+            os.kill(render._AHEAD[0].pid, 9)
+        render.render_report_files(_jobs(n), _page, ahead / "r.html", ahead / "r.pdf")
+        assert not render._AHEAD  # taken by the report
+    assert (ahead / "r.html").read_bytes() == (serial / "r.html").read_bytes()
+    assert _pages(ahead / "r.pdf") == _pages(serial / "r.pdf") >= 1
+    assert sorted(p.name for p in ahead.iterdir()) == ["r.html", "r.pdf"]
+    with render.pdf_helper_ahead():
+        unused = render._AHEAD[0].pid
+        assert unused in _children()
+    assert not render._AHEAD and unused not in _children()
+    assert _children() <= children_before
+
+
+def test_minor_ticks_drawn_as_marks_are_the_same_pixels():
+    """A log axis's minor ticks drawn as one line of tick markers
+    (:func:`mcatune.report.omct_plots.minor_ticks_as_marks`) give the PNG the Tick
+    objects give, pixel for pixel, and leave no minor Tick to draw."""
+    from mcatune.report.omct_plots import minor_ticks_as_marks
+
+    def draw(marks: bool) -> bytes:
+        fig = plots.new_figure(2.0)
+        ax = fig.subplots()
+        w = np.logspace(-1.3, 1.5, 50)
+        ax.plot(w, 1 / (1 + w), color="0.5")
+        ax.set_xscale("log")
+        ax.set_xlim(w[0], w[-1])
+        if marks:
+            minor_ticks_as_marks(ax)
+            assert ax.xaxis.get_minorticklocs().size == 0
+        return plots.to_png(fig)
+
+    ticks, marks = (np.asarray(Image.open(io.BytesIO(draw(m)))) for m in (False, True))
+    assert ticks.shape == marks.shape
+    assert np.array_equal(ticks, marks)
+
+
 def _children() -> set[int]:
     """This process's child processes, live or zombie (Linux /proc: every process's stat
     names its parent)."""

@@ -128,13 +128,15 @@ def write_report(run: str | Path | Run, out: str | Path | None = None,
     Named ``write_report``, not ``report``: ``mcatune.report`` is the report package, which
     Python binds to that attribute of ``mcatune`` once it is imported."""
     from mcatune.report import build  # lazy: +2.3 s (matplotlib, casadi, control) on import
+    from mcatune.report.render import pdf_helper_ahead  # lazy: with build, above
 
     say = _stderr_line if progress else None
     run = open_run(run)
     if say:
         say("report: collecting the run's data")
-    return build.write_report(run.collect(), run.report_dir if out is None else Path(out),
-                              chosen_by if out is not None else None, progress=say)
+    with pdf_helper_ahead():  # WeasyPrint imported in a helper while the data are collected
+        return build.write_report(run.collect(), run.report_dir if out is None else Path(out),
+                                  chosen_by if out is not None else None, progress=say)
 
 
 def _stderr_line(line: str) -> None:

@@ -39,6 +39,7 @@ from mcatune.frequency.linear import washout_defaults
 from mcatune.models import model_label
 from mcatune.report import render
 from mcatune.report.format import fmt
+from mcatune.report.omct_plots import omct_jobs
 from mcatune.runs.results import ReportData, collect, sha256_of
 from mcatune.runs.run import Run
 from mcatune.runs.verdict import (
@@ -639,7 +640,7 @@ def _figure_jobs(d: ReportData) -> tuple[list[FigureJob], dict[str, Any] | None]
     pareto = _pareto(d)
     if pareto is not None:
         figs.append(("pareto", pareto.pop("caption"), pareto.pop("figure")))
-    for key, fig in plots.omct_jobs(d.omct.tuned, d.omct.criteria) if d.omct else []:
+    for key, fig in omct_jobs(d.omct.tuned, d.omct.criteria) if d.omct else []:
         figs.append((f"omct:{key}", "OMCT-style test of the tuned set (linear model, ideal "
                      "platform): line = model, markers = the 12 OMCT frequencies, green "
                      "o in range, red x out of range; shaded: the APPROXIMATE default ranges.",
@@ -730,7 +731,8 @@ def build_report(run_dir: str | Path, out_dir: str | Path, progress: render.Prog
     """Write ``report.html`` and ``report.pdf`` for the run in ``run_dir`` into ``out_dir``.
 
     Re-evaluates the defaults and the best parameters once each (in an isolated worker)."""
-    return write_report(collect(Run.open(run_dir)), out_dir, progress=progress)
+    with render.pdf_helper_ahead():  # WeasyPrint imported while the data are collected
+        return write_report(collect(Run.open(run_dir)), out_dir, progress=progress)
 
 
 def write_report(data: ReportData, out_dir: str | Path, chosen_by: str | None = None,

@@ -19,9 +19,8 @@ import io
 import math
 import re
 import textwrap
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from functools import partial
-from typing import TYPE_CHECKING, Any
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import matplotlib
 import numpy as np
@@ -32,10 +31,6 @@ from matplotlib.patches import Patch
 
 from mcatune.conventions import MOTION, POSE, ROTATIONS
 from mcatune.evaluation.indicators import REST_VALUES
-
-if TYPE_CHECKING:  # types only (the import is lazy in omct_figures)
-    from mcatune.frequency.criteria import Criteria
-    from mcatune.frequency.omct_result import OmctResult
 
 WIDTH_IN = 7.0
 """Width of every figure (in): the text width of an A4 page with 15 mm margins."""
@@ -61,12 +56,6 @@ DOF_LABELS: dict[str, str] = {
 
 DOF_UNITS: dict[str, str] = {d: ("m/s²" if d.startswith("f_") else "deg/s") for d in MOTION}
 """Units shown in the plots: specific force in m/s², angular velocity in deg/s."""
-
-OMCT_GROUPS: tuple[tuple[str, ...], ...] = (
-    ("pitch", "roll"), ("yaw", "heave"), ("surge", "sway"),
-    ("pitch_to_surge", "roll_to_sway"), ("surge_to_pitch", "sway_to_roll"),
-)
-"""OMCT tests shown two per figure, so each figure stays legible at the page width."""
 
 MIN_SPAN = {"f": 0.5, "w": 2.0}
 """Smallest y range of a signal plot: 0.5 m/s^2 (specific force), 2 deg/s (rates), about
@@ -111,24 +100,36 @@ def to_svg(fig: Figure, salt: str) -> str:
 
 def to_png(fig: Figure, dpi: float = DPI) -> bytes:
     """The figure as a PNG of ``dpi`` dots per inch, opaque white (RGB, no alpha channel:
-    WeasyPrint re-encodes a PNG's alpha as a second image, 30 % more PDF time)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    WeasyPrint re-encodes a PNG's alpha as a second image, 30 % more PDF time). A figure
+    of :func:`new_figure` is drawn on its own canvas, at the resolution it was laid out at,
+    so the text sizes measured for its layout are reused (matplotlib caches them per
+    renderer and dpi)."""
     from PIL import Image
 
     with matplotlib.rc_context(RC):
-        canvas = FigureCanvasAgg(fig)
         old_dpi = fig.dpi
-        fig.dpi = dpi
+        canvas = _agg_canvas(fig, dpi)
         try:
             fig.patch.set_facecolor("white")
             canvas.draw()
             rgba = np.asarray(canvas.buffer_rgba())
         finally:
-            fig.dpi = old_dpi
+            if old_dpi != dpi:
+                fig.dpi = old_dpi
     buf = io.BytesIO()
     # compress_level 3: 1.6x faster than the default 6 for 8 % more bytes (the demo's figures)
     Image.fromarray(rgba[..., :3]).save(buf, format="PNG", compress_level=3)
     return buf.getvalue()
+
+
+def _agg_canvas(fig: Figure, dpi: float) -> Any:
+    """The figure's Agg canvas at ``dpi`` (its own if it has one, else a new one)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    if fig.dpi != dpi:
+        fig.dpi = dpi
+    canvas = fig.canvas
+    return canvas if isinstance(canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
 
 
 def png_img(png: bytes, alt: str, dpi: float = DPI) -> str:
@@ -151,9 +152,14 @@ def _attr(text: str) -> str:
 
 
 def new_figure(height_in: float) -> Figure:
-    """A figure of the report's width, constrained layout."""
+    """A figure of the report's width, constrained layout, on an Agg canvas at the PNG's
+    :data:`DPI` (laid out and drawn at one resolution: :func:`to_png`)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     with matplotlib.rc_context(RC):
-        return Figure(figsize=(WIDTH_IN, height_in), layout="constrained")
+        fig = Figure(figsize=(WIDTH_IN, height_in), layout="constrained", dpi=DPI)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 EDGE_PAD_PT = 3.0
@@ -171,10 +177,8 @@ def grid_layout(fig: Figure, axes: np.ndarray, legend: Any = None) -> None:
     thirds of the twelve-panel figures' time (docs/report.md, "How fast"); the report's
     tests draw these figures at small, unit and large values and check that no label
     touches a neighbour's."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
     fig.set_layout_engine(None)
-    renderer = FigureCanvasAgg(fig).get_renderer()
+    renderer = _agg_canvas(fig, DPI).get_renderer()
     # up to three passes, a margin never shrinking: the locators choose their ticks for
     # the panel's size, which a pass changes ("0.05" may become "0.025")
     floor: tuple[np.ndarray, ...] | None = None
@@ -728,53 +732,4 @@ def workspace_figure(before: pd.DataFrame, after: pd.DataFrame) -> Figure:
         ax_l.set_ylim(0, max(1.0, float(t_max)) * 1.08)
         fig.legend(*ax_s.get_legend_handles_labels(), loc="outside upper center", ncol=2,
                    frameon=False)
-    return fig
-
-
-def omct_jobs(result: OmctResult, criteria: Criteria | None
-              ) -> list[tuple[str, Callable[[], Figure]]]:
-    """The OMCT-style Bode plots of ``result``, two tests per figure: (key, a call that
-    draws the figure) per group of :data:`OMCT_GROUPS` that has test points."""
-    tests = set(result.points["test"])
-    return [(" / ".join(group), partial(omct_figure, result, criteria, group))
-            for group in OMCT_GROUPS if tests & set(group)]
-
-
-def omct_figures(result: OmctResult, criteria: Criteria | None) -> list[tuple[str, Figure]]:
-    """The OMCT-style Bode plots of ``result``, two tests per figure, drawn."""
-    return [(key, draw()) for key, draw in omct_jobs(result, criteria)]
-
-
-def omct_figure(result: OmctResult, criteria: Criteria | None, group: Sequence[str]
-                ) -> Figure:
-    """The Bode plots of the tests of ``group`` (ids of :data:`OMCT_GROUPS`)."""
-    # Importing any mcatune.frequency module runs the package's __init__, which imports
-    # python-control: measured +1.0 s of CPU (user time 2.07-2.39 s against 1.12-1.26 s),
-    # which every user of the result views (simulate --plot, the API) would pay.
-    from mcatune.frequency.omct_report import plot_omct  # lazy: python-control, +1.0 s CPU
-    from mcatune.frequency.omct_result import OmctResult  # lazy: the same package import
-
-    pts = result.points[result.points["test"].isin(group)]
-    cur = None
-    if result.curves is not None:
-        cur = result.curves[result.curves["test"].isin(group)]
-    sub = OmctResult(points=pts.reset_index(drop=True), source=result.source,
-                     parameters=result.parameters,
-                     curves=None if cur is None else cur.reset_index(drop=True),
-                     notes=result.notes)
-    with matplotlib.rc_context(RC):
-        fig = plot_omct(sub, criteria)
-        fig.set_size_inches(WIDTH_IN, 3.6)
-        for ax in fig.axes:
-            ax.grid(False, which="minor")
-            ax.grid(True, which="major", lw=0.3)
-            ax.title.set_fontsize(8)
-        title = "tuned set, linear model, ideal platform"
-        if criteria is not None:
-            title += "; shaded: " + ("APPROXIMATE ranges (not ICAO 9625)"
-                                     if getattr(criteria, "approximate", False)
-                                     else f"ranges {criteria.name}")
-        fig.suptitle(title, fontsize=7, color="0.3")
-        shape = fig.axes[0].get_subplotspec().get_gridspec().get_geometry()
-        grid_layout(fig, np.array(fig.axes).reshape(shape))
     return fig

@@ -6,9 +6,16 @@ helper process (Linux and other POSIX systems with ``fork``, from a single-threa
 process): the helper draws part of the figures (the data are already in its copy of the
 memory: nothing is pickled but the PNGs coming back), then imports WeasyPrint while this
 process draws the rest, and writes the PDF of the HTML it is sent. This process writes
-the HTML. Where forking is not possible, or the helper dies or stops answering, this
-process does the missing work itself: the files are the same either way, and an error is
-raised here, from this process's own attempt (one line, as without the helper).
+the HTML.
+
+Inside :func:`pdf_helper_ahead` (``mt.write_report`` and :func:`mcatune.report.build.
+build_report` open it before they collect the run's data) a PDF helper is forked first:
+it imports WeasyPrint while this process waits for the re-evaluation of the run's sets,
+and the figures' helper, forked once the data are there, only draws.
+
+Where forking is not possible, or a helper dies or stops answering, this process does the
+missing work itself: the files are the same either way, and an error is raised here,
+from this process's own attempt (one line, as without the helper).
 """
 
 from __future__ import annotations
@@ -18,7 +25,8 @@ import queue
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from multiprocessing import Pipe
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -55,13 +63,15 @@ def _cost(key: str) -> float:
     return 1.0
 
 
-def split(keys: Sequence[str]) -> tuple[list[int], list[int]]:
+def split(keys: Sequence[str], weasyprint_cost: float = WEASYPRINT_COST
+          ) -> tuple[list[int], list[int]]:
     """Indices of the figures this process draws and of those the helper draws: the
     costliest first, each to the side with less work so far, the helper's side starting
-    :data:`WEASYPRINT_COST` behind (it imports WeasyPrint after its figures)."""
+    ``weasyprint_cost`` behind (it imports WeasyPrint after its figures; 0 when a PDF
+    helper of :func:`pdf_helper_ahead` does)."""
     mine: list[int] = []
     helper: list[int] = []
-    load = [0.0, WEASYPRINT_COST]
+    load = [0.0, weasyprint_cost]
     for i in sorted(range(len(keys)), key=lambda i: -_cost(keys[i])):
         side = 0 if load[0] <= load[1] else 1
         (mine if side == 0 else helper).append(i)
@@ -95,7 +105,10 @@ def render_report_files(jobs: Sequence[FigureJob], make_html: Callable[[dict[str
         images[key] = plots.png_img(png, f"figure {key}")  # the caption is beside it
         say(f"report: figures {len(images)}/{len(jobs)}")
 
-    helper = _Helper.start(jobs) if parallel and len(jobs) > 1 and can_fork() else None
+    pdf_helper = _AHEAD.pop() if _AHEAD and parallel else None
+    helper = (_Helper.start(jobs, pdf=pdf_helper is None)
+              if parallel and len(jobs) > 1 and can_fork() else None)
+    pdf_helper = pdf_helper or helper
     try:
         mine = range(len(jobs)) if helper is None else helper.mine
         for i in mine:
@@ -110,10 +123,34 @@ def render_report_files(jobs: Sequence[FigureJob], make_html: Callable[[dict[str
         html = make_html({k: images[k] for k in keys})
         write_whole(html_path, html, chosen_by=chosen_by)
         say("report: PDF")
-        if helper is None or not helper.write_pdf(html, pdf_path, chosen_by):
+        if pdf_helper is None or not pdf_helper.write_pdf(html, pdf_path, chosen_by):
             write_pdf(html, pdf_path, chosen_by)
     finally:
+        for h in {id(h): h for h in (helper, pdf_helper) if h is not None}.values():
+            h.stop()
+
+
+_AHEAD: list[_Helper] = []
+"""The PDF helper :func:`pdf_helper_ahead` started, until :func:`render_report_files`
+takes it."""
+
+
+@contextmanager
+def pdf_helper_ahead(parallel: bool = True) -> Iterator[None]:
+    """Within this block, a report written by :func:`render_report_files` has its PDF
+    written by a helper forked here, at the block's start, which imports WeasyPrint
+    meanwhile (while the caller collects the run's data: ~0.5 s of CPU off the figures'
+    time). Nothing is started when ``parallel`` is false or forking is not possible; a
+    helper not taken by the end of the block is stopped."""
+    helper = _Helper.start([], pdf=True) if parallel and can_fork() else None
+    if helper is not None:
+        _AHEAD.append(helper)
+    try:
+        yield
+    finally:
         if helper is not None:
+            if helper in _AHEAD:
+                _AHEAD.remove(helper)
             helper.stop()
 
 
@@ -142,9 +179,12 @@ class _Helper:
             self.inbox.put(message)
 
     @classmethod
-    def start(cls, jobs: Sequence[FigureJob]) -> _Helper | None:
+    def start(cls, jobs: Sequence[FigureJob], pdf: bool = True) -> _Helper | None:
+        """Fork a helper that draws its share of ``jobs`` and, if ``pdf``, then imports
+        WeasyPrint and writes the PDFs it is sent (without ``pdf`` it ends once it has
+        sent its figures)."""
         keys = [k for k, _, _ in jobs]
-        mine, theirs = split(keys)
+        mine, theirs = split(keys, WEASYPRINT_COST if pdf else 0.0)
         # Modules the helper needs, imported before the fork: an import in a forked child
         # re-reads them from disk, and every import it does not need to do is time saved.
         from matplotlib.backends import backend_agg  # noqa: F401
@@ -160,7 +200,7 @@ class _Helper:
             return None
         if pid == 0:  # the helper: never returns
             parent.close()
-            _helper_main(child, [jobs[i] for i in theirs])
+            _helper_main(child, [jobs[i] for i in theirs], pdf)
         child.close()
         return cls(pid, parent, mine, theirs, keys)
 
@@ -232,15 +272,17 @@ class _Helper:
 _NOTHING = object()
 
 
-def _helper_main(conn: Connection, jobs: Sequence[FigureJob]) -> None:
-    """The helper's life: its figures, then WeasyPrint's import, then the PDF it is sent.
-    Any failure ends it quietly (this process does the work and reports the error);
-    ``os._exit``: no exit handler of the parent's copy runs here (they would stop the
-    parent's worker processes)."""
+def _helper_main(conn: Connection, jobs: Sequence[FigureJob], pdf: bool = True) -> None:
+    """The helper's life: its figures, then (``pdf``) WeasyPrint's import, then the PDF it
+    is sent. Any failure ends it quietly (this process does the work and reports the
+    error); ``os._exit``: no exit handler of the parent's copy runs here (they would stop
+    the parent's worker processes)."""
     code = 0
     try:
         for key, _, draw in jobs:
             conn.send(("png", key, plots.to_png(draw())))
+        if not pdf:
+            return
         import weasyprint  # noqa: F401  (imported while the parent draws its figures)
 
         while True:
