@@ -252,3 +252,29 @@ def test_rest_values_agree_with_the_indicators_and_cost_no_pandas() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_false_cue_masks_follow_the_definition_on_every_kind_of_value() -> None:
+    """The masks against the definition written with np.sign (module docstring), on
+    signals with zeros, signed zeros, infinities and NaN in both, each channel kind."""
+    from mcatune.evaluation.cues import FALSE_CUE_RTOL, false_cue_masks
+
+    rng = np.random.default_rng(4)
+    special = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 1e-300, -1e-300])
+    for dof, th in (("f_x", 0.17), ("f_z", 0.28), ("w_y", 0.05), ("w_z", 0.0)):
+        v = rng.normal(size=2000) * 0.4
+        f = rng.normal(size=2000) * 0.4
+        v[rng.integers(0, 2000, 200)] = rng.choice(special, 200)
+        f[rng.integers(0, 2000, 200)] = rng.choice(special, 200)
+        rest = 9.80665 if dof == "f_z" else 0.0
+        mask, against = false_cue_masks(v + rest, f + rest, dof, th)
+        with np.errstate(invalid="ignore"):
+            vv, ff = (v + rest) - rest, (f + rest) - rest
+            above = np.abs(ff) > th * (1 + FALSE_CUE_RTOL)
+            quiet = np.abs(vv) <= th
+            if dof.startswith("w"):
+                ref_against = np.zeros(v.size, dtype=bool)
+            else:
+                ref_against = above & ~quiet & (np.sign(ff) != np.sign(vv))
+        assert np.array_equal(against, ref_against)
+        assert np.array_equal(mask, (above & quiet) | ref_against)

@@ -148,7 +148,10 @@ def false_cue_masks(vehicle: np.ndarray, felt: np.ndarray, dof: str, threshold: 
     quiet = np.abs(v) <= threshold
     if dof in ROTATION_CUES:
         return felt_above & quiet, np.zeros(f.shape, dtype=bool)
-    against = felt_above & ~quiet & (np.sign(f) != np.sign(v))
+    # np.sign(f) != np.sign(v), written with comparisons (the same for every value, NaN
+    # included): np.sign is ~40 us on 9,001 samples, 0.25 ms of an evaluation's false cues
+    differ = ((f > 0) != (v > 0)) | ((f < 0) != (v < 0)) | np.isnan(f) | np.isnan(v)
+    against = felt_above & ~quiet & differ
     return (felt_above & quiet) | against, against
 
 
