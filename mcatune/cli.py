@@ -731,5 +731,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
 
 
+def run() -> None:
+    """The console command ``mcatune``: :func:`main`, then the process ends at once, its
+    atexit work done, without the interpreter's teardown (0.3-1 s after pandas, scipy,
+    casadi: :func:`mcatune.api.startup.end_process`)."""
+    code = main()
+    from mcatune.api.startup import end_process  # lazy: imported once main has returned
+
+    end_process(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

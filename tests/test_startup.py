@@ -199,3 +199,48 @@ def test_a_worker_kept_warm_is_taken_by_the_next_executor():
     assert second.value["pid"] == first.value["pid"]
     assert (first.value["fitness"], second.value["fitness"]) == (2.0, 0.0)
     assert spares.spare_workers() == 0  # closed with the second executor
+
+
+@pytest.mark.slow
+def test_the_console_command_ends_at_once_with_its_work_done(tmp_path):
+    """``mcatune`` (cli.run) ends without the interpreter's teardown: its exit status is
+    main's, what it printed is all there, its files are whole, and the workers it started
+    were waited for (their pids, from the records, name no process afterwards)."""
+    command = Path(sys.executable).parent / "mcatune"
+    trace = short_surge(tmp_path / "short.csv", samples=201)
+    config = tmp_path / "c.toml"
+    config.write_text(f"""
+[run]
+name = "r"
+output_dir = "{tmp_path / 'out'}"
+seed = 2
+[trace]
+path = "{trace}"
+[search]
+free = ["ta_scale_y"]
+[optimizer]
+names = ["montecarlo"]
+max_evaluations = 6
+[execution]
+kind = "process"
+n_workers = 2
+""")
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    done = subprocess.run([str(command), "tune", str(config), "--no-report", "--no-progress"],
+                          env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[-1].startswith("verdict: ")
+    run = tmp_path / "out" / "r"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["verdict"]["level"] in ("green", "amber", "red")
+    rows = (run / "montecarlo" / "evaluations.csv").read_text().splitlines()
+    assert len(rows) == 7  # the header and six rows, each line whole
+    header = rows[0].split(",")
+    pids = {int(r.split(",")[header.index("worker")].rsplit(":", 1)[1]) for r in rows[1:]}
+    assert pids
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    failed = subprocess.run([str(command), "tune", str(tmp_path / "none.toml")], env=env,
+                            capture_output=True, text=True, timeout=120)
+    assert failed.returncode == 2 and failed.stderr.count("\n") == 1

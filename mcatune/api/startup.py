@@ -13,9 +13,7 @@ from __future__ import annotations
 import os
 import tomllib
 from pathlib import Path
-from typing import Any
-
-from mcatune.fmu.spares import prestart_workers
+from typing import Any, NoReturn
 
 
 def workers_for(config_path: str | Path, executor: str | None = None,
@@ -47,4 +45,41 @@ def prestart_for_config(config_path: str | Path, executor: str | None = None,
     turns out wrong (the config refused, another executor) costs idle processes, stopped
     at exit."""
     n = workers_for(config_path, executor, n_workers, scheduler)
-    return prestart_workers(n) if n else 0
+    if not n:
+        return 0
+    from mcatune.fmu.spares import prestart_workers  # lazy: 0.1 s (numpy); cli.run's exit
+
+    return prestart_workers(n)
+
+
+def end_process(code: int) -> NoReturn:
+    """End this command-line process with exit status ``code`` now, without the
+    interpreter's teardown.
+
+    What the teardown does that matters is done first, in its order: the threads that are
+    not daemons are joined (a record's background fsync), the atexit handlers run (the
+    workers asked to stop are waited for and reaped, their FMU folders and the temporary
+    folders removed: ``weakref.finalize`` runs there too, logging is flushed), then
+    stdout and stderr are flushed. What is skipped is freeing every module's objects one
+    by one: measured on the 2 shared cores (load ~8), ``python -c "import pandas"`` ends
+    0.37 s after its last line, 0.03 s with ``os._exit``; after ``mcatune tune`` of the
+    demo (pandas, scipy, numpy, casadi, pydantic, fmpy loaded) 0.7-1.2 s against 0.07-0.1 s.
+    Every file the project writes is whole and closed by then (:mod:`mcatune.files`, the
+    records closed when their search finishes). Only for the console command
+    (:func:`mcatune.cli.run`); :func:`mcatune.cli.main` returns its code to a caller."""
+    import atexit
+    import sys
+    import threading
+
+    try:
+        for thread in threading.enumerate():
+            if thread is not threading.main_thread() and not thread.daemon:
+                thread.join()
+        atexit._run_exitfuncs()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed pipe (| head), a closed stream
+                pass
+        os._exit(code if isinstance(code, int) and 0 <= code <= 255 else 1)
