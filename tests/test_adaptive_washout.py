@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from mcatune.builder import ensure_fmu
+from mcatune.builder import BuildOptions, build_fmu, ensure_fmu
 from mcatune.cli import main
 from mcatune.conventions import MOTION, G, body_rates_to_euler_rates, body_to_inertial
 from mcatune.fmu.instance import FmuInstance
@@ -225,9 +225,10 @@ def test_linear_limit_matches_its_closed_form(washout, fmu_path, inp):
 
 
 def test_without_adaptation_it_is_the_classical_washout_with_second_order_high_passes(
-        washout, lap):
+        washout, lap, tmp_path):
     """On the lap (large signals, tilt and rate limits active) the adaptive washout with its
-    rates at 0 and the classical one with thpf_wb = 0 and the same filters agree."""
+    rates at 0 and the classical one with thpf_wb = 0 and the same filters agree (both
+    with RK4: the classical one's default build uses the midpoint rule, docs/exporter.md)."""
     t, u = lap
     genes = {**LINEAR, "tc_tilt_limit_x": 0.1745, "rl_rate_limit_y": 0.0524, "solver_step_s": H}
     adaptive = interpolated(washout, t, u, genes)
@@ -239,7 +240,9 @@ def test_without_adaptation_it_is_the_classical_washout_with_second_order_high_p
                              f"rhpf_wn_{a}": genes[f"rw_wn_{a}"],
                              f"rhpf_zeta_{a}": genes[f"rw_zeta_{a}"],
                              f"rhpf_gain_{a}": genes[f"rw_gain0_{a}"]}
-    with FmuInstance(ensure_fmu("MCATune.ClassicalWashout"), "classical") as c:
+    classical_rk4 = build_fmu("MCATune.ClassicalWashout", out_dir=tmp_path,
+                              options=BuildOptions(rk_order=4))
+    with FmuInstance(classical_rk4, "classical") as c:
         c.reset_and_initialize(classical_params, dict(zip(MOTION, u[0], strict=True)), 0.0)
         names = POSE + WASHOUT_OUTPUTS_EXTRA
         classical = run_single(c, t, u, MOTION, names)
