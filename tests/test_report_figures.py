@@ -287,3 +287,29 @@ def test_time_plots_keep_their_labels_apart(scale):
                     axis=1)
     assert_no_overlap(plots.pose_figure(t, (pose, 0.5 * pose), (pose, 0.5 * pose)))
     assert len(MOTION) == 6
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 250.0])
+def test_actuator_convergence_and_workspace_plots_keep_their_labels_apart(scale):
+    """The figures placed by ``grid_layout`` besides the time plots (actuator lengths, the
+    convergence, the workspace use) at small, unit and large values: no label of a panel
+    on its neighbour's, none outside the figure."""
+    import pandas as pd
+
+    t = np.arange(0.0, 60.0, 0.01)
+    lengths = 1.0 + scale * 0.1 * np.stack([np.sin((k + 1) * 0.1 * t) for k in range(6)],
+                                           axis=1)
+    assert_no_overlap(plots.actuator_figure(t, (lengths, 0.5 + 0.5 * lengths),
+                                            (1.0 - 0.2 * scale, 1.0 + 0.2 * scale), 0.9,
+                                            (0.0, 12.5 * scale)))
+    n = np.arange(40)
+    ev = pd.DataFrame({"fitness": 1.0 + scale * (1 + np.cos(n)) / (1 + n),
+                       "wall_time_s": np.full(40, 0.01 * scale)})
+    ev["best_fitness"] = ev["fitness"].cummin()
+    assert_no_overlap(plots.convergence_figure([("ga", ev, 0.4 * scale),
+                                                ("cmaes", ev * 1.01, 0.5 * scale)],
+                                               1.0 + 2 * scale))
+    index = [f"actuator {i + 1}" for i in range(6)]
+    ws = pd.DataFrame({"stroke_fraction": scale * np.linspace(0.2, 0.9, 6),
+                       "limit_time_s": scale * np.linspace(0.0, 3.0, 6)}, index=index)
+    assert_no_overlap(plots.workspace_figure(ws, 0.8 * ws))

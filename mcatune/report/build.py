@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from functools import partial
+from functools import cache, partial
 from pathlib import Path
 from typing import Any
 
@@ -716,6 +716,12 @@ def _verdict(v: Verdict) -> dict[str, Any]:
 
 def render_html(rep: Report) -> str:
     """The report as one self-contained HTML document."""
+    return _template().render(**rep.context)
+
+
+@cache
+def _template() -> Any:
+    """The report's jinja2 template, compiled once per process."""
     import jinja2
 
     env = jinja2.Environment(
@@ -723,7 +729,7 @@ def render_html(rep: Report) -> str:
         autoescape=jinja2.select_autoescape(["html"]),
         trim_blocks=True, lstrip_blocks=True, undefined=jinja2.StrictUndefined,
     )
-    return env.get_template(TEMPLATE).render(**rep.context)
+    return env.get_template(TEMPLATE)
 
 
 def build_report(run_dir: str | Path, out_dir: str | Path, progress: render.Progress = None
@@ -750,11 +756,19 @@ def write_report(data: ReportData, out_dir: str | Path, chosen_by: str | None = 
     except OSError as exc:
         raise WriteError(out, exc, chosen_by) from exc
     jobs, pareto = _figure_jobs(data)
+    context: dict[str, Any] = {}
+
+    def prepare() -> None:
+        """The page but its figures, made while the helper draws its share of them."""
+        context.update(_context(data, jobs, pareto, {}))
+        _template()
 
     def html(images: dict[str, str]) -> str:
-        return render_html(Report(context=_context(data, jobs, pareto, images)))
+        if not context:
+            prepare()
+        return render_html(Report(context={**context, "images": images}))
 
     html_path, pdf_path = out / HTML_NAME, out / PDF_NAME
     render.render_report_files(jobs, html, html_path, pdf_path, chosen_by, progress,
-                               parallel=parallel)
+                               parallel=parallel, prepare=prepare)
     return html_path, pdf_path

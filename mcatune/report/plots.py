@@ -204,7 +204,9 @@ def _place(fig: Figure, axes: np.ndarray, legend: Any, renderer: Any,
         from matplotlib.font_manager import FontProperties
 
         prop = FontProperties(size=fontsize)
-        w = h = 0.0
+        # a line is at least as tall as "lp" (ascender and descender), as matplotlib's
+        # Text lays it out: "1" or "actuator" alone measure shorter than they are drawn
+        w, h = 0.0, renderer.get_text_width_height_descent("lp", prop, ismath=False)[1] / pt
         lines = text.split("\n")
         for line in lines:
             lw, lh, _ = renderer.get_text_width_height_descent(
@@ -235,6 +237,8 @@ def _place(fig: Figure, axes: np.ndarray, legend: Any, renderer: Any,
             fs_y = fs_y if isinstance(fs_y, (int, float)) else rc["font.size"]
             # one digit more than measured: drawn at its final size, a panel's locator may
             # choose a finer step ("0.02" -> "0.025")
+            if not ax.yaxis.get_tick_params(which="major").get("labelleft", True):
+                y_labels = []  # a shared y axis's inner panel: no tick labels drawn
             w_ticks = max((size_pt(t, fs_y)[0] for t in y_labels), default=0.0)
             w_ticks += size_pt("0", fs_y)[0] if y_labels else 0.0
             label = ax.yaxis.label.get_text()
@@ -544,8 +548,10 @@ def actuator_figure(time_s: np.ndarray, lengths_m: tuple[np.ndarray, np.ndarray]
                         Patch(color="tab:red", alpha=0.18)]
             labels += ["stroke end", f"allowed ({max_stroke_fraction:.0%})",
                        "at a stroke end"]
-        fig.legend(handles, labels, loc="outside upper center", ncol=min(len(labels), 10),
-                   frameon=False, title="actuator", title_fontsize=7)
+        legend = fig.legend(handles, labels, loc="outside upper center",
+                            ncol=min(len(labels), 10), frameon=False, title="actuator",
+                            title_fontsize=7)
+        grid_layout(fig, np.asarray(axes).reshape(2, 1), legend)
     return fig
 
 
@@ -615,6 +621,7 @@ def convergence_figure(runs: Iterable[tuple[str, pd.DataFrame, float]],
         ax_n.legend(handles, labels, loc="upper right")
         ax_n.set_title("best so far (line), each evaluation (dots)")
         ax_t.set_title("best so far against time")
+        grid_layout(fig, np.array([[ax_n, ax_t]]))
     return fig
 
 
@@ -730,6 +737,7 @@ def workspace_figure(before: pd.DataFrame, after: pd.DataFrame) -> Figure:
         ax_s.set_ylim(0, max(1.0, float(peak)) * 1.08)
         t_max = np.nanmax(np.r_[before["limit_time_s"], after["limit_time_s"], 0.0])
         ax_l.set_ylim(0, max(1.0, float(t_max)) * 1.08)
-        fig.legend(*ax_s.get_legend_handles_labels(), loc="outside upper center", ncol=2,
-                   frameon=False)
+        legend = fig.legend(*ax_s.get_legend_handles_labels(), loc="outside upper center",
+                            ncol=2, frameon=False)
+        grid_layout(fig, np.array([[ax_s, ax_l]]), legend)
     return fig

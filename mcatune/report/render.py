@@ -48,30 +48,39 @@ HELPER_TIMEOUT_S = 120.0
 """Longest wait for one message of the helper (a figure, the PDF) before it is killed and
 this process does the rest: a figure takes well under a second, the PDF a few seconds."""
 
-WEASYPRINT_COST = 2.0
-"""WeasyPrint's import in units of :func:`_cost` (~0.6 s of CPU on 2 cores): the helper,
-which imports it after its figures, gets that much less figure work."""
+WEASYPRINT_COST = 2.5
+"""WeasyPrint's import in units of :func:`_cost` (~0.6 s of CPU): the helper, which
+imports it after its figures (unless a PDF helper of :func:`pdf_helper_ahead` does), gets
+that much less figure work."""
+
+PREPARE_COST = 1.5
+"""The page's text (``prepare`` of :func:`render_report_files`: the verdict, the tables,
+the template; ~0.35 s of CPU) in units of :func:`_cost`: this process's head start."""
 
 
 def _cost(key: str) -> float:
-    """Relative cost of drawing a figure (measured, docs/report.md): twelve-panel time
-    plots 3, the four-panel Bode plots 2, the rest 1."""
+    """Relative cost of drawing a figure, a unit ~0.23 s of CPU (measured on the demo run,
+    docs/report.md): twelve-panel time plots 3, the four-panel Bode plots 1.3 (their
+    minor ticks as markers), the parameters 0.4, the rest 1."""
     if key.endswith("signals") or key in ("perceived", "pose"):
         return 3.0
     if key.startswith("omct:"):
-        return 2.0
+        return 1.3
+    if key == "parameters":
+        return 0.4
     return 1.0
 
 
-def split(keys: Sequence[str], weasyprint_cost: float = WEASYPRINT_COST
-          ) -> tuple[list[int], list[int]]:
+def split(keys: Sequence[str], weasyprint_cost: float = WEASYPRINT_COST,
+          prepare_cost: float = 0.0) -> tuple[list[int], list[int]]:
     """Indices of the figures this process draws and of those the helper draws: the
-    costliest first, each to the side with less work so far, the helper's side starting
-    ``weasyprint_cost`` behind (it imports WeasyPrint after its figures; 0 when a PDF
-    helper of :func:`pdf_helper_ahead` does)."""
+    costliest first, each to the side with less work so far, this process's side starting
+    ``prepare_cost`` behind (the page's text it makes first) and the helper's
+    ``weasyprint_cost`` (it imports WeasyPrint after its figures; 0 when a PDF helper of
+    :func:`pdf_helper_ahead` does)."""
     mine: list[int] = []
     helper: list[int] = []
-    load = [0.0, weasyprint_cost]
+    load = [prepare_cost, weasyprint_cost]
     for i in sorted(range(len(keys)), key=lambda i: -_cost(keys[i])):
         side = 0 if load[0] <= load[1] else 1
         (mine if side == 0 else helper).append(i)
@@ -92,11 +101,14 @@ def can_fork() -> bool:
 
 def render_report_files(jobs: Sequence[FigureJob], make_html: Callable[[dict[str, str]], str],
                         html_path: Path, pdf_path: Path, chosen_by: str | None = None,
-                        progress: Progress = None, parallel: bool = True) -> None:
+                        progress: Progress = None, parallel: bool = True,
+                        prepare: Callable[[], None] | None = None) -> None:
     """Draw every figure of ``jobs`` as PNG, write ``make_html({key: <img> element})`` to
     ``html_path`` and its PDF to ``pdf_path`` (each whole, :func:`mcatune.files.
     write_whole`): on two cores through a forked helper when ``parallel`` and
-    :func:`can_fork`, else here, one after the other."""
+    :func:`can_fork`, else here, one after the other. ``prepare`` (the page's text, say)
+    is called here once the helper is started, before this process's figures: it counts
+    as :data:`PREPARE_COST` of figure work in the split."""
     keys = [k for k, _, _ in jobs]
     say = progress or (lambda _line: None)
     images: dict[str, str] = {}
@@ -106,10 +118,13 @@ def render_report_files(jobs: Sequence[FigureJob], make_html: Callable[[dict[str
         say(f"report: figures {len(images)}/{len(jobs)}")
 
     pdf_helper = _AHEAD.pop() if _AHEAD and parallel else None
-    helper = (_Helper.start(jobs, pdf=pdf_helper is None)
+    helper = (_Helper.start(jobs, pdf=pdf_helper is None,
+                            prepare_cost=PREPARE_COST if prepare is not None else 0.0)
               if parallel and len(jobs) > 1 and can_fork() else None)
     pdf_helper = pdf_helper or helper
     try:
+        if prepare is not None:
+            prepare()
         mine = range(len(jobs)) if helper is None else helper.mine
         for i in mine:
             done(keys[i], plots.to_png(jobs[i][2]()))
@@ -179,12 +194,13 @@ class _Helper:
             self.inbox.put(message)
 
     @classmethod
-    def start(cls, jobs: Sequence[FigureJob], pdf: bool = True) -> _Helper | None:
-        """Fork a helper that draws its share of ``jobs`` and, if ``pdf``, then imports
-        WeasyPrint and writes the PDFs it is sent (without ``pdf`` it ends once it has
-        sent its figures)."""
+    def start(cls, jobs: Sequence[FigureJob], pdf: bool = True, prepare_cost: float = 0.0
+              ) -> _Helper | None:
+        """Fork a helper that draws its share of ``jobs`` (:func:`split`) and, if ``pdf``,
+        then imports WeasyPrint and writes the PDFs it is sent (without ``pdf`` it ends
+        once it has sent its figures)."""
         keys = [k for k, _, _ in jobs]
-        mine, theirs = split(keys, WEASYPRINT_COST if pdf else 0.0)
+        mine, theirs = split(keys, WEASYPRINT_COST if pdf else 0.0, prepare_cost)
         # Modules the helper needs, imported before the fork: an import in a forked child
         # re-reads them from disk, and every import it does not need to do is time saved.
         from matplotlib.backends import backend_agg  # noqa: F401
