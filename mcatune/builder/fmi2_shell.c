@@ -183,7 +183,7 @@ static void logmsg(Instance *c, fmi2Status st, unsigned category, const char *fm
 #define BEGIN(fn, allowed)                                                                   \
     Instance *c = (Instance *)comp;                                                          \
     if (!c) return fmi2Error;                                                                \
-    logmsg(c, fmi2OK, LOG_CALL, "%s", fn);                                                   \
+    if (c->log_mask & LOG_CALL) logmsg(c, fmi2OK, LOG_CALL, "%s", fn);                      \
     if (!(c->state & (allowed)))                                                             \
         FAIL(c, "%s: not allowed in state %s", fn, state_name(c->state))
 
