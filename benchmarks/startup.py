@@ -129,7 +129,12 @@ def phase_profile(name: str) -> dict[str, float]:
 
     with tempfile.TemporaryDirectory() as tmp:
         stats_file = Path(tmp) / "tune.prof"
-        cmd = [sys.executable, "-m", "cProfile", "-o", str(stats_file), "-m", "mcatune.cli",
+        # main(), not the console command's run(): that ends the process before cProfile
+        # writes its file
+        script = Path(tmp) / "mcatune_main.py"
+        script.write_text("import sys\nfrom mcatune.cli import main\n"
+                          "raise SystemExit(main(sys.argv[1:]))\n")
+        cmd = [sys.executable, "-m", "cProfile", "-o", str(stats_file), str(script),
                *tune_command(name, pool=False)[1:]]
         out = timed(cmd)
         stats = pstats.Stats(str(stats_file)).stats  # type: ignore[attr-defined]
@@ -138,7 +143,8 @@ def phase_profile(name: str) -> dict[str, float]:
         found[label] = sum(v[3] for (file, _, fn), v in stats.items()
                            if file.endswith(ending) and fn == function)
     # the interpreter's start, the module-level imports of mcatune.cli, the exit (atexit,
-    # the workers' stop, teardown): what the profile of main() does not hold
+    # the workers' stop, the interpreter's teardown, which the console command skips:
+    # cli.run): what the profile of main() does not hold
     found["outside main (start, cli imports, exit)"] = (
         out["wall_s"] - found["the command (mcatune.cli.main)"])
     return found
