@@ -627,8 +627,14 @@ AUTO_ARMS = ("ga", "cmaes", "tpe", "de")
 would give it (:func:`mcatune.tuning.optimizers.default_options`)."""
 AUTO_PLAN = (5, 600)
 """(seeds, evaluations) per arm and problem: 100 runs, ~36,000 evaluations, ~15-20 min of
-CPU at ~20-25 ms per evaluation."""
-AUTO_BUDGETS = (150, 300, 600)
+CPU at ~20-25 ms per evaluation on a quiet machine."""
+AUTO_SEEDS = {"de": 3}
+"""Arms with fewer seeds: DE's population of 15 n is 4 or 5 generations in 600 evaluations
+(the machine was shared at a load of 10-11: 10 runs fewer)."""
+AUTO_SEEDS_PER_PROBLEM = {"lap_hex_p8": 3, "lap_hex_p8_envelope": 3}
+"""Problems with fewer seeds (and run last): on the lap with 8 genes every TPE seed stopped
+at the same violation (the false yaw, which no free gene reaches)."""
+AUTO_BUDGETS = (150, 200, 300, 600)
 AUTO_FILE = RESULTS / "time_to_quality_auto.json"
 AUTO_RUNS_FILE = RESULTS / "time_to_quality_auto_runs.jsonl"
 DOCS_PAGE = ROOT / "docs" / "optimizers.md"
@@ -645,8 +651,10 @@ def auto_jobs(problems: list[str]) -> list[tuple[str, str, str, dict[str, Any], 
     jobs = []
     for p in problems:
         n_free = len(TuneConfig.from_toml(PROBLEMS_DIR / f"{p}.toml").free)
+        n_seeds = {arm: min(AUTO_SEEDS.get(arm, seeds), AUTO_SEEDS_PER_PROBLEM.get(p, seeds))
+                   for arm in AUTO_ARMS}
         jobs += [(p, arm, arm, default_options(arm, n_free), s, cap)
-                 for arm in AUTO_ARMS for s in range(1, seeds + 1)]
+                 for arm in AUTO_ARMS for s in range(1, n_seeds[arm] + 1)]
     return jobs
 
 
@@ -659,7 +667,8 @@ def phase_auto(args: argparse.Namespace) -> None:
     problems = [p for p in args.problems if p in AUTO_PROBLEMS] or list(AUTO_PROBLEMS)
     done = {(r["problem"], r["arm"], r["seed"]) for r in _partial_runs()}
     jobs = [j for j in auto_jobs(problems) if (j[0], j[1], j[4]) not in done]
-    jobs.sort(key=lambda j: (j[1] != "tpe", -len(j[0])))  # TPE's own cost grows: first
+    order = ("lap_hex_p14_envelope", "lap_hex_p14", "demo_p4")  # the rest last
+    jobs.sort(key=lambda j: (j[1] != "tpe", order.index(j[0]) if j[0] in order else 9))
     RUN_TAGS["commit"] = _commit()
     print(f"{len(jobs)} runs ({len(done)} kept from before), code at {RUN_TAGS['commit']}",
           flush=True)
@@ -777,12 +786,39 @@ def phase_auto_report(args: argparse.Namespace) -> None:
     print(f"CPU per evaluation: {cpu}")
 
 
+def phase_evaluation_cpu(args: argparse.Namespace) -> None:
+    """CPU time per evaluation of each ``AUTO_PROBLEMS`` problem in this tree (the
+    evaluator in process, one BLAS thread): the best sets of the auto runs, each evaluated
+    ``--repeats`` times after one warm-up; the median per problem and the commit, to
+    ``time_to_quality_evaluation_cpu.jsonl`` (run it in two trees, taking turns, to compare
+    builds: quality per evaluation does not change when the evaluation gets faster)."""
+    runs = [json.loads(line) for line in AUTO_RUNS_FILE.read_text().splitlines() if line]
+    out: dict[str, Any] = {"commit": _commit(), "load_average": list(os.getloadavg()),
+                           "ms_per_evaluation": {}}
+    for p in [p for p in AUTO_PROBLEMS if p in args.problems] or AUTO_PROBLEMS:
+        f_vec, space = _objective(p)
+        sets = [np.array([r["best_x"][n] for n in space.names]) for r in runs
+                if r["problem"] == p][:5]
+        f_vec(sets[0])
+        times = []
+        for _ in range(args.repeats):
+            for x in sets:
+                c0 = time.process_time()
+                f_vec(x)
+                times.append(time.process_time() - c0)
+        out["ms_per_evaluation"][p] = 1e3 * statistics.median(times)
+        print(f"{p}: {out['ms_per_evaluation'][p]:.1f} ms CPU per evaluation "
+              f"({len(times)} evaluations, code at {out['commit']})", flush=True)
+    with (RESULTS / "time_to_quality_evaluation_cpu.jsonl").open("a") as f:
+        f.write(json.dumps(out) + "\n")
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--phase", nargs="+", default=["best", "runs", "throughput", "report",
                                                    "check", "report"],
                     choices=["best", "runs", "throughput", "report", "check", "auto",
-                             "auto-report"])
+                             "auto-report", "evaluation-cpu"])
     ap.add_argument("--problems", nargs="+", default=list(PROBLEMS))
     ap.add_argument("--arms", nargs="+", default=list(ARMS))
     ap.add_argument("--jobs", type=int, default=2)
@@ -790,7 +826,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--repeats", type=int, default=1)
     args = ap.parse_args(argv)
     phases = {"throughput": phase_throughput, "check": phase_check, "report": phase_report,
-              "auto": phase_auto, "auto-report": phase_auto_report}
+              "auto": phase_auto, "auto-report": phase_auto_report,
+              "evaluation-cpu": phase_evaluation_cpu}
     if {"best", "runs"} & set(args.phase):
         phase_runs_and_best(args)
     for ph in args.phase:

@@ -117,11 +117,11 @@ traces = ["{hard}"]
 
 
 @pytest.mark.parametrize("envelope, budget, expected", [
-    (False, 200, "tpe"), (False, 1000, "ga"), (True, 200, "cmaes"), (True, 1000, "cmaes")])
+    (False, 200, "ga"), (False, 1000, "ga"), (True, 200, "cmaes"), (True, 1000, "cmaes")])
 def test_auto_picks_cmaes_for_a_large_problem_with_the_envelope(traces, tmp_path, envelope,
                                                                 budget, expected) -> None:
-    """names = "auto" with 12 free genes: TPE up to 300 evaluations and the GA beyond
-    without [envelope]; CMA-ES at any budget with it (time_to_quality.py --phase objective,
+    """names = "auto" with 12 free genes: CMA-ES up to 180 evaluations and the GA beyond
+    without [envelope]; CMA-ES at any budget with it (time_to_quality.py --phase auto,
     docs/optimizers.md)."""
     free = ["ta_scale_x", "ta_scale_y", "thpf_wn_x", "thpf_wn_y", "lpf_wn_x", "lpf_wn_y",
             "tc_tilt_scale_x", "tc_tilt_scale_y", "rl_rate_limit_x", "rl_rate_limit_y",

@@ -425,8 +425,8 @@ def test_default_method_follows_problem_size_and_budget():
     from mcatune.tuning.optimizers import default_method
 
     assert [default_method(n) for n in (1, 4, 8)] == ["cmaes"] * 3
-    assert default_method(9, 300) == default_method(18, 110) == "tpe"
-    assert default_method(9, 301) == default_method(18) == default_method(40, 5000) == "ga"
+    assert default_method(9, 180) == default_method(18, 110) == "cmaes"
+    assert default_method(9, 181) == default_method(18) == default_method(40, 5000) == "ga"
     with pytest.raises(ConfigError, match="free parameters must be an integer >= 1"):
         default_method(0)
 
@@ -507,3 +507,63 @@ def test_a_population_beyond_the_machines_memory_is_refused_in_one_line_before_a
 def test_no_free_parameter_says_what_to_do():
     with pytest.raises(ConfigError, match=r"\[search\] free: name at least one parameter"):
         make_optimizer("ga", [], [])
+
+
+DOCS_TABLE = ("<!-- time_to_quality.py --phase auto-report: table begins -->",
+              "<!-- time_to_quality.py --phase auto-report: table ends -->")
+
+
+def measured_rows():
+    """The rows of docs/optimizers.md's measured table (written by
+    ``benchmarks/time_to_quality.py --phase auto-report``): problem, genes, envelope, budget,
+    one cell per optimizer, the optimizer the rule picked when it was written."""
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "optimizers.md").read_text()
+    table = page.split(DOCS_TABLE[0], 1)[1].split(DOCS_TABLE[1], 1)[0]
+    lines = [line for line in table.strip().splitlines() if line.startswith("|")]
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    rows = []
+    for line in lines[2:]:
+        cells = dict(zip(head, (c.strip() for c in line.strip("|").split("|")), strict=True))
+        rows.append(cells)
+    return head, rows
+
+
+def test_the_docs_table_and_the_rule_agree():
+    """docs/optimizers.md's measured table names, per problem shape, the optimizer the rule
+    picks: the rule today must pick the same (a rule changed without the table, or the
+    reverse, fails here). The table covers every branch of the rule."""
+    from mcatune.tuning.optimizers import default_method
+
+    head, rows = measured_rows()
+    assert head[:4] == ["problem", "genes", "envelope", "budget"] and head[-1] == "rule picks"
+    assert len(rows) >= 12
+    picks = set()
+    for r in rows:
+        genes, budget, envelope = int(r["genes"]), int(r["budget"]), r["envelope"] == "on"
+        assert r["envelope"] in ("on", "off")
+        assert r["rule picks"] == f"`{default_method(genes, budget, envelope)}`", r
+        picks.add((genes > 8, envelope, r["rule picks"]))
+    shapes = {(big, env) for big, env, _ in picks}
+    assert shapes == {(False, False), (False, True), (True, False), (True, True)}
+    # more than 8 genes without the envelope: both sides of the budget threshold measured
+    assert {p for big, env, p in picks if big and not env} == {"`cmaes`", "`ga`"}
+
+
+@pytest.mark.parametrize("genes, budget, envelope, expected", [
+    (4, 150, False, "cmaes"), (4, 600, False, "cmaes"), (8, 600, False, "cmaes"),
+    (8, 150, True, "cmaes"), (8, None, True, "cmaes"),
+    (14, 150, False, "cmaes"), (14, 180, False, "cmaes"), (14, 200, False, "ga"),
+    (14, 300, False, "ga"), (14, 600, False, "ga"), (14, None, False, "ga"),
+    (14, 150, True, "cmaes"), (14, 300, True, "cmaes"), (14, 600, True, "cmaes"),
+    (40, None, True, "cmaes"),
+])
+def test_the_rule_picks_what_docs_optimizers_says(genes, budget, envelope, expected):
+    """The shapes docs/optimizers.md's rule distinguishes (genes up to 8 or more, the
+    budget's threshold of 180 evaluations, [envelope] on or off, a time budget = None):
+    CMA-ES up to 8 genes, with the envelope, and on larger problems up to 180 evaluations;
+    the paper's GA beyond. TPE is never the default on today's objective."""
+    from mcatune.tuning.optimizers import default_method
+
+    assert default_method(genes, budget, envelope) == expected

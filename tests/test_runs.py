@@ -317,15 +317,15 @@ GENES_12 = ("ta_scale_x", "ta_scale_y", "ta_scale_z", "lpf_wn_x", "lpf_wn_y", "t
 
 @pytest.mark.parametrize("free, budget, method, options", [
     (("ta_scale_y", "lpf_wn_y"), 400, "cmaes", {"sigma0": 0.25}),
-    (GENES_12, 200, "tpe", {"batch_size": 8, "n_startup_trials": 10, "multivariate": True}),
+    (GENES_12, 150, "cmaes", {"sigma0": 0.25}),
     (GENES_12, 1111, "ga", {"population_size": 20, "mutation_probability": 0.2,
                             "elitism_rate": 0.2, "survival_rate": 0.4}),
 ])
 def test_without_optimizer_names_the_measured_default_is_chosen_and_recorded(
         trace_path, tmp_path, free, budget, method, options):
     """No [optimizer] names: the optimizer docs/optimizers.md's time-to-quality table gives
-    for the run's number of free genes and budget (CMA-ES up to 8 genes; above, TPE up to
-    300 evaluations, else the paper's GA with its Table 7 settings), written into the
+    for the run's number of free genes and budget (CMA-ES up to 8 genes; above, CMA-ES up
+    to 180 evaluations, else the paper's GA with its Table 7 settings), written into the
     resolved config, so the run reads back (and resumes) as that optimizer."""
     tables = _tables(trace_path, tmp_path, name="auto")
     tables["search"]["free"] = list(free)

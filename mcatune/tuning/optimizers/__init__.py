@@ -59,36 +59,44 @@ MULTI_OBJECTIVE_OPTIMIZERS: dict[str, type[MultiObjectiveOptimizer]] = {
 
 SMALL_PROBLEM_MAX_FREE = 8
 """Up to this many free parameters the default is CMA-ES (``default_method``)."""
-SMALL_BUDGET_MAX_EVALUATIONS = 300
-"""Up to this budget a larger problem's default is Optuna's TPE, beyond it the paper's GA."""
+SMALL_BUDGET_MAX_EVALUATIONS = 180
+"""Up to this budget a larger problem's default is CMA-ES, beyond it the paper's GA (on the
+14-gene lap CMA-ES had 4 of 5 seeds feasible at 150 and 175 evaluations, the GA 1 and 2; by
+200 the GA had 4 too, with the lower median; ``default_method``)."""
 
 
 def default_method(n_free: int, max_evaluations: int | None = None,
                    envelope: bool = False) -> str:
-    """The optimizer a run uses when its ``[optimizer]`` names none, by problem size and
-    evaluation budget, as measured by ``benchmarks/time_to_quality.py`` (docs/optimizers.md):
+    """The optimizer a run uses when its ``[optimizer]`` names none, by problem size, budget
+    and whether the run has ``[envelope]``, as measured on today's objective (NPC + NAAD +
+    AAS, the workspace and false-cue constraints) by ``benchmarks/time_to_quality.py --phase
+    auto`` (GA, CMA-ES, TPE, DE; 5 seeds of 600, DE 3; docs/optimizers.md has the table,
+    which tests/test_optimizers.py checks against this rule). Feasibility first (how many
+    seeds found a set within every constraint), then the median best feasible fitness:
 
-    - ``n_free <= 8``: ``cmaes`` (the lowest median best on the 8-gene lap at 220 and 400
-      evaluations, 2 seeds; CMA-ES also led at 2 and 4 genes in the Table 8 experiment);
-    - more genes and ``max_evaluations <= 300``: ``tpe`` (the lowest median best at 110 and
-      220 evaluations on the 12- and 18-gene laps and the two-trace objective; it reached the
-      paper's GA's 110-evaluation quality on the 18-gene lap in a median 20 evaluations);
-    - otherwise (or no evaluation limit): ``ga``, the paper's (the only optimizer that reached
-      within 1 % of the best known on the 18-gene lap with every seed; TPE's own cost grows
-      with the trials, ~11 ms per trial on average over 600 in 18 dimensions, so at equal
-      wall time beyond ~300 evaluations the GA's median best is as low or lower: 1.0877
-      after 1,111 GA evaluations, 11.8 s, against 1.0885 after 555 TPE trials, 12.7 s);
-    - more genes with the envelope certificate on (``envelope``: a run with ``[envelope]``):
-      ``cmaes`` at any budget (``--phase objective``: on the 12-gene lap with false cues and
-      the envelope, CMA-ES had the lowest median best at 110, 220, 300 and 400 evaluations,
-      both seeds below TPE's and the GA's; the GA's median violation was 36 % higher).
+    - ``n_free <= 8``: ``cmaes`` (the demo's 4 genes: every seed of every optimizer
+      feasible, CMA-ES the lowest median at 150, 200, 300 and 600 evaluations, 1.05347 at
+      600 against TPE's 1.05371 and the GA's 1.05417; on the 8-gene lap no optimizer found
+      a feasible set: the false yaw, which no free gene reaches);
+    - more genes with ``[envelope]``: ``cmaes`` at any budget (14-gene lap: feasible with 2,
+      4 and 5 seeds of 5 at 150, 300 and 600 evaluations, the GA with 0, 1 and 5, TPE 1, 1,
+      2; at 600 CMA-ES's median 4.1925 against the GA's 4.2039);
+    - more genes without it, up to ``SMALL_BUDGET_MAX_EVALUATIONS``: ``cmaes`` (14-gene
+      lap at 150: 4 seeds of 5 feasible, TPE 3, the GA 1);
+    - beyond (or a time budget): ``ga``, the paper's (14-gene lap: 5 of 5 feasible at 300
+      and 600 with the lowest median, 4.1854 and 4.1749 against CMA-ES's 4.2012 and 4.1875
+      and TPE's 4.1908 and 4.1857 with 3 and 4 seeds feasible).
+
+    TPE, the default for larger problems up to 300 evaluations on the objective before
+    false cues (NPC only, the 3-DoF rig), is no longer picked: on today's objective it
+    found feasible sets with fewer seeds than CMA-ES or the GA at every budget.
     """
     if isinstance(n_free, bool) or int(n_free) != n_free or n_free < 1:
         raise ConfigError(f"the number of free parameters must be an integer >= 1, got {n_free!r}")
     if n_free <= SMALL_PROBLEM_MAX_FREE or envelope:
         return "cmaes"
     if max_evaluations is not None and max_evaluations <= SMALL_BUDGET_MAX_EVALUATIONS:
-        return "tpe"
+        return "cmaes"
     return "ga"
 
 
