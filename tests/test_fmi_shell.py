@@ -621,3 +621,57 @@ def test_null_component_and_null_arguments_are_errors_and_the_process_survives(s
     assert set(result["null_component"].values()) == {ERROR}, result["null_component"]
     assert len(result["null_arguments"]) == 7
     assert set(result["null_arguments"].values()) == {ERROR}, result["null_arguments"]
+
+
+ORDER_MODEL = """within OrderTests;
+model {name}
+  input Real u;
+  output Real y;
+  parameter Real k = 3;
+  Real x(start = 1, fixed = true);
+equation
+  der(x) = -k*x + u;
+  y = x;
+{annotation}end {name};
+"""
+
+
+@pytest.mark.slow
+def test_a_model_declares_its_integration_order(tmp_path):
+    """annotation(__MCATune(rkOrder = 2)) in the model's own file selects the explicit
+    midpoint rule for its default build: one step of der(x) = -k x from x = 1 gives the
+    methods' stability polynomials (1 + z + z^2/2 against RK4's to z^4/24, z = -k h); an
+    explicit BuildOptions.rk_order overrides it; another order is refused, naming the
+    file."""
+    from mcatune.builder import BuildOptions
+    from mcatune.builder.build import declared_rk_order
+    from mcatune.errors import ExportError
+    from mcatune.fmu.instance import FmuInstance
+    from mcatune.fmu.master import run_single
+
+    lib = tmp_path / "lib"
+    (lib / "OrderTests").mkdir(parents=True)
+    (lib / "OrderTests" / "package.mo").write_text("package OrderTests\nend OrderTests;\n")
+    for name, annotation in (("Declared", "  annotation(__MCATune(rkOrder = 2));\n"),
+                             ("Plain", ""), ("Bad", "  annotation(__MCATune(rkOrder = 3));\n")):
+        (lib / "OrderTests" / f"{name}.mo").write_text(
+            ORDER_MODEL.format(name=name, annotation=annotation))
+    assert declared_rk_order("OrderTests.Declared", lib) == 2
+    assert declared_rk_order("OrderTests.Plain", lib) is None
+    with pytest.raises(ExportError, match=r"Bad\.mo.*must be 2 or 4"):
+        declared_rk_order("OrderTests.Bad", lib)
+    z = -3.0 * 0.1
+    rk2, rk4 = 1 + z + z**2 / 2, 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
+    for model, options, expected, method in (
+            ("OrderTests.Declared", None, rk2, "Explicit midpoint (RK2)"),
+            ("OrderTests.Plain", None, rk4, "RK4"),
+            ("OrderTests.Declared", BuildOptions(rk_order=4), rk4, "RK4")):
+        out = tmp_path / f"{model}-{options}"
+        path = build_fmu(model, lib, out, **({"options": options} if options else {}))
+        md = load_model_description(path)
+        step = next(v for v in md.modelVariables if v.name == "solver_step_s")
+        assert step.description.startswith(method + " sub-step")
+        with FmuInstance(path) as inst:
+            inst.reset_and_initialize({"solver_step_s": 0.1}, {"u": 0.0})
+            y = run_single(inst, np.array([0.0, 0.1]), np.zeros((2, 1)), ["u"], ["y"])
+        assert y[1, 0] == pytest.approx(expected, rel=1e-14)
