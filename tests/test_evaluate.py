@@ -374,12 +374,12 @@ def test_an_evaluation_runs_blas_on_one_thread_and_gives_it_back(fmus, trace_pat
 
         def table(self, vehicle, felt, dt_s):
             seen.append([lib["num_threads"] for lib in ThreadpoolController().info()
-                         if lib["user_api"] == "blas"])
+                         if lib["user_api"] == "blas" and "numpy" in lib["filepath"]])
             return super().table(vehicle, felt, dt_s)
 
-    def blas_threads() -> list[int]:
+    def blas_threads() -> list[int]:  # numpy's (the limit covers it)
         return [lib["num_threads"] for lib in ThreadpoolController().info()
-                if lib["user_api"] == "blas"]
+                if lib["user_api"] == "blas" and "numpy" in lib["filepath"]]
 
     # two threads in force (the test may run with OPENBLAS_NUM_THREADS=1)
     with ThreadpoolController().limit(limits=2, user_api="blas"), \
@@ -393,3 +393,41 @@ def test_an_evaluation_runs_blas_on_one_thread_and_gives_it_back(fmus, trace_pat
     assert after == before
     assert limited.fitness == raw.fitness
     assert np.array_equal(limited.felt, raw.felt)
+
+
+def test_the_one_thread_limit_is_shared_by_evaluations_running_at_once():
+    """Two evaluations overlapping: one on this thread, one started in another thread while
+    the first runs and ending before it. The limit stays in force until the last one ends
+    (the second's end does not restore it), and the limit of before is back after. (The
+    first is on the main thread: OpenBLAS ignores a thread count set from another one.)"""
+    import threading
+
+    from threadpoolctl import ThreadpoolController
+
+    from mcatune.evaluation.evaluate import _one_blas_thread
+
+    def blas_threads() -> list[int]:  # numpy's (the limit covers it)
+        return [lib["num_threads"] for lib in ThreadpoolController().info()
+                if lib["user_api"] == "blas" and "numpy" in lib["filepath"]]
+
+    seen: dict[str, list[int]] = {}
+
+    @_one_blas_thread
+    def short_one() -> None:
+        seen["short"] = blas_threads()
+
+    @_one_blas_thread
+    def long_one() -> None:  # enters first, leaves last
+        worker = threading.Thread(target=short_one)
+        worker.start()
+        worker.join(10)
+        seen["long, after the short one left"] = blas_threads()
+
+    with ThreadpoolController().limit(limits=2, user_api="blas"):
+        before = blas_threads()
+        long_one()
+        after = blas_threads()
+    assert before and all(n == 2 for n in before)
+    assert all(n == 1 for n in seen["short"])
+    assert all(n == 1 for n in seen["long, after the short one left"])
+    assert after == before

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import time
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -163,6 +164,8 @@ def same_path(a: Path | str, b: Path | str) -> bool:
 
 
 _BLAS: list[Any] = []
+_BLAS_LOCK = threading.Lock()
+_BLAS_HELD: list[Any] = [0, None]  # evaluations running, the limit they share
 
 
 def _one_blas_thread(method: Any) -> Any:
@@ -173,17 +176,31 @@ def _one_blas_thread(method: Any) -> Any:
     over its threads, which on a busy host wait for each other. Measured as a user runs a
     serial tuning (nothing exported), the envelope certificate took 29 ms of CPU per set
     at load ~10 with the products of before and 2 threads (benchmarks/envelope.py); worker
-    processes run one thread already (:func:`mcatune.fmu.processes.limit_native_threads`)."""
+    processes run one thread already (:func:`mcatune.fmu.processes.limit_native_threads`).
+    The limit is process-wide: evaluations running at once in several threads share one
+    (the first sets it, the last restores it). It covers the BLAS libraries loaded when the
+    first evaluation starts (numpy's; not one loaded later, e.g. scipy's, whose calls here
+    are the certificate's 28 x 28 ``expm``, below any threshold)."""
     import functools
 
     @functools.wraps(method)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        if not _BLAS:
-            from threadpoolctl import ThreadpoolController
+        with _BLAS_LOCK:
+            if not _BLAS:
+                from threadpoolctl import ThreadpoolController
 
-            _BLAS.append(ThreadpoolController())
-        with _BLAS[0].limit(limits=1, user_api="blas"):
+                _BLAS.append(ThreadpoolController())
+            if _BLAS_HELD[0] == 0:
+                _BLAS_HELD[1] = _BLAS[0].limit(limits=1, user_api="blas")
+            _BLAS_HELD[0] += 1
+        try:
             return method(*args, **kwargs)
+        finally:
+            with _BLAS_LOCK:
+                _BLAS_HELD[0] -= 1
+                if _BLAS_HELD[0] == 0:
+                    _BLAS_HELD[1].restore_original_limits()
+                    _BLAS_HELD[1] = None
 
     return wrapper
 
