@@ -789,7 +789,8 @@ def phase_auto_report(args: argparse.Namespace) -> None:
 def phase_evaluation_cpu(args: argparse.Namespace) -> None:
     """CPU time per evaluation of each ``AUTO_PROBLEMS`` problem in this tree (the
     evaluator in process, one BLAS thread): the best sets of the auto runs, each evaluated
-    ``--repeats`` times after one warm-up; the median per problem and the commit, to
+    ``--repeats`` times after one warm-up (which also compares the fitness with the runs'
+    best, computed by the code the runs ran); the median per problem and the commit, to
     ``time_to_quality_evaluation_cpu.jsonl`` (run it in two trees, taking turns, to compare
     builds: quality per evaluation does not change when the evaluation gets faster)."""
     runs = [json.loads(line) for line in AUTO_RUNS_FILE.read_text().splitlines() if line]
@@ -797,9 +798,11 @@ def phase_evaluation_cpu(args: argparse.Namespace) -> None:
                            "ms_per_evaluation": {}}
     for p in [p for p in AUTO_PROBLEMS if p in args.problems] or AUTO_PROBLEMS:
         f_vec, space = _objective(p)
-        sets = [np.array([r["best_x"][n] for n in space.names]) for r in runs
-                if r["problem"] == p][:5]
-        f_vec(sets[0])
+        mine = [r for r in runs if r["problem"] == p][:5]
+        sets = [np.array([r["best_x"][n] for n in space.names]) for r in mine]
+        rel = [abs(float(f_vec(x)["fitness"]) / r["best_f"] - 1) for x, r in zip(
+            sets, mine, strict=True)]  # the runs' best fitness, as this tree computes it
+        out.setdefault("fitness_max_relative_difference", {})[p] = max(rel)
         times = []
         for _ in range(args.repeats):
             for x in sets:
@@ -808,7 +811,8 @@ def phase_evaluation_cpu(args: argparse.Namespace) -> None:
                 times.append(time.process_time() - c0)
         out["ms_per_evaluation"][p] = 1e3 * statistics.median(times)
         print(f"{p}: {out['ms_per_evaluation'][p]:.1f} ms CPU per evaluation "
-              f"({len(times)} evaluations, code at {out['commit']})", flush=True)
+              f"({len(times)} evaluations, code at {out['commit']}); the runs' best "
+              f"fitness within {max(rel):.1e} relative", flush=True)
     with (RESULTS / "time_to_quality_evaluation_cpu.jsonl").open("a") as f:
         f.write(json.dumps(out) + "\n")
 
