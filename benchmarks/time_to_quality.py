@@ -22,12 +22,19 @@ gives them). Phases (``--phase``, default all in order):
   18-gene lap targets, the loop's wall time against the converted figure.
 - ``report``: quality levels, evaluations and wall time to each level (median, quartiles,
   runs that reached it), the targets, to ``benchmarks/results/time_to_quality.{json,md}``.
-- ``objective`` (issue 26, goal 7; not in the default phases): the three optimizers
-  ``names = "auto"`` chooses among on the new objective (false cues and the envelope
-  certificate on: ``demo_objective``, 6 genes, and ``lap_p12_objective``, 12 genes), 2
-  seeds of 400 each; per budget (110, 220, 300, 400) the median best per arm against the
-  arm the rule picks, to ``benchmarks/results/time_to_quality_objective.json``
-  (``--phase objective``, ~10 min of the 2 shared cores).
+- ``auto`` (issue 26, goal 7; not in the default phases): GA, CMA-ES, TPE and DE with the
+  options ``names = "auto"`` gives them on today's objective (``AUTO_PROBLEMS``: the demo's 4
+  genes, the GT lap on the hexapod with 8 and 14 genes, each without and with
+  ``[envelope]``; ``AUTO_PLAN``), appended to ``time_to_quality_auto_runs.jsonl`` as each
+  ends, with the commit that ran (~20 min of CPU; ~1 h wall at a load of 8-11 on 2 cores).
+  Run it in a copy of the tree (``git archive HEAD``, the FMUs copied, the commit in a
+  ``COMMIT`` file) when others commit meanwhile.
+- ``auto-report``: per problem and budget (150, 200, 300, 600) each optimizer's median best
+  feasible fitness, its spread and the seeds that found a feasible set, and the rule's pick,
+  to ``time_to_quality_auto.{json,md}`` and into docs/optimizers.md between its markers
+  (tests/test_optimizers.py checks the rule against that table).
+- ``evaluation-cpu``: CPU per evaluation of the auto problems in this tree (the runs' best
+  sets; their fitness compared), appended to ``time_to_quality_evaluation_cpu.jsonl``.
 
 Quality levels per problem: within 1 % of the best known fitness (``f <= 1.01 f_best``), and
 the median (over the GA's seeds) of the paper's GA's best after 110 and after 1,111
