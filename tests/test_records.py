@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -699,3 +700,49 @@ def test_a_record_left_open_still_reaches_the_disk_when_the_process_exits(tmp_pa
     state = json.loads((tmp_path / "r" / "state.json").read_text())
     assert state["n_evaluations"] == state["n_recorded"] == 3
     assert json.loads((tmp_path / "r" / "best.json").read_text())["fitness"] == 1.5 - 0.2
+
+
+def _finished_record(directory, n: int = 12) -> None:
+    """A finished record of ``n`` evaluations, some with quoted errors (commas)."""
+    spec = AnalyticSpec("sphere", fail_above=50.0)
+    space = SearchSpace((Parameter("a", -10, 10, 0), Parameter("b", -10, 10, 0)))
+    with SearchRecord.create(directory, CONFIG, space, optimizer="montecarlo", seed=1) as rec:
+        opt = make_optimizer("montecarlo", space.lower, space.upper, seed=1)
+        with SerialExecutor(in_process=True) as ex:
+            rec.finish(minimize(batch_objective(rec, ex, spec), opt, Budget(max_evaluations=n)))
+
+
+def test_the_writers_text_stands_in_for_one_read_of_an_unchanged_file(tmp_path):
+    """What a finished record's writer hands on is the file's text as read_text gives it
+    (the csv writer's "\\r\\n" line ends included): the same frame as a read from disk; it is
+    used once, and a file changed since is read from disk."""
+    from mcatune.tuning import record_file
+
+    d = tmp_path / "r"
+    _finished_record(d)
+    key = str(d.resolve())
+    assert record_file._WRITTEN[key][1] == (d / "evaluations.csv").read_text()
+    assert record_file._WRITTEN[key][2] == (d / "evaluations.crc32").read_text()
+    before = record_file.DISK_READS.get(key, 0)
+    handed, problems = read_records(d)
+    assert record_file.DISK_READS.get(key, 0) == before and problems == []
+    fresh, _ = read_records(d)  # used once: now from the file
+    assert record_file.DISK_READS[key] == before + 1
+    pd.testing.assert_frame_equal(handed, fresh)
+    _finished_record(tmp_path / "s")
+    path = tmp_path / "s" / "evaluations.csv"
+    time.sleep(0.05)  # past the file system's timestamp tick (a few ms): see remember_written
+    path.write_text(path.read_text().replace("montecarlo", "montecarlX", 1))  # same size
+    _, problems = read_records(tmp_path / "s")
+    assert record_file.DISK_READS[str((tmp_path / "s").resolve())] == 1
+    assert any("damaged" in p for p in problems)  # the altered row, seen from the file
+
+
+def test_only_the_last_records_texts_are_kept(tmp_path):
+    from mcatune.tuning import record_file
+
+    for k in range(record_file.WRITTEN_KEPT + 3):
+        _finished_record(tmp_path / f"r{k}", n=3)
+    kept = [k for k in range(record_file.WRITTEN_KEPT + 3)
+            if str((tmp_path / f"r{k}").resolve()) in record_file._WRITTEN]
+    assert kept == list(range(3, record_file.WRITTEN_KEPT + 3))

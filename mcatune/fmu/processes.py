@@ -136,7 +136,11 @@ class TaskResult:
 
 
 MAX_LOADED_SPECS = 4
-"""Loaded objects a worker keeps (least recently used dropped, and closed, first)."""
+"""Loaded objects a worker keeps (least recently used dropped, and closed, first); a *light*
+object (``light = True``: one that holds none of its own, only looks another up here, e.g.
+:class:`~mcatune.tuning.executors.VectorSpec`'s) does not count, up to
+:data:`MAX_LIGHT_OBJECTS` of them."""
+MAX_LIGHT_OBJECTS = 16
 
 _LOADED: OrderedDict[Hashable, Callable[[np.ndarray], Any]] = OrderedDict()
 _DROPS = [0]
@@ -162,9 +166,12 @@ def loaded_object(spec: TaskSpec) -> Callable[[np.ndarray], Any]:
     if obj is None:
         obj = spec.load()
         _LOADED[spec] = obj
-        while len(_LOADED) > MAX_LOADED_SPECS:
+        heavy = [k for k, o in _LOADED.items() if not getattr(o, "light", False)]
+        light = [k for k in _LOADED if k not in set(heavy)]
+        for key in heavy[:max(0, len(heavy) - MAX_LOADED_SPECS)] + light[
+                :max(0, len(light) - MAX_LIGHT_OBJECTS)]:  # the least recently used
             _DROPS[0] += 1
-            close_object(_LOADED.popitem(last=False)[1])
+            close_object(_LOADED.pop(key))
     else:
         _LOADED.move_to_end(spec)
     return obj

@@ -58,17 +58,22 @@ class ReEvaluation:
 
     def load(self) -> Callable[[np.ndarray], dict[str, Any]]:
         # the evaluator the run's tasks use (VectorSpec shares it): no second FMU load
-        return _ReEvaluator(loaded_object(self.setup), self)
+        loaded_object(self.setup)
+        return _ReEvaluator(self)
 
 
 class _ReEvaluator:
-    """What :meth:`ReEvaluation.load` returns (the evaluator is the worker cache's)."""
+    """What :meth:`ReEvaluation.load` returns (the evaluator is the worker cache's, looked
+    up per call)."""
 
-    def __init__(self, evaluator: Evaluator, spec: ReEvaluation) -> None:
-        self.evaluator, self.spec = evaluator, spec
+    light = True  # holds nothing of its own (MAX_LOADED_SPECS does not count it)
+
+    def __init__(self, spec: ReEvaluation) -> None:
+        self.spec = spec
 
     def __call__(self, x: np.ndarray) -> dict[str, Any]:
-        ev, spec = self.evaluator, self.spec
+        spec = self.spec
+        ev: Evaluator = loaded_object(spec.setup)
         one = len(spec.setup.traces) == 1
         evaluate = ev.evaluate if one else ev.evaluate_traces
         out: dict[str, Any] = {"limits": ev.workspace_limits,

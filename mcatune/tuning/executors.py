@@ -188,6 +188,8 @@ class _VectorObject:
     """What :meth:`VectorSpec.load` returns: callable with ``x``; the inner object is the
     worker cache's (it closes it when it drops it)."""
 
+    light = True  # holds nothing of its own (MAX_LOADED_SPECS does not count it)
+
     def __init__(self, inner: TaskSpec, space: SearchSpace, keep: tuple[str, ...] | None
                  ) -> None:
         self.inner, self.space, self.keep = inner, space, keep

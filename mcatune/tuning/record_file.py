@@ -187,7 +187,9 @@ def read_checksums(directory: Path) -> str | None:
 
 _WRITTEN: dict[str, tuple[Any, str, str | None]] = {}
 """Per record folder: the text of its two files as this process's writer left them when it
-finished the record (:func:`remember_written`), with the files' stat keys then."""
+finished the record (:func:`remember_written`), with the files' stat keys then; the last
+:data:`WRITTEN_KEPT` records only (a script that runs many runs without reading them)."""
+WRITTEN_KEPT = 8
 DISK_READS: dict[str, int] = {}
 """Per record folder (its path), how often this process read its ``evaluations.csv`` from
 disk (:func:`read_record_file`); benchmarks/scale.py and the tests count the reads."""
@@ -210,12 +212,17 @@ def remember_written(directory: Path, text: str, checksums: str | None) -> None:
     """Say what the writer of a finished record has just left in its files (every row
     flushed and synced): the next :func:`read_record_file` of this process takes the text
     from here instead of reading the file again, once, if neither file has changed since
-    (the same inode, size and mtime). A run's verdict follows its tuning in the same
+    (the same inode, size and mtime; a rewrite to the same size within the file system's
+    timestamp tick, a few ms, would not be seen). A run's verdict follows its tuning in the same
     process: the records of a resumed 20,000-row run were read twice, once to resume, once
     for the verdict (benchmarks/scale.py)."""
     # as read_text() returns it: universal newlines (the csv writer ends its lines "\r\n")
     text = text.replace("\r\n", "\n").replace("\r", "\n")
-    _WRITTEN[str(Path(directory).resolve())] = (_stat_keys(Path(directory)), text, checksums)
+    key = str(Path(directory).resolve())
+    _WRITTEN.pop(key, None)
+    _WRITTEN[key] = (_stat_keys(Path(directory)), text, checksums)
+    while len(_WRITTEN) > WRITTEN_KEPT:
+        _WRITTEN.pop(next(iter(_WRITTEN)))  # the oldest
 
 
 def read_record_file(directory: str | Path) -> tuple[str | None, str | None]:
