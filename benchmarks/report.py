@@ -9,7 +9,8 @@ CPU time (user + system of the command and its child processes: the re-evaluatio
 and the report's helper) and the progress lines' times on stderr (when each stage
 started). Prints the median against the goal, the median timeline of the stages (start
 to "collecting the run's data": start-up and imports; to the first figure: the run's
-data; to the last figure; to "PDF": the HTML; to the end: the PDF), whether the command
+data, and since the second pass the page's text too, made before this process's first
+figure; to the last figure; to "PDF": the HTML; to the end: the PDF), whether the command
 imported python-control (one more run under ``-X importtime``), and writes every figure
 to ``benchmarks/results/report.json`` (with the load average: timings are noisy while the
 machine is shared; compare runs of one session).
