@@ -158,7 +158,11 @@ def demo_facts(stdout: str) -> dict[str, Any]:
     run_dir = Path(match.group(1))
     summary = json.loads((run_dir / "summary.json").read_text())
     tuning = summary.get("per_trace", {}).get("tuning", {})
+    shares = re.search(r"^time:\s+[0-9.]+ s \(tuning ([0-9.]+) s, report ([0-9.]+) s\)",
+                       stdout, re.MULTILINE)
     return {"run": str(run_dir), "verdict": (summary.get("verdict") or {}).get("level"),
+            "tuning_s": float(shares.group(1)) if shares else None,
+            "report_s": float(shares.group(2)) if shares else None,
             "best_fitness": summary.get("best_fitness"),
             "best_fidelity": summary.get("best_fidelity"),
             "defaults_fitness": tuning.get("defaults", {}).get("fitness"),
@@ -211,7 +215,8 @@ def main() -> None:
                 made.append(Path(facts["run"]))
             demos.append({"wall_s": d["wall_s"], "cpu_s": d["cpu_s"],
                           "load_average": d["load_average"], **facts})
-            print(f"  demo {i + 1}: {d['wall_s']:.1f} s, verdict {facts.get('verdict')}, "
+            print(f"  demo {i + 1}: {d['wall_s']:.1f} s (tuning {facts.get('tuning_s')} s, "
+                  f"report {facts.get('report_s')} s), verdict {facts.get('verdict')}, "
                   f"fitness {facts.get('best_fitness')}", flush=True)
     for path in made:
         shutil.rmtree(path, ignore_errors=True)
