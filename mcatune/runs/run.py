@@ -431,7 +431,7 @@ class Run:
         if data is None:
             with warnings.catch_warnings():  # the run warned once already; notes keep it
                 warnings.simplefilter("ignore", MidManoeuvreWarning)
-                data = collect(self, self._re_runs)
+                data = collect(self, self._re_runs) if self._re_runs else collect(self)
             self._re_runs = {}  # used (or not the run's any more): their signals go
         result = verdict_of(data).to_dict()
         baseline = data.baseline
@@ -460,7 +460,7 @@ class Run:
         there is one (not collected twice); else collected now, and a finished run's
         verdict in the summary refreshed from it."""
         if self._collected is None:
-            data = collect(self, self._re_runs)
+            data = collect(self, self._re_runs) if self._re_runs else collect(self)
             self._re_runs = {}
             if data.finished and self.finished:
                 self.refresh_verdict(data)
