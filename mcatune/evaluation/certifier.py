@@ -192,7 +192,7 @@ class _RestLinearisation:
     def __init__(self, equations: Any) -> None:
         import casadi as ca  # with the equations (the lazy frequency.linear imports it)
 
-        from mcatune.frequency.linear import (  # lazy: python-control and CasADi, 2.7 s cold
+        from mcatune.frequency.linear import (  # lazy: CasADi and the criteria, 0.17 s cold
             EQUILIBRIUM_TOL,
         )
 
@@ -232,7 +232,7 @@ class _RestLinearisation:
             self._buffer.set_res(0, memoryview(self._out))
 
     def __call__(self, parameters: Mapping[str, float]) -> Any:
-        from mcatune.frequency.linear import (  # lazy: python-control and CasADi, 2.7 s cold
+        from mcatune.frequency.linear import (  # lazy: CasADi and the criteria, 0.17 s cold
             linearise,
         )
 
@@ -283,11 +283,11 @@ class EnvelopeCertifier:
         self.setup = setup
         self.spec = spec
         self._evaluator = evaluator
-        # lazy: mcatune.frequency.linear brings python-control and CasADi (2.7 s of
-        # a cold import, measured with -X importtime), and the run config's schema imports
-        # this module for EnvelopeSpec.
+        # lazy: mcatune.frequency.linear brings CasADi and the OMCT criteria's models
+        # (0.17 s of a cold import after pandas, -X importtime), and the run config's
+        # schema imports this module for EnvelopeSpec.
         from mcatune.frequency.linear import (
-            load_equations,  # lazy: python-control and CasADi, 2.7 s cold
+            load_equations,  # lazy: CasADi and the criteria, 0.17 s cold
         )
 
         self.equations = load_equations(setup.washout_fmu)
@@ -310,7 +310,7 @@ class EnvelopeCertifier:
         # them at 1, which gives the inputs of the THPF/RHPF chains (where the rotation
         # remainders are injected); the scales are applied afterwards. Checked here once.
         from mcatune.frequency.linear import (
-            linearise,  # lazy: python-control and CasADi, 2.7 s cold
+            linearise,  # lazy: CasADi and the criteria, 0.17 s cold
         )
 
         plain = self._cut(linearise(self.equations, self._tilt_free({})))

@@ -52,10 +52,10 @@ def omct_figures(result: OmctResult, criteria: Criteria | None) -> list[tuple[st
 def omct_figure(result: OmctResult, criteria: Criteria | None, group: Sequence[str]
                 ) -> Figure:
     """The Bode plots of the tests of ``group`` (ids of :data:`OMCT_GROUPS`)."""
-    # Importing any mcatune.frequency module runs the package's __init__, which imports
-    # python-control: measured +1.0 s of CPU (user time 2.07-2.39 s against 1.12-1.26 s),
-    # which every user of the result views (simulate --plot, the API) would pay.
-    from mcatune.frequency.omct_report import plot_omct  # lazy: python-control, +1.0 s CPU
+    # Importing any mcatune.frequency module runs the package's __init__ (CasADi, the
+    # criteria's models, the FMU binding): 0.17 s of a cold import after pandas, which every
+    # user of the result views (simulate --plot, the API) would pay.
+    from mcatune.frequency.omct_report import plot_omct  # lazy: mcatune.frequency, 0.17 s
     from mcatune.frequency.omct_result import OmctResult  # lazy: the same package import
 
     pts = result.points[result.points["test"].isin(group)]

@@ -238,7 +238,7 @@ def _optimizer_runs(run: Any, warnings: list[str] | None = None) -> list[Optimiz
 def _omct(params_before: dict[str, float], params_after: dict[str, float],
           washout: Path, head_offset_m: tuple[float, float, float],
           criteria_path: Path | None) -> OmctPair:
-    # lazy: +2.3 s on import (casadi, control, scipy.signal, matplotlib): only for the OMCT tests
+    # lazy: +0.17 s cold (casadi, the OMCT criteria's models): only for the OMCT tests
     from mcatune.frequency import (
         load_criteria,
         omct_model,
