@@ -30,8 +30,10 @@ FMU_DIR_VARIABLE = "MCATUNE_FMU_DIR"
 BUILD_INFO = "resources/mcatune_build.json"
 """The member of a built FMU that records its build hash (``source_hash``)."""
 _BUILDER = Path(__file__).resolve().parent / "builder"
-EXPORTER_SOURCES = sorted(_BUILDER.glob("*.py")) + [_BUILDER / "fmi2_shell.c"]
-"""The exporter's own files: a change to any of them rebuilds every FMU."""
+EXPORTER_SOURCES = sorted(_BUILDER.glob("*.py")) + [_BUILDER / "fmi2_shell.c",
+                                                    _BUILDER.parent / "conventions.py"]
+"""The exporter's own files, and the conventions it writes into every FMU (the rest
+inputs' starts, g): a change to any of them rebuilds every FMU."""
 TOOLS = ("casadi", "pymoca")
 
 

@@ -675,3 +675,29 @@ def test_a_model_declares_its_integration_order(tmp_path):
             inst.reset_and_initialize({"solver_step_s": 0.1}, {"u": 0.0})
             y = run_single(inst, np.array([0.0, 0.1]), np.zeros((2, 1)), ["u"], ["y"])
         assert y[1, 0] == pytest.approx(expected, rel=1e-14)
+
+
+def test_a_declared_order_is_inherited_through_extends_and_an_unreadable_one_refused(tmp_path):
+    """A class without its own annotation integrates as the class it extends (an exported
+    tuned set, ``extends MCATune.ClassicalWashout(...)``, as its parent); one that has none
+    up its chain gets None (the builder's RK4); an __MCATune annotation in another form is
+    refused, naming the file, instead of silently becoming RK4."""
+    from mcatune.builder.build import declared_rk_order
+    from mcatune.errors import ExportError
+
+    (tmp_path / "Pkg").mkdir()
+    (tmp_path / "Pkg" / "Base.mo").write_text(
+        "within Pkg;\nmodel Base\n  parameter Real k = 1;\n"
+        "  annotation(__MCATune(rkOrder = 2));\nend Base;\n")
+    (tmp_path / "Pkg" / "Plain.mo").write_text("within Pkg;\nmodel Plain\nend Plain;\n")
+    (tmp_path / "Tuned.mo").write_text(
+        "model Tuned \"a tuned set\"\n  // Exported\n  extends Pkg.Base(\n    k = 2.0\n  );\n"
+        "end Tuned;\n")
+    (tmp_path / "Other.mo").write_text("model Other\n  extends Pkg.Plain;\nend Other;\n")
+    (tmp_path / "Odd.mo").write_text("model Odd\n  annotation(__MCATune(order = 2));\nend Odd;\n")
+    assert declared_rk_order("Pkg.Base", tmp_path) == 2
+    assert declared_rk_order("Tuned", tmp_path) == 2
+    assert declared_rk_order("Other", tmp_path) is None
+    with pytest.raises(ExportError, match="Odd.mo"):
+        declared_rk_order("Odd", tmp_path)
+    assert declared_rk_order("MCATune.ClassicalWashout") == 2  # the project's own declaration

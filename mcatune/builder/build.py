@@ -57,7 +57,10 @@ class BuildOptions:
     ``isfinite`` checks) and no ``-march=native`` (the FMU must run on other machines).
     ``rk_order``: 4, the classical Runge-Kutta method, or 2, the explicit midpoint rule
     (half the right-hand-side evaluations; measured in ``benchmarks/substeps.py``); None
-    (the default): the order the model declares (:func:`declared_rk_order`), else 4.
+    (the default): the order the model declares (:func:`declared_rk_order`), else 4. With
+    ``W_INTERPOLATE`` and a ``w`` that is smooth but not affine in the inputs (the
+    platforms), the middle stages see ``w`` to O(dt^2), so RK4 is second order there
+    (docs/exporter.md, "Integration order").
 
     ``-funroll-loops`` and ``lto`` (``-flto``, link-time optimisation: the shell and the
     generated model functions are two C files, and LTO lets the compiler inline across
@@ -181,24 +184,39 @@ def build_fmu(
 
 
 _RK_ORDER = re.compile(r"\b__MCATune\s*\(\s*rkOrder\s*=\s*([^\s)]+)\s*\)")
+_EXTENDS = re.compile(r"^\s*extends\s+([A-Za-z_][\w.]*)", re.M)
+_EXTENDS_DEPTH = 8
+"""Classes followed up an ``extends`` chain for a declared order (a cycle ends there)."""
 
 
 def declared_rk_order(model: str, modelica_dir: Path | str | None = None) -> int | None:
     """The integration order the model's class declares in its own file
     (``<Package>/<Name>.mo``) with the vendor annotation ``annotation(__MCATune(rkOrder =
-    2));`` (2: the explicit midpoint rule, 4: RK4), or None. A per-model choice because the
-    accuracy is: the classical washout's filters are as accurate at 10 ms with RK2 as with
-    RK4 against 1 ms RK4 sub-steps, the hexapod's end stops are not (docs/exporter.md)."""
-    path = Path(modelica_dir or DEFAULT_MODELICA_DIR).joinpath(*model.split(".")).with_suffix(".mo")
-    if not path.is_file():
-        return None
-    found = _RK_ORDER.search(strip_comments(path.read_text(encoding="utf-8")))
-    if found is None:
-        return None
-    if found.group(1) not in ("2", "4"):
-        raise ExportError(f"{path}: __MCATune(rkOrder = {found.group(1)}): the order must be 2 "
-                          f"or 4")
-    return int(found.group(1))
+    2));`` (2: the explicit midpoint rule, 4: RK4), else the order of the class it extends
+    (a tuned set exported as ``extends MCATune.ClassicalWashout(...)`` integrates as its
+    parent), or None. A per-model choice because the accuracy is: the classical washout's
+    filters are as accurate at 10 ms with RK2 as with RK4 against 1 ms RK4 sub-steps, the
+    hexapod's end stops are not (docs/exporter.md)."""
+    root = Path(modelica_dir or DEFAULT_MODELICA_DIR)
+    for _ in range(_EXTENDS_DEPTH):
+        path = root.joinpath(*model.split(".")).with_suffix(".mo")
+        if not path.is_file():
+            return None
+        text = strip_comments(path.read_text(encoding="utf-8"))
+        found = _RK_ORDER.search(text)
+        if found is None and "__MCATune" in text:
+            raise ExportError(f"{path}: an __MCATune annotation mcatune cannot read; write "
+                              "annotation(__MCATune(rkOrder = 2)); or 4")
+        if found is not None:
+            if found.group(1) not in ("2", "4"):
+                raise ExportError(f"{path}: __MCATune(rkOrder = {found.group(1)}): the order "
+                                  "must be 2 or 4")
+            return int(found.group(1))
+        parent = _EXTENDS.search(text)
+        if parent is None:
+            return None
+        model = parent.group(1)
+    return None
 
 
 def ensure_fmu(model: str, modelica_dir: Path | str | None = None,

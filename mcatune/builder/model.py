@@ -540,8 +540,9 @@ def _to_sx(mx_syms: list[ca.MX], groups: list[list[ca.MX]]):
 KINKS = frozenset({ca.OP_FMIN, ca.OP_FMAX, ca.OP_FABS, ca.OP_IF_ELSE_ZERO, ca.OP_SIGN,
                      ca.OP_FLOOR, ca.OP_CEIL, ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE,
                      ca.OP_NOT, ca.OP_AND, ca.OP_OR, ca.OP_FMOD, ca.OP_REMAINDER,
-                     ca.OP_COPYSIGN})
-"""CasADi operations whose result has a kink or a jump in their arguments."""
+                     ca.OP_COPYSIGN, ca.OP_ATAN2})
+"""CasADi operations whose result has a kink or a jump in their arguments (atan2: its
+2 pi jump at the branch cut)."""
 
 
 def smooth_parametric(dx, w_syms: list, w_exprs: list, varying) -> tuple[object, list, list]:

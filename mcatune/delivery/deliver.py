@@ -18,7 +18,6 @@ import shutil
 import tempfile
 import warnings
 import zipfile
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -151,12 +150,7 @@ def build_tuned_fmu(pset: ParameterSet, model: str, name: str, out: Path,
 
     # lazy: +0.5 s on import (casadi, pymoca): only to build an FMU
     from mcatune.builder import build_fmu
-    from mcatune.builder.build import (  # lazy: as above
-        DEFAULT_BUILD,
-        DEFAULT_MODELICA_DIR,
-        declared_rk_order,
-        source_hash,
-    )
+    from mcatune.builder.build import DEFAULT_MODELICA_DIR, source_hash  # lazy: as above
 
     lib = Path(modelica_dir or DEFAULT_MODELICA_DIR)
     info = _build_info(pset.washout_fmu)
@@ -173,10 +167,7 @@ def build_tuned_fmu(pset: ParameterSet, model: str, name: str, out: Path,
         shutil.copytree(lib, tmp_lib, ignore=shutil.ignore_patterns("*.md", "*.part"))
         (tmp_lib / f"{name}.mo").write_text(modelica_text(pset, model, name),
                                              encoding="utf-8")
-        # the tuned model is a new class without its parent's declared integration order:
-        # build it with the parent's, so the delivered FMU integrates as the tuned one did
-        options = replace(DEFAULT_BUILD, rk_order=declared_rk_order(model, lib) or 4)
-        built = build_fmu(name, tmp_lib, Path(tmp) / "out", force=True, options=options)
+        built = build_fmu(name, tmp_lib, Path(tmp) / "out", force=True)
         problems = validate_fmu(str(built))
         if problems:
             raise ExportError(f"the exported FMU fails fmpy's validation: {problems[0]}")
