@@ -215,7 +215,8 @@ def test_simulate_isolated_or_not_gives_the_evaluation_s_numbers(trace_path, tmp
         assert cues["channels"][dof]["duration_s"] == c.duration_s == table.loc[dof, "duration_s"]
         assert 0.0 <= c.longest_s <= c.duration_s <= direct.felt.index[-1] + dt_s
         assert c.against_s + c.without_s == pytest.approx(c.duration_s)
-    assert cues["feasible"] == (cues["violation"] == 0.0)
+    assert cues["feasible"] == all(c["duration_s"] <= cues["allowed_s"]
+                                   for c in cues["channels"].values())
     assert written["constraint_violation"] >= 0.0 and written["envelope"] is None
     assert "ta_scale_y=0.3" in apart.description
     with pytest.raises(ConfigError, match="simulate needs --trace"):

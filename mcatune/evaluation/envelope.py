@@ -191,25 +191,9 @@ def _iv(lo: float, hi: float) -> tuple[float, float]:
     return (min(lo, hi), max(lo, hi))
 
 
-def _add(*ivs: tuple[float, float]) -> tuple[float, float]:
-    return (sum(i[0] for i in ivs), sum(i[1] for i in ivs))
-
-
-def _mul(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
-    p = (a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1])
-    return (min(p), max(p))
-
-
 def scaled_interval(k: float, a: tuple[float, float]) -> tuple[float, float]:
     """The interval ``a`` times ``k``."""
     return _iv(k * a[0], k * a[1])
-
-
-def _angle_terms(bound_rad: float) -> dict[str, tuple[float, float]]:
-    """Ranges over ``|a| <= bound``: sin a, cos a - 1, sin a - a (bound < pi/2)."""
-    b = min(bound_rad, 0.5 * math.pi)
-    return {"s": (-math.sin(b), math.sin(b)), "c1": (math.cos(b) - 1.0, 0.0),
-            "s_a": (math.sin(b) - b, b - math.sin(b))}
 
 
 def rotation_remainders(attitude_bound_rad: tuple[float, float, float],

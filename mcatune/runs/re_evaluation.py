@@ -6,8 +6,9 @@ trace (the summary's ``per_trace`` figures); its verdict and report need the sam
 evaluations again with their signals, the hand-scaled baseline (whose first evaluation, at
 scale 1, *is* the defaults) and, with ``[envelope]``, the tuned set's certificate
 confirmed by simulation. They used to be computed twice, in two worker processes, the
-second loading the FMUs anew: five evaluations where two are distinct. Now
-:func:`re_evaluate` sends two tasks to the run's own executor, one per set, on the
+second loading the FMUs anew. Now :func:`re_evaluate` sends one task per set to the run's
+own executor, and the baseline's bisection as a third (so that the summary's defaults
+figures are one evaluation of their own, whatever the baseline does), on the
 evaluator its workers have loaded already (the evaluation setup's loaded object is shared:
 :func:`~mcatune.fmu.processes.loaded_object`): a pool of two runs them side by side. The
 run keeps what they return (:class:`ReEvaluated`, the full results, signals included) and
@@ -28,9 +29,9 @@ from mcatune.evaluation.baseline import hand_scaled_baseline, meets_rules
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.fmu.processes import TaskResult, loaded_object
 
-DEFAULTS, TUNED = 0.0, 1.0
-"""The two tasks of a :class:`ReEvaluation` (its ``x``): the defaults' side (with the
-hand-scaled baseline) and the tuned set's (with its envelope certificate confirmed)."""
+DEFAULTS, TUNED, BASELINE = 0.0, 1.0, 2.0
+"""The tasks of a :class:`ReEvaluation` (its ``x``): the defaults, the tuned set (with its
+envelope certificate confirmed) and the hand-scaled baseline."""
 
 
 def _items(params: Mapping[str, float]) -> tuple[tuple[str, float], ...]:
@@ -39,10 +40,10 @@ def _items(params: Mapping[str, float]) -> tuple[tuple[str, float], ...]:
 
 @dataclass(frozen=True)
 class ReEvaluation:
-    """The worker task of the final re-runs: ``x = [DEFAULTS]`` evaluates the defaults (and
-    finds the hand-scaled baseline when ``baseline``), ``x = [TUNED]`` the tuned set (and
-    confirms its envelope certificate when ``baseline``), each on every trace of
-    ``setup``; each returns the full result, signals included."""
+    """The worker task of the final re-runs: ``x = [DEFAULTS]`` evaluates the defaults,
+    ``x = [TUNED]`` the tuned set (and confirms its envelope certificate when
+    ``baseline``), each on every trace of ``setup``, returning the full result, signals
+    included; ``x = [BASELINE]`` finds the hand-scaled baseline."""
 
     setup: EvaluationSetup
     defaults: tuple[tuple[str, float], ...]
@@ -78,49 +79,47 @@ class _ReEvaluator:
         evaluate = ev.evaluate if one else ev.evaluate_traces
         out: dict[str, Any] = {"limits": ev.workspace_limits,
                                "traces": {label: ev.traces[label] for label in ev.labels}}
+        if float(x[0]) == BASELINE:
+            return {"baseline": hand_scaled_baseline(evaluate, dict(spec.defaults),
+                                                     meets_rules)}
         if float(x[0]) == TUNED:
             tuned = dict(spec.tuned)
             out["result"] = evaluate(tuned)
             out["confirmed"] = ev.confirm_certificate(tuned) if spec.baseline else None
             return out
-        defaults = dict(spec.defaults)
-        seen: dict[tuple[tuple[str, float], ...], Any] = {}
-
-        def once(params: Mapping[str, float]) -> Any:
-            """The same parameters evaluate to the same result (the FMUs are reset per
-            evaluation): the baseline's scale 1 is the defaults' evaluation."""
-            key = _items(params)
-            if key not in seen:
-                seen[key] = evaluate(params)
-            return seen[key]
-
-        out["baseline"] = (hand_scaled_baseline(once, defaults, meets_rules)
-                           if spec.baseline else None)
-        out["result"] = once(defaults)
+        out["result"] = evaluate(dict(spec.defaults))
         return out
 
 
 @dataclass
 class ReEvaluated:
-    """The two tasks' results of one :class:`ReEvaluation` (TaskResults: a failed one has
-    its ``error``)."""
+    """The tasks' results of one :class:`ReEvaluation` (TaskResults: a failed one has its
+    ``error``; ``baseline`` None when the spec finds none)."""
 
     spec: ReEvaluation
     defaults: TaskResult
     tuned: TaskResult
+    baseline: TaskResult | None = None
+
+    @property
+    def results(self) -> tuple[TaskResult, ...]:
+        """Every task's result."""
+        return (self.defaults, self.tuned) + ((self.baseline,) if self.baseline else ())
 
     def matches(self, setup: EvaluationSetup, defaults: Mapping[str, float],
                 tuned: Mapping[str, float]) -> bool:
-        """Whether these are the re-runs of ``setup`` with these two sets, both succeeded."""
-        return (self.defaults.error is None and self.tuned.error is None
+        """Whether these are the re-runs of ``setup`` with these two sets, every task
+        succeeded."""
+        return (all(r.error is None for r in self.results)
                 and self.spec.setup == setup and self.spec.defaults == _items(defaults)
                 and self.spec.tuned == _items(tuned))
 
 
 def re_evaluate(executor: Any, setup: EvaluationSetup, defaults: Mapping[str, float],
                 tuned: Mapping[str, float], baseline: bool) -> ReEvaluated:
-    """The defaults and the tuned set on every trace of ``setup`` through ``executor`` (two
-    tasks: side by side on a pool of two)."""
+    """The defaults and the tuned set on every trace of ``setup`` through ``executor``, and
+    the hand-scaled baseline when ``baseline`` (one task each: side by side on a pool)."""
     spec = ReEvaluation.of(setup, defaults, tuned, baseline)
-    first, second = executor.map(spec, np.array([[DEFAULTS], [TUNED]]))
-    return ReEvaluated(spec, first, second)
+    tasks = [[DEFAULTS], [TUNED]] + ([[BASELINE]] if spec.baseline else [])
+    first, second, *third = executor.map(spec, np.array(tasks))
+    return ReEvaluated(spec, first, second, third[0] if third else None)

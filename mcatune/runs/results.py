@@ -381,7 +381,7 @@ def _re_evaluate(setup: EvaluationSetup, defaults: dict[str, float], tuned: dict
         limit_s = REPORT_TIMEOUT_FACTOR * default_timeout_s(duration_s)
         with SerialExecutor(timeout_s=limit_s, first_timeout_s=limit_s) as executor:
             done = re_evaluate(executor, setup, defaults, tuned, role == "tuning")
-    for result in (done.defaults, done.tuned):
+    for result in done.results:
         if result.error is not None:
             raise RunError(f"the report's re-evaluation of the defaults and the tuned set on "
                            f"the {role} traces failed ({result.failure}): {result.error} "
@@ -398,8 +398,9 @@ def _re_evaluate(setup: EvaluationSetup, defaults: dict[str, float], tuned: dict
         rows = [TraceResult(t.label, role, traces[t.label], weights[t.label],
                             before.results[t.label], after.results[t.label])
                 for t in setup.traces]
-    return (rows, {role: (before, after)}, first["limits"], first["baseline"],
-            second["confirmed"], reused)
+    baseline = done.baseline.value["baseline"] if done.baseline is not None else None
+    return (rows, {role: (before, after)}, first["limits"], baseline, second["confirmed"],
+            reused)
 
 
 def _pareto(run: Any, optimizers: list[OptimizerRun]) -> ParetoFront | None:

@@ -433,10 +433,7 @@ class SearchRecord:
         elif best is not None:
             self._write_best(best)
         self._save_state()
-        self.close()
-        if self._written is not None:  # every row written, flushed and synced by close()
-            remember_written(self.directory, "".join(self._written[0]),
-                             "".join(self._written[1]))
+        self.close(remember=True)
         return selection
 
     def _write_front(self, order: Sequence[int], chosen: int | None, names: Sequence[str],
@@ -458,12 +455,18 @@ class SearchRecord:
                 w.writerow(row + [_fmt(ev.fitness), *(_fmt(x) for x in ev.x)])
         os.replace(tmp, path)
 
-    def close(self) -> None:
-        """Flush and release the files and the lock (the run stays resumable)."""
+    def close(self, remember: bool = False) -> None:
+        """Flush and release the files and the lock (the run stays resumable);
+        ``remember``: hand the text written to the next reader in this process, keyed on the
+        files as they are while the lock is still held (no other writer can append between
+        the key and the text)."""
         try:
             self._syncer.stop()
         finally:
             self._close_files()
+        if remember and self._written is not None:
+            remember_written(self.directory, "".join(self._written[0]),
+                             "".join(self._written[1]))
         if self._lock is not None:
             fcntl.flock(self._lock, fcntl.LOCK_UN)
             self._lock.close()
