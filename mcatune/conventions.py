@@ -34,6 +34,11 @@ ANGULAR_VELOCITY = ("w_x", "w_y", "w_z")
 MOTION = SPECIFIC_FORCE + ANGULAR_VELOCITY
 """Columns of a motion signal: specific force (m/s^2) and angular velocity (rad/s)."""
 
+REST_VALUES: dict[str, float] = {n: G if n == "f_z" else 0.0 for n in MOTION}
+"""Each motion channel at rest, level and still: gravity on ``f_z`` (``gravity_in_body(0, 0)``),
+the others 0. Perceptibility and false cues measure ``|signal - rest|`` (so the 1 g of f_z is
+not a cue), the envelope holds an undeclared channel here; a DoF not listed rests at 0."""
+
 
 def hz_to_rad_s(f_hz: ArrayLike) -> np.ndarray:
     """Frequency in Hz to rad/s."""

@@ -8,6 +8,7 @@ import pytest
 from mcatune.conventions import (
     MOTION,
     POSE,
+    REST_VALUES,
     G,
     body_rates_to_euler_rates,
     body_to_inertial,
@@ -141,6 +142,21 @@ def test_gravity_in_body_signs():
     g = gravity_in_body(ANGLES[:, 0], ANGLES[:, 1], ANGLES[:, 2])
     np.testing.assert_allclose(g, gravity_in_body(ANGLES[:, 0], ANGLES[:, 1]), atol=1e-14)
     np.testing.assert_allclose(np.linalg.norm(g, axis=-1), G, rtol=1e-14)
+
+
+def test_rest_values_are_the_level_still_platform_and_the_only_definition():
+    """REST_VALUES is what a level platform at rest feels (gravity_in_body, no rotation),
+    the exporter's rest input start agrees, and the evaluation's modules use this one dict
+    (not copies that could drift)."""
+    from mcatune.builder.model import REST_INPUT_STARTS
+    from mcatune.evaluation import cues, envelope, indicators
+
+    assert list(REST_VALUES) == list(MOTION)
+    np.testing.assert_array_equal([REST_VALUES[n] for n in MOTION[:3]], gravity_in_body(0, 0))
+    assert [REST_VALUES[n] for n in MOTION[3:]] == [0.0, 0.0, 0.0]
+    for name, (_, start) in REST_INPUT_STARTS.items():
+        assert REST_VALUES[name] == start
+    assert cues.REST_VALUES is indicators.REST_VALUES is envelope.REST_VALUES is REST_VALUES
 
 
 def test_tilt_coordination_inverts_gravity():

@@ -36,16 +36,9 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from mcatune.conventions import MOTION, G
+from mcatune.conventions import MOTION, REST_VALUES
 from mcatune.evaluation.workspace import rule_terms
 from mcatune.perception import PERCEPTION_THRESHOLDS
-
-REST_VALUES: dict[str, float] = {"f_z": G}
-"""The motion channels' values at rest (gravity on ``f_z``, the others 0), as
-:data:`mcatune.evaluation.indicators.REST_VALUES` (a test checks they agree): defined here so
-that the record's column names (``RECORD_KEYS``, imported by the coordinator's record file
-and the run config's schema) do not import the indicators' pandas and scipy.fft, 3-5 s of
-a cold import at load 12 (``-X importtime``)."""
 
 ROTATION_CUES: dict[str, tuple[str, int | None]] = {
     "w_y": ("roll", 3), "w_x": ("pitch", 4), "w_z": ("yaw", None)}

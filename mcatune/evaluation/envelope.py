@@ -36,13 +36,9 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError, field_validator
 
-from mcatune.conventions import MOTION, G
+from mcatune.conventions import MOTION, REST_VALUES, G
 from mcatune.errors import ConfigError
-from mcatune.evaluation.cues import REST_VALUES as REST_OF
 from mcatune.evaluation.trace_specs import TraceSpec
-
-REST_VALUES: dict[str, float] = {n: REST_OF.get(n, 0.0) for n in MOTION}
-"""Each motion channel at rest: level and still, gravity in f_z."""
 
 ENVELOPE_KEYS = (*MOTION, "traces")
 """Keys of the ``[envelope]`` table."""

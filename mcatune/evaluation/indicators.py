@@ -44,7 +44,7 @@ import pandas as pd
 from numpy.typing import ArrayLike
 from scipy import fft
 
-from mcatune.conventions import MOTION, G
+from mcatune.conventions import MOTION, REST_VALUES
 from mcatune.errors import ConfigError
 from mcatune.perception import PERCEPTION_THRESHOLDS
 
@@ -86,11 +86,6 @@ on the bundled Table 2 sine); ED takes the one with the smallest |shift|."""
 
 PERCEPTION_OFF = "off"
 """``FitnessSpec(thresholds="off")``: the plain paper indicators (every threshold 0)."""
-
-REST_VALUES: dict[str, float] = {"f_z": G}
-"""The value of a DoF at rest (0 when absent): perceptibility measures |signal - rest|, so
-the 1 g of f_z is not a motion cue."""
-
 
 def _pair(x: ArrayLike, y: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Two 1-D float arrays of the same length >= 2."""
