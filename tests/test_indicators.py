@@ -14,6 +14,7 @@ from mcatune.errors import ConfigError
 from mcatune.evaluation.fitness_spec import FitnessSpec
 from mcatune.evaluation.indicators import (
     AAS_CAP,
+    DEFAULT_ED_WINDOW_S,
     ED_MIN_CORRELATION,
     METRICS,
     NPC_CAP,
@@ -357,6 +358,76 @@ def test_lagged_correlation_matches_direct_computation():
         xs, ys = (X[: X.size - k], y[k:]) if k >= 0 else (X[-k:], y[: y.size + k])
         assert pc[k + k_max] == pytest.approx(np.corrcoef(xs, ys)[0, 1], abs=1e-10)
     assert np.argmax(pc) - k_max == 5
+
+
+def test_next_fast_len_is_scipys():
+    """The transform sizes written out (to spare the workers scipy.fft's import) are scipy's
+    for every length up to 12,000 and at the one-hour trace's (360,000 samples)."""
+    from scipy import fft
+
+    from mcatune.evaluation.indicators import next_fast_len
+
+    ns = [*range(1, 12_001), 359_999, 360_000, 360_400, 362_881]
+    assert [next_fast_len(n) for n in ns] == [fft.next_fast_len(n) for n in ns]
+
+
+def _scipy_lagged_correlation(x: np.ndarray, y: np.ndarray, max_lag: int) -> np.ndarray:
+    """lagged_correlation as it was computed with scipy.fft (the reference kept for the
+    test): the same sums, scipy's transforms."""
+    from scipy import fft
+
+    n = x.shape[0]
+    x, y = x - x.mean(), y - y.mean()
+    size = fft.next_fast_len(n + max_lag)
+    xy = fft.irfft(np.conj(fft.rfft(x, size)) * fft.rfft(y, size), size)
+    lags = np.arange(-max_lag, max_lag + 1)
+    s_xy = xy[lags % size]
+    c = {name: np.concatenate([[0.0], np.cumsum(v)])
+         for name, v in (("x", x), ("xx", x * x), ("y", y), ("yy", y * y))}
+    a, b = np.maximum(0, -lags), np.minimum(n, n - lags)
+    m = (b - a).astype(float)
+    sx, sxx = c["x"][b] - c["x"][a], c["xx"][b] - c["xx"][a]
+    sy = c["y"][b + lags] - c["y"][a + lags]
+    syy = c["yy"][b + lags] - c["yy"][a + lags]
+    var_x, var_y = sxx - sx * sx / m, syy - sy * sy / m
+    with np.errstate(invalid="ignore", divide="ignore"):
+        pc = (s_xy - sx * sy / m) / np.sqrt(var_x * var_y)
+    pc[(var_x <= m * ZERO_ATOL**2) | (var_y <= m * ZERO_ATOL**2)] = np.nan
+    return np.clip(pc, -1.0, 1.0)
+
+
+@pytest.mark.parametrize("trace", ["aircraft_c172_turns_climb.csv", "lap_gt_car.csv",
+                                   "table2_sine.csv"])
+def test_lagged_correlation_with_numpys_fft_equals_scipys_bit_for_bit(trace):
+    """numpy's pocketfft gives the lagged correlations scipy.fft gave, bit for bit, on the
+    bundled traces' channels against a filtered, delayed copy and against each other
+    channel, at the verdict's window (2 s) and a short one; so the delays are the same."""
+    from pathlib import Path
+
+    from mcatune.signals.traces import load_trace
+
+    root = Path(__file__).resolve().parents[1]
+    tr = load_trace(root / "traces" / trace)
+    m = tr.motion
+    n = m.shape[0]
+    k_max = min(int(DEFAULT_ED_WINDOW_S / tr.dt_s), n // 2, n - 2)
+    felt = np.roll(np.apply_along_axis(np.convolve, 0, m, np.ones(9) / 9, mode="same"), 7,
+                   axis=0)
+    compared = 0
+    for i in range(6):
+        for y in (felt[:, i], m[:, (i + 1) % 6]):
+            if np.ptp(m[:, i]) <= ZERO_ATOL or np.ptp(y) <= ZERO_ATOL:
+                continue
+            for k in (k_max, 13):
+                ours = lagged_correlation(m[:, i], y, k)
+                ref = _scipy_lagged_correlation(m[:, i], y, k)
+                np.testing.assert_array_equal(ours, ref)
+                compared += 1
+    assert compared >= 2
+    vehicle, shifted = m, np.roll(m, 7, axis=0)
+    table = delay_table(vehicle, shifted, tr.dt_s)
+    found = table.dropna().to_numpy()
+    assert found.size > 0 and found == pytest.approx(np.full(found.size, 7 * tr.dt_s))
 
 
 def test_delay_table_flags_no_clear_delay():

@@ -42,7 +42,6 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
-from scipy import fft
 
 from mcatune.conventions import MOTION, REST_VALUES
 from mcatune.errors import ConfigError
@@ -162,6 +161,32 @@ def _pearson_centred(dx: np.ndarray, dy: np.ndarray, ptp_x: float, ptp_y: float)
     return min(max(pc, -1.0), 1.0)
 
 
+def next_fast_len(n: int) -> int:
+    """The smallest ``2^a 3^b 5^c 7^d 11^e >= n``: the transform sizes pocketfft is fastest
+    at, the same as ``scipy.fft.next_fast_len(n)`` (tests/test_indicators.py checks every n
+    up to 12,000). Written here because importing scipy.fft for it (and for the transforms,
+    which numpy's pocketfft computes bit for bit alike) costs every process that imports
+    this module ~0.15 s of CPU (scipy.special, array-api-compat, numpy.f2py)."""
+    best = 1 << max(0, int(n) - 1).bit_length()  # a power of two >= n
+    f11 = 1
+    while f11 < best:
+        f7 = f11
+        while f7 < best:
+            f5 = f7
+            while f5 < best:
+                f3 = f5
+                while f3 < best:
+                    f2 = f3
+                    while f2 < n:
+                        f2 *= 2
+                    best = min(best, f2)
+                    f3 *= 3
+                f5 *= 5
+            f7 *= 7
+        f11 *= 11
+    return best
+
+
 def lagged_correlation(x: ArrayLike, y: ArrayLike, max_lag: int) -> np.ndarray:
     """Pearson correlation of ``x[i]`` with ``y[i + k]`` over their overlap, k = -K..K.
 
@@ -176,8 +201,8 @@ def lagged_correlation(x: ArrayLike, y: ArrayLike, max_lag: int) -> np.ndarray:
         raise ValueError(f"max_lag must be in [0, {n - 2}], got {max_lag}")
     x = x - x.mean()  # centring first keeps the one-pass variance formula accurate
     y = y - y.mean()
-    size = fft.next_fast_len(n + k_max)
-    xy = fft.irfft(np.conj(fft.rfft(x, size)) * fft.rfft(y, size), size)
+    size = next_fast_len(n + k_max)
+    xy = np.fft.irfft(np.conj(np.fft.rfft(x, size)) * np.fft.rfft(y, size), size)
     lags = np.arange(-k_max, k_max + 1)
     s_xy = xy[lags % size]  # circular index: negative lags wrap to the end
     cx = np.concatenate([[0.0], np.cumsum(x)])
