@@ -30,6 +30,7 @@ Run from the repository root: ``.venv/bin/python benchmarks/startup.py [--repeat
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import platform
@@ -50,12 +51,17 @@ RESULTS = ROOT / "benchmarks" / "results" / "startup.json"
 MCATUNE = Path(sys.executable).parent / "mcatune"
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                     "BLIS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+NOT_A_USERS = (*THREAD_VARIABLES, "PYTHONDONTWRITEBYTECODE")
+"""Variables a development shell may export and a user's does not: the native thread
+pools' sizes, and ``PYTHONDONTWRITEBYTECODE`` (with it, every module edited since its
+``.pyc`` was written is compiled again at each start: 0.1 s of CPU for ``import
+mcatune.api.runs`` alone, measured with a few modules edited)."""
 GOALS = {"tune_serial_wall_s": 2.5, "pool_speedup": 1.6, "demo_wall_s": 15.0}
 
 
 def user_environment() -> dict[str, str]:
-    """This process's environment without the variables that size native thread pools."""
-    return {k: v for k, v in os.environ.items() if k not in THREAD_VARIABLES}
+    """This process's environment without :data:`NOT_A_USERS`."""
+    return {k: v for k, v in os.environ.items() if k not in NOT_A_USERS}
 
 
 def timed(cmd: list[str]) -> dict[str, Any]:
@@ -104,6 +110,52 @@ def import_profile(name: str, top: int = 12) -> dict[str, Any]:
             "top": sorted(([m, round(s, 3)] for s, m in roots), key=lambda r: -r[1])[:top],
             "by_package": dict(sorted(((k, round(v, 3)) for k, v in packages.items()),
                                       key=lambda kv: -kv[1])[:top])}
+
+
+SPLIT = """\
+import os, resource, sys
+end = os._exit
+def report(code):
+    me, children = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
+                                                    resource.RUSAGE_CHILDREN))
+    sys.stderr.write(f"\\nbenchmark-cpu {me.ru_utime + me.ru_stime} "
+                     f"{children.ru_utime + children.ru_stime}\\n")
+    sys.stderr.flush()
+    end(code)
+os._exit = report
+sys.argv[0] = "mcatune"
+from mcatune.cli import run
+run()
+"""
+"""The console command (``mcatune.cli.run``) with its last step, ``os._exit`` after the
+workers are reaped, first printing the CPU time of the process itself and of its reaped
+children (the workers)."""
+
+
+def cpu_split(name: str, pool: bool) -> dict[str, Any]:
+    """One tune command run as :data:`SPLIT` does: the CPU time of the coordinator and of
+    its workers apart, and from its record the workers' busy time (the evaluations' own
+    wall time, summed) against the tuning's wall time (``state.json``'s ``elapsed_s``)
+    times the workers: how much of the tuning the workers spent evaluating."""
+    out = timed([sys.executable, "-c", SPLIT, *tune_command(name, pool)[1:]])
+    match = re.search(r"^benchmark-cpu (\S+) (\S+)$", out["stderr"], re.MULTILINE)
+    found: dict[str, Any] = {"wall_s": out["wall_s"], "load_average": out["load_average"]}
+    if match:
+        found["coordinator_cpu_s"] = float(match.group(1))
+        found["workers_cpu_s"] = float(match.group(2))
+    record = ROOT / "runs" / "startup" / name / "cmaes"
+    try:
+        state = json.loads((record / "state.json").read_text())
+        with (record / "evaluations.csv").open() as fh:
+            rows = list(csv.DictReader(fh))
+    except (OSError, ValueError):
+        return found
+    busy = sum(float(r["wall_time_s"]) for r in rows if r["wall_time_s"])
+    workers = 2 if pool else 1
+    found.update(tuning_wall_s=float(state["elapsed_s"]), evaluations_busy_s=busy,
+                 evaluations=len(rows),
+                 worker_utilisation=busy / (workers * float(state["elapsed_s"])))
+    return found
 
 
 PHASES = {
@@ -203,7 +255,9 @@ def main() -> None:
               f"ratio {ratios[-1]:.2f} (load {s['load_average']:.1f})", flush=True)
     imports = import_profile(f"{tag}-imports")
     phases = phase_profile(f"{tag}-phases")
-    made += [out_dir / f"{tag}-imports", out_dir / f"{tag}-phases"]
+    split = {"serial": cpu_split(f"{tag}-cs", pool=False),
+             "pool": cpu_split(f"{tag}-cp", pool=True)}
+    made += [out_dir / f"{tag}-{x}" for x in ("imports", "phases", "cs", "cp")]
     fitness = {best_fitness(r["stdout"]) for r in serial + pool}
 
     demos = []
@@ -245,7 +299,7 @@ def main() -> None:
                  "pool_cpu_s": [r["cpu_s"] for r in pool],
                  "load_average": [r["load_average"] for r in serial + pool]},
         "best_fitness": sorted(f for f in fitness if f is not None),
-        "imports": imports, "phases": phases, "demo": demos,
+        "imports": imports, "phases": phases, "cpu_split": split, "demo": demos,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
@@ -270,6 +324,12 @@ def main() -> None:
           f"{imports['total_s']:.2f} s (-X importtime; top: "
           + ", ".join(f"{m} {s:.2f}" for m, s in list(imports["by_package"].items())[:5])
           + ")")
+    for kind, got in split.items():
+        if "coordinator_cpu_s" in got and "worker_utilisation" in got:
+            print(f"one {kind} run: CPU coordinator {got['coordinator_cpu_s']:.2f} s, workers "
+                  f"{got['workers_cpu_s']:.2f} s; the tuning {got['tuning_wall_s']:.2f} s wall, "
+                  f"the workers evaluating {100 * got['worker_utilisation']:.0f} % of it "
+                  f"({got['evaluations']} evaluations, {got['evaluations_busy_s']:.2f} s)")
     print("phases of the serial command (cProfile, cumulative wall):")
     for label, seconds in phases.items():
         print(f"  {label:<50} {seconds:6.2f} s")
