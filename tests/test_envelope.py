@@ -361,9 +361,11 @@ def test_spec_ranges_rest_and_traces(tmp_path) -> None:
 
 
 def test_certifier_linearisation_is_the_frequency_layers(demo) -> None:
-    """The certifier's one-call linearisation (rest point, Jacobians and limit operands
-    composed) gives linearise's matrices exactly, and its errors where that raises."""
-    from mcatune.frequency.linear import ActiveLimitError, linearise
+    """The certifier's linearisation (the frequency layer's one call: rest point, Jacobians
+    and limit operands composed) gives the step-by-step path's matrices exactly, and its
+    errors where that raises."""
+    from mcatune.frequency.linear import ActiveLimitError
+    from mcatune.frequency.linear import linearise_exact as linearise
 
     for params in ({}, {"thpf_wn_x": 3.0, "ta_scale_y": 1.0, "rhpf_zeta_z": 0.9},
                    {**scaled(0.05), "lpf_wn_x": 1.0}):

@@ -259,6 +259,48 @@ def test_parameter_set_outside_a_range_is_reported_out(defaults):
     assert omct_frame(bad)["in_range"].isna().all()
 
 
+def _random_set(seed: int) -> dict[str, float]:
+    rng = np.random.default_rng(seed)
+    p = {}
+    for ax in "xyz":
+        p[f"ta_scale_{ax}"], p[f"ra_scale_{ax}"] = rng.uniform(0.1, 1.0, 2)
+        p[f"thpf_wn_{ax}"], p[f"rhpf_wn_{ax}"] = rng.uniform(0.3, 5.0), rng.uniform(0.1, 3.0)
+        p[f"thpf_zeta_{ax}"], p[f"rhpf_zeta_{ax}"] = rng.uniform(0.3, 1.5, 2)
+    for ax in "xy":
+        p[f"lpf_wn_{ax}"], p[f"lpf_zeta_{ax}"] = rng.uniform(1.0, 20.0), rng.uniform(0.3, 1.5)
+    return p
+
+
+def test_the_evaluations_omct_penalty_is_the_reports(defaults, tmp_path):
+    """OmctPenalty (the evaluation's penalty: no tables, no curves, tests without a range
+    left out, responses up to the highest OMCT frequency) is criteria_penalty of omct_model
+    (what the report shows) within 1e-12, for the defaults, a tuned set and random sets,
+    the shipped criteria and a file that bounds two tests only, with a head offset and
+    the gravity tilt too; and omct_penalty keeps one per criteria and defaults."""
+    from mcatune.frequency import OmctPenalty, omct_penalty
+
+    f = tmp_path / "two.toml"
+    f.write_text('[criteria]\napproximate = true\nreference = "hand-made"\n'
+                 '[tests.pitch]\nfrequencies_rad_s = [0.1, 10.0]\n'
+                 "gain_min = [0.5, 0.8]\ngain_max = [1.0, 1.0]\n"
+                 "phase_min_deg = [nan, -10.0]\nphase_max_deg = [nan, 10.0]\n"
+                 '[tests.surge]\nfrequencies_rad_s = [1.0]\ngain_min = [0.9]\n')
+    sets = [{}, TUNED, _random_set(1), _random_set(2), _random_set(3)]
+    for crit in (load_criteria(), load_criteria(f)):
+        for kw in ({}, {"head_offset_m": (0.1, -0.2, 0.9), "gravity_in_rotation_tests": True}):
+            penalty = OmctPenalty(crit, defaults=defaults, **kw)
+            for params in sets:
+                want = criteria_penalty(omct_model(params, defaults=defaults, **kw), crit)
+                got = penalty(params)
+                assert want > 0
+                assert got == pytest.approx(want, rel=1e-12, abs=1e-12), (params, kw)
+    crit = load_criteria()
+    assert omct_penalty(TUNED, crit, defaults=defaults) == pytest.approx(
+        criteria_penalty(omct_model(TUNED, defaults=defaults), crit), rel=1e-12)
+    inside = criteria_penalty(omct_model({}, tests=["pitch"], defaults=defaults), crit)
+    assert inside == 0.0 and OmctPenalty(crit, defaults=defaults, tests=["pitch"])({}) == 0.0
+
+
 def test_criteria_file_interpolates_in_log_frequency_and_checks_its_input(tmp_path):
     f = tmp_path / "c.toml"
     f.write_text(

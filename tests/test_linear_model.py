@@ -182,6 +182,81 @@ def test_an_active_limit_is_named(washout_fmu):
         linear_model(washout_fmu, {"tc_tilt_limit_y": 0.0})
 
 
+def _finite_difference_model(eq, parameters, step=1e-6):
+    """A, B, C, D by central differences of the FMU's equations at their rest point (the
+    state ``init`` gives with the inputs at rest): independent of CasADi's derivatives."""
+    p = eq.parameter_vector(parameters)
+    u0 = eq.rest_inputs()
+    x0 = np.asarray(eq.init(u0, p, 0.0)[0], dtype=float).ravel()
+    z = np.zeros(0)
+
+    def f(x, u):
+        dx, y, _ = eq.model(x, u, p, 0.0, z)
+        return np.concatenate([np.asarray(dx, float).ravel(), np.asarray(y, float).ravel()])
+
+    def jac(point, other, first):
+        cols = []
+        for k in range(point.size):
+            h = step * max(1.0, abs(point[k]))
+            e = np.zeros(point.size)
+            e[k] = h
+            hi = f(point + e, other) if first else f(other, point + e)
+            lo = f(point - e, other) if first else f(other, point - e)
+            cols.append((hi - lo) / (2 * h))
+        return np.array(cols).T
+
+    jx, ju = jac(x0, u0, True), jac(u0, x0, False)
+    nx = x0.size
+    return jx[:nx], ju[:nx], jx[nx:], ju[nx:]
+
+
+@pytest.mark.parametrize("model, params", [
+    ("MCATune.ClassicalWashout", {}), ("MCATune.ClassicalWashout", _random_parameters(3)),
+    ("MCATune.ClassicalWashout", _random_parameters(11)), ("MCATune.AdaptiveWashout", {}),
+    ("MCATune.CoordinatedAdaptiveWashout", {})])
+def test_one_call_linearisation_is_the_step_by_step_path_and_the_finite_differences(
+        model, params):
+    """RestLinearisation (the rest point, its checks and the Jacobians in one CasADi call,
+    what linear_model, the certifier, the OMCT penalty and the reach use) gives the
+    step-by-step path's matrices bit for bit, and agrees with central differences of the
+    FMU's equations (an independent derivative) to 1e-6."""
+    from mcatune.frequency.linear import RestLinearisation, linearise_exact, load_equations
+
+    eq = load_equations(ensure_fmu(model))
+    fast = RestLinearisation.for_equations(eq)(params)
+    assert fast is not None  # the one call decided: no limit near at rest
+    exact = linearise_exact(eq, params)
+    for m in "ABCD":
+        np.testing.assert_array_equal(getattr(fast, m), getattr(exact, m), err_msg=m)
+    assert (fast.inputs, fast.outputs, fast.states, fast.name) == (
+        exact.inputs, exact.outputs, exact.states, exact.name)
+    for m, fd in zip("ABCD", _finite_difference_model(eq, params), strict=True):
+        np.testing.assert_allclose(getattr(fast, m), fd, rtol=1e-6, atol=1e-6, err_msg=m)
+
+
+def test_one_call_linearisation_leaves_limits_and_loops_to_the_exact_path(washout_fmu):
+    """Where a limit is active at rest the one call returns None and linear_model raises the
+    step-by-step path's error; a platform with an output loop has no one-call
+    linearisation; threads sharing one get each their own parameter set's model."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from mcatune.frequency.linear import RestLinearisation, linearise_exact, load_equations
+
+    eq = load_equations(washout_fmu)
+    fast = RestLinearisation.for_equations(eq)
+    assert fast is RestLinearisation.for_equations(eq)  # one per equations
+    assert fast({"rl_rate_limit_x": 0.0}) is None
+    assert fast({"tc_tilt_limit_y": 0.0}) is None
+    assert RestLinearisation.for_equations(load_equations(ensure_fmu("MCAPlatforms.Rig3DOF"))
+                                           ) is None
+    sets = [_random_parameters(seed) for seed in range(8)]
+    expected = [linearise_exact(eq, p).A for p in sets]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(lambda k: fast(sets[k % 8]).A, range(64)))
+    for k, a in enumerate(got):
+        np.testing.assert_array_equal(a, expected[k % 8])
+
+
 def test_bad_parameters_and_a_point_that_is_not_rest(washout_fmu):
     with pytest.raises(ConfigError, match="not parameters of MCATune.ClassicalWashout: thpf_wn"):
         linear_model(washout_fmu, {"thpf_wn": 1.0})

@@ -70,6 +70,35 @@ def test_frequency_response_equals_python_controls(washout):
     assert np.max(rel[np.abs(ref)[nonzero] > 1e-6 * scale[nonzero]]) < 1e-10, name
 
 
+def test_the_block_frequency_response_is_one_dense_solve(washout):
+    """The response by decoupled parts of A (state_blocks) equals C (jwI - A)^-1 B + D by one
+    dense solve of all states, to 1e-12 of each channel's peak and 1e-10 relative where a
+    channel is above 1e-6 of its peak (as python-control's below; both are rounding); the parts are a partition of the states with no A entry between
+    two of them; a channel no part connects is exactly 0 in both."""
+    from mcatune.frequency.lti import state_blocks
+
+    name, sys_ = washout
+    a, b, c, d = sys_.A, sys_.B, sys_.C, sys_.D
+    m = 1j * OMEGA[:, None, None] * np.eye(a.shape[0]) - a
+    dense = c @ np.linalg.solve(m, np.broadcast_to(b.astype(complex), (OMEGA.size, *b.shape)))
+    dense = dense + d
+    got = sys_.frequency_response(OMEGA)
+    scale = np.max(np.abs(dense), axis=0)
+    assert np.max(np.abs(got - dense) / np.where(scale > 0, scale, 1.0)) < 1e-12, name
+    big = np.abs(dense) > 1e-6 * scale
+    assert np.max(np.abs(got - dense)[big] / np.abs(dense)[big]) < 1e-10, name
+    assert np.array_equal(got[:, scale == 0], dense[:, scale == 0])
+    blocks = state_blocks(a)
+    assert sorted(np.concatenate(blocks).tolist()) == list(range(a.shape[0]))
+    label = np.empty(a.shape[0], dtype=int)
+    for k, idx in enumerate(blocks):
+        label[idx] = k
+    rows, cols = np.nonzero(a)
+    assert np.all(label[rows] == label[cols])
+    if name.startswith("classical"):  # the axes fall apart: x, y (with their tilts), z, yaw
+        assert sorted(idx.size for idx in blocks) == [3, 5, 11, 11]
+
+
 def test_poles_equal_python_controls(washout):
     name, sys_ = washout
     _same_roots(sys_.poles(), control.poles(sys_.to_control()), 1e-10)

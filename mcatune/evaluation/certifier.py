@@ -9,6 +9,7 @@ import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -166,105 +167,6 @@ class _Model:
     paths: tuple[TiltPath, TiltPath]
 
 
-@dataclass(frozen=True)
-class _Linear:
-    """A linear model as :meth:`EnvelopeCertifier._cut` reads it (``control``'s names)."""
-
-    A: np.ndarray  # noqa: N815
-    B: np.ndarray  # noqa: N815
-    C: np.ndarray  # noqa: N815
-    D: np.ndarray  # noqa: N815
-    output_labels: tuple[str, ...]
-
-
-class _RestLinearisation:
-    """``linearise(equations, parameters)`` for many parameter sets: the rest point, the
-    equilibrium check, the limits' operands and the Jacobians in one CasADi call (the
-    washout's ``init``, ``jacobians`` and ``kink_operands`` functions composed over the
-    parameter vector; before, four calls and their conversions, ~0.5 ms a set).
-
-    The same values as :func:`mcatune.frequency.linear.linearise` (the same functions at
-    the same point; tests/test_envelope.py compares them). Where that function would raise
-    (not at rest, a limit active or at a corner: checked here conservatively, without the
-    guards of if-branches) it is called instead, so its errors and messages stay the only
-    ones. A model with an output loop (Newton's method at rest) always takes that path."""
-
-    def __init__(self, equations: Any) -> None:
-        import casadi as ca  # with the equations (the lazy frequency.linear imports it)
-
-        from mcatune.frequency.linear import (  # lazy: CasADi and the criteria, 0.17 s cold
-            EQUILIBRIUM_TOL,
-        )
-
-        eq = self.equations = equations
-        self.tol = EQUILIBRIUM_TOL
-        self.fn = None
-        if eq.loop_variables:
-            return
-        nx, nu, ny = len(eq.states), len(eq.inputs), len(eq.outputs)
-        self.sizes = (nx, nx * nx, nx * nu, ny * nx, ny * nu)
-        p = ca.MX.sym("p", len(eq.parameters))
-        u = ca.DM(eq.rest_inputs())
-        z = ca.MX(0, 1)
-        x0, _ = eq.init(u, p, 0.0)
-        res = eq.jacobians(x0, u, p, 0.0, z)
-        outs = [x0, res[0], res[3], res[4], res[5], res[6]]
-        self.n_kinks = 0
-        if eq.kink_operands is not None:
-            first, second, _ = eq.kink_operands(x0, u, p, 0.0, z)
-            outs += [first, second]
-            kinks = eq.kinks
-            self.n_kinks = len(kinks)
-            self.any_signal = np.array([any(k.signal) for k in kinks], dtype=bool)
-            self.is_min = np.array([k.op == "min" for k in kinks], dtype=bool)
-            self.is_limit = np.array([k.op in ("min", "max") for k in kinks], dtype=bool)
-            self.signal = np.array([k.signal for k in kinks], dtype=bool).reshape(-1, 2)
-        flat = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
-        self.fn = ca.Function("mcatune_certifier_linearise", [p], [flat])
-        # evaluated in place through numpy buffers: converting the DM result to numpy
-        # cost ~85 us, the call itself ~15 us (CasADi >= 3.6; else the plain call)
-        self._p = np.zeros(len(eq.parameters))
-        self._out = np.zeros(self.fn.nnz_out(0))
-        self._buffer = None
-        if hasattr(self.fn, "buffer"):
-            self._buffer, self._run = self.fn.buffer()
-            self._buffer.set_arg(0, memoryview(self._p))
-            self._buffer.set_res(0, memoryview(self._out))
-
-    def __call__(self, parameters: Mapping[str, float]) -> Any:
-        from mcatune.frequency.linear import (  # lazy: CasADi and the criteria, 0.17 s cold
-            linearise,
-        )
-
-        eq = self.equations
-        if self.fn is None:
-            return linearise(eq, parameters)
-        if self._buffer is not None:
-            self._p[:] = eq.parameter_vector(parameters)
-            self._run()
-            values = self._out.copy()
-        else:
-            values = np.asarray(self.fn(eq.parameter_vector(parameters)), dtype=float).ravel()
-        nx, n_a, n_b, n_c, n_d = self.sizes
-        cut = np.cumsum([0, nx, nx, n_a, n_b, n_c, n_d])
-        x0, dx = values[:nx], values[nx:2 * nx]
-        if dx.size and np.max(np.abs(dx)) > self.tol * (1.0 + np.max(np.abs(x0))):
-            return linearise(eq, parameters)  # raises: not at rest
-        if self.n_kinks:
-            a_val = values[cut[-1]:cut[-1] + self.n_kinks]
-            b_val = values[cut[-1] + self.n_kinks:]
-            tie = np.abs(a_val - b_val) <= 1e-12 * (1.0 + np.abs(a_val) + np.abs(b_val))
-            first = (a_val < b_val) == self.is_min
-            chosen = np.where(first, self.signal[:, 0], self.signal[:, 1])
-            if np.any(self.any_signal & (tie | (self.is_limit & ~chosen))):
-                return linearise(eq, parameters)  # raises, unless in a branch not taken
-        ny, nu = len(eq.outputs), len(eq.inputs)
-        return _Linear(values[cut[2]:cut[3]].reshape(nx, nx, order="F"),
-                       values[cut[3]:cut[4]].reshape(nx, nu, order="F"),
-                       values[cut[4]:cut[5]].reshape(ny, nx, order="F"),
-                       values[cut[5]:cut[6]].reshape(ny, nu, order="F"), eq.outputs)
-
-
 FIXED_POINT_TRY = 1e-5
 """The rotation remainders' iteration tries to stop once a pass changes the attitude bounds
 by less than this (relative; :meth:`EnvelopeCertifier._bounds`)."""
@@ -321,7 +223,9 @@ class EnvelopeCertifier:
             raise ConfigError(f"{setup.washout_fmu.name}: its scale factors do not enter as "
                               f"input gains; the envelope certificate supports the "
                               f"classical washout only")
-        self._linearise = _RestLinearisation(self.equations)
+        # the frequency layer's one-call linearisation at rest (RestLinearisation), its
+        # exact path where a limit needs a closer look
+        self._linearise = partial(linearise, self.equations)
         rest = np.tile([REST_VALUES[n] for n in MOTION], (3, 1))
         trace = trace_from_arrays(np.arange(3) * 0.01, rest, "rest")
         with evaluator(setup, trace=trace, quiet=True) as ev:

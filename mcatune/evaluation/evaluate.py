@@ -611,11 +611,11 @@ class Evaluator:
     def _omct_penalty(self, params: Mapping[str, float]) -> float:
         """Distance of the washout's OMCT points (linear model, limits inactive)
         from the criteria ranges: 0 inside (``frequency.criteria_penalty``)."""
-        from mcatune.frequency import criteria_penalty, omct_model  # lazy: +0.06 s CPU (casadi)
+        from mcatune.frequency import omct_penalty  # lazy: +0.06 s CPU (casadi)
 
         criteria, defaults = self._omct
         genes = {k: v for k, v in params.items() if k in defaults and k != "solver_step_s"}
-        return float(criteria_penalty(omct_model(genes, defaults=defaults), criteria))
+        return omct_penalty(genes, criteria, defaults=defaults)
 
     def close(self) -> None:
         self.washout.close()

@@ -5,7 +5,7 @@ criteria and presentation.
 Modules, each importing only those before it (docs/frequency.md)::
 
     omct_catalog -> omct_result -> criteria -> omct_report
-    lti -> linear, omct_result -> omct -> sine_runs
+    lti -> linear, criteria -> omct -> sine_runs
 """
 
 from .criteria import (
@@ -27,9 +27,11 @@ from .linear import (
 )
 from .lti import LinearModel, TransferFunction
 from .omct import (
+    OmctPenalty,
     bode_data,
     felt_responses,
     omct_model,
+    omct_penalty,
     omct_responses,
     washout_linear_model,
 )
@@ -44,6 +46,7 @@ __all__ = [
     "frequency_response", "has_linear_model", "linear_model", "washout_defaults", "OmctResult",
     "LinearModel", "TransferFunction",
     "bode_data", "felt_responses", "omct_model", "omct_responses", "washout_linear_model",
+    "OmctPenalty", "omct_penalty",
     "OMCT_FREQUENCIES_RAD_S", "OMCT_TESTS", "OmctTest", "bode_text", "plot_omct",
     "Agreement", "RunSettings", "SmallSignal", "fit_sine", "omct_fmu",
 ]

@@ -291,6 +291,17 @@ def omct_frame(result: OmctResult, criteria: Criteria | None = None) -> pd.DataF
     return df
 
 
+def point_distances(gain: np.ndarray, phase_deg: np.ndarray,
+                    bounds: Mapping[str, np.ndarray]) -> np.ndarray:
+    """:func:`check`'s ``distance`` of each point from its bounds (``Criteria.bounds``),
+    without the table: what the evaluation's OMCT penalty sums
+    (:class:`~mcatune.frequency.omct.OmctPenalty`)."""
+    d_gain, _ = _gain_distance(gain, bounds["gain_min"], bounds["gain_max"])
+    _, d_phase_deg, _ = _phase_distance(phase_deg, bounds["phase_min_deg"],
+                                        bounds["phase_max_deg"])
+    return d_gain + d_phase_deg / PHASE_UNIT_DEG
+
+
 def _gain_distance(g: np.ndarray, gmin: np.ndarray, gmax: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
     below = np.isfinite(gmin) & (g < gmin)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -88,6 +89,8 @@ class Equations:
     kinks: tuple[_Kink, ...] = ()
     kink_operands: ca.Function | None = None
     notes: list[str] = field(default_factory=list)
+    rest_linearisation: RestLinearisation | None = field(default=None, repr=False)
+    """The one-call linearisation at rest, made at the first :func:`linearise`."""
 
     def parameter_vector(self, parameters: Mapping[str, float] | None) -> np.ndarray:
         """The free-parameter vector: starts, overridden by ``parameters`` (checked)."""
@@ -333,9 +336,120 @@ def check_limits(eq: Equations, point: OperatingPoint) -> None:
                     f"model there: {where} selects the bound {kink.text[chosen]}")
 
 
+class RestLinearisation:
+    """:func:`linearise` at rest for many parameter sets, in one CasADi call: the rest
+    point (``init``), the equilibrium check, the limits' operands and the Jacobians composed
+    over the parameter vector and evaluated in place through numpy buffers (before: four
+    calls and their conversions, 0.74 ms a set against 0.05 ms, measured in one process).
+
+    The same functions at the same point as :func:`rest_point`, :func:`check_limits` and
+    the Jacobians of :func:`linearise`'s exact path, so the same matrices, bit for bit
+    (tests/test_linear_model.py). Where that path could raise (not at rest, a limit active
+    or on a corner: checked here conservatively, without the guards of if-branches) the
+    call returns None and :func:`linearise` takes the exact path, so its errors and
+    messages stay the only ones. Not for a model with an output loop (Newton's method at
+    rest): :meth:`for_equations` gives None there. One per :class:`Equations`, shared by the
+    threads of a process (a lock around the buffers)."""
+
+    def __init__(self, eq: Equations) -> None:
+        if eq.loop_variables:
+            raise ValueError(f"{eq.path.name}: a model with an output loop has no one-call "
+                             f"linearisation")
+        self.equations = eq
+        nx, nu, ny = len(eq.states), len(eq.inputs), len(eq.outputs)
+        p = ca.MX.sym("p", len(eq.parameters))
+        u = ca.DM(eq.rest_inputs())
+        z = ca.MX(0, 1)
+        x0, _ = eq.init(u, p, 0.0)
+        res = eq.jacobians(x0, u, p, 0.0, z)
+        outs = [x0, res[0], res[3], res[4], res[5], res[6]]
+        self.cuts = np.cumsum([0, nx, nx, nx * nx, nx * nu, ny * nx, ny * nu])
+        self.n_kinks = 0
+        if eq.kink_operands is not None:
+            first, second, _ = eq.kink_operands(x0, u, p, 0.0, z)
+            outs += [first, second]
+            kinks = eq.kinks
+            self.n_kinks = len(kinks)
+            self.any_signal = np.array([any(k.signal) for k in kinks], dtype=bool)
+            self.is_min = np.array([k.op == "min" for k in kinks], dtype=bool)
+            self.is_limit = np.array([k.op in ("min", "max") for k in kinks], dtype=bool)
+            self.signal = np.array([k.signal for k in kinks], dtype=bool).reshape(-1, 2)
+        flat = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
+        self.fn = ca.Function("mcatune_rest_linearise", [p], [flat])
+        self.name = eq.model_name.rsplit(".", 1)[-1]
+        self._lock = threading.Lock()
+        # evaluated in place through numpy buffers: converting the DM result to numpy
+        # cost ~85 us, the call itself ~15 us (CasADi >= 3.6; else the plain call)
+        self._p = np.zeros(len(eq.parameters))
+        self._out = np.zeros(self.fn.nnz_out(0))
+        self._buffer = None
+        if hasattr(self.fn, "buffer"):
+            self._buffer, self._run = self.fn.buffer()
+            self._buffer.set_arg(0, memoryview(self._p))
+            self._buffer.set_res(0, memoryview(self._out))
+
+    @classmethod
+    def for_equations(cls, eq: Equations) -> RestLinearisation | None:
+        """The one of ``eq`` (made at the first call, kept with the equations); None for a
+        model with an output loop."""
+        if eq.loop_variables:
+            return None
+        if eq.rest_linearisation is None:
+            eq.rest_linearisation = cls(eq)
+        return eq.rest_linearisation
+
+    def __call__(self, parameters: Mapping[str, float] | None = None) -> LinearModel | None:
+        """The linear model at rest, or None where the exact path must decide (it raises,
+        or a limit sits in an if-branch not taken)."""
+        eq = self.equations
+        p = eq.parameter_vector(parameters)
+        if self._buffer is not None:
+            with self._lock:
+                self._p[:] = p
+                self._run()
+                values = self._out.copy()
+        else:
+            values = np.asarray(self.fn(p), dtype=float).ravel()
+        nx, nu, ny = len(eq.states), len(eq.inputs), len(eq.outputs)
+        cut = self.cuts
+        x0, dx = values[:nx], values[nx:2 * nx]
+        if dx.size and np.max(np.abs(dx)) > EQUILIBRIUM_TOL * (1.0 + np.max(np.abs(x0))):
+            return None  # not at rest: the exact path raises
+        if self.n_kinks:
+            a_val = values[cut[-1]:cut[-1] + self.n_kinks]
+            b_val = values[cut[-1] + self.n_kinks:]
+            tie = np.abs(a_val - b_val) <= 1e-12 * (1.0 + np.abs(a_val) + np.abs(b_val))
+            first = (a_val < b_val) == self.is_min
+            chosen = np.where(first, self.signal[:, 0], self.signal[:, 1])
+            if np.any(self.any_signal & (tie | (self.is_limit & ~chosen))):
+                return None  # the exact path raises, unless in a branch not taken
+        return LinearModel(values[cut[2]:cut[3]].reshape(nx, nx, order="F"),
+                           values[cut[3]:cut[4]].reshape(nx, nu, order="F"),
+                           values[cut[4]:cut[5]].reshape(ny, nx, order="F"),
+                           values[cut[5]:cut[6]].reshape(ny, nu, order="F"),
+                           inputs=eq.inputs, outputs=eq.outputs, states=eq.states,
+                           name=self.name)
+
+
 def linearise(eq: Equations, parameters: Mapping[str, float] | None = None,
               inputs: Mapping[str, float] | None = None) -> LinearModel:
-    """:func:`linear_model` for already loaded equations."""
+    """:func:`linear_model` for already loaded equations: at rest (``inputs=None``) by the
+    one-call :class:`RestLinearisation`, else (or where that one leaves the decision to it)
+    by :func:`linearise_exact`."""
+    if inputs is None:
+        fast = RestLinearisation.for_equations(eq)
+        if fast is not None:
+            model = fast(parameters)
+            if model is not None:
+                return model
+    return linearise_exact(eq, parameters, inputs)
+
+
+def linearise_exact(eq: Equations, parameters: Mapping[str, float] | None = None,
+                    inputs: Mapping[str, float] | None = None) -> LinearModel:
+    """The linear model step by step: :func:`rest_point` (Newton's method on an output
+    loop), :func:`check_limits` with the guards of if-branches, the Jacobians, the
+    implicit-function theorem for the loop. Raises as :func:`linear_model` says."""
     pt = rest_point(eq, parameters, inputs)
     check_limits(eq, pt)
     res = [np.asarray(v, dtype=float) for v in eq.jacobians(pt.x, pt.u, pt.p, pt.t, pt.z)]

@@ -134,18 +134,30 @@ class LinearModel:
 
     def frequency_response(self, omega_rad_s: Any) -> np.ndarray:
         """``C (j w I - A)^-1 B + D`` at every frequency: (n_w, n_outputs, n_inputs),
-        complex, by one batched linear solve (no transfer-function polynomials)."""
+        complex, by batched linear solves (no transfer-function polynomials), one per
+        decoupled part of ``A`` (:func:`state_blocks`; the washout's 30 states fall apart
+        into parts of 11, 11, 5 and 3, a third of the time of one 30-state solve), each
+        with only the inputs that reach it and the outputs it reaches."""
         w = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
         a, b, c, d = self.A, self.B, self.C, self.D
-        n = a.shape[0]
-        if n == 0:
-            return np.broadcast_to(d.astype(complex), (w.size, *d.shape)).copy()
-        m = np.empty((w.size, n, n), dtype=complex)
-        m[:] = -a
-        diag = np.arange(n)
-        m[:, diag, diag] += 1j * w[:, None]
-        x = np.linalg.solve(m, np.broadcast_to(b.astype(complex), (w.size, *b.shape)))
-        return c @ x + d[None]
+        out = np.empty((w.size, *d.shape), dtype=complex)
+        out[:] = d
+        jw = 1j * w[:, None]
+        for idx in state_blocks(a):
+            b_k, c_k = b[idx], c[:, idx]
+            cols = np.flatnonzero(np.any(b_k != 0, axis=0))
+            rows = np.flatnonzero(np.any(c_k != 0, axis=1))
+            if not (cols.size and rows.size):
+                continue
+            k = idx.size
+            m = np.empty((w.size, k, k), dtype=complex)
+            m[:] = -a[np.ix_(idx, idx)]
+            diag = np.arange(k)
+            m[:, diag, diag] += jw
+            x = np.linalg.solve(m, np.broadcast_to(b_k[:, cols].astype(complex),
+                                                   (w.size, k, cols.size)))
+            out[:, rows[:, None], cols[None, :]] += c_k[rows] @ x
+        return out
 
     def poles(self) -> np.ndarray:
         """The eigenvalues of ``A`` (complex)."""
@@ -158,6 +170,42 @@ class LinearModel:
         return control.ss(self.A, self.B, self.C, self.D, inputs=list(self.inputs),
                           outputs=list(self.outputs), states=list(self.states),
                           name=self.name)
+
+
+_BLOCKS: dict[bytes, tuple[np.ndarray, ...]] = {}
+
+
+def state_blocks(a: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The states of ``A``'s decoupled parts: the connected components of the graph with an
+    edge wherever ``A[i, j]`` or ``A[j, i]`` is not exactly 0, each as sorted indices (the
+    states of one part never drive another's, so the resolvent is block diagonal in them).
+    Kept per sparsity pattern (a washout's does not change with its parameter values, bar
+    a gain of exactly 0)."""
+    a = np.asarray(a)
+    n = a.shape[0]
+    nonzero = a != 0
+    key = n.to_bytes(4, "little") + np.packbits(nonzero).tobytes()
+    found = _BLOCKS.get(key)
+    if found is not None:
+        return found
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in zip(*np.nonzero(nonzero), strict=True):
+        ri, rj = root(int(i)), root(int(j))
+        if ri != rj:
+            parent[max(ri, rj)] = min(ri, rj)
+    labels = np.array([root(i) for i in range(n)], dtype=int)
+    blocks = tuple(np.flatnonzero(labels == r) for r in np.unique(labels))
+    if len(_BLOCKS) > 64:
+        _BLOCKS.clear()
+    _BLOCKS[key] = blocks
+    return blocks
 
 
 def frequency_response(sys: Any, omega_rad_s: Any) -> np.ndarray:

@@ -51,6 +51,7 @@ import pandas as pd
 
 from mcatune.conventions import MOTION, POSE, G
 from mcatune.errors import ConfigError
+from mcatune.frequency.criteria import BOUNDS, Criteria, point_distances
 from mcatune.frequency.linear import linear_model
 from mcatune.frequency.lti import (
     LinearModel,
@@ -193,25 +194,36 @@ def natural_phase_deg(grid: np.ndarray, response: np.ndarray) -> np.ndarray:
     """Unwrapped phase (deg) of ``response`` on ``grid`` (from :func:`phase_grid`), anchored
     at the low-frequency asymptote ``c (j w)^k``: ``90 k deg``, +180 deg for ``c < 0``. The
     integer ``k`` (zeros minus poles at s = 0) is the slope of the gain over the grid's first
-    decade. A response that is zero everywhere has phase NaN."""
+    decade. A response that is zero everywhere has phase NaN. ``response`` may hold one
+    response per row (the last axis on ``grid``)."""
     resp = np.asarray(response, dtype=complex)
+    if resp.ndim > 1:  # one response per row, unwrapped together
+        rows = resp.reshape(-1, resp.shape[-1])
+        phase = np.degrees(np.unwrap(np.angle(rows), axis=-1))
+        for r, row in enumerate(rows):
+            phase[r] = _anchored(grid, row, phase[r])
+        return phase.reshape(resp.shape)
+    return _anchored(grid, resp, np.degrees(np.unwrap(np.angle(resp))))
+
+
+def _anchored(grid: np.ndarray, resp: np.ndarray, phase: np.ndarray) -> np.ndarray:
+    """The unwrapped ``phase`` of one response shifted to its low-frequency anchor."""
     mag = np.abs(resp)
     if not np.any(mag > 0):
         return np.full(resp.shape, np.nan)
     k = int(np.round(np.log10(mag[1] / mag[0]) / np.log10(grid[1] / grid[0])))
     c = resp[1] / (1j * grid[1]) ** k
     phase0 = 90.0 * k + (180.0 if c.real < 0 else 0.0)
-    phase = np.degrees(np.unwrap(np.angle(resp)))
     return phase + 360.0 * np.round((phase0 - phase[1]) / 360.0)
 
 
 def bode_points(response: np.ndarray, grid: np.ndarray, omega_rad_s: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Gain and natural phase (deg) at ``omega_rad_s`` (points of ``grid``) of a response
-    evaluated on ``grid``; a zero response has gain 0 and phase NaN."""
+    evaluated on ``grid`` (or one per row); a zero response has gain 0 and phase NaN."""
     idx = np.searchsorted(grid, np.atleast_1d(omega_rad_s))
     phase = natural_phase_deg(grid, response)
-    return np.abs(response[idx]), phase[idx]
+    return np.abs(response[..., idx]), phase[..., idx]
 
 
 def bode_data(tf: Any, omega_rad_s: Sequence[float] | np.ndarray,
@@ -270,8 +282,7 @@ def omct_model(
     sys = as_linear_model(linear) if linear is not None else washout_linear_model(
         params, defaults=defaults, fmu_path=fmu_path)
     omega = np.asarray(frequencies_rad_s, dtype=float)
-    lo, hi = float(omega.min()) / 2, float(omega.max()) * 2
-    dense = np.geomspace(lo, hi, max(2, int(curve_points_per_decade * np.log10(hi / lo))))
+    dense = curve_frequencies(omega, curve_points_per_decade)
     grid = phase_grid(np.concatenate([omega, dense]), sys.poles())
     responses = omct_responses(sys, grid, tests=[t.id for t in sel], head_offset_m=head_offset_m,
                                gravity_in_rotation_tests=gravity_in_rotation_tests)
@@ -287,6 +298,92 @@ def omct_model(
         curves=pd.concat(curves, ignore_index=True),
         notes=_notes(head_offset_m, gravity_in_rotation_tests),
     )
+
+
+def curve_frequencies(omega_rad_s: np.ndarray, points_per_decade: int = 40) -> np.ndarray:
+    """The dense grid of :func:`omct_model`'s curves: from half the lowest requested
+    frequency to twice the highest."""
+    omega = np.asarray(omega_rad_s, dtype=float)
+    lo, hi = float(omega.min()) / 2, float(omega.max()) * 2
+    return np.geomspace(lo, hi, max(2, int(points_per_decade * np.log10(hi / lo))))
+
+
+class OmctPenalty:
+    """``criteria_penalty(omct_model(params, defaults=defaults), criteria)`` per parameter
+    set, without what the penalty does not read: no tables, no curves, the tests without a
+    range left out, their bounds at the OMCT frequencies interpolated once, the responses
+    of the pose outputs only and up to the highest OMCT frequency (the natural phase is
+    unwrapped from the grid's low end, so the points' phases are those of the whole grid).
+    The same grid, responses and distances as that path; the sum within 1e-12 of it
+    (tests/test_frequency.py), at a fraction of its time (docs/frequency.md).
+
+    ``params`` over ``defaults`` over the washout FMU's start values, as
+    :func:`washout_linear_model`; the linear model at rest by the one-call
+    :class:`~mcatune.frequency.linear.RestLinearisation`."""
+
+    def __init__(self, criteria: Criteria, *, defaults: Mapping[str, float] | None = None,
+                 fmu_path: Path | str | None = None, tests: Sequence[str | int] | None = None,
+                 frequencies_rad_s: Sequence[float] | np.ndarray = OMCT_FREQUENCIES_RAD_S,
+                 head_offset_m: Sequence[float] = (0.0, 0.0, 0.0),
+                 gravity_in_rotation_tests: bool = False,
+                 curve_points_per_decade: int = 40) -> None:
+        self.criteria = criteria
+        self.defaults = defaults
+        self.fmu_path = washout_fmu_path(fmu_path, defaults)
+        self.omega = np.asarray(frequencies_rad_s, dtype=float)
+        self.support = np.concatenate([self.omega, curve_frequencies(
+            self.omega, curve_points_per_decade)])
+        self.head_offset_m = tuple(float(v) for v in head_offset_m)
+        self.gravity = bool(gravity_in_rotation_tests)
+        self.tests: list[str] = []
+        bounds = []
+        for test in select_tests(tests):
+            b = criteria.bounds(test.id, self.omega)
+            if any(np.any(np.isfinite(v)) for v in b.values()):  # else it adds 0
+                self.tests.append(test.id)
+                bounds.append(b)
+        self.bounds = {k: np.concatenate([b[k] for b in bounds]) if bounds else np.zeros(0)
+                       for k in BOUNDS}
+        """Each bound of every point, test after test (as :func:`check` orders them)."""
+
+    def __call__(self, params: Mapping[str, float] | None = None) -> float:
+        """The penalty of ``params`` (0 when every point is in range)."""
+        return self.of_model(washout_linear_model(params, defaults=self.defaults,
+                                                  fmu_path=self.fmu_path))
+
+    def of_model(self, sys: LinearModel | Any) -> float:
+        """The penalty of a washout's linear model."""
+        if not self.tests:
+            return 0.0
+        sys = as_linear_model(sys)
+        missing = [n for n in MOTION if n not in sys.inputs] + [
+            n for n in POSE if n not in sys.outputs]
+        if not missing:
+            sys = sys.subsystem(list(POSE), list(MOTION))
+        grid = phase_grid(self.support, sys.poles())
+        grid = grid[: int(np.searchsorted(grid, self.omega.max(), side="right"))]
+        responses = omct_responses(sys, grid, tests=self.tests,
+                                   head_offset_m=self.head_offset_m,
+                                   gravity_in_rotation_tests=self.gravity)
+        gain, phase = bode_points(np.array([responses[t] for t in self.tests]), grid,
+                                  self.omega)
+        return float(np.sum(point_distances(gain.ravel(), phase.ravel(), self.bounds)))
+
+
+_PENALTIES: dict[tuple[int, int], OmctPenalty] = {}
+
+
+def omct_penalty(params: Mapping[str, float] | None, criteria: Criteria, *,
+                 defaults: Mapping[str, float] | None = None) -> float:
+    """``OmctPenalty(criteria, defaults=defaults)(params)``, the penalty object kept per
+    criteria and defaults object (an evaluator's), so its set-up is done once."""
+    key = (id(criteria), id(defaults))
+    found = _PENALTIES.get(key)
+    if found is None or found.criteria is not criteria or found.defaults is not defaults:
+        if len(_PENALTIES) > 16:
+            _PENALTIES.clear()
+        found = _PENALTIES[key] = OmctPenalty(criteria, defaults=defaults)
+    return found(params)
 
 
 def _frame(test: OmctTest, omega: np.ndarray, gain: np.ndarray, phase: np.ndarray
@@ -308,8 +405,8 @@ def _notes(head_offset_m: Sequence[float], gravity: bool) -> tuple[str, ...]:
 
 
 __all__ = [
-    "LOW_FREQUENCY_FACTOR", "ORIGIN_POLE_RAD_S", "PHASE_POINTS_PER_DECADE", "bode_data",
-    "bode_points", "felt_responses", "natural_phase_deg", "nearest_branch_deg", "omct_model",
-    "omct_responses", "omct_test_response", "phase_grid", "washout_fmu_path",
-    "washout_linear_model",
+    "LOW_FREQUENCY_FACTOR", "ORIGIN_POLE_RAD_S", "PHASE_POINTS_PER_DECADE", "OmctPenalty",
+    "bode_data", "bode_points", "curve_frequencies", "felt_responses", "natural_phase_deg",
+    "nearest_branch_deg", "omct_model", "omct_penalty", "omct_responses", "omct_test_response",
+    "phase_grid", "washout_fmu_path", "washout_linear_model",
 ]
