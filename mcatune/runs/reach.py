@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from mcatune.conventions import MOTION, POSE
+from mcatune.conventions import MOTION, POSE, REST_VALUES
 from mcatune.errors import McatuneError
 from mcatune.evaluation.cues import (
     FALSE_CUE_ALLOWED_S,
@@ -51,13 +51,11 @@ from mcatune.evaluation.cues import (
     false_cues,
 )
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
-from mcatune.evaluation.indicators import REST_VALUES
-from mcatune.evaluation.isolated import default_timeout_s
+from mcatune.evaluation.isolated import default_timeout_s, run_isolated
 from mcatune.fmu.instance import load_model_description
 from mcatune.fmu.parameters import tunable_parameters
 from mcatune.runs.tune import prepare
 from mcatune.signals.traces import trace_from_arrays
-from mcatune.tuning.executors import SerialExecutor
 
 CHANNEL_NAMES: dict[str, str] = {**FORCE_CUES, **{k: v[0] for k, v in ROTATION_CUES.items()}}
 """A washout input channel (MOTION name) -> the DoF it carries: sway, surge, heave, pitch,
@@ -265,9 +263,7 @@ def attribute(setup: EvaluationSetup, tuned: Mapping[str, float],
                      for t, j in zip(traces.values(), jobs, strict=True))
     spec = _Ablation(setup, tuple(sorted(tuned.items())), tuple(jobs),
                      tuple(sorted(cue_thresholds(thresholds).items())))
-    limit_s = 3 * default_timeout_s(duration_s)
-    with SerialExecutor(timeout_s=limit_s, first_timeout_s=limit_s) as executor:
-        result = executor.map(spec, [np.zeros(0)])[0]
+    result = run_isolated(spec, timeout_s=3 * default_timeout_s(duration_s))
     if result.error is not None:
         raise McatuneError(f"the channel check failed ({result.failure}): {result.error}")
     out = []
@@ -337,9 +333,8 @@ def probe(setup: EvaluationSetup, tuned: Mapping[str, float], trace: Any, channe
         moved.append((p.name, v + step if v + step <= p.upper else v - step))
     spec = _Probe(setup, tuple(sorted(tuned.items())), np.asarray(trace.time_s),
                   np.asarray(trace.motion), channel, tuple(moved))
-    limit_s = 3 * default_timeout_s(float(trace.duration_s) * (1 + len(moved)))
-    with SerialExecutor(timeout_s=limit_s, first_timeout_s=limit_s) as executor:
-        result = executor.map(spec, [np.zeros(0)])[0]
+    result = run_isolated(spec, timeout_s=3 * default_timeout_s(
+        float(trace.duration_s) * (1 + len(moved))))
     if result.error is not None:
         raise McatuneError(f"the parameter probe failed ({result.failure}): {result.error}")
     return {p: change > PROBE_RTOL for p, change in result.value.items()}
