@@ -4,6 +4,8 @@ platform operator must know (end stops, bounds, budget, failures, where the gain
 
 from __future__ import annotations
 
+import base64
+import io
 import math
 import re
 import shutil
@@ -199,6 +201,40 @@ def test_every_report_figure_keeps_its_labels_apart(data):
 
     for _, _, draw in _figure_jobs(data)[0]:
         assert_no_overlap(draw())
+
+
+def test_every_report_figure_says_its_size_before_it_is_drawn(data):
+    """The PDF is laid out with placeholders while the figures are drawn: each figure's
+    size known ahead (:func:`mcatune.report.figure_size.figure_size_px`) is the size of
+    the PNG the report then makes of it (a wrong one costs a second layout, not the
+    report, but would be slow)."""
+    from PIL import Image
+
+    from mcatune.report import plots
+    from mcatune.report.figure_size import figure_size_px
+
+    for key, _, draw in _figure_jobs(data)[0]:
+        with Image.open(io.BytesIO(plots.to_png(draw()))) as im:
+            assert figure_size_px(draw, plots.DPI) == im.size, key
+
+
+@pytest.mark.slow
+def test_the_pdf_holds_the_html_figures_pixel_for_pixel(built):
+    """Every image of the PDF (laid out ahead of its figures, their pixels put in at the
+    end) decodes to the pixels of one of the HTML's figures, and every figure is there."""
+    from PIL import Image
+    from test_report_figures import pdf_images
+
+    def pixels(png: bytes) -> bytes:
+        with Image.open(io.BytesIO(png)) as im:
+            return im.convert("RGB").tobytes()
+
+    html = built[0].read_text()
+    figures = [base64.b64decode(m) for m in
+               re.findall(r'src="data:image/png;base64,([^"]+)"', html)]
+    in_pdf = pdf_images(built[1].read_bytes())
+    assert len(in_pdf) == len(figures) >= 9
+    assert sorted(pixels(p) for p in in_pdf) == sorted(pixels(p) for p in figures)
 
 
 def test_mcatune_report_prints_its_stages_unless_told_not_to(run_dir, tmp_path):

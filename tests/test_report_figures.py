@@ -161,6 +161,114 @@ def test_a_pdf_helper_started_ahead_gives_the_same_files(tmp_path, kill_pdf_help
     assert _children() <= children_before
 
 
+def pdf_images(pdf: bytes) -> list[bytes]:
+    """The RGB images of a PDF, each as a PNG made of its stream (the PDF's
+    ``/FlateDecode`` data with PNG predictors are a PNG's IDAT data: PDF 32000-1 7.4.4.4),
+    for Pillow to decode independently of the writer."""
+    import re
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return (struct.pack(">I", len(body)) + kind + body
+                + struct.pack(">I", zlib.crc32(kind + body)))
+
+    out = []
+    for m in re.finditer(rb"/Subtype\s*/Image", pdf):
+        start = pdf.rfind(b" obj", 0, m.start())
+        at = pdf.index(b"stream", m.end())
+        head = pdf[start:at]
+        assert b"/DeviceRGB" in head and b"/Predictor 15" in head
+        w, h, n = (int(re.search(rb"/" + k + rb"\s+(\d+)", head)[1])
+                   for k in (b"Width", b"Height", b"Length"))
+        at += 7 if pdf[at + 6:at + 7] == b"\n" else 8  # "stream" and its end of line
+        header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)  # 8-bit RGB, not interlaced
+        out.append(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header)
+                   + chunk(b"IDAT", pdf[at:at + n]) + chunk(b"IEND", b""))
+    return out
+
+
+def _pixels(png: bytes) -> bytes:
+    with Image.open(io.BytesIO(png)) as im:
+        return im.convert("RGB").tobytes()
+
+
+def test_the_pngs_go_into_the_pdf_as_they_are(tmp_path):
+    """WeasyPrint writes the figures' own IDAT data (no second encoding): the PDF's
+    images decode to the figures' pixels, and the PDF has the pages of WeasyPrint's own
+    rendering."""
+    import weasyprint
+
+    from mcatune.report import pdf_images as pi
+    from mcatune.report.pages import write_pdf
+
+    pngs = [plots.to_png(_figure(k)) for k in range(3)]
+    assert all(pi.png_idat(p) is not None for p in pngs)
+    html = _page({f"f{k}": plots.png_img(p, f"f{k}") for k, p in enumerate(pngs)})
+    write_pdf(html, tmp_path / "ours.pdf")
+    weasyprint.HTML(string=html).write_pdf(tmp_path / "theirs.pdf")
+    ours = pdf_images((tmp_path / "ours.pdf").read_bytes())
+    assert sorted(map(_pixels, ours)) == sorted(map(_pixels, pngs))
+    assert [pi.png_idat(p)[2] for p in ours] == [pi.png_idat(p)[2] for p in pngs]
+    assert _pages(tmp_path / "ours.pdf") == _pages(tmp_path / "theirs.pdf") >= 1
+    # not an RGB PNG: left to WeasyPrint
+    buf = io.BytesIO()
+    Image.new("RGBA", (4, 3)).save(buf, format="PNG")
+    assert pi.png_idat(buf.getvalue()) is None and pi.png_idat(b"GIF89a") is None
+
+
+def test_a_pdf_laid_out_ahead_gets_the_figures_or_nothing(tmp_path):
+    """Laid out with placeholders of the figures' sizes and written with their pixels at
+    the end, the PDF holds the figures; figures of another size are refused and leave
+    no file (the report then renders the final page again)."""
+    from mcatune.report import pdf_images as pi
+    from mcatune.report.pages import write_pdf_ahead
+
+    pngs = {f"f{k}": plots.to_png(_figure(k)) for k in range(3)}
+    sizes = {k: Image.open(io.BytesIO(p)).size for k, p in pngs.items()}
+    holders = {k: pi.placeholder_png(sizes[k], k) for k in pngs}
+    html = _page({k: plots.png_img(p, k) for k, p in holders.items()})
+    write_pdf_ahead(html, holders, tmp_path / "a.pdf", lambda: pngs)
+    assert sorted(map(_pixels, pdf_images((tmp_path / "a.pdf").read_bytes()))) == sorted(
+        map(_pixels, pngs.values()))
+    wrong = {**pngs, "f1": plots.to_png(plots.new_figure(2.5))}
+    with pytest.raises(pi.AheadFailed):
+        write_pdf_ahead(html, holders, tmp_path / "b.pdf", lambda: wrong)
+    with pytest.raises(pi.AheadFailed):
+        write_pdf_ahead(html, holders, tmp_path / "c.pdf", lambda: None)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.pdf"]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not render.can_fork(), reason="no fork here")
+def test_a_figure_that_misstates_its_size_still_gets_its_pixels_into_the_pdf(tmp_path):
+    """A figure drawn at another size than it announced: the PDF laid out ahead does not
+    fit it, and the helper renders the final page again: the same HTML as a serial
+    build, the PDF's images the figures' pixels."""
+    def misstated():
+        fig = plots.new_figure(2.0)
+        fig.set_size_inches(plots.WIDTH_IN, 2.6)
+        fig.subplots().plot([0, 1], [1, 0])
+        return fig
+
+    jobs = [*_jobs(3), ("odd", "caption", misstated)]
+    serial, ahead = tmp_path / "serial", tmp_path / "ahead"
+    serial.mkdir()
+    ahead.mkdir()
+    render.render_report_files(jobs, _page, serial / "r.html", serial / "r.pdf",
+                               parallel=False)
+    with render.pdf_helper_ahead():
+        render.render_report_files(jobs, _page, ahead / "r.html", ahead / "r.pdf")
+    assert (ahead / "r.html").read_bytes() == (serial / "r.html").read_bytes()
+    html = (serial / "r.html").read_text()
+    import base64
+    import re
+
+    figures = [base64.b64decode(m) for m in re.findall(r'base64,([^"]+)"', html)]
+    assert sorted(map(_pixels, pdf_images((ahead / "r.pdf").read_bytes()))) == sorted(
+        map(_pixels, figures))
+
+
 def test_minor_ticks_drawn_as_marks_are_the_same_pixels():
     """A log axis's minor ticks drawn as one line of tick markers
     (:func:`mcatune.report.omct_plots.minor_ticks_as_marks`) give the PNG the Tick

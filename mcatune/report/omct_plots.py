@@ -22,11 +22,15 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import NullLocator
 
+from mcatune.report.figure_size import announce_size
 from mcatune.report.plots import RC, WIDTH_IN, grid_layout
 
 if TYPE_CHECKING:  # types only (the import is lazy in omct_figure)
     from mcatune.frequency.criteria import Criteria
     from mcatune.frequency.omct_result import OmctResult
+
+OMCT_HEIGHT_IN = 3.6
+"""Height of an OMCT figure (it is the report's width)."""
 
 OMCT_GROUPS: tuple[tuple[str, ...], ...] = (
     ("pitch", "roll"), ("yaw", "heave"), ("surge", "sway"),
@@ -52,6 +56,7 @@ def omct_figures(result: OmctResult, criteria: Criteria | None) -> list[tuple[st
 def omct_figure(result: OmctResult, criteria: Criteria | None, group: Sequence[str]
                 ) -> Figure:
     """The Bode plots of the tests of ``group`` (ids of :data:`OMCT_GROUPS`)."""
+    announce_size(WIDTH_IN, OMCT_HEIGHT_IN)
     # Importing any mcatune.frequency module runs the package's __init__ (CasADi, the
     # criteria's models, the FMU binding): 0.17 s of a cold import after pandas, which every
     # user of the result views (simulate --plot, the API) would pay.
@@ -68,7 +73,7 @@ def omct_figure(result: OmctResult, criteria: Criteria | None, group: Sequence[s
                      notes=result.notes)
     with matplotlib.rc_context(RC):
         fig = plot_omct(sub, criteria)
-        fig.set_size_inches(WIDTH_IN, 3.6)
+        fig.set_size_inches(WIDTH_IN, OMCT_HEIGHT_IN)
         for ax in fig.axes:
             ax.grid(False, which="minor")
             ax.grid(True, which="major", lw=0.3)

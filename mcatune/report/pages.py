@@ -14,13 +14,14 @@ from __future__ import annotations
 import html as html_lib
 import logging
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from matplotlib.figure import Figure
 
 from mcatune.errors import McatuneError, RunError
 from mcatune.files import WriteError, write_whole
+from mcatune.report import pdf_images
 from mcatune.report.plots import to_svg
 
 REPORT_TEMPLATE = Path(__file__).parent / "report.html"
@@ -100,7 +101,8 @@ def _one_line(exc: BaseException) -> str:
 
 def write_pdf(html: str, path: Path, chosen_by: str | None = None) -> str:
     """Write ``html`` as the PDF ``path`` with WeasyPrint (relative URLs against its
-    folder); returns ``"WeasyPrint <version>"``.
+    folder); returns ``"WeasyPrint <version>"``. Its RGB PNG figures go into the PDF as
+    they are (:func:`mcatune.report.pdf_images.pass_pngs_through`).
 
     A WeasyPrint that cannot be imported or fails to render is a
     :class:`~mcatune.errors.McatuneError` naming the file and the reason; a full disk is
@@ -109,6 +111,41 @@ def write_pdf(html: str, path: Path, chosen_by: str | None = None) -> str:
     written whole to a temporary name and renamed, :func:`mcatune.files.write_whole`).
     """
     path = Path(path)
+
+    def write(tmp: Path) -> None:
+        if pdf_images.supported():
+            document, cache = pdf_images.render(html, path.parent)
+            pdf_images.pass_pngs_through(cache)
+            document.write_pdf(str(tmp))
+        else:
+            import weasyprint
+
+            weasyprint.HTML(string=html, base_url=str(path.parent)).write_pdf(str(tmp))
+
+    return _write_with_weasyprint(path, write, chosen_by)
+
+
+def write_pdf_ahead(html: str, placeholders: Mapping[str, bytes], path: Path,
+                    wait_images: Callable[[], Mapping[str, bytes] | None],
+                    chosen_by: str | None = None) -> str:
+    """Lay ``html`` out and write it as the PDF ``path`` as :func:`write_pdf` does, its
+    figures still ``placeholders`` ({key: placeholder PNG}, each in ``html``), their
+    pixels taken from ``wait_images()`` at the end
+    (:func:`mcatune.report.pdf_images.write_pdf_ahead`). Raises
+    :class:`~mcatune.report.pdf_images.AheadFailed` (nothing written) when the figures
+    do not fit their placeholders; other errors as :func:`write_pdf`."""
+    path = Path(path)
+
+    def write(tmp: Path) -> None:
+        document, cache = pdf_images.render(html, path.parent)
+        pdf_images.write_pdf_ahead(document, cache, placeholders, tmp, wait_images)
+
+    return _write_with_weasyprint(path, write, chosen_by)
+
+
+def _write_with_weasyprint(path: Path, write: Callable[[Path], None],
+                           chosen_by: str | None) -> str:
+    """``write(tmp)`` with WeasyPrint, whole (:func:`write_pdf`'s errors)."""
     try:
         import weasyprint
     except Exception as exc:  # ImportError, or OSError from its system libraries
@@ -120,9 +157,8 @@ def write_pdf(html: str, path: Path, chosen_by: str | None = None) -> str:
     level = logger.level
     logger.setLevel(logging.ERROR)
     try:
-        document = weasyprint.HTML(string=html, base_url=str(path.parent))
-        write_whole(path, lambda tmp: document.write_pdf(str(tmp)), chosen_by=chosen_by)
-    except WriteError:
+        write_whole(path, write, chosen_by=chosen_by)
+    except (WriteError, pdf_images.AheadFailed):
         raise
     except Exception as exc:
         raise McatuneError(f"{path}: WeasyPrint failed to render the PDF "

@@ -31,6 +31,7 @@ from matplotlib.patches import Patch
 
 from mcatune.conventions import MOTION, POSE, ROTATIONS
 from mcatune.evaluation.indicators import REST_VALUES
+from mcatune.report.figure_size import announce_size
 
 WIDTH_IN = 7.0
 """Width of every figure (in): the text width of an A4 page with 15 mm margins."""
@@ -138,10 +139,16 @@ def png_img(png: bytes, alt: str, dpi: float = DPI) -> str:
     from PIL import Image
 
     with Image.open(io.BytesIO(png)) as im:
-        w_px, h_px = im.size
+        size_px = im.size
     data = base64.b64encode(png).decode("ascii")
+    return img_element(f"data:image/png;base64,{data}", size_px, alt, dpi)
+
+
+def img_element(src: str, size_px: tuple[int, int], alt: str, dpi: float = DPI) -> str:
+    """The ``<img>`` element of :func:`png_img` for an image of ``size_px`` at ``src``."""
+    w_px, h_px = size_px
     w_in, h_in = w_px / dpi, h_px / dpi
-    return (f'<img src="data:image/png;base64,{data}" alt="{_attr(alt)}" '
+    return (f'<img src="{src}" alt="{_attr(alt)}" '
             f'style="aspect-ratio: {w_px} / {h_px}" width="{round(96 * w_in)}" '
             f'height="{round(96 * h_in)}">')
 
@@ -156,6 +163,7 @@ def new_figure(height_in: float) -> Figure:
     :data:`DPI` (laid out and drawn at one resolution: :func:`to_png`)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
+    announce_size(WIDTH_IN, height_in)
     with matplotlib.rc_context(RC):
         fig = Figure(figsize=(WIDTH_IN, height_in), layout="constrained", dpi=DPI)
     FigureCanvasAgg(fig)

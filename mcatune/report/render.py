@@ -11,7 +11,11 @@ the HTML.
 Inside :func:`pdf_helper_ahead` (``mt.write_report`` and :func:`mcatune.report.build.
 build_report` open it before they collect the run's data) a PDF helper is forked first:
 it imports WeasyPrint while this process waits for the re-evaluation of the run's sets,
-and the figures' helper, forked once the data are there, only draws.
+and the figures' helper, forked once the data are there, only draws. As soon as the page's
+text is made, the PDF helper is sent the page with a placeholder of each figure's size
+(known before it is drawn, :mod:`mcatune.report.figure_size`): it lays the PDF out and
+writes it while the figures are drawn, and puts their pixels in at the end
+(:mod:`mcatune.report.pdf_images`), so the PDF no longer starts after the last figure.
 
 Where forking is not possible, or a helper dies or stops answering, this process does the
 missing work itself: the files are the same either way, and an error is raised here,
@@ -36,7 +40,9 @@ from matplotlib.figure import Figure
 
 import mcatune.report.plots as plots
 from mcatune.files import write_whole
-from mcatune.report.pages import write_pdf
+from mcatune.report import pdf_images
+from mcatune.report.figure_size import figure_size_px
+from mcatune.report.pages import write_pdf, write_pdf_ahead
 
 Progress = Callable[[str], None] | None
 """Where progress lines go (one call per line, e.g. "report: figures 3/11"), or None."""
@@ -112,8 +118,10 @@ def render_report_files(jobs: Sequence[FigureJob], make_html: Callable[[dict[str
     keys = [k for k, _, _ in jobs]
     say = progress or (lambda _line: None)
     images: dict[str, str] = {}
+    pngs: dict[str, bytes] = {}
 
     def done(key: str, png: bytes) -> None:
+        pngs[key] = png
         images[key] = plots.png_img(png, f"figure {key}")  # the caption is beside it
         say(f"report: figures {len(images)}/{len(jobs)}")
 
@@ -125,6 +133,8 @@ def render_report_files(jobs: Sequence[FigureJob], make_html: Callable[[dict[str
     try:
         if prepare is not None:
             prepare()
+        ahead = pdf_helper is not None and pdf_helper.lay_out(jobs, make_html, pdf_path,
+                                                              chosen_by)
         mine = range(len(jobs)) if helper is None else helper.mine
         for i in mine:
             done(keys[i], plots.to_png(jobs[i][2]()))
@@ -138,11 +148,33 @@ def render_report_files(jobs: Sequence[FigureJob], make_html: Callable[[dict[str
         html = make_html({k: images[k] for k in keys})
         write_whole(html_path, html, chosen_by=chosen_by)
         say("report: PDF")
-        if pdf_helper is None or not pdf_helper.write_pdf(html, pdf_path, chosen_by):
+        if pdf_helper is None or not pdf_helper.write_pdf(html, pdf_path, chosen_by,
+                                                          pngs if ahead else None):
             write_pdf(html, pdf_path, chosen_by)
     finally:
         for h in {id(h): h for h in (helper, pdf_helper) if h is not None}.values():
             h.stop()
+
+
+PLACEHOLDER_SRC = "mcatune-placeholder:"
+"""The ``src`` of figure ``i`` in the page sent to be laid out ahead (``...:<i>``): the PDF
+helper puts a placeholder PNG of the figure's size there (:mod:`mcatune.report.
+pdf_images`), which keeps the message small."""
+
+
+def _placeholder_page(jobs: Sequence[FigureJob], make_html: Callable[[dict[str, str]], str]
+                      ) -> tuple[str, list[tuple[str, tuple[int, int]]]] | None:
+    """The page with each figure a placeholder of its size, and (key, size in px) per
+    figure; None when a figure's size is not known before it is drawn."""
+    sizes = []
+    for key, _, draw in jobs:
+        size = figure_size_px(draw, plots.DPI)
+        if size is None:
+            return None
+        sizes.append((key, size))
+    elements = {key: plots.img_element(f"{PLACEHOLDER_SRC}{i}", size, f"figure {key}")
+                for i, (key, size) in enumerate(sizes)}
+    return make_html(elements), sizes
 
 
 _AHEAD: list[_Helper] = []
@@ -234,11 +266,43 @@ class _Helper:
             self.pending.discard(key)
             done(key, png)
 
-    def write_pdf(self, html: str, pdf_path: Path, chosen_by: str | None) -> bool:
+    def lay_out(self, jobs: Sequence[FigureJob], make_html: Callable[[dict[str, str]], str],
+                pdf_path: Path, chosen_by: str | None) -> bool:
+        """Send the helper the page with placeholders of the figures' sizes, to lay out and
+        write as PDF while the figures are drawn (:func:`mcatune.report.pages.
+        write_pdf_ahead`); whether it was sent (not when a size is unknown ahead, or
+        WeasyPrint lacks what it takes)."""
+        if not self.alive or not pdf_images.supported():
+            return False
+        page = _placeholder_page(jobs, make_html)
+        if page is None:
+            return False
+        try:
+            self.conn.send(("layout", page[0], page[1], str(pdf_path), chosen_by))
+        except OSError:
+            self.stop()
+            return False
+        return True
+
+    def write_pdf(self, html: str, pdf_path: Path, chosen_by: str | None,
+                  pngs: dict[str, bytes] | None = None) -> bool:
         """Whether the helper wrote the PDF (False: it failed or is gone; this process
-        then writes it, and raises what went wrong)."""
+        then writes it, and raises what went wrong). ``pngs``: the figures of the page
+        the helper laid out ahead (:meth:`lay_out`); if they do not fit it, the helper
+        renders ``html`` again."""
         if not self.alive:
             return False
+        if pngs is not None:
+            try:
+                self.conn.send(("images", pngs))
+            except OSError:
+                self.stop()
+                return False
+            message = self._recv(HELPER_TIMEOUT_S)
+            if message in (None, _NOTHING):
+                return False
+            if message[0] == "pdf-written":
+                return True
         try:
             self.conn.send(("pdf", html, str(pdf_path), chosen_by))
         except OSError:
@@ -303,6 +367,12 @@ def _helper_main(conn: Connection, jobs: Sequence[FigureJob], pdf: bool = True) 
 
         while True:
             message = conn.recv()
+            if message[0] == "images":  # of a page laid out ahead that failed early
+                continue
+            if message[0] == "layout":
+                conn.send(("pdf-written",) if _write_ahead(conn, *message[1:])
+                          else ("pdf-failed",))
+                continue
             if message[0] != "pdf":
                 break
             _, html, path, chosen_by = message
@@ -315,3 +385,30 @@ def _helper_main(conn: Connection, jobs: Sequence[FigureJob], pdf: bool = True) 
         code = 1
     finally:
         os._exit(code)
+
+
+def _write_ahead(conn: Connection, html: str, sizes: Sequence[tuple[str, tuple[int, int]]],
+                 path: str, chosen_by: str | None) -> bool:
+    """In the helper: lay out and write the PDF of ``html`` (figure ``i`` at ``src``
+    ``PLACEHOLDER_SRC<i>``, of ``sizes[i]``) while the parent draws, then fill in the
+    figures it sends (``("images", {key: png})``); whether the PDF was written. An
+    "exit" from the parent ends the helper."""
+    import base64
+
+    placeholders = {}
+    for i, (key, size) in enumerate(sizes):
+        placeholders[key] = pdf_images.placeholder_png(tuple(size), key)
+        data = base64.b64encode(placeholders[key]).decode("ascii")
+        html = html.replace(f'src="{PLACEHOLDER_SRC}{i}"', f'src="data:image/png;base64,{data}"')
+
+    def wait_images() -> dict[str, bytes] | None:
+        message = conn.recv()
+        if message[0] == "exit":
+            raise SystemExit(0)
+        return message[1] if message[0] == "images" else None
+
+    try:
+        write_pdf_ahead(html, placeholders, Path(path), wait_images, chosen_by)
+    except Exception:
+        return False
+    return True
