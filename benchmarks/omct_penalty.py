@@ -10,7 +10,9 @@ turns: CPU time of the evaluating thread (``time.thread_time``), medians over
 ``--repeats`` evaluations. The trees take turns too (``--rounds`` processes each), so a
 change of the machine's load hits both alike. Printed: the evaluation's CPU with and
 without the penalty, the penalty alone (``Evaluator._omct_penalty`` timed on its own), the
-ratios, and the differences of fitness and penalty between the trees (relative).
+ratios, the differences of fitness and penalty between the trees (relative), and the
+linearisation at rest alone (each tree's ``linearise``; today's also ``linearise_exact``,
+the step-by-step path).
 
 Run as a user would, nothing exported:
 .venv/bin/python benchmarks/omct_penalty.py [--baseline COMMIT] [--today COMMIT] [--repeats N]
@@ -78,6 +80,23 @@ def worker(repeats: int) -> dict:
             "fitness": fitness[0.0], "fitness_with_omct": fitness[1.0],
             "penalty": float(penalty),
         }
+    # the linearisation at rest alone: the tree's linearise (today: the one-call
+    # RestLinearisation; before 44cbd71 the step-by-step path, today's linearise_exact)
+    from mcatune.frequency import linear
+
+    eq = linear.load_equations(evaluators[1.0].setup.washout_fmu)
+    for label, fn in (("linearise", linear.linearise),
+                      ("linearise_exact", getattr(linear, "linearise_exact", None))):
+        if fn is None:
+            continue
+        fn(eq, {})
+        times = []
+        for _ in range(repeats):
+            for params in SETS.values():
+                t0 = time.thread_time()
+                fn(eq, params)
+                times.append(time.thread_time() - t0)
+        out[f"{label}_ms"] = 1e3 * statistics.median(times)
     for ev in evaluators.values():
         ev.close()
     return out
@@ -122,7 +141,11 @@ def main() -> None:
             for k, path in trees.items():
                 runs[k].append(run_tree(path, args.repeats))
     load = os.getloadavg()
-    out: dict = {"baseline": args.baseline, "today": args.today, "repeats": args.repeats,
+    commits = {k: subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", c],
+                                 check=True, capture_output=True, text=True).stdout.strip()
+               for k, c in (("baseline", args.baseline), ("today", args.today))}
+    out: dict = {"baseline": commits["baseline"], "today": commits["today"],
+                 "repeats": args.repeats,
                  "rounds": args.rounds, "load_average": [round(v, 2) for v in load], "sets": {}}
     for name in SETS:
         row: dict = {}
@@ -149,6 +172,12 @@ def main() -> None:
               f"{t['penalty_alone_ms']:.2f} ms ({row['penalty_alone_ratio']:.3f}x); penalty "
               f"{t['penalty']:.12g} (rel. diff {row['penalty_rel_diff']:.1e}), fitness rel. "
               f"diff {row['fitness_rel_diff']:.1e}")
+    for k in trees:
+        lin = {f: statistics.median(r[f] for r in runs[k]) for f in ("linearise_ms",
+               "linearise_exact_ms") if f in runs[k][0]}
+        out[f"{k}_linearisation"] = lin
+        print(f"{k} ({commits[k]}): linearise at rest "
+              + ", ".join(f"{f.removesuffix('_ms')} {v:.3f} ms" for f, v in lin.items()))
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(out, indent=2) + "\n")
