@@ -22,8 +22,8 @@ them the PDF is rendered the ordinary way (the same document, slower).
 
 from __future__ import annotations
 
-import io
 import struct
+import zlib
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -78,15 +78,20 @@ def png_idat(png: bytes) -> tuple[int, int, bytes] | None:
 
 
 def placeholder_png(size_px: tuple[int, int], key: str) -> bytes:
-    """An opaque white RGB PNG of ``size_px`` (width, height), unique per ``key``."""
-    from PIL import Image, PngImagePlugin
+    """A PNG header of an 8-bit RGB image of ``size_px`` (width, height), unique per
+    ``key`` (a text chunk), whose data hold one white row only: WeasyPrint reads just its
+    header (the size, for the layout) on the way of :func:`write_pdf_ahead`, which puts
+    the figure's pixels in its place (a whole white image would cost ~17 ms to encode)."""
+    w, h = size_px
 
-    info = PngImagePlugin.PngInfo()
-    info.add_text(PLACEHOLDER_KEY, key)
-    buf = io.BytesIO()
-    Image.new("RGB", size_px, "white").save(buf, format="PNG", compress_level=1,
-                                            pnginfo=info)
-    return buf.getvalue()
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return (struct.pack(">I", len(body)) + kind + body
+                + struct.pack(">I", zlib.crc32(kind + body)))
+
+    return (PNG_SIGNATURE + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+            + chunk(b"tEXt", PLACEHOLDER_KEY.encode() + b"\0" + key.encode("utf-8"))
+            + chunk(b"IDAT", zlib.compress(b"\0" + b"\xff" * (3 * w)))
+            + chunk(b"IEND", b""))
 
 
 def _raster_images(cache: Mapping[Any, Any]) -> list[Any]:
