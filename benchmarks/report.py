@@ -17,7 +17,9 @@ machine is shared; compare runs of one session).
 
 ``--against TREE`` runs the same command with ``PYTHONPATH=TREE`` (another checkout's
 code, e.g. ``git archive`` of an older commit) in turn with this tree's, pair by pair,
-and prints both medians and the median of the pairs' ratios.
+and prints both medians and the median of the pairs' ratios. ``--tree TREE`` runs this side
+from another checkout too (a ``git archive`` of a commit: the shared working tree may hold
+another engineer's half-made change).
 
 Run from the repository root: ``.venv/bin/python benchmarks/report.py [--repeats 5]``.
 """
@@ -146,6 +148,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=RESULTS / "report.json")
     ap.add_argument("--against", type=Path, metavar="TREE",
                     help="also run another checkout's code (PYTHONPATH=TREE), in turn")
+    ap.add_argument("--tree", type=Path, metavar="TREE",
+                    help="run this side from that checkout's code (PYTHONPATH=TREE)")
     args = ap.parse_args()
     against: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="mcatune-bench-report-") as tmp:
@@ -159,7 +163,8 @@ def main() -> None:
                 print(f"repeat {k + 1} against {args.against}: {old['wall_s']:.2f} s wall, "
                       f"{old['cpu_s']:.2f} s CPU (load {old['load_average_1min']})",
                       flush=True)
-            row = report_once(run, out / f"report-{k}")
+            row = report_once(run, out / f"report-{k}",
+                              args.tree.resolve() if args.tree else None)
             rows.append(row)
             print(f"repeat {k + 1}: {row['wall_s']:.2f} s wall, {row['cpu_s']:.2f} s CPU "
                   f"(load {row['load_average_1min']})", flush=True)
@@ -189,6 +194,7 @@ def main() -> None:
     result = {
         "command": "mcatune report RUN --out DIR (fresh process, nothing exported)",
         "run": "configs/demo.toml" if not args.run else str(args.run),
+        "tree": str(args.tree) if args.tree else None,
         "evaluations_per_optimizer": None if args.run else args.evaluations,
         "goal_wall_s": GOAL_S, "median_wall_s": wall, "median_cpu_s": cpu,
         "meets_goal": wall <= GOAL_S,
