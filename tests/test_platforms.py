@@ -411,3 +411,71 @@ def test_hexapod_forward_kinematics_converged_with_interpolated_commands(hexapod
     worst = max(np.abs(hexapod_ik(row[:6], g) - row[6:]).max() for row in out)
     assert worst < 1e-10
     assert np.ptp(out[:, 5]) > 0.3  # yaw moved
+
+
+# ------------------------------------------------------------------ the chord iterations
+
+def _ik_residual(out: np.ndarray, g) -> np.ndarray:
+    """Per row of (pose, six lengths): the largest |IK(pose) - length| (numpy)."""
+    return np.array([np.abs(hexapod_ik(row[:6], g) - row[6:12]).max() for row in out])
+
+
+def _drive_hexapod(cmd: np.ndarray, t: np.ndarray, params: dict | None = None) -> np.ndarray:
+    """The hexapod driven as the evaluation drives it (commands interpolated in each step);
+    rows of (pose, six lengths)."""
+    from mcatune.fmu.instance import FmuInstance
+    from mcatune.fmu.master import run_single
+
+    with FmuInstance(ensure_fmu("MCAPlatforms.Hexapod6DOF")) as inst:
+        inst.reset_and_initialize({"solver_step_s": H, **(params or {})},
+                                  dict(zip(CMD, cmd[0], strict=True)))
+        return run_single(inst, t, cmd, CMD, [*POSE, *(f"l_{i}" for i in range(1, 7))])
+
+
+def test_hexapod_forward_kinematics_converged_with_jumping_commands(hexapod):
+    """The shell keeps the loop's Jacobian from solve to solve (chord iterations) and stops
+    on the residual at the current pose alone. Commands that jump between far corners of
+    the workspace every 0.25 s (the servos at their velocity and acceleration limits, the
+    legs on their end stops, a pose that moves fast for the kept Jacobian), then the same
+    with another geometry on the same instance: the reported pose is the forward kinematics
+    of the reported lengths (numpy's inverse kinematics) within 1e-10 at every step."""
+    rng = np.random.default_rng(26)
+    t = np.arange(0.0, 6.0 + H / 2, H)
+    corners = rng.uniform(-1, 1, (24, 6)) * np.array([0.3, 0.3, 0.25, 0.4, 0.4, 0.5])
+    cmd = corners[np.minimum((t / 0.25).astype(int), len(corners) - 1)]
+    out = _drive_hexapod(cmd, t)
+    assert np.ptp(out[:, 3:6], axis=0).min() > 0.2  # every angle swept
+    dl = np.abs(np.diff(out[:, 6:12], axis=0)).max()
+    assert dl > 0.2 * 0.25 * H  # legs moving at a good part of v_max in some step
+    assert _ik_residual(out, geometry(hexapod)).max() < 1e-10
+    other = {"r_top": 0.7, "h_neutral": 0.9}
+    out2 = _drive_hexapod(cmd, t, other)
+    g2 = (1.0, 0.7, 0.2617993877991494, 0.08726646259971647, 0.9)
+    assert _ik_residual(out2, g2).max() < 1e-10
+    assert np.abs(out2[:, :6] - out[:, :6]).max() > 1e-3  # the geometry did change the run
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:trace .* starts mid-manoeuvre")
+@pytest.mark.parametrize("trace", ["lap_gt_car.csv", "aircraft_c172_turns_climb.csv"])
+def test_hexapod_forward_kinematics_converged_on_the_bundled_traces(hexapod, trace):
+    """The washout's commands of a bundled trace (its defaults, which drive the legs onto
+    their end stops, and a tuned set), 10 ms steps: the pose is the forward kinematics of
+    the lengths within 1e-10 at every step."""
+    from pathlib import Path
+
+    from mcatune.conventions import MOTION
+    from mcatune.fmu.instance import FmuInstance
+    from mcatune.fmu.master import run_single
+    from mcatune.signals.traces import load_trace
+
+    tr = load_trace(Path(__file__).parents[1] / "traces" / trace)
+    t = tr.time_s - tr.time_s[0]
+    g = geometry(hexapod)
+    for params in ({}, TUNED):
+        with FmuInstance(ensure_fmu("MCATune.ClassicalWashout")) as inst:
+            inst.reset_and_initialize({"solver_step_s": H, **params},
+                                      dict(zip(MOTION, tr.motion[0], strict=True)))
+            cmd = run_single(inst, t, tr.motion, MOTION, list(POSE))
+        out = _drive_hexapod(cmd, t)
+        assert _ik_residual(out, g).max() < 1e-10

@@ -17,10 +17,15 @@
  *
  * A nonlinear algebraic loop that only outputs depend on (N_Z unknowns z, e.g. a platform's
  * pose from its actuator lengths) is solved by Newton's method before the outputs are
- * evaluated: warm-started by quadratic extrapolation of its last three solutions; the Jacobian
- * is evaluated and LU-factorised (partial pivoting) at the first iteration of every solve
- * and kept for the following (chord) iterations unless they contract slowly. Converged when
- * the estimated error of z is below LOOP_TOL (1 + max |z|); typically two iterations.
+ * evaluated: warm-started by quadratic extrapolation of its last three solutions, by chord
+ * (simplified Newton) iterations with an LU factorisation (partial pivoting) of the Jacobian
+ * kept from solve to solve; it is evaluated again when a solve contracted by less than
+ * LOOP_REFRESH per iteration (the next solve starts with a fresh one) or by less than
+ * LOOP_SLOW (at once). Converged when the correction computed from the residual at the
+ * current z is at most LOOP_TOL (1 + max |z|): with a contraction theta < 1 the error of z is
+ * then at most that over (1 - theta), and that of the corrected z, which is returned, theta
+ * times less; no estimate of the contraction enters the test. Typically three residuals and
+ * one Jacobian every ~20 solves (docs/exporter.md).
  *
  * The FMI 2.0 Co-Simulation state machine (FMI 2.0.4 standard, section 4.2.4; the checks
  * follow the structure of the modelica/Reference-FMUs: one mask of allowed states per
@@ -67,7 +72,11 @@
 #define W_INTERPOLATE 0 /* unknown: evaluate mdl_ode_pre at the middle of a sub-step */
 #endif
 #define LOOP_MAX_ITER 50
+#define N_HIST 4 /* solutions the first guess extrapolates (cubic) */
 #define LOOP_SLOW 0.25 /* contraction per iteration above which the Jacobian is refreshed */
+#ifndef LOOP_REFRESH
+#define LOOP_REFRESH 0.01 /* contraction at which the next solve starts with a fresh one */
+#endif
 
 /* Fixed parameters (variability="fixed": "Numerical:" ones) may be set before the end of
  * initialisation only; the build writes their flags as P_FIXED when it defines HAVE_P_FIXED
@@ -113,9 +122,15 @@ typedef struct {
     double y[NZ(N_Y)];
     double x[NZ(N_X)];
     double z[NZ(N_Z)];      /* the loop's unknowns: solution at the current time */
-    double z_hist[3][NZ(N_Z)]; /* the last solutions, at t_hist[0] > t_hist[1] > t_hist[2] */
-    double t_hist[3];
+    double z_hist[N_HIST][NZ(N_Z)]; /* the last solutions, at t_hist[0] > t_hist[1] > ... */
+    double t_hist[N_HIST];
     int n_hist;
+    /* The loop's Jacobian dr/dz, LU-factorised in place (column-major; pivots, reciprocals
+     * of U's diagonal), kept from solve to solve while jac_valid (chord iterations); part
+     * of the data so that a restored FMU state iterates as the original did. */
+    double jac[NZ(N_Z * N_Z)], inv_diag[NZ(N_Z)];
+    int perm[NZ(N_Z)];
+    int jac_valid;
     /* mdl_ode_pre at the end of the last sub-step (inputs w_u, time w_t), while w_valid:
      * the start of the next step reuses it when the master set the same inputs. Part of
      * the data (and so of an FMU state) so that a restored state replays bit for bit. */
@@ -149,9 +164,8 @@ typedef struct {
     /* the state-independent part of the derivatives at the start and the middle of a
      * sub-step (its end is d.w_end) */
     double w_a[NZ(N_W)], w_m[NZ(N_W)];
-    /* Newton scratch: residual, Jacobian (column-major, LU-factorised in place), pivots */
-    double r[NZ(N_Z)], jac[NZ(N_Z * N_Z)], inv_diag[NZ(N_Z)];
-    int perm[NZ(N_Z)];
+    /* Newton scratch: the residual, then the correction */
+    double r[NZ(N_Z)], z0[NZ(N_Z)];
     /* CasADi work memory */
     const casadi_real **arg;
     casadi_real **res;
@@ -271,39 +285,47 @@ static void lu_solve(const double *a, const int *perm, const double *inv_diag, i
 #endif
 
 /* Solve the loop for z at the current time and state: 1 if converged, 0 if Newton does not
- * converge (z is then left at the last solution), -1 if a generated function failed. */
+ * converge (z is then left at the last solution), -1 if a generated function failed. The
+ * Jacobian kept in the data may be from an earlier solve (chord iterations, see the top of
+ * the file); the stopping test uses the residual at the current z only. */
 static int solve_loop(Instance *c) {
 #if N_Z > 0
     Data *d = &c->d;
-    double nrm, prev = 0.0, scale, theta;
-    int it, i, have_jac = 0;
+    double nrm, prev = 0.0, scale, theta = 0.0;
+    int it, i, fresh = 0;
     if (d->n_hist >= 1 && d->time != d->t_hist[0]) {
-        /* Lagrange extrapolation through the last solutions */
-        double t = d->time, t0 = d->t_hist[0], t1 = d->t_hist[1], t2 = d->t_hist[2];
-        if (d->n_hist >= 3) {
-            double l0 = (t - t1) * (t - t2) / ((t0 - t1) * (t0 - t2));
-            double l1 = (t - t0) * (t - t2) / ((t1 - t0) * (t1 - t2));
-            double l2 = (t - t0) * (t - t1) / ((t2 - t0) * (t2 - t1));
-            for (i = 0; i < N_Z; i++)
-                d->z[i] = l0 * d->z_hist[0][i] + l1 * d->z_hist[1][i] + l2 * d->z_hist[2][i];
-        } else if (d->n_hist >= 2) {
-            double s = (t - t0) / (t0 - t1);
-            for (i = 0; i < N_Z; i++)
-                d->z[i] = d->z_hist[0][i] + s * (d->z_hist[0][i] - d->z_hist[1][i]);
-        } else {
-            memcpy(d->z, d->z_hist[0], sizeof d->z);
+        /* Lagrange extrapolation through the last solutions (cubic through four: at 10 ms
+         * steps of a platform a median first-guess error of ~1e-8 against ~3e-7 for the
+         * quadratic, so that most solves stop after two residuals instead of three) */
+        double lag[N_HIST];
+        int j, k;
+        for (j = 0; j < d->n_hist; j++) {
+            double num = 1.0, den = 1.0;
+            for (k = 0; k < d->n_hist; k++)
+                if (k != j) {
+                    num *= d->time - d->t_hist[k];
+                    den *= d->t_hist[j] - d->t_hist[k];
+                }
+            lag[j] = num / den;
+        }
+        for (i = 0; i < N_Z; i++) {
+            double zi = 0.0;
+            for (j = 0; j < d->n_hist; j++) zi += lag[j] * d->z_hist[j][i];
+            d->z[i] = zi;
         }
     }
+    memcpy(c->z0, d->z, sizeof c->z0);
     for (it = 0; it < LOOP_MAX_ITER; it++) {
-        if (!have_jac) {
-            if (!CALL5(c, mdl_loop, d->z, d->x, d->u, d->p, &d->time, c->r, c->jac)) return -1;
-            if (!lu_factor(c->jac, c->perm, c->inv_diag, N_Z)) break;
-            have_jac = 1;
+        if (!d->jac_valid) {
+            if (!CALL5(c, mdl_loop, d->z, d->x, d->u, d->p, &d->time, c->r, d->jac)) return -1;
+            if (!lu_factor(d->jac, d->perm, d->inv_diag, N_Z)) break;
+            d->jac_valid = 1;
+            fresh = 1;
         } else {
             if (!CALL5(c, mdl_residual, d->z, d->x, d->u, d->p, &d->time, c->r, NULL))
                 return -1;
         }
-        lu_solve(c->jac, c->perm, c->inv_diag, N_Z, c->r);
+        lu_solve(d->jac, d->perm, d->inv_diag, N_Z, c->r);
         nrm = 0.0;
         scale = 1.0;
         for (i = 0; i < N_Z; i++) {
@@ -311,27 +333,31 @@ static int solve_loop(Instance *c) {
             if (fabs(c->r[i]) > nrm) nrm = fabs(c->r[i]);
             if (1.0 + fabs(d->z[i]) > scale) scale = 1.0 + fabs(d->z[i]);
         }
-        if (!isfinite(nrm)) break;
-        if (nrm <= LOOP_TOL * scale) goto converged;
-        if (it > 0) {
-            theta = nrm / prev;
-            if (theta < 1.0 && theta / (1.0 - theta) * nrm <= LOOP_TOL * scale) goto converged;
-            if (theta > LOOP_SLOW) have_jac = 0; /* slow or diverging: refresh the Jacobian */
+        if (!isfinite(nrm) && fresh) break;
+        if (isfinite(nrm) && nrm <= LOOP_TOL * scale) goto converged;
+        theta = prev > 0.0 ? nrm / prev : 0.0;
+        if (!isfinite(nrm) || theta > LOOP_SLOW) {
+            /* slow or diverging: a fresh Jacobian, at the first guess again if the kept
+             * one led here (as every solve began before chord iterations across solves) */
+            if (!fresh) memcpy(d->z, c->z0, sizeof d->z);
+            d->jac_valid = 0;
+            nrm = 0.0;
+            theta = 0.0;
         }
         prev = nrm;
     }
     if (d->n_hist >= 1) memcpy(d->z, d->z_hist[0], sizeof d->z);
     return 0;
 converged:
+    if (theta > LOOP_REFRESH) d->jac_valid = 0;
     if (d->n_hist >= 1 && d->time == d->t_hist[0]) {
         memcpy(d->z_hist[0], d->z, sizeof d->z);
     } else {
-        memmove(d->z_hist[1], d->z_hist[0], 2 * sizeof d->z);
+        memmove(d->z_hist[1], d->z_hist[0], (N_HIST - 1) * sizeof d->z);
+        memmove(d->t_hist + 1, d->t_hist, (N_HIST - 1) * sizeof d->t_hist[0]);
         memcpy(d->z_hist[0], d->z, sizeof d->z);
-        d->t_hist[2] = d->t_hist[1];
-        d->t_hist[1] = d->t_hist[0];
         d->t_hist[0] = d->time;
-        if (d->n_hist < 3) d->n_hist++;
+        if (d->n_hist < N_HIST) d->n_hist++;
     }
 #else
     (void)c;
@@ -344,15 +370,18 @@ static int update_derived(Instance *c) {
     if (N_PD > 0 && !CALL1(c, mdl_derive, c->d.p, c->d.p + N_P)) return 0;
     c->d.p_dirty = 0;
     c->d.w_valid = 0; /* mdl_ode_pre depends on the parameters */
+    c->d.jac_valid = 0; /* and so does the loop's Jacobian */
     c->d.y_dirty = 1;
     return 1;
 }
 
+/* Every state finite: x * 0 is 0 for a finite x and NaN for an infinite or NaN one, so the
+ * sum is 0 exactly when all are finite (one multiply-add per state, no branch). */
 static int finite_state(Instance *c) {
     int i;
-    for (i = 0; i < N_X; i++)
-        if (!isfinite(c->d.x[i])) return 0;
-    return 1;
+    double acc = 0.0;
+    for (i = 0; i < N_X; i++) acc += c->d.x[i] * 0.0;
+    return acc == 0.0;
 }
 
 /* Initialisation mode: the initial state (and the loop's first guess) from the current
@@ -369,6 +398,7 @@ static int update_initial(Instance *c) {
         return 0;
     }
     c->d.n_hist = 0;
+    c->d.jac_valid = 0;
     c->d.w_valid = 0;
     c->d.x_dirty = 0;
     c->d.y_dirty = 1;
@@ -450,9 +480,14 @@ static int pre_sub_step(Instance *c, double t, double t1, double t0, int first) 
     return 1;
 }
 
+/* The right-hand side at time t with the inputs already in c->ut. */
+static int rhs_ut(Instance *c, double t, const double *x, double *dx, const double *w) {
+    return CALL5(c, mdl_ode, x, c->ut, c->d.p, &t, w, dx, NULL);
+}
+
 static int rhs(Instance *c, double t, const double *x, double *dx, double t0, const double *w) {
     inputs_at(c, t, t0);
-    return CALL5(c, mdl_ode, x, c->ut, c->d.p, &t, w, dx, NULL);
+    return rhs_ut(c, t, x, dx, w);
 }
 
 static void defaults(Instance *c) {
@@ -623,9 +658,25 @@ fmi2Status fmi2Reset(fmi2Component comp) {
     return fmi2OK;
 }
 
-/* Every value reference valid (before anything is read or written). */
-static int check_vr(Instance *c, const fmi2ValueReference vr[], size_t nvr, const char *fn) {
+/* The smallest and the largest of the value references (one pass: the setters' and getters'
+ * common case, inputs or outputs only, is decided from the two). */
+static void vr_range(const fmi2ValueReference vr[], size_t nvr, fmi2ValueReference *lo,
+                     fmi2ValueReference *hi) {
     size_t i;
+    fmi2ValueReference a = vr[0], b = vr[0];
+    for (i = 1; i < nvr; i++) {
+        if (vr[i] < a) a = vr[i];
+        if (vr[i] > b) b = vr[i];
+    }
+    *lo = a;
+    *hi = b;
+}
+
+/* Every value reference valid (before anything is read or written); hi is the largest. */
+static int check_vr(Instance *c, const fmi2ValueReference vr[], size_t nvr, const char *fn,
+                    fmi2ValueReference hi) {
+    size_t i;
+    if (hi < N_VR) return 1;
     for (i = 0; i < nvr; i++) {
         if (vr[i] >= N_VR) {
             logmsg(c, fmi2Error, LOG_ERROR, "%s: unknown value reference %u", fn,
@@ -639,16 +690,16 @@ static int check_vr(Instance *c, const fmi2ValueReference vr[], size_t nvr, cons
 fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[]) {
     size_t i;
-    int need_y = 0;
+    fmi2ValueReference lo, hi;
     BEGIN("fmi2GetReal", ST_ANY);
     if (nvr == 0) return fmi2OK;
     NOT_NULL("fmi2GetReal", vr);
     NOT_NULL("fmi2GetReal", value);
-    if (!check_vr(c, vr, nvr, "fmi2GetReal")) {
+    vr_range(vr, nvr, &lo, &hi);
+    if (!check_vr(c, vr, nvr, "fmi2GetReal", hi)) {
         c->state = ST_ERROR;
         return fmi2Error;
     }
-    for (i = 0; i < nvr; i++) need_y |= vr[i] >= VR_Y;
     /* FMI 2.0 has no getters in the instantiated state; this shell allows parameters there
      * (their values are known: mcatune reads defaults and geometry right after a reset),
      * not outputs and inputs, whose values need the initial state. */
@@ -659,10 +710,14 @@ fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
                      "instantiated (before fmi2EnterInitializationMode)", (unsigned)vr[i],
                      vr[i] >= VR_Y ? "output" : "input");
     if (c->state != ST_ERROR) { /* in the error state: the last values, for diagnosis */
-        if (!update_derived(c) || (need_y && !update_outputs(c))) {
+        if (!update_derived(c) || (hi >= VR_Y && !update_outputs(c))) {
             c->state = ST_ERROR;
             return fmi2Error;
         }
+    }
+    if (lo >= VR_Y) { /* outputs only: the master loop's read after every step */
+        for (i = 0; i < nvr; i++) value[i] = c->d.y[vr[i] - VR_Y];
+        return fmi2OK;
     }
     for (i = 0; i < nvr; i++) {
         fmi2ValueReference r = vr[i];
@@ -678,11 +733,19 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
                        const fmi2Real value[]) {
     size_t i;
     int before_end_of_init;
+    fmi2ValueReference lo, hi;
     BEGIN("fmi2SetReal", ST_INSTANTIATED | ST_INIT | ST_STEP);
     if (nvr == 0) return fmi2OK;
     NOT_NULL("fmi2SetReal", vr);
     NOT_NULL("fmi2SetReal", value);
-    if (!check_vr(c, vr, nvr, "fmi2SetReal")) {
+    vr_range(vr, nvr, &lo, &hi);
+    if (lo >= VR_U && hi < VR_Y) { /* inputs only: the master loop's write before every step */
+        for (i = 0; i < nvr; i++) c->d.u[vr[i] - VR_U] = value[i];
+        c->d.y_dirty = 1;
+        c->d.x_dirty = 1;
+        return fmi2OK;
+    }
+    if (!check_vr(c, vr, nvr, "fmi2SetReal", hi)) {
         c->state = ST_ERROR;
         return fmi2Error;
     }
@@ -784,7 +847,7 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t0, fmi2Real h, fmi2Boolean n
         for (i = 0; i < N_X; i++) c->xt[i] = c->d.x[i] + 0.5 * dt * c->k1[i];
         if (!rhs(c, t + 0.5 * dt, c->xt, c->k2, t0, c->w_m)) goto failed;
         for (i = 0; i < N_X; i++) c->xt[i] = c->d.x[i] + 0.5 * dt * c->k2[i];
-        if (!rhs(c, t + 0.5 * dt, c->xt, c->k3, t0, c->w_m)) goto failed;
+        if (!rhs_ut(c, t + 0.5 * dt, c->xt, c->k3, c->w_m)) goto failed; /* k2's inputs */
         for (i = 0; i < N_X; i++) c->xt[i] = c->d.x[i] + dt * c->k3[i];
         if (!rhs(c, t1, c->xt, c->k4, t0, c->d.w_end)) goto failed;
         for (i = 0; i < N_X; i++)
