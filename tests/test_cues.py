@@ -219,6 +219,9 @@ def test_a_tuned_run_ranks_sets_with_more_false_cues_worse(fmus, tmp_path):
                               "rl_rate_limit_x": [0.02, 0.25]}},
         "optimizer": {"names": ["cmaes"], "max_evaluations": 40},
         "execution": {"kind": "serial"},
+        # the false-cue rule alone: small scales also miss the turn's cues, which the
+        # missing-cue rule (tests/test_missing_cues.py) would add to the violation
+        "missing_cues": {"mode": "off"},
     }
     cfg = TuneConfig.from_tables(data, base_dir=tmp_path)
     assert cfg.false_cues.mode == "constraint"  # the default

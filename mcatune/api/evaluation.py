@@ -78,6 +78,28 @@ def false_cue_table(use: Any) -> pd.DataFrame:
                                   ).rename_axis("dof")
 
 
+MISSING_CUE_COLUMNS = ("missed_s", "deficit_s", "n_episodes", "allowance_s",
+                       "longest_s", "vehicle_peak", "felt_peak", "threshold")
+
+
+def missing_cue_table(use: Any) -> pd.DataFrame:
+    """A ``MissingCueUse`` as a table, a row per channel (:data:`MISSING_CUE_COLUMNS`;
+    ``allowance_s`` what the objective allows, the reference's missed time included);
+    summed over the traces of a set measured on several."""
+    rows: dict[str, dict[str, float]] = {}
+    for i, trace in enumerate(use.cues if use is not None else ()):
+        for dof, c in trace.items():
+            row = rows.setdefault(dof, dict.fromkeys(MISSING_CUE_COLUMNS, 0.0))
+            for col in ("missed_s", "deficit_s", "n_episodes"):
+                row[col] += float(getattr(c, col))
+            row["allowance_s"] += use.allowance(i, dof)
+            for col in ("longest_s", "vehicle_peak", "felt_peak"):
+                row[col] = max(row[col], float(getattr(c, col)))
+            row["threshold"] = float(c.threshold)
+    return pd.DataFrame.from_dict(rows, orient="index", columns=list(MISSING_CUE_COLUMNS)
+                                  ).rename_axis("dof")
+
+
 class Evaluation:
     """One evaluation with labelled results (what :func:`evaluate` returns).
 
@@ -131,6 +153,13 @@ class Evaluation:
         ``duration_s``, ``longest_s``, ``peak`` (SI), ``threshold``, ``against_s``,
         ``without_s``. Empty when the evaluation measured none."""
         return false_cue_table(self.raw.false_cue_use)
+
+    @property
+    def missing_cues(self) -> pd.DataFrame:
+        """Per motion channel: the vehicle's motion the occupant never feels
+        (``docs/false-cues.md``, "Missing cues"), what the ``[missing_cues]`` rule and the
+        verdict judge: :data:`MISSING_CUE_COLUMNS`. Empty when none was measured."""
+        return missing_cue_table(getattr(self.raw, "missing_cue_use", None))
 
     @property
     def any_limit_time_s(self) -> float:

@@ -21,7 +21,7 @@ from typing import Any
 import fmpy
 import numpy as np
 
-from mcatune.api.evaluation import Evaluation, false_cue_table
+from mcatune.api.evaluation import Evaluation, false_cue_table, missing_cue_table
 from mcatune.api.runs import ConfigLike, load_config
 from mcatune.delivery.parameter_sets import load_parameter_file, run_best_set
 from mcatune.errors import ConfigError, RunError
@@ -31,7 +31,7 @@ from mcatune.files import WriteError, write_whole
 from mcatune.fmu.parameters import tunable_parameters
 from mcatune.report.result_view import check_plot_path, save_plot
 from mcatune.runs.run import Run
-from mcatune.runs.tune import prepare, validation_setup
+from mcatune.runs.tune import prepare, search_space, start_set, validation_setup
 from mcatune.runs.tune_config import TuneConfig, resolve_fmu
 from mcatune.tuning.durable import sha256_of, write_json
 
@@ -99,10 +99,12 @@ class Simulation:
 
 def _config(config: ConfigLike | None, run: str | Path | Run | None, optimizer: str | None,
             trace: str | Path | None, washout: str | Path | None, platform: str | Path | None,
-            mapping: str | Path | None) -> tuple[TuneConfig, tuple[float | None, str] | None]:
+            mapping: str | Path | None
+            ) -> tuple[TuneConfig, tuple[float | None, str] | None, TuneConfig]:
     """The config: ``run``'s (its best set, or ``optimizer``'s), ``config``'s or one of the
     options; ``trace`` and the FMUs override. Also the run's record of the set (fitness,
-    optimizer) when nothing was overridden."""
+    optimizer) when nothing was overridden, and the config the set's run or file starts
+    from (its free parameters and fixed values: the missing-cue rule's reference)."""
     if run is not None and config is not None:
         raise ConfigError("give --config or --run, not both")
     if optimizer and run is None:
@@ -116,10 +118,12 @@ def _config(config: ConfigLike | None, run: str | Path | Run | None, optimizer: 
         if config is None and not trace:
             raise ConfigError("simulate needs --trace (or --config with a [trace] path, or "
                               "--run)")
-        return load_config(config, **changes), None
+        cfg = load_config(config, **changes)
+        return cfg, None, cfg
     pset = run_best_set(run.directory if isinstance(run, Run) else run, optimizer)
     cfg = pset.config.replace(values=pset.values, **changes)
-    return cfg, None if changes else (pset.fitness, pset.optimizer or "")
+    return (cfg, None if changes else (pset.fitness, pset.optimizer or ""),
+            pset.config)
 
 
 def _description(config: Any, run: Any, optimizer: str | None, params: Any,
@@ -190,6 +194,7 @@ def result_record(res: Any, setup: EvaluationSetup) -> dict[str, Any]:
         "fidelity": res.fidelity,
         "constraint_violation": float(res.constraint_violation),
         "false_cues": false_cue_record(res.false_cue_use),
+        "missing_cues": missing_cue_record(res.missing_cue_use),
         "envelope": res.envelope.to_record() if res.envelope is not None else None,
         "fitness_spec": {"metrics": list(setup.fitness.metrics),
                          "dofs": list(setup.fitness.dofs), "mode": setup.fitness.mode},
@@ -215,6 +220,15 @@ def false_cue_record(use: Any) -> dict[str, Any] | None:
     return {"allowed_s": float(use.allowed_s), "feasible": bool(use.feasible),
             "violation": float(use.violation),
             "channels": false_cue_table(use).to_dict(orient="index")}
+
+
+def missing_cue_record(use: Any) -> dict[str, Any] | None:
+    """A ``MissingCueUse`` as plain JSON, as :func:`false_cue_record`."""
+    if use is None:
+        return None
+    return {"allowed_s": float(use.allowed_s), "feasible": bool(use.feasible),
+            "violation": float(use.violation), "reference": use.references is not None,
+            "channels": missing_cue_table(use).to_dict(orient="index")}
 
 
 def _write(out: Path, res: Any, setup: EvaluationSetup) -> None:
@@ -274,7 +288,7 @@ def simulate(params: str | Path | Mapping[str, float] | None = None,
     plot_path = Path(plot) if plot is not None else None
     if plot_path is not None:
         check_plot_path(plot_path, force)
-    cfg, recorded = _config(config, run, optimizer, trace, washout, platform, mapping)
+    cfg, recorded, start = _config(config, run, optimizer, trace, washout, platform, mapping)
     if params is not None:
         given = dict(params) if isinstance(params, Mapping) else load_parameter_file(
             params, resolve_fmu(cfg.washout_fmu, cfg.base_dir)).values
@@ -282,6 +296,8 @@ def simulate(params: str | Path | Mapping[str, float] | None = None,
     changed = {k: float(v) for k, v in (values or {}).items()}
     setup, space = prepare(cfg.replace(free=(), bounds={}, values={**dict(cfg.values),
                                                                    **changed}))
+    setup = dataclasses.replace(setup, reference_defaults=start_set(
+        search_space(start, setup.washout_fmu)))
     chosen = space.to_params(np.zeros(0))
     targets = _targets(cfg, setup, not trace, label)
     several = len(targets) > 1

@@ -49,10 +49,18 @@ import numpy as np
 import pandas as pd
 
 from mcatune.errors import ConfigError, McatuneError
+from mcatune.evaluation.baseline import hand_scaled_baseline, meets_rules
 from mcatune.evaluation.certifier import EnvelopeCertifier
 from mcatune.evaluation.cues import FalseCueSpec, FalseCueUse, false_cues
 from mcatune.evaluation.envelope import EnvelopeCertificate, EnvelopeSpec
 from mcatune.evaluation.fitness_spec import FitnessSpec
+from mcatune.evaluation.missing_cues import (
+    MissingCue,
+    MissingCueSpec,
+    MissingCueUse,
+    combine_missing,
+    missing_cues,
+)
 from mcatune.evaluation.parameters import check_platform_parameters, declared_range
 from mcatune.evaluation.results import EvaluationResult, MultiTraceResult
 from mcatune.evaluation.trace_specs import (
@@ -111,6 +119,15 @@ class EvaluationSetup:
     workspace: WorkspaceSpec = field(default_factory=WorkspaceSpec)
     false_cues: FalseCueSpec = field(default_factory=FalseCueSpec)
     """How false cues enter the fitness (``[false_cues]``, :mod:`mcatune.evaluation.cues`)."""
+    missing_cues: MissingCueSpec = field(default_factory=MissingCueSpec)
+    """How missing cues enter the fitness (``[missing_cues]``,
+    :mod:`mcatune.evaluation.missing_cues`)."""
+    reference_defaults: tuple[tuple[str, float], ...] | None = None
+    """The set a run starts from, which its hand-scaled baseline scales
+    (:mod:`mcatune.evaluation.baseline`): the free parameters' defaults and the fixed
+    values (None: ``fixed_parameters``; ``mcatune simulate``, which fixes every value of
+    the set it replays, gives its config's here). The missing-cue rule's reference is that
+    baseline (``[missing_cues] reference``)."""
     envelope: EnvelopeSpec | None = None
     """The vehicle's envelope (``[envelope]``, every channel's range resolved; None: no
     certificate): each set's worst case over it joins the workspace rule
@@ -232,6 +249,7 @@ class _Replay:
         self.trace = trace
         self.time = np.asarray(trace.time_s, dtype=float)  # uniform: traces.py snaps it
         self.inputs = np.ascontiguousarray(trace.motion, dtype=float)
+        self.missing_reference: dict[tuple, dict[str, MissingCue]] = {}
 
 
 
@@ -248,10 +266,12 @@ def with_omct(setup: EvaluationSetup, fidelity: float, penalty: float | None) ->
 
 
 def combined_terms(setup: EvaluationSetup, use: WorkspaceUse, cues: FalseCueUse | None,
-               envelope: EnvelopeCertificate | None = None) -> tuple[float, float]:
-    """(penalty, constraint violation) of the workspace and false-cue rules, each a
-    penalty, a constraint or off (``[workspace]``, ``[false_cues]``); the envelope
-    certificate's violation is part of the workspace rule (its mode, its weight)."""
+                   envelope: EnvelopeCertificate | None = None,
+                   missing: MissingCueUse | None = None) -> tuple[float, float]:
+    """(penalty, constraint violation) of the workspace, false-cue and missing-cue rules,
+    each a penalty, a constraint or off (``[workspace]``, ``[false_cues]``,
+    ``[missing_cues]``); the envelope certificate's violation is part of the workspace rule
+    (its mode, its weight)."""
     penalty, violation = setup.workspace.terms(use)
     if envelope is not None and envelope.violation > 0:
         if setup.workspace.mode == "constraint":
@@ -261,17 +281,20 @@ def combined_terms(setup: EvaluationSetup, use: WorkspaceUse, cues: FalseCueUse 
     if cues is not None:
         cue_penalty, cue_violation = setup.false_cues.fitness_term(cues)
         penalty, violation = penalty + cue_penalty, violation + cue_violation
+    if missing is not None:
+        cue_penalty, cue_violation = setup.missing_cues.fitness_term(missing)
+        penalty, violation = penalty + cue_penalty, violation + cue_violation
     return penalty, violation
 
 
 def set_fitness(setup: EvaluationSetup, objective: float, use: WorkspaceUse,
-                cues: FalseCueUse | None, envelope: EnvelopeCertificate | None = None
-                ) -> tuple[float, float]:
+                cues: FalseCueUse | None, envelope: EnvelopeCertificate | None = None,
+                missing: MissingCueUse | None = None) -> tuple[float, float]:
     """(what the optimizer minimises, the summed constraint violation): ``objective``
     (fidelity and OMCT terms) with the rules of :func:`combined_terms`
     (:func:`mcatune.evaluation.workspace.constrained_fitness`: a set violating a constraint ranks
     behind every set violating none)."""
-    penalty, violation = combined_terms(setup, use, cues, envelope)
+    penalty, violation = combined_terms(setup, use, cues, envelope, missing)
     return constrained_fitness(objective + penalty, violation), violation
 
 
@@ -307,8 +330,9 @@ def combine_results(setup: EvaluationSetup, results: Sequence[EvaluationResult],
                                       setup.aggregate, setup.quantile))
     use = combine([r.workspace_use for r in results])
     cues = combine_cues(results)
+    missing = combine_missing([r.missing_cue_use for r in results])
     value, violation = set_fitness(setup, with_omct(setup, fidelity, penalty), use, cues,
-                                   results[0].envelope)
+                                   results[0].envelope, missing)
     return fidelity, float(value), use, cues, violation
 
 
@@ -378,6 +402,8 @@ class Evaluator:
                 raise ConfigError(f"[frequency] OMCT in the fitness needs the washout's linear "
                                   f"model, and {setup.washout_fmu.name} has none: {exc}") from exc
         self._perceiver = None
+        self._reference_set: dict[str, float] | None = None
+        self._finding_reference = False
         self._perceived_vehicle: dict[tuple[str, str], np.ndarray] = {}
         """The trace's perceived motion by (label, vestibular set), computed once (option B)."""
         if setup.fitness.compare == "perceived":
@@ -526,23 +552,21 @@ class Evaluator:
             quantile=q, fidelity=float(fidelity), fitness=float(value),
             indicators=pd.DataFrame(cells, index=first.index, columns=first.columns),
             workspace_use=use, timings_s=timings, omct_penalty=penalty,
-            false_cue_use=cues, constraint_violation=violation, envelope=certificate)
+            false_cue_use=cues, constraint_violation=violation, envelope=certificate,
+            missing_cue_use=combine_missing([r.missing_cue_use for r in results.values()]))
 
     def _run(self, all_params: dict[str, float], replay: _Replay, fitness: FitnessSpec | None,
              penalty: float | None, certificate: EnvelopeCertificate | None = None
              ) -> EvaluationResult:
         setup = self.setup
         time_s, inputs = replay.time, replay.inputs
+        spec = fitness or setup.fitness
+        reference = self._missing_reference(replay, spec.thresholds)  # before: own FMU run
         t0 = time.perf_counter()
-        first = dict(zip(WASHOUT_INPUTS, inputs[0], strict=True))
-        self.washout.reset_and_initialize(all_params, first, float(time_s[0]))
-        washout_record, rec = self.binding.run(self.washout, self.platform, time_s, inputs,
-                                               WASHOUT_INPUTS, self._wrec,
-                                               self._platform_parameters, self._engine)
+        washout_record, rec = self._simulate(all_params, replay)
         t1 = time.perf_counter()
         felt = felt_motion(time_s, rec.pose, setup.head_offset_m)
         t2 = time.perf_counter()
-        spec = fitness or setup.fitness
         timings = {"fmu_stepping": t1 - t0, "kinematics": t2 - t1}
         perceived_vehicle = perceived_felt = None
         compared = (inputs, felt)
@@ -563,8 +587,10 @@ class Evaluator:
                       limit_flag=rec.limit_flag)
         cues = FalseCueUse((false_cues(time_s, inputs, felt, spec.thresholds),),
                            setup.false_cues.allowed_s)
+        missing = MissingCueUse((missing_cues(time_s, inputs, felt, spec.thresholds),),
+                                reference, setup.missing_cues.allowed_s)
         value, violation = set_fitness(setup, self._with_omct(fidelity, penalty), use, cues,
-                                       certificate)
+                                       certificate, missing)
         t4 = time.perf_counter()
         return EvaluationResult(
             parameters=dict(all_params),
@@ -591,7 +617,57 @@ class Evaluator:
             false_cue_use=cues,
             constraint_violation=violation,
             envelope=certificate,
+            missing_cue_use=missing,
         )
+
+    def _simulate(self, all_params: dict[str, float], replay: _Replay) -> tuple[Any, Any]:
+        """(the washout's recorded outputs, the platform's record) of one replay."""
+        first = dict(zip(WASHOUT_INPUTS, replay.inputs[0], strict=True))
+        self.washout.reset_and_initialize(all_params, first, float(replay.time[0]))
+        return self.binding.run(self.washout, self.platform, replay.time, replay.inputs,
+                                WASHOUT_INPUTS, self._wrec, self._platform_parameters,
+                                self._engine)
+
+    def reference_set(self) -> dict[str, float]:
+        """The missing-cue rule's reference set (full parameters), found once per
+        evaluator: the hand-scaled baseline of ``reference_defaults`` (``reference =
+        "baseline"``, the same bisection the verdict's baseline runs; the defaults when
+        there is none), or those defaults (``"defaults"``)."""
+        if self._reference_set is None:
+            setup = self.setup
+            defaults = dict(setup.fixed_parameters if setup.reference_defaults is None
+                            else setup.reference_defaults)
+            chosen = defaults
+            if setup.missing_cues.reference == "baseline":
+                self._finding_reference = True
+                try:
+                    found = hand_scaled_baseline(
+                        self.evaluate if len(self._replays) == 1 else self.evaluate_traces,
+                        defaults, meets_rules)
+                finally:
+                    self._finding_reference = False
+                if found is not None:
+                    chosen = found.parameters
+            self._reference_set = chosen
+        return dict(self._reference_set)
+
+    def _missing_reference(self, replay: _Replay, thresholds: Any
+                           ) -> tuple[dict[str, MissingCue]] | None:
+        """The reference set's missing cues on ``replay`` (``[missing_cues] reference``;
+        None: no reference, or while the reference is being found), simulated once per
+        trace and thresholds."""
+        spec = self.setup.missing_cues
+        if spec.reference == "none" or spec.mode == "off" or self._finding_reference:
+            return None
+        key = tuple(sorted((thresholds or {}).items()))
+        cached = replay.missing_reference.get(key)
+        if cached is None:
+            reference = self.reference_set()
+            _, rec = self._simulate(self._all_parameters(reference), replay)
+            felt = felt_motion(replay.time, rec.pose, self.setup.head_offset_m)
+            cached = replay.missing_reference[key] = missing_cues(
+                replay.time, replay.inputs, felt, thresholds)
+        return (cached,)
 
     def _perceiver_instance(self):
         """The vestibular FMU, loaded on first use (option B)."""

@@ -14,6 +14,7 @@ import pandas as pd
 from mcatune.conventions import MOTION, POSE
 from mcatune.evaluation.cues import FalseCueUse
 from mcatune.evaluation.envelope import EnvelopeCertificate
+from mcatune.evaluation.missing_cues import MissingCueUse
 from mcatune.evaluation.trace_specs import WASHOUT_EXTRA
 from mcatune.evaluation.workspace import (
     WorkspaceUse,
@@ -58,6 +59,8 @@ class EvaluationResult:
     envelope: EnvelopeCertificate | None = None
     """The set's envelope certificate (``[envelope]``; one per set, the same on every
     trace)."""
+    missing_cue_use: MissingCueUse | None = None
+    """The missing cues (:mod:`mcatune.evaluation.missing_cues`), as the fitness saw them."""
 
     @property
     def compared(self) -> tuple[np.ndarray, np.ndarray]:
@@ -118,6 +121,8 @@ class EvaluationResult:
         out = {"fidelity": float(self.fidelity), **self.workspace_use.to_record()}
         if self.false_cue_use is not None:
             out.update(self.false_cue_use.to_record())
+        if self.missing_cue_use is not None:
+            out.update(self.missing_cue_use.to_record())
         for dof, row in self.indicators.iterrows():
             for metric, value in row.items():
                 out[f"{dof}.{metric}"] = float(value)
@@ -151,6 +156,8 @@ class MultiTraceResult:
     """The sum of the violations of the rules in constraint mode (0: feasible)."""
     envelope: EnvelopeCertificate | None = None
     """The set's envelope certificate (``[envelope]``)."""
+    missing_cue_use: MissingCueUse | None = None
+    """Every trace's missing cues, against its allowance per trace."""
 
     @property
     def labels(self) -> tuple[str, ...]:

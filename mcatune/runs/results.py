@@ -45,7 +45,7 @@ from mcatune.evaluation.workspace import WorkspaceLimits
 from mcatune.runs.layout import FRONT_FILE
 from mcatune.runs.re_evaluation import ReEvaluated, re_evaluate
 from mcatune.runs.summary import RunSummary
-from mcatune.runs.tune import prepare, validation_setup
+from mcatune.runs.tune import prepare, start_set, validation_setup
 from mcatune.runs.tune_config import TuneConfig
 from mcatune.signals.traces import Trace
 from mcatune.tuning import pareto
@@ -273,8 +273,7 @@ def collect(run: Any, re_runs: Mapping[str, ReEvaluated] | None = None) -> Repor
         best_name, recorded = best_run.name, best_run.best_fitness
         tuned = {k: float(v) for k, v in best_run.best["params"].items()}
         notes.append("the run is not finished (no summary yet): best parameters so far")
-    defaults = {p.name: p.default for p in space.parameters}
-    defaults.update(space.fixed)
+    defaults = dict(start_set(space))  # what the baseline scales, as the objective's does
     per_trace, aggregates, limits, baseline, confirmed, from_run = _re_evaluate(
         setup, defaults, tuned, "tuning", re_runs.get("tuning"))
     before, after = per_trace[0].before, per_trace[0].after

@@ -99,6 +99,13 @@ def _resolved(spec: TraceSpec) -> TraceSpec:
                                mapping=None if spec.mapping is None else spec.mapping.resolve())
 
 
+def start_set(space: SearchSpace) -> tuple[tuple[str, float], ...]:
+    """The set a run starts from, as its hand-scaled baseline scales it: the free
+    parameters' defaults and the fixed values (``EvaluationSetup.reference_defaults``)."""
+    return tuple(sorted({**{p.name: p.default for p in space.parameters},
+                         **space.fixed}.items()))
+
+
 def prepare(config: TuneConfig) -> tuple[EvaluationSetup, SearchSpace]:
     """Build or locate the FMUs, check every trace (tuning and validation: a bad file is a
     TraceError naming file, column and row; a trace that starts mid-manoeuvre without a
@@ -110,7 +117,7 @@ def prepare(config: TuneConfig) -> tuple[EvaluationSetup, SearchSpace]:
     platform = resolve_fmu(config.platform_fmu, config.base_dir)
     _check_platform(platform, config.platform_mapping)
     platform_parameters = _checked_platform_parameters(config, platform)
-    space = _search_space(config, washout)
+    space = search_space(config, washout)
     setup = EvaluationSetup(
         washout_fmu=washout,
         platform_fmu=platform,
@@ -126,11 +133,13 @@ def prepare(config: TuneConfig) -> tuple[EvaluationSetup, SearchSpace]:
         omct_mode=config.omct_mode,
         workspace=config.workspace,
         false_cues=config.false_cues,
+        missing_cues=config.missing_cues,
         envelope=config.envelope,
         traces=traces,
         aggregate=config.aggregate,
         quantile=config.quantile,
         platform_parameters=tuple(sorted(platform_parameters.items())),
+        reference_defaults=start_set(space),
     )
     if config.envelope is not None:
         _check_envelope(setup)
@@ -332,7 +341,7 @@ def _checked_platform_parameters(config: TuneConfig, platform: Path) -> dict[str
                                      config.platform_parameters, platform.name)
 
 
-def _search_space(config: TuneConfig, washout: Path) -> SearchSpace:
+def search_space(config: TuneConfig, washout: Path) -> SearchSpace:
     """The search space of the config on the washout FMU; the values of
     ``[search] outside_range`` are fixed as given, whatever the declared range (each must
     be a fixed tunable parameter of the FMU)."""
@@ -411,7 +420,7 @@ def validation_setup(config: TuneConfig, setup: EvaluationSetup) -> EvaluationSe
 
 
 KEEP = ("fitness", "fidelity", "indicators", "workspace_use", "per_trace", "false_cue_use",
-        "constraint_violation", "envelope")
+        "missing_cue_use", "constraint_violation", "envelope")
 """What a worker sends back per evaluation: the figures, no time signals."""
 
 

@@ -50,6 +50,7 @@ from mcatune.evaluation.cues import FalseCueSpec
 from mcatune.evaluation.envelope import EnvelopeSpec
 from mcatune.evaluation.evaluate import same_path
 from mcatune.evaluation.fitness_spec import FitnessSpec
+from mcatune.evaluation.missing_cues import MissingCueSpec
 from mcatune.evaluation.trace_specs import (
     DEFAULT_AGGREGATE,
     DEFAULT_PLATFORM_SOLVER_STEP_S,
@@ -263,6 +264,8 @@ class TuneConfig(BaseModel):
                                    description="the workspace rule (WorkspaceSpec)")
     false_cues: FalseCueSpec = key("false_cues", default_factory=FalseCueSpec,
                                    description="the false-cue rule (FalseCueSpec)")
+    missing_cues: MissingCueSpec = key("missing_cues", default_factory=MissingCueSpec,
+                                       description="the missing-cue rule (MissingCueSpec)")
     envelope: EnvelopeSpec | None = key(
         "envelope", None, "the vehicle's envelope (EnvelopeSpec), every channel resolved")
     screening: InstanceOf[ScreeningSpec] | None = key(
@@ -568,11 +571,10 @@ class TuneConfig(BaseModel):
 
     @property
     def violation_column(self) -> str | None:
-        """The record column a multi-objective run treats as its constraint violation:
-        the summed violations of the rules in ``constraint`` mode (workspace, false cues),
-        else none (all rows feasible)."""
-        constrained = "constraint" in (self.workspace.mode, self.false_cues.mode)
-        return VIOLATION_COLUMN if constrained else None
+        """The record column a multi-objective run treats as its constraint violation: the
+        summed violations of the rules in ``constraint`` mode (workspace, cues), or None."""
+        modes = {self.workspace.mode, self.false_cues.mode, self.missing_cues.mode}
+        return VIOLATION_COLUMN if "constraint" in modes else None
 
 
 def _checked_init(self: TuneConfig, /, **data: Any) -> None:

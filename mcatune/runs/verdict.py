@@ -51,6 +51,10 @@ tolerances are this project's choices, not published figures):
   :data:`FALSE_CUE_RED_PEAK` (2) thresholds, amber between; each line gives the time, the
   share, the peak (and the tilt coordination's rate there) of the worst trace per axis,
   and the defaults' figures (``docs/false-cues.md``);
+- **missing cues** (:mod:`mcatune.runs.verdict_cues`, the definition the objective's
+  ``[missing_cues]`` rule uses too): a vehicle motion beyond its threshold for 0.5 s or
+  more that the tuned set never lets the occupant feel, judged against the defaults'
+  missed time + 0.5 s per axis and trace;
 - **reproduced**: amber when re-evaluating the recorded best set does not reproduce its
   recorded fitness (the FMUs or the trace changed), or when the run is not finished;
 - **what [search] free reaches** (only when something is violated and
@@ -66,7 +70,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -82,14 +85,22 @@ from mcatune.evaluation.cues import (
     false_cues_of,
 )
 from mcatune.evaluation.indicators import REST_VALUES
-from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET, combine
+from mcatune.evaluation.workspace import combine
 from mcatune.runs.reach import reach_finding
-
-GREEN, AMBER, RED, GREY = "green", "amber", "red", "grey"
-LEVELS = (GREEN, AMBER, RED, GREY)
-"""Check levels; grey = not checked (the line says why) and does not change the overall."""
-
-_RANK = {GREY: 0, GREEN: 1, AMBER: 2, RED: 3}
+from mcatune.runs.verdict_cues import missing_cue_check, missing_cue_rows
+from mcatune.runs.verdict_lines import (
+    _RANK,
+    AMBER,
+    GREEN,
+    GREY,
+    RED,
+    Check,
+    Verdict,
+    _motion,
+    _pct,
+    _s,
+    fitness_text,
+)
 
 BOUND_TOLERANCE = 0.01
 """A tuned value within this fraction of the search span from a bound is 'at the bound'."""
@@ -109,88 +120,6 @@ must remove for a green gain line: a real gain over what scaling by hand gives."
 
 PERCEPTION_NOTE_TOL = 1.0
 """A vehicle channel whose peak |value| is at most this many thresholds is imperceptible."""
-
-
-@dataclass(frozen=True)
-class Check:
-    """One line of the verdict: what was checked, its level, and the figure behind it."""
-
-    key: str
-    title: str
-    level: str
-    text: str
-    figures: Mapping[str, float] = field(default_factory=dict)
-    """The numbers behind the line (SI units, names with their unit), for machines."""
-
-    def __post_init__(self) -> None:
-        if self.level not in LEVELS:
-            raise ValueError(f"check {self.key}: unknown level {self.level!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        """The line as plain JSON values: key, title, level, text, figures."""
-        return {"key": self.key, "title": self.title, "level": self.level,
-                "text": self.text, "figures": {k: _json_number(v)
-                                                for k, v in self.figures.items()}}
-
-
-@dataclass(frozen=True)
-class Verdict:
-    """The checks of one report, in display order."""
-
-    checks: tuple[Check, ...]
-
-    @property
-    def overall(self) -> str:
-        """The worst level of the checks (grey lines do not count); green if none."""
-        worst = max((_RANK[c.level] for c in self.checks), default=_RANK[GREEN])
-        return {1: GREEN, 2: AMBER, 3: RED}.get(worst, GREEN)
-
-    def by_key(self, key: str) -> Check:
-        for c in self.checks:
-            if c.key == key:
-                return c
-        raise KeyError(key)
-
-    def flagged(self) -> list[Check]:
-        """The amber and red lines."""
-        return [c for c in self.checks if c.level in (AMBER, RED)]
-
-    def to_dict(self) -> dict[str, Any]:
-        """``{"level": overall, "lines": [line.to_dict(), ...]}``: what the run's summary
-        records as ``verdict`` (``docs/report.md``)."""
-        return {"level": self.overall, "lines": [c.to_dict() for c in self.checks]}
-
-
-def _json_number(value: Any) -> float | None:
-    """A figure as JSON allows it: a float, None for NaN or infinity."""
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        return None
-    return x if math.isfinite(x) else None
-
-
-def fitness_text(v: float, digits: int = 5) -> str:
-    """A fitness for people: an infeasible one (``constraint`` mode: offset + violation)
-    is shown as such, not as "1e+06"."""
-    if math.isfinite(v) and v >= WORKSPACE_CONSTRAINT_OFFSET:
-        return f"infeasible (1e6 + violation {v - WORKSPACE_CONSTRAINT_OFFSET:.3g})"
-    return "-" if math.isnan(v) else f"{v:.{digits}g}"
-
-
-def _motion(dof: str, v: float) -> str:
-    """A MOTION value with its unit: m/s^2, or deg/s for angular rates."""
-    if dof.startswith("w_"):
-        return f"{math.degrees(v):.3g} deg/s"
-    return f"{v:.3g} m/s²"
-
-
-def _pct(v: float) -> str:
-    return "-" if not math.isfinite(v) else f"{100 * v:.0f} %"
-
-
-def _s(v: float) -> str:
-    return "-" if not math.isfinite(v) else ("0 s" if v == 0 else f"{v:.3g} s")
 
 
 # ------------------------------------------------------------------------------ workspace
@@ -711,6 +640,7 @@ def verdict(d) -> Verdict:
     cue_rows = false_cue_rows(d)
     checks.append(false_rotation_check(cue_rows))
     checks.append(false_force_check(cue_rows))
+    checks.append(missing_cue_check(*missing_cue_rows(d)))
     changed = [f"{f.role} FMU" for f in d.fmus if f.changed_since_run]
     checks.append(reproduced_check(d.finished, d.recorded_best_fitness, after.fitness,
                                    changed))

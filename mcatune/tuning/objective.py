@@ -70,9 +70,10 @@ def columns_of(result: TaskResult) -> dict[str, float]:
     use = get("workspace_use")
     if use is not None:
         out.update(use.to_record())
-    cues = get("false_cue_use")
-    if cues is not None:
-        out.update(cues.to_record())
+    for name in ("false_cue_use", "missing_cue_use"):
+        cues = get(name)
+        if cues is not None:
+            out.update(cues.to_record())
     envelope = get("envelope")
     if envelope is not None:
         out.update(envelope.to_record())

@@ -54,7 +54,8 @@ from mcatune.errors import ConfigError, RunError
 from mcatune.tuning.record_file import FIGURE_COLUMNS, RULE_COLUMNS, Evaluation
 
 OBJECTIVE_COLUMNS = ("fitness", *(c for c in (*FIGURE_COLUMNS, *RULE_COLUMNS)
-                                  if c not in ("workspace_feasible", "false_cue_feasible")))
+                                  if c not in ("workspace_feasible", "false_cue_feasible",
+                                                "missing_cue_feasible")))
 """Record columns a multi-objective run may minimise: the fitness and the figures, less
 ``workspace_feasible`` (a 0/1 flag where 1 is good: minimising it would seek the stops)."""
 

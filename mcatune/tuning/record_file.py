@@ -32,6 +32,7 @@ from typing import Any
 
 from mcatune.errors import RunError
 from mcatune.evaluation.cues import RECORD_KEYS as CUE_KEYS
+from mcatune.evaluation.missing_cues import RECORD_KEYS as MISSING_CUE_KEYS
 from mcatune.evaluation.workspace import RECORD_KEYS as WORKSPACE_KEYS
 
 EVALUATIONS_FILE = "evaluations.csv"
@@ -57,9 +58,10 @@ CONSTRAINT_VIOLATION = "constraint_violation"
 false cues, envelope): what a multi-objective run treats as its constraint."""
 FIGURE_COLUMNS = (FIDELITY, *WORKSPACE_KEYS)
 """Per-evaluation figures recorded ahead of the indicator cells."""
-RULE_COLUMNS = (CONSTRAINT_VIOLATION, *CUE_KEYS)
-"""The summed violation and the false-cue figures, recorded after the workspace figures
-where the value has them (an :class:`~mcatune.evaluation.evaluate.EvaluationResult` does)."""
+RULE_COLUMNS = (CONSTRAINT_VIOLATION, *CUE_KEYS, *MISSING_CUE_KEYS)
+"""The summed violation, the false-cue and the missing-cue figures, recorded after the
+workspace figures where the value has them (an
+:class:`~mcatune.evaluation.evaluate.EvaluationResult` does)."""
 
 
 def row_checksum(fields: Sequence[str]) -> str:

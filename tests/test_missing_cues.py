@@ -1,0 +1,241 @@
+"""Missing cues (mcatune.evaluation.missing_cues): the definition on signals whose answer is
+known by construction, the rule in the fitness through real evaluations of the built FMUs
+(each figure recomputed here from the simulated signals, in plain Python), and the
+verdict's line judging what the objective judges."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mcatune.builder import ensure_fmu
+from mcatune.conventions import MOTION, G
+from mcatune.evaluation.baseline import hand_scaled_baseline, meets_rules
+from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.missing_cues import (
+    MISSING_CUE_MIN_S,
+    MissingCue,
+    MissingCueSpec,
+    MissingCueUse,
+    missing_cue,
+)
+from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET
+from mcatune.perception import PERCEPTION_THRESHOLDS
+from mcatune.runs.tune_config import TuneConfig
+from mcatune.runs.verdict_cues import missing_cue_check
+from mcatune.runs.verdict_lines import AMBER, GREEN, RED
+from mcatune.signals.traces import save_trace, trace_from_arrays
+
+DEG = math.pi / 180.0
+DT = 0.01
+T = np.round(np.arange(0.0, 10.0 + 1e-9, DT), 10)
+TH_W = PERCEPTION_THRESHOLDS["w_z"]
+
+
+def window(a: float, b: float) -> np.ndarray:
+    return (T >= a - 1e-9) & (T < b - 1e-9)
+
+
+# ------------------------------------------------------------------ the definition
+
+
+def test_a_motion_never_felt_is_missed_whole_and_weighed_by_its_size():
+    # the vehicle yaws at 10 deg/s for 3 s; the seat does not move
+    v = np.where(window(2, 5), 10 * DEG, 0.0)
+    c = missing_cue(T, v, np.zeros(T.size), "w_z", TH_W)
+    assert c.missed_s == pytest.approx(3.0) and c.deficit_s == pytest.approx(3.0)
+    assert c.n_episodes == 1 and c.start_s == pytest.approx(2.0)
+    assert c.vehicle_peak == pytest.approx(10 * DEG) and c.felt_peak == 0.0
+    # excess: 3 s at 10/3 thresholds, (10/3 - 1) x 3 threshold-seconds
+    assert c.excess_s == pytest.approx((10 * DEG / TH_W - 1) * 3.0)
+    assert c.violation(0.5) == pytest.approx(2.5 * (1 + (10 * DEG / TH_W - 1)))
+    assert c.violation(3.0) == 0.0
+
+
+def test_an_onset_felt_above_the_threshold_is_a_cue_and_below_it_a_miss_with_its_deficit():
+    v = np.where(window(2, 5), 10 * DEG, 0.0)
+    onset = np.where(window(2.0, 2.3), 1.2 * TH_W, 0.0)  # a washed-out onset cue
+    assert missing_cue(T, v, onset, "w_z", TH_W).missed_s == 0.0
+    half = np.where(window(2, 5), 0.5 * TH_W, 0.0)
+    c = missing_cue(T, v, half, "w_z", TH_W)
+    assert c.missed_s == pytest.approx(3.0) and c.deficit_s == pytest.approx(1.5)
+    # the violation falls to 0 as the felt peak rises to the threshold, the time unchanged
+    x = 10 * DEG / TH_W - 1  # the mean excess per second
+    assert c.violation(0.5) == pytest.approx(2.5 * (1 + x) * 0.5)
+    near = missing_cue(T, v, 0.99 * np.where(window(2, 5), TH_W, 0.0), "w_z", TH_W)
+    assert near.missed_s == pytest.approx(3.0)
+    assert near.violation(0.5) == pytest.approx(2.5 * (1 + x) * 0.01)
+    # felt the other way: not a cue of this motion
+    against = np.where(window(2, 5), -2 * TH_W, 0.0)
+    assert missing_cue(T, v, against, "w_z", TH_W).missed_s == pytest.approx(3.0)
+
+
+def test_short_excursions_and_quiet_vehicles_miss_nothing_and_heave_is_read_from_1_g():
+    short = np.where(window(2, 2 + MISSING_CUE_MIN_S - DT), 10 * DEG, 0.0)
+    assert missing_cue(T, short, np.zeros(T.size), "w_z", TH_W).n_episodes == 0
+    assert missing_cue(T, np.full(T.size, 0.9 * TH_W), np.zeros(T.size), "w_z",
+                       TH_W).missed_s == 0.0
+    th = PERCEPTION_THRESHOLDS["f_z"]
+    vz = G + np.where(window(1, 3), 1.0, 0.0)
+    c = missing_cue(T, vz, np.full(T.size, G), "f_z", th)
+    assert c.missed_s == pytest.approx(2.0) and c.vehicle_peak == pytest.approx(1.0)
+    # two episodes, one each way, and a NaN felt counts as not felt
+    v = np.where(window(1, 2), 5 * DEG, 0.0) - np.where(window(4, 6), 5 * DEG, 0.0)
+    felt = np.full(T.size, np.nan)
+    c = missing_cue(T, v, felt, "w_z", TH_W)
+    assert c.n_episodes == 2 and c.missed_s == pytest.approx(3.0)
+    assert c.longest_s == pytest.approx(2.0) and c.start_s == pytest.approx(4.0)
+
+
+def _cue(dof: str, missed: float, th: float = TH_W, trace_s: float = 10.0,
+         peak: float = 0.0) -> MissingCue:
+    """``missed`` seconds of one episode felt not at all, the vehicle at the threshold."""
+    return MissingCue(dof, th, trace_s, missed, missed, 1 if missed else 0, 0.0, missed,
+                      0.0, peak, 0.0)
+
+
+def test_the_allowance_is_beyond_what_the_reference_misses():
+    tuned = {"w_z": _cue("w_z", 2.4)}
+    assert MissingCueUse((tuned,), None, 0.5).violation == pytest.approx(1.9)
+    assert MissingCueUse((tuned,), ({"w_z": _cue("w_z", 2.0)},), 0.5).feasible
+    assert MissingCueUse((tuned,), ({"w_z": _cue("w_z", 1.8)},), 0.5).violation == \
+        pytest.approx(0.1)
+    with pytest.raises(ValueError):
+        MissingCueUse((tuned,), (), 0.5)
+
+
+@pytest.mark.parametrize("table, message", [
+    ({"mode": "always"}, "mode"), ({"allowed_s": -1.0}, "allowed_s"),
+    ({"reference": "best"}, "reference"), ({"weight": "x"}, "weight")])
+def test_bad_missing_cue_tables_are_refused(table, message):
+    from mcatune.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=message):
+        TuneConfig.from_tables({"trace": {"path": "x.csv"}, "missing_cues": table})
+
+
+# ------------------------------------------------------------------ the verdict's line
+
+
+def test_the_verdict_flags_a_lost_cue_and_names_one_the_defaults_miss_too():
+    names = ("w_y", "w_x", "w_z", "f_x", "f_y", "f_z")
+
+    def channels(**missed: float) -> dict[str, MissingCue]:
+        return {d: _cue(d, missed.get(d, 0.0), PERCEPTION_THRESHOLDS[d], 120.0,
+                        3 * PERCEPTION_THRESHOLDS[d]) for d in names}
+
+    lost = missing_cue_check([("", channels(), channels(w_z=1.9))])
+    assert lost.level == AMBER and "yaw (w_z) 1.9 s missed" in lost.text
+    assert lost.figures["w_z_missed_s"] == pytest.approx(1.9)
+    shared = missing_cue_check([("", channels(f_z=64.0), channels(f_z=64.3))])
+    assert shared.level == GREEN and "heave (f_z) 64.3 s (reference 64 s)" in shared.text
+    assert missing_cue_check([("", channels(), channels(w_z=0.5))]).level == GREEN
+    red = missing_cue_check([("", channels(), channels(w_z=40.0))])
+    assert red.level == RED
+
+
+# ------------------------------------------------------------------ through the FMUs
+
+
+@pytest.fixture(scope="module")
+def fmus() -> dict[str, Path]:
+    return {"washout": ensure_fmu("MCATune.ClassicalWashout"),
+            "hexapod": ensure_fmu("MCAPlatforms.Hexapod6DOF")}
+
+
+def _turn(tmp_path: Path) -> Path:
+    """12 s: a 3 s right-angle turn at up to 29 deg/s, smooth onset and end, nothing else."""
+    t = np.arange(1201) * DT
+    rise = np.clip((t - 2.0) / 0.5, 0, 1) * np.clip((5.5 - t) / 0.5, 0, 1)
+    motion = np.zeros((t.size, 6))
+    motion[:, 2] = G
+    motion[:, MOTION.index("w_z")] = 29 * DEG * rise
+    path = tmp_path / "turn.csv"
+    save_trace(trace_from_arrays(t, motion, "turn"), path)
+    return path
+
+
+def _missed_by_hand(time_s, vehicle, felt, th: float, deficit: bool = False) -> float:
+    """The missed time (or the deficit) of one channel written out sample by sample
+    (module docstring of mcatune.evaluation.missing_cues)."""
+    dt = float(time_s[1] - time_s[0])
+    total, i, n = 0.0, 0, len(vehicle)
+    while i < n:
+        side = 1.0 if vehicle[i] > th else -1.0 if vehicle[i] < -th else 0.0
+        if side == 0.0:
+            i += 1
+            continue
+        j = i
+        while j < n and side * vehicle[j] > th:
+            j += 1
+        if (j - i) * dt >= MISSING_CUE_MIN_S - 1e-9:
+            p = max(0.0, max(side * f for f in felt[i:j])) / th
+            if p < 1.0:
+                total += (j - i) * dt * ((1.0 - p) if deficit else 1.0)
+        i = j
+    return total
+
+
+def test_a_washout_that_turns_yaw_down_loses_the_turn_and_the_fitness_sees_it(fmus, tmp_path):
+    """The defaults cue the turn; yaw scaled to 0.1 and washed out fast do not, without any
+    gain at 0. The missed time agrees with the one written out here; the set is infeasible
+    against the defaults (the reference), the defaults themselves are not; ``reference =
+    "none"`` and ``mode = "off"`` judge as documented."""
+    path = _turn(tmp_path)
+    setup = EvaluationSetup(fmus["washout"], fmus["hexapod"], path)
+    low_yaw = {"ra_scale_z": 0.1, "rhpf_wn_z": 5.0}
+    j = MOTION.index("w_z")
+    with Evaluator(setup) as ev:
+        defaults = ev.evaluate({})
+        lost = ev.evaluate(low_yaw)
+    assert defaults.missing_cue_use.cues[0]["w_z"].missed_s == 0.0
+    assert defaults.missing_cue_use.violation == 0.0
+    c = lost.missing_cue_use.cues[0]["w_z"]
+    assert c.missed_s == pytest.approx(
+        _missed_by_hand(lost.time_s, lost.vehicle[:, j], lost.felt[:, j], TH_W), abs=1e-9)
+    assert c.deficit_s == pytest.approx(_missed_by_hand(
+        lost.time_s, lost.vehicle[:, j], lost.felt[:, j], TH_W, deficit=True), abs=1e-9)
+    assert c.missed_s > 1.0 and c.felt_peak < TH_W
+    assert lost.missing_cue_use.violation == pytest.approx(c.violation(0.5))
+    assert lost.fitness == pytest.approx(WORKSPACE_CONSTRAINT_OFFSET + lost.constraint_violation)
+    assert lost.record()["missing_cue.w_z_s"] == pytest.approx(c.missed_s)
+    others = lost.constraint_violation - lost.missing_cue_use.violation  # workspace, false
+    assert others == 0.0  # yaw turned down: no false yaw, no end stop
+    for spec in (MissingCueSpec(mode="off"), MissingCueSpec(mode="penalty", weight=0.01),
+                 MissingCueSpec(reference="none")):
+        with Evaluator(dataclasses.replace(setup, missing_cues=spec)) as ev:
+            r = ev.evaluate(low_yaw)
+        if spec.mode == "off":
+            assert r.constraint_violation == 0.0 and r.fitness == pytest.approx(lost.fidelity)
+        elif spec.mode == "penalty":
+            assert r.constraint_violation == 0.0
+            assert r.fitness == pytest.approx(lost.fidelity + 0.01 * c.violation(0.5))
+        else:  # against the allowance alone: the same, the defaults missing nothing
+            assert r.constraint_violation == pytest.approx(lost.constraint_violation)
+            assert r.missing_cue_use.references is None
+
+
+def test_the_reference_is_the_hand_scaled_baseline_of_the_start_set(fmus, tmp_path):
+    """``reference = "baseline"`` (the default): the evaluator's reference set is the
+    baseline an independent bisection finds (an evaluator with the rule off), and the
+    allowance of each channel is 0.5 s beyond what that set misses, simulated apart."""
+    path = _turn(tmp_path)
+    start = (("ra_scale_z", 0.5), ("rhpf_wn_z", 0.5), ("ta_scale_x", 0.5), ("ta_scale_y", 0.5))
+    setup = EvaluationSetup(fmus["washout"], fmus["hexapod"], path, reference_defaults=start)
+    with Evaluator(dataclasses.replace(setup, missing_cues=MissingCueSpec(mode="off"))) as ev:
+        independent = hand_scaled_baseline(ev.evaluate, dict(start), meets_rules)
+        assert independent is not None and independent.scale < 1.0  # the defaults' false yaw
+        base_run = ev.evaluate(independent.parameters)
+    with Evaluator(setup) as ev:
+        r = ev.evaluate({"ra_scale_z": 0.1, "rhpf_wn_z": 5.0})
+        assert ev.reference_set() == independent.parameters
+    j = MOTION.index("w_z")
+    ref_missed = _missed_by_hand(base_run.time_s, base_run.vehicle[:, j], base_run.felt[:, j],
+                                 TH_W)
+    use = r.missing_cue_use
+    assert use.allowance(0, "w_z") == pytest.approx(0.5 + ref_missed, abs=1e-9)
+    assert use.references[0]["w_z"].missed_s == pytest.approx(ref_missed, abs=1e-9)
