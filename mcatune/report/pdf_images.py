@@ -142,6 +142,8 @@ def write_pdf_ahead(document: Any, cache: Mapping[Any, Any], placeholders: Mappi
     :class:`AheadFailed` when a figure is missing or not an RGB PNG of its placeholder's
     size, or when ``wait_images`` returns None (nothing of ``target`` is left to keep:
     the caller writes it to a temporary name)."""
+    if not supported():
+        raise AheadFailed("this WeasyPrint has no RasterImage._get_png_data/get_x_object")
     by_bytes = {png: key for key, png in placeholders.items()}
     found: dict[str, Any] = {}
     for image in _raster_images(cache):

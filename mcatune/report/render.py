@@ -270,9 +270,10 @@ class _Helper:
                 pdf_path: Path, chosen_by: str | None) -> bool:
         """Send the helper the page with placeholders of the figures' sizes, to lay out and
         write as PDF while the figures are drawn (:func:`mcatune.report.pages.
-        write_pdf_ahead`); whether it was sent (not when a size is unknown ahead, or
-        WeasyPrint lacks what it takes)."""
-        if not self.alive or not pdf_images.supported():
+        write_pdf_ahead`); whether it was sent (not when a size is unknown ahead)."""
+        # Whether this WeasyPrint can is for the helper to find out: here the check would
+        # import WeasyPrint, ~1 s of CPU (and a dozen gcc runs of ctypes' find_library).
+        if not self.alive:
             return False
         page = _placeholder_page(jobs, make_html)
         if page is None:
