@@ -17,11 +17,13 @@ The objective of issue 26 (goal 5, section ``objective``): the hexapod on the 90
 with the demo's objective terms on (``[false_cues]`` constraint 0.25 s as in
 configs/demo.toml, the workspace constraint 0.9 and the envelope certificate of
 docs/envelope.md), goal at most 8 ms of CPU per evaluation at a fitness accuracy of 1e-4
-against 1 ms sub-steps. Per build (RK4 and the midpoint rule RK2, 10 ms sub-steps in both
-FMUs): the whole evaluation (``Evaluator.evaluate``, the certificate included; medians of
-consecutive evaluations, as a worker runs them), where it goes (the evaluation's phases,
-the certificate's ``bound`` and the false-cue terms, each timed alone on the same data),
-fitness and fidelity against the 1 ms RK4 reference, and the floor: the models' own
+against 1 ms sub-steps. Per build (``default``: the project's default builds, the
+ClassicalWashout with the explicit midpoint rule it declares and the hexapod with RK4;
+``RK2``: the midpoint rule in both; 10 ms sub-steps in both FMUs): the whole evaluation
+(``Evaluator.evaluate``, the certificate included; medians of consecutive evaluations,
+as a worker runs them), where it goes (the evaluation's phases, the certificate's ``bound``
+and the false-cue terms, each timed alone on the same data), fitness and fidelity against
+the default builds at 1 ms sub-steps, and the floor: the models' own
 arithmetic per step, the generated functions timed in a bare C loop
 (``benchmarks/_bare_loop.py``), times the trace's steps.
 
@@ -140,7 +142,7 @@ def objective_figures(fmus: dict, trace, repeats: int) -> dict[str, object]:
     med = statistics.median
     with Evaluator(objective_setup(fmus["new"], trace, REFERENCE_STEPS_S), trace) as ref_ev:
         refs = {k: ref_ev.evaluate(p) for k, p in PARAMETER_SETS.items()}
-    for arm, rk in (("RK4", 4), ("RK2", 2)):
+    for arm, rk in (("default", 4), ("RK2", 2)):  # default: washout RK2, hexapod RK4
         variant = fmus["new"] if rk == 4 else fmus["rk2"]
         with Evaluator(objective_setup(variant, trace, NEW_STEPS_S), trace) as ev:
             acc = {k: accuracy(ev.evaluate(p), refs[k]) for k, p in PARAMETER_SETS.items()}
@@ -170,7 +172,9 @@ def objective_figures(fmus: dict, trace, repeats: int) -> dict[str, object]:
                                            for a in acc.values()),
         }
         out[arm] = entry
-        print(f"objective {arm}: {entry['cpu_median_ms']:.2f} ms CPU per 90 s lap (goal <= "
+        label = "default build (washout RK2, hexapod RK4)" if arm == "default" else \
+            "RK2 in both FMUs"
+        print(f"objective, {label}: {entry['cpu_median_ms']:.2f} ms CPU per 90 s lap (goal <= "
               f"{OBJECTIVE_GOAL_MS:g}: {'met' if entry['within_goal'] else 'NOT met'}); "
               + ", ".join(f"{k} {v:.2f}" for k, v in cpu_ms.items())
               + f" ms; floor of the FMU stepping (the models' arithmetic) {floor_ms:.2f} ms "
