@@ -114,6 +114,7 @@ def _settings(d: ReportData) -> list[tuple[str, str]]:
         ("comparison", _comparison(spec)["setting"]),
         ("workspace", _workspace_setting(cfg.workspace)),
         ("false cues", _false_cue_setting(cfg.false_cues)),
+        ("missing cues", _missing_cue_setting(cfg.missing_cues)),
         ("envelope", "none declared" if cfg.envelope is None else ", ".join(
             f"{k} [{fmt(lo)}, {fmt(hi)}]" for k, (lo, hi) in cfg.envelope.ranges().items())),
         ("head offset", "(" + ", ".join(fmt(v) for v in cfg.head_offset_m) + ") m"),
@@ -247,6 +248,19 @@ def _false_cue_setting(spec: Any) -> str:
             f"penalty (weight {fmt(spec.weight)} x the time beyond {fmt(spec.allowed_s)} s, "
             "weighted by the size of the cue)")
     return what
+
+
+def _missing_cue_setting(spec: Any) -> str:
+    """The ``[missing_cues]`` rule in words (``docs/false-cues.md``, "Missing cues")."""
+    if spec.mode == "off":
+        return "off: not in the fitness; the verdict still judges them"
+    beyond = {"baseline": " beyond what the hand-scaled baseline misses",
+              "defaults": " beyond what the defaults miss", "none": ""}[spec.reference]
+    rule = (f"more than {fmt(spec.allowed_s)} s of a vehicle motion never felt{beyond}, on "
+            "any channel of any trace")
+    if spec.mode == "constraint":
+        return f"constraint (a set with {rule} ranks behind every set without)"
+    return f"penalty (weight {fmt(spec.weight)} x the violation of {rule})"
 
 
 def _workspace_setting(ws) -> str:
@@ -460,6 +474,8 @@ def _pareto(d: ReportData) -> dict[str, Any] | None:
     def what(column: str) -> str:
         if column.startswith("false_cue"):
             return "false cues"
+        if column.startswith("missing_cue"):
+            return "missing cues"
         return "workspace use" if column in WORKSPACE_RECORD_KEYS else column
 
     heading = f"Trade-off: {what(a)} against {what(b)}"
