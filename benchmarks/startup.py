@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
 import platform
 import re
@@ -113,13 +114,51 @@ def import_profile(name: str, top: int = 12) -> dict[str, Any]:
 
 
 SPLIT = """\
-import os, resource, sys
+import importlib.abc, importlib.util, os, resource, sys, time
+T0 = time.perf_counter()
+WRAP = {"mcatune.runs.run": ("Run.check", "Run.execute", "Run.refresh_verdict"),
+        "mcatune.runs.re_evaluation": ("re_evaluate",),
+        "mcatune.fmu.processes": ("WorkerPool.run",)}
+LOG = []
+def wrap(owner, attr, label):
+    f = getattr(owner, attr)
+    def timed(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return f(*args, **kwargs)
+        finally:
+            LOG.append((t - T0, time.perf_counter() - t, label))
+    setattr(owner, attr, timed)
+class Hook(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path, target=None):
+        if name not in WRAP:
+            return None
+        sys.meta_path.remove(self)
+        try:
+            spec = importlib.util.find_spec(name)
+        finally:
+            sys.meta_path.insert(0, self)
+        load = spec.loader.exec_module
+        def exec_module(module):
+            load(module)
+            for dotted in WRAP[name]:
+                *outer, attr = dotted.split(".")
+                owner = module
+                for part in outer:
+                    owner = getattr(owner, part)
+                wrap(owner, attr, dotted)
+        spec.loader.exec_module = exec_module
+        return spec
+sys.meta_path.insert(0, Hook())
 end = os._exit
 def report(code):
     me, children = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
                                                     resource.RUSAGE_CHILDREN))
-    sys.stderr.write(f"\\nbenchmark-cpu {me.ru_utime + me.ru_stime} "
-                     f"{children.ru_utime + children.ru_stime}\\n")
+    out = [f"benchmark-cpu {me.ru_utime + me.ru_stime} "
+           f"{children.ru_utime + children.ru_stime}"]
+    out += [f"benchmark-phase {t} {d} {label}" for t, d, label in LOG]
+    out.append(f"benchmark-end {time.perf_counter() - T0}")
+    sys.stderr.write("\\n" + "\\n".join(out) + "\\n")
     sys.stderr.flush()
     end(code)
 os._exit = report
@@ -127,22 +166,64 @@ sys.argv[0] = "mcatune"
 from mcatune.cli import run
 run()
 """
-"""The console command (``mcatune.cli.run``) with its last step, ``os._exit`` after the
-workers are reaped, first printing the CPU time of the process itself and of its reaped
-children (the workers)."""
+"""The console command (``mcatune.cli.run``) with two additions for the benchmark: the
+start and the wall time of a few calls (wrapped as their modules are imported: the run's
+check, its execution and verdict, the final re-runs, each batch a pool runs), and, at its
+last step (``os._exit`` after the workers are reaped), the CPU time of the process itself
+and of its reaped children (the workers), printed to stderr. No profiler: the command runs
+at its own speed."""
+
+
+def timeline(phases: list[tuple[float, float, str]], end_s: float) -> dict[str, float]:
+    """The wall time of the command's parts from :data:`SPLIT`'s calls (seconds; the
+    process's own start, before the script's first line, is not in them)."""
+    def first(label: str) -> tuple[float, float]:
+        return next((t, d) for t, d, name in phases if name == label)
+
+    check, execute = first("Run.check"), first("Run.execute")
+    rerun, verdict = first("re_evaluate"), first("Run.refresh_verdict")
+    batches = [(t, d) for t, d, name in phases
+               if name == "WorkerPool.run" and execute[0] <= t < rerun[0]]
+    in_batches = sum(d for _, d in batches)
+    last_end = batches[-1][0] + batches[-1][1]
+    return {
+        "imports and config, to Run.check": check[0],
+        "Run.check (the optimizers' check, the FMUs' load sent)": check[1],
+        "to the first batch (the run's folder, records, the loads waited for)":
+            batches[0][0] - (check[0] + check[1]),
+        f"the {len(batches)} batches (WorkerPool.run)": in_batches,
+        "between the batches (ask, tell, the record's state)":
+            last_end - batches[0][0] - in_batches,
+        "to the final re-runs": rerun[0] - last_end,
+        "the final re-runs (defaults, tuned set, baseline)": rerun[1],
+        "to the verdict (the summary)": verdict[0] - (rerun[0] + rerun[1]),
+        "the verdict (Run.refresh_verdict)": verdict[1],
+        "after the verdict (the workers' stop waited for, the end)":
+            end_s - (verdict[0] + verdict[1]),
+    }
 
 
 def cpu_split(name: str, pool: bool) -> dict[str, Any]:
     """One tune command run as :data:`SPLIT` does: the CPU time of the coordinator and of
-    its workers apart, and from its record the workers' busy time (the evaluations' own
-    wall time, summed) against the tuning's wall time (``state.json``'s ``elapsed_s``)
-    times the workers: how much of the tuning the workers spent evaluating."""
+    its workers apart, the :func:`timeline` of its parts, and from its record the workers'
+    busy time (the evaluations' own wall time, summed) against the tuning's wall time
+    (``state.json``'s ``elapsed_s``) times the workers: how much of the tuning the workers
+    spent evaluating."""
     out = timed([sys.executable, "-c", SPLIT, *tune_command(name, pool)[1:]])
-    match = re.search(r"^benchmark-cpu (\S+) (\S+)$", out["stderr"], re.MULTILINE)
     found: dict[str, Any] = {"wall_s": out["wall_s"], "load_average": out["load_average"]}
+    match = re.search(r"^benchmark-cpu (\S+) (\S+)$", out["stderr"], re.MULTILINE)
     if match:
         found["coordinator_cpu_s"] = float(match.group(1))
         found["workers_cpu_s"] = float(match.group(2))
+    phases = [(float(t), float(d), label) for t, d, label in
+              re.findall(r"^benchmark-phase (\S+) (\S+) (\S+)$", out["stderr"], re.MULTILINE)]
+    ended = re.search(r"^benchmark-end (\S+)$", out["stderr"], re.MULTILINE)
+    try:
+        found["timeline_s"] = timeline(phases, float(ended.group(1)) if ended else math.nan)
+        found["timeline_s"]["the interpreter's start (outside the script)"] = (
+            out["wall_s"] - float(ended.group(1)) if ended else math.nan)
+    except (StopIteration, IndexError):
+        pass  # a call not made (another code state): no timeline
     record = ROOT / "runs" / "startup" / name / "cmaes"
     try:
         state = json.loads((record / "state.json").read_text())
@@ -330,6 +411,8 @@ def main() -> None:
                   f"{got['workers_cpu_s']:.2f} s; the tuning {got['tuning_wall_s']:.2f} s wall, "
                   f"the workers evaluating {100 * got['worker_utilisation']:.0f} % of it "
                   f"({got['evaluations']} evaluations, {got['evaluations_busy_s']:.2f} s)")
+        for label, seconds in got.get("timeline_s", {}).items():
+            print(f"    {label:<70} {seconds:6.3f} s")
     print("phases of the serial command (cProfile, cumulative wall):")
     for label, seconds in phases.items():
         print(f"  {label:<50} {seconds:6.2f} s")
