@@ -27,6 +27,7 @@ from mcatune.builder import ensure_fmu
 from mcatune.conventions import G
 from mcatune.errors import FmuError
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.missing_cues import MissingCueSpec
 from mcatune.fmu import processes
 from mcatune.fmu.instance import (
     FmuInstance,
@@ -112,14 +113,26 @@ def faulty(tmp_path_factory, original):
     return get
 
 
+NO_REFERENCE = MissingCueSpec(reference="none")
+"""The fault tests' missing-cue rule: no reference run. With one (the default: the
+hand-scaled baseline, found by a bisection and simulated at an evaluator's first
+evaluation) a worker runs the platform with other sets than the one it was sent: the
+surge-dependent faults would fire in every worker (the defaults command 0.17 m of surge),
+and the faults counted in steps per process would come an evaluation early."""
+
+
+def _setup(washout, platform, trace_path, **options) -> EvaluationSetup:
+    return EvaluationSetup(washout, platform, trace_path, missing_cues=NO_REFERENCE, **options)
+
+
 def _spec(washout, platform, trace_path) -> VectorSpec:
-    return VectorSpec(EvaluationSetup(washout, platform, trace_path), SPACE)
+    return VectorSpec(_setup(washout, platform, trace_path), SPACE)
 
 
 @pytest.fixture(scope="session")
 def reference(washout, faulty, trace_path):
     """Per surge gain of X: the faithful fitness and the peak commanded surge."""
-    with Evaluator(EvaluationSetup(washout, faulty("faithful"), trace_path)) as ev:
+    with Evaluator(_setup(washout, faulty("faithful"), trace_path)) as ev:
         results = [ev.evaluate(SPACE.to_params(x)) for x in X]
     peaks = [float(np.max(np.abs(r.commanded_pose[:-1, 1]))) for r in results]
     return {"fitness": [r.fitness for r in results], "surge_peak_m": peaks}
@@ -162,7 +175,7 @@ class _Borrowed:
 @pytest.mark.slow
 def test_the_faithful_copy_matches_the_original_bit_for_bit(washout, faulty, trace_path,
                                                             reference, original):
-    with Evaluator(EvaluationSetup(washout, original, trace_path)) as ev:
+    with Evaluator(_setup(washout, original, trace_path)) as ev:
         fitness = [ev.evaluate(SPACE.to_params(x)).fitness for x in X]
     assert fitness == reference["fitness"]
     crash = [p > SURGE_LIMIT_M for p in reference["surge_peak_m"]]
@@ -296,6 +309,7 @@ _INTERRUPT_SCRIPT = """
 import os, signal, sys, threading, time
 from pathlib import Path
 from mcatune.evaluation.evaluate import EvaluationSetup
+from mcatune.evaluation.missing_cues import MissingCueSpec
 from mcatune.fmu.parameters import Parameter
 from mcatune.tuning.executor_config import executor_from_config
 from mcatune.tuning.executors import VectorSpec
@@ -304,7 +318,8 @@ from mcatune.tuning.space import SearchSpace
 if __name__ == "__main__":
     kind, washout, platform, trace = sys.argv[1:5]
     space = SearchSpace((Parameter("ta_scale_y", 0.0, 1.0, 0.5),))
-    spec = VectorSpec(EvaluationSetup(Path(washout), Path(platform), Path(trace)), space)
+    spec = VectorSpec(EvaluationSetup(Path(washout), Path(platform), Path(trace),
+                                      missing_cues=MissingCueSpec(reference="none")), space)
     ex = executor_from_config(kind, n_workers=2)
     warm = ex.map(spec, [[0.0], [0.1]])
     assert all(r.error is None for r in warm), warm
@@ -416,8 +431,8 @@ def test_evicted_evaluators_close_their_fmus(monkeypatch, washout, faulty, trace
     mine = set(extraction_folders(os.getpid()))
     n = processes.MAX_LOADED_SPECS + 2
     for k in range(n):  # specs that differ only in the head offset
-        setup = EvaluationSetup(washout, faulty("faithful"), trace_path,
-                                head_offset_m=(0.0, 0.0, 0.1 * k))
+        setup = _setup(washout, faulty("faithful"), trace_path,
+                       head_offset_m=(0.0, 0.0, 0.1 * k))
         loaded_object(VectorSpec(setup, SPACE))
     assert len(set(extraction_folders(os.getpid())) - mine) == 2 * processes.MAX_LOADED_SPECS
     processes.clear_loaded()
@@ -488,5 +503,5 @@ def test_xml_edits_of_names_causality_and_units_are_contract_errors(edit, tmp_pa
     fmu = build_faulty_fmu(tmp_path / "edited.fmu", "original", xml_replace=replace,
                            source=original)
     with pytest.raises(FmuError) as info:
-        Evaluator(EvaluationSetup(washout, fmu, trace_path))
+        Evaluator(_setup(washout, fmu, trace_path))
     assert str(fmu) in str(info.value) and expected in str(info.value)
