@@ -513,6 +513,24 @@ def test_combine_arithmetic():
     assert combine(table, ("NPC",), ("f_y",)) == table.loc["f_y", "NPC"]
 
 
+def test_combine_selects_by_label_as_loc_does_bit_for_bit():
+    """combine() takes the cells of a table by position (not .loc, ten times slower): for
+    subsets and reorderings of a full table (the verdict's gain shares), the same number as
+    the weighted mean and product of .loc's selection, bit for bit."""
+    from mcatune.evaluation.indicators import combine_array, weight_grid
+
+    table = _table()
+    w = {"f_y": 2.0, "NPC": 3.0, "w_z.AAS": 0.5}
+    for metrics, dofs in ((("NPC", "NAAD", "AAS"), MOTION),
+                          (("AAS", "NPC"), ("w_z", "f_x", "f_z")),
+                          (("ED",), ("f_y",)),
+                          (tuple(reversed(METRICS)), tuple(reversed(MOTION)))):
+        v = table.loc[list(dofs), list(metrics)].to_numpy(dtype=float)
+        for mode in ("additive", "multiplicative"):
+            want = combine_array(v, weight_grid(w, dofs, metrics), mode)
+            assert combine(table, metrics, dofs, weights=w, mode=mode) == want
+
+
 def test_combined_value_is_at_least_one_and_one_when_perfect():
     assert combine(_table()) >= 1.0
     perfect = indicator_table(np.column_stack([X] * 6), np.column_stack([X] * 6), DT)

@@ -608,8 +608,15 @@ def combine(
     ]
     if missing:
         raise ConfigError(f"indicator table lacks {', '.join(missing)}")
-    if table.index.tolist() == list(dofs) and table.columns.tolist() == list(metrics):
+    index, columns = table.index.tolist(), table.columns.tolist()
+    if index == list(dofs) and columns == list(metrics):
         values = table.to_numpy(dtype=float)  # the table as selected (no .loc: ~0.3 ms)
+    elif len(set(index)) == len(index) and len(set(columns)) == len(columns):
+        # the cells by position: the same values as .loc's selection, in a tenth of its
+        # time (1.28 ms a call at load 8; the verdict's gain shares combine 38 tables)
+        row, col = {k: i for i, k in enumerate(index)}, {k: j for j, k in enumerate(columns)}
+        values = table.to_numpy(dtype=float)[np.ix_([row[d] for d in dofs],
+                                                    [col[m] for m in metrics])]
     else:
         values = table.loc[list(dofs), list(metrics)].to_numpy(dtype=float)
     return combine_array(values, weight_grid(weights, dofs, metrics), mode)
