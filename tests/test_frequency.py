@@ -299,6 +299,15 @@ def test_the_evaluations_omct_penalty_is_the_reports(defaults, tmp_path):
         criteria_penalty(omct_model(TUNED, defaults=defaults), crit), rel=1e-12)
     inside = criteria_penalty(omct_model({}, tests=["pitch"], defaults=defaults), crit)
     assert inside == 0.0 and OmctPenalty(crit, defaults=defaults, tests=["pitch"])({}) == 0.0
+    from mcatune.frequency import felt_responses
+
+    sys_ = washout_linear_model(TUNED, defaults=defaults)
+    full = felt_responses(sys_, W, (0.1, -0.2, 0.9))
+    part = felt_responses(sys_, W, (0.1, -0.2, 0.9), channels=["f_x->f_x", "w_y->f_z",
+                                                               "w_z->w_z"])
+    assert sorted(part) == ["f_x->f_x", "w_y->f_z", "w_z->w_z"] and len(full) == 36
+    for k, v in part.items():
+        np.testing.assert_array_equal(v, full[k])
 
 
 def test_criteria_file_interpolates_in_log_frequency_and_checks_its_input(tmp_path):

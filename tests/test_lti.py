@@ -73,8 +73,9 @@ def test_frequency_response_equals_python_controls(washout):
 def test_the_block_frequency_response_is_one_dense_solve(washout):
     """The response by decoupled parts of A (state_blocks) equals C (jwI - A)^-1 B + D by one
     dense solve of all states, to 1e-12 of each channel's peak and 1e-10 relative where a
-    channel is above 1e-6 of its peak (as python-control's below; both are rounding); the parts are a partition of the states with no A entry between
-    two of them; a channel no part connects is exactly 0 in both."""
+    channel is above 1e-6 of its peak (as python-control's below; both are rounding); the
+    parts are a partition of the states with no A entry between two of them; a channel no
+    part connects is exactly 0 in both."""
     from mcatune.frequency.lti import state_blocks
 
     name, sys_ = washout

@@ -108,7 +108,8 @@ def washout_linear_model(params: Mapping[str, float] | None = None, *,
 
 
 def felt_responses(sys: LinearModel | Any, omega_rad_s: np.ndarray,
-                   head_offset_m: Sequence[float] = (0.0, 0.0, 0.0)) -> dict[str, np.ndarray]:
+                   head_offset_m: Sequence[float] = (0.0, 0.0, 0.0),
+                   channels: Sequence[str] | None = None) -> dict[str, np.ndarray]:
     """Vehicle motion -> motion felt at the head on an ideal platform, per channel.
 
     Keys ``"<in>-><out>"`` for every pair of :data:`~mcatune.conventions.MOTION` names (36),
@@ -116,7 +117,7 @@ def felt_responses(sys: LinearModel | Any, omega_rad_s: np.ndarray,
     (m/s^2, rad/s) to the felt deviation (specific force m/s^2, angular velocity rad/s,
     platform frame). ``sys`` is the washout's linear model (inputs ``f_x .. w_z``, outputs
     including ``x y z roll pitch yaw``): a :class:`~mcatune.frequency.lti.LinearModel` or
-    a named ``control.StateSpace``."""
+    a named ``control.StateSpace``. ``channels``: only these keys (the same values)."""
     sys = as_linear_model(sys)
     r = np.asarray(head_offset_m, dtype=float)
     if r.shape != (3,):
@@ -129,18 +130,26 @@ def felt_responses(sys: LinearModel | Any, omega_rad_s: np.ndarray,
     w = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
     s = 1j * w
     h = frequency_response(sys, w)
+    wanted = None if channels is None else set(channels)
     out: dict[str, np.ndarray] = {}
     for u in MOTION:
+        names = [n for n in MOTION if wanted is None or f"{u}->{n}" in wanted]
+        if not names:
+            continue
         j = ins.index(u)
         x, y, z, roll, pitch, yaw = (h[:, outs.index(n), j] for n in POSE)
         rates = [s * pitch, s * roll, s * yaw]
         al = [s * v for v in rates]
-        f = [
-            s * s * x - G * roll + al[1] * r[2] - al[2] * r[1],
-            s * s * y + G * pitch + al[2] * r[0] - al[0] * r[2],
-            s * s * z + al[0] * r[1] - al[1] * r[0],
-        ]
-        for name, v in zip(MOTION, f + rates, strict=True):
+        for name in names:
+            k = MOTION.index(name)
+            if k == 0:
+                v = s * s * x - G * roll + al[1] * r[2] - al[2] * r[1]
+            elif k == 1:
+                v = s * s * y + G * pitch + al[2] * r[0] - al[0] * r[2]
+            elif k == 2:
+                v = s * s * z + al[0] * r[1] - al[1] * r[0]
+            else:
+                v = rates[k - 3]
             out[f"{u}->{name}"] = v
     return out
 
@@ -166,9 +175,14 @@ def omct_responses(sys: LinearModel | Any, omega_rad_s: np.ndarray, *,
                    head_offset_m: Sequence[float] = (0.0, 0.0, 0.0),
                    gravity_in_rotation_tests: bool = False) -> dict[str, np.ndarray]:
     """One complex response per OMCT test (by id) at ``omega_rad_s``, ideal platform."""
-    felt = felt_responses(sys, omega_rad_s, head_offset_m)
+    sel = select_tests(tests)
+    channels = [f"{t.input}->{t.output}" for t in sel]
+    if gravity_in_rotation_tests:
+        channels += [f"{GRAVITY_COUPLING[t.input][0]}->{t.output}" for t in sel
+                     if t.input_kind == "angle" and t.input in GRAVITY_COUPLING]
+    felt = felt_responses(sys, omega_rad_s, head_offset_m, channels)
     return {t.id: omct_test_response(t, felt, omega_rad_s, gravity_in_rotation_tests)
-            for t in select_tests(tests)}
+            for t in sel}
 
 
 # -- gain and natural phase ---------------------------------------------------------------
