@@ -233,6 +233,11 @@ def test_the_reference_is_the_hand_scaled_baseline_of_the_start_set(fmus, tmp_pa
     with Evaluator(setup) as ev:
         r = ev.evaluate({"ra_scale_z": 0.1, "rhpf_wn_z": 5.0})
         assert ev.reference_set() == independent.parameters
+        # the verdict's baseline (the final re-runs) is that one, not bisected again
+        again = ev.hand_baseline(dict(start))
+        assert (again.scale, again.parameters, again.evaluations) == \
+            (independent.scale, independent.parameters, independent.evaluations)
+        assert again.result.fidelity == base_run.fidelity
     j = MOTION.index("w_z")
     ref_missed = _missed_by_hand(base_run.time_s, base_run.vehicle[:, j], base_run.felt[:, j],
                                  TH_W)

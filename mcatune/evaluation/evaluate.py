@@ -49,7 +49,12 @@ import numpy as np
 import pandas as pd
 
 from mcatune.errors import ConfigError, McatuneError
-from mcatune.evaluation.baseline import hand_scaled_baseline, meets_rules
+from mcatune.evaluation.baseline import (
+    HandBaseline,
+    hand_scaled_baseline,
+    meets_rules,
+    scale_names,
+)
 from mcatune.evaluation.certifier import EnvelopeCertifier
 from mcatune.evaluation.cues import FalseCueSpec, FalseCueUse, false_cues
 from mcatune.evaluation.envelope import EnvelopeCertificate, EnvelopeSpec
@@ -403,6 +408,7 @@ class Evaluator:
                                   f"model, and {setup.washout_fmu.name} has none: {exc}") from exc
         self._perceiver = None
         self._reference_set: dict[str, float] | None = None
+        self._baseline_found: tuple[float, int] | None = None
         self._finding_reference = False
         self._perceived_vehicle: dict[tuple[str, str], np.ndarray] = {}
         """The trace's perceived motion by (label, vestibular set), computed once (option B)."""
@@ -635,21 +641,43 @@ class Evaluator:
         there is none), or those defaults (``"defaults"``)."""
         if self._reference_set is None:
             setup = self.setup
-            defaults = dict(setup.fixed_parameters if setup.reference_defaults is None
-                            else setup.reference_defaults)
-            chosen = defaults
+            chosen = self._start_set()
             if setup.missing_cues.reference == "baseline":
                 self._finding_reference = True
                 try:
-                    found = hand_scaled_baseline(
-                        self.evaluate if len(self._replays) == 1 else self.evaluate_traces,
-                        defaults, meets_rules)
+                    found = self._bisect_baseline(chosen)
                 finally:
                     self._finding_reference = False
+                self._baseline_found = (found.scale, found.evaluations) if found else None
                 if found is not None:
                     chosen = found.parameters
             self._reference_set = chosen
         return dict(self._reference_set)
+
+    def _start_set(self) -> dict[str, float]:
+        setup = self.setup
+        return dict(setup.fixed_parameters if setup.reference_defaults is None
+                    else setup.reference_defaults)
+
+    def _bisect_baseline(self, defaults: Mapping[str, float]) -> HandBaseline | None:
+        return hand_scaled_baseline(
+            self.evaluate if len(self._replays) == 1 else self.evaluate_traces,
+            dict(defaults), meets_rules)
+
+    def hand_baseline(self, defaults: Mapping[str, float]) -> HandBaseline | None:
+        """The hand-scaled baseline of ``defaults`` (:mod:`mcatune.evaluation.baseline`);
+        when they are the missing-cue rule's start set, the one its reference found (the
+        same bisection, not run twice: its set evaluated once more, with the rule's
+        reference, as any other)."""
+        if (self.setup.missing_cues.reference != "baseline"
+                or dict(defaults) != self._start_set()):
+            return self._bisect_baseline(defaults)
+        params = self.reference_set()
+        if self._baseline_found is None:
+            return None
+        scale, count = self._baseline_found
+        result = (self.evaluate if len(self._replays) == 1 else self.evaluate_traces)(params)
+        return HandBaseline(scale, params, result, scale_names(list(defaults)), count)
 
     def _missing_reference(self, replay: _Replay, thresholds: Any
                            ) -> tuple[dict[str, MissingCue]] | None:

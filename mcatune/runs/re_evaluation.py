@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 
-from mcatune.evaluation.baseline import hand_scaled_baseline, meets_rules
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.fmu.processes import TaskResult, loaded_object
 
@@ -80,8 +79,7 @@ class _ReEvaluator:
         out: dict[str, Any] = {"limits": ev.workspace_limits,
                                "traces": {label: ev.traces[label] for label in ev.labels}}
         if float(x[0]) == BASELINE:
-            return {"baseline": hand_scaled_baseline(evaluate, dict(spec.defaults),
-                                                     meets_rules)}
+            return {"baseline": ev.hand_baseline(dict(spec.defaults))}
         if float(x[0]) == TUNED:
             tuned = dict(spec.tuned)
             out["result"] = evaluate(tuned)
