@@ -327,6 +327,44 @@ def shell_step_ns(fmu: Path, inputs: np.ndarray, input_names: list[str],
     return result
 
 
+def shell_step_runner(fmu: Path, inputs: np.ndarray, input_names: list[str],
+                      output_names: list[str], parameters: dict[str, float], h_s: float,
+                      folder: Path):
+    """A callable that runs the FMU over ``inputs`` once (as :func:`shell_step_ns` does)
+    and returns its CPU ns per communication step: the harness compiled and loaded once,
+    so that arms can take turns many times in one process (``folder`` keeps the files)."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    lib, so = _step_library(fmu, folder, False)
+    u = np.ascontiguousarray(inputs, dtype=float)
+    n_steps = len(u) - 1
+    out = np.zeros((n_steps + 1, len(output_names)))
+    p_names = ["solver_step_s", *parameters]
+    p_val = np.array([h_s, *parameters.values()], dtype=float)
+    ns = np.zeros(1)
+
+    def uvec(names):
+        return (ctypes.c_uint * len(names))(*[vr[n] for n in names])
+
+    def dptr(a):
+        return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+    args = (str(so).encode(), md.guid.encode(), len(p_names), uvec(p_names), dptr(p_val),
+            len(input_names), uvec(input_names), dptr(u), len(output_names),
+            uvec(output_names), dptr(out), n_steps, ctypes.c_double(h_s),
+            int(bool(md.coSimulation.canInterpolateInputs)), 1, dptr(ns))
+
+    def run() -> float:
+        if lib.step_runs(*args) != 0:
+            raise RuntimeError(f"{fmu.name}: the step harness failed")
+        return float(ns[0]) / n_steps
+
+    run.keep = (u, out, p_val, ns)  # the arrays the pointers point into
+    return run
+
+
 def shell_step_instructions(fmu: Path, inputs: np.ndarray, input_names: list[str],
                             output_names: list[str], parameters: dict[str, float],
                             h_s: float) -> float | None:

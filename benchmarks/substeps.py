@@ -17,12 +17,16 @@ builds of this tree ("after") against those of the exporter of git revision
 a child process), for the washout and the hexapod on the 90 s lap: per FMU, instructions
 per communication step (callgrind, load-independent), CPU ns per step and the calls of
 each generated function per step (``_bare_loop.shell_step_ns``: the FMU alone, driven from
-C as the evaluation's master loop drives it, arms taking turns, medians); per evaluation,
+C as the evaluation's master loop drives it; ``_bare_loop.shell_step_runner``: each arm's
+harness loaded once, ``--rounds`` runs of the lap taking turns, median and minimum); per
+evaluation,
 with the demo's objective terms (``evaluation.objective_setup``), the CPU time of the FMU
 stepping and of the whole evaluation (arms taking turns, medians); and the accuracy of each
-arm at 10 ms sub-steps against "before" at 1 ms RK4 sub-steps in both FMUs, for the washout
-defaults and the tuned set, on the lap and ``traces/aircraft_c172_turns_climb.csv``.
-Written to benchmarks/results/step_ops.json.
+arm at 10 ms sub-steps against RK4 builds (``BuildOptions(rk_order=4)``, this tree's
+exporter) at 1 ms sub-steps in both FMUs, for the washout defaults and the tuned set, on the
+lap and ``traces/aircraft_c172_turns_climb.csv``. Written to benchmarks/results/step_ops.json
+(``--output``). Session 32 (the kept Newton Jacobian): ``--baseline e893d5c~1 --output
+newton.json``.
 """
 
 from __future__ import annotations
@@ -38,7 +42,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _bare_loop import shell_step_instructions, shell_step_ns  # noqa: E402
+from _bare_loop import (  # noqa: E402
+    shell_step_instructions,
+    shell_step_ns,
+    shell_step_runner,
+)
 from _setups import (  # noqa: E402
     PARAMETER_SETS,
     RESULTS,
@@ -114,27 +122,31 @@ def ops(args) -> None:
     drive = {"washout": (u, WASHOUT_IN, TUNED),
              "hexapod": (first["outputs"][:, :6], HEXAPOD_IN, {})}
     per_fmu: dict[str, dict] = {a: {} for a in arms}
-    ns: dict[tuple[str, str], list[float]] = {}
-    for rnd in range(args.rounds):
-        for a, f in arms.items():
-            for k, (inp, names, params) in drive.items():
-                r = shell_step_ns(f[k], inp, names, _outputs(f[k]), params, CHEAP_S,
-                                  args.repeats)
-                ns.setdefault((a, k), []).append(r["step_ns"])
-                if rnd == 0:
-                    per_fmu[a][k] = {
-                        "calls_per_step": r["calls_per_step"],
-                        "instructions_per_step": shell_step_instructions(
-                            f[k], inp, names, _outputs(f[k]), params, CHEAP_S)}
+    runners = {}
+    for a, f in arms.items():
+        for k, (inp, names, params) in drive.items():
+            r = shell_step_ns(f[k], inp, names, _outputs(f[k]), params, CHEAP_S, 1)
+            per_fmu[a][k] = {
+                "calls_per_step": r["calls_per_step"],
+                "instructions_per_step": shell_step_instructions(
+                    f[k], inp, names, _outputs(f[k]), params, CHEAP_S)}
+            runners[(a, k)] = shell_step_runner(f[k], inp, names, _outputs(f[k]), params,
+                                                CHEAP_S, folder / "runners" / a / k)
+    ns: dict[tuple[str, str], list[float]] = {key: [] for key in runners}
+    for _ in range(args.rounds):  # one run of the lap per FMU and arm, taking turns
+        for key, run in runners.items():
+            ns[key].append(run())
     for (a, k), v in ns.items():
         per_fmu[a][k]["cpu_ns_per_step_median"] = statistics.median(v)
-        per_fmu[a][k]["cpu_ns_per_step_rounds"] = v
+        per_fmu[a][k]["cpu_ns_per_step_min"] = min(v)
     for k in drive:
         per_fmu.setdefault("after_over_before", {})[k] = {
             "instructions": per_fmu["after"][k]["instructions_per_step"]
             / per_fmu["before"][k]["instructions_per_step"],
             "cpu": per_fmu["after"][k]["cpu_ns_per_step_median"]
-            / per_fmu["before"][k]["cpu_ns_per_step_median"]}
+            / per_fmu["before"][k]["cpu_ns_per_step_median"],
+            "cpu_min": per_fmu["after"][k]["cpu_ns_per_step_min"]
+            / per_fmu["before"][k]["cpu_ns_per_step_min"]}
     figures["per_fmu"] = per_fmu
     evs = {a: Evaluator(objective_setup(f, lap, (CHEAP_S, CHEAP_S)), lap)
            for a, f in fmus.items()}
@@ -152,20 +164,23 @@ def ops(args) -> None:
         a: {"fmu_stepping_median": statistics.median(stepping[a]),
             "whole_median": statistics.median(whole[a])} for a in evs}
     accuracy_figures: dict[str, object] = {}
+    rk4 = {k: build_fmu(m, out_dir=folder / "rk4", options=BuildOptions(rk_order=4))
+           for k, m in OPS_MODELS.items()}
+    reference = Fmus(rk4["washout"], {"hexapod": rk4["hexapod"]})
     for name, trace in (("lap", lap), ("c172", load_trace(
             ROOT / "traces" / "aircraft_c172_turns_climb.csv"))):
-        with Evaluator(objective_setup(fmus["before"], trace, (FINE_S, FINE_S)), trace) as ref:
+        with Evaluator(objective_setup(reference, trace, (FINE_S, FINE_S)), trace) as ref:
             refs = {s: ref.evaluate(p) for s, p in PARAMETER_SETS.items()}
         for a, f in fmus.items():
             with Evaluator(objective_setup(f, trace, (CHEAP_S, CHEAP_S)), trace) as ev:
                 accuracy_figures.setdefault(name, {})[a] = {
                     s: accuracy(ev.evaluate(p), refs[s]) for s, p in PARAMETER_SETS.items()}
-    figures["accuracy_vs_before_1ms_rk4"] = accuracy_figures
+    figures["accuracy_vs_1ms_rk4"] = accuracy_figures
     for ev in evs.values():
         ev.close()
     figures["machine_after"] = machine()
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "step_ops.json").write_text(json.dumps(figures, indent=2) + "\n")
+    (RESULTS / args.output).write_text(json.dumps(figures, indent=2) + "\n")
     print(json.dumps(figures, indent=2))
 
 
@@ -176,7 +191,10 @@ def main() -> None:
     ap.add_argument("--section", choices=("substeps", "ops"), default="substeps")
     ap.add_argument("--baseline", default="690fc16~1",
                     help="ops: the git revision whose exporter builds the 'before' arm")
-    ap.add_argument("--rounds", type=int, default=5, help="ops: rounds of per-FMU timing")
+    ap.add_argument("--rounds", type=int, default=41,
+                    help="ops: runs of the lap per FMU and arm, taking turns")
+    ap.add_argument("--output", default="step_ops.json",
+                    help="ops: the file under benchmarks/results/ to write")
     args = ap.parse_args()
     if args.section == "ops":
         ops(args)
