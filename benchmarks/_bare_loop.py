@@ -8,14 +8,18 @@ calls each function in a tight loop (CPU time of the thread, inputs fixed: the p
 at their defaults, states and inputs small non-zero values) and sums what one step of the
 FMU needs at least:
 
-- RK4: the right-hand side 4 times, its state-independent part (``mdl_ode_pre``) once per
-  distinct time (3); RK2 (midpoint): 2 and 2;
+- RK4: the right-hand side 4 times, RK2 (midpoint): twice (the order the FMU was built
+  with, from its model description, unless given); its state-independent part
+  (``mdl_ode_pre``) once per sub-step where the shell interpolates it at the middle
+  (``W_INTERPOLATE``), else twice (issue 26);
 - the outputs once (``mdl_out``);
-- a model with an algebraic loop (the leg-space hexapod's forward kinematics): one Newton
-  iteration (``mdl_loop``: residual and Jacobian; the shell's 6x6 LU is left out).
+- a model with an algebraic loop (the leg-space hexapod's forward kinematics): one residual
+  (``mdl_residual``): the least a solve with the Jacobian kept from solve to solve needs
+  (session 32; before, one Newton iteration, ``mdl_loop``, was counted). The shell's
+  triangular solves are left out.
 
-What the FMUs spend beyond that is the shell (FMI calls, checks, the Newton iterations
-beyond the first), the master loop and the recording.
+What the FMUs spend beyond that is the shell (FMI calls, checks, the further residuals, a
+Jacobian and its LU now and then), the master loop and the recording.
 
 :func:`shell_step_ns` times the whole FMU instead, its shell included, as the evaluation's
 C master loop drives it (``mcatune/fmu/cosim_loop.c`` ``drive``: per step the inputs, their
@@ -121,16 +125,22 @@ def _library(fmu: Path, folder: Path) -> ctypes.CDLL:
     return lib
 
 
-def bare_step_ns(fmu: Path, rk_order: int = 4, calls: int = 100_000) -> dict[str, float]:
+def bare_step_ns(fmu: Path, rk_order: int | None = None, calls: int = 100_000
+                 ) -> dict[str, float]:
     """ns of CPU per call of each generated function of ``fmu`` and ``step_ns``: one step's
-    least arithmetic (module docstring), one sub-step per step."""
+    least arithmetic (module docstring), one sub-step per step; ``rk_order`` None: the
+    order the FMU was built with."""
     with tempfile.TemporaryDirectory(prefix="mcatune-bare-") as tmp:
         lib = _library(fmu, Path(tmp))
         per = {name: lib.bare_ns(name.encode(), calls)
                for name in ("ode", "ode_pre", "out", "loop", "residual")}
-    stages, distinct_times = (4, 3) if rk_order == 4 else (2, 2)
-    loop = per["loop"] if "N_Z 0\n" not in _config(fmu) else 0.0
-    step = stages * per["ode"] + distinct_times * per["ode_pre"] + per["out"] + loop
+    if rk_order is None:
+        rk_order = 2 if _rk_flag(fmu) else 4
+    config = _config(fmu)
+    stages = 4 if rk_order == 4 else 2
+    pre_calls = 1 if "W_INTERPOLATE 1" in config else 2
+    loop = per["residual"] if "N_Z 0\n" not in config else 0.0
+    step = stages * per["ode"] + pre_calls * per["ode_pre"] + per["out"] + loop
     return {**{f"{k}_ns": v for k, v in per.items()}, "algebraic_loop": loop > 0,
             "step_ns": step}
 

@@ -154,8 +154,8 @@ def objective_figures(fmus: dict, trace, repeats: int) -> dict[str, object]:
                 ev.evaluate(TUNED)
                 whole.append(time.thread_time() - c0)
                 phases.append(phased(ev, TUNED))
-        floor_ns = {"washout": bare_step_ns(variant.washout, rk),
-                    "hexapod": bare_step_ns(variant.platforms["hexapod"], rk)}
+        floor_ns = {"washout": bare_step_ns(variant.washout),  # the order it was built with
+                    "hexapod": bare_step_ns(variant.platforms["hexapod"])}
         steps = trace.n_samples - 1
         floor_ms = 1e-6 * steps * sum(f["step_ns"] for f in floor_ns.values())
         cpu_ms = {k: 1e3 * med(x[k] for x in phases) for k in phases[0]}
