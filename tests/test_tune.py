@@ -241,6 +241,10 @@ def test_objectives_select_and_violation_column_from_the_config(trace_path, tmp_
     assert cfg.select == "knee" and cfg.violation_column == "constraint_violation"
     cfg = TuneConfig.from_tables(_config(trace_path, tmp_path, workspace={"mode": "penalty"},
                                        false_cues={"mode": "penalty"}, optimizer=penalty))
+    assert cfg.violation_column == "constraint_violation"  # the missing-cue rule is one
+    cfg = TuneConfig.from_tables(_config(trace_path, tmp_path, workspace={"mode": "penalty"},
+                                       false_cues={"mode": "penalty"},
+                                       missing_cues={"mode": "off"}, optimizer=penalty))
     assert cfg.violation_column is None  # no rule is a constraint: every row feasible
 
 
@@ -291,6 +295,11 @@ def test_a_crashed_vector_is_recorded_as_such_and_not_evaluated_again_on_resume(
     assert a.loc[~crashed, "failure"].isna().all()  # empty for a success
     assert a.loc[~crashed, "param:ta_scale_y"].max() < a.loc[crashed, "param:ta_scale_y"].min()
     assert first.state("montecarlo")["failures"] == {"crash": int(crashed.sum())}
+    # the start set (ta_scale_y at its default 0.5) crashes too, and with it the missing-cue
+    # rule's reference: the run says so and judges against the allowance alone, instead
+    # of failing every candidate at its worker's first evaluation
+    assert any("missing-cue rule's reference" in n and "SIGSEGV" in n
+               for n in first.summary.notes)
 
     first_crash = int(np.argmax(crashed.to_numpy()))
     stop_at = first_crash + 2  # interrupt after the first crashed row is on disk

@@ -20,6 +20,7 @@ from mcatune.conventions import POSE, G
 from mcatune.errors import ConfigError
 from mcatune.evaluation.cues import FalseCueSpec
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
+from mcatune.evaluation.missing_cues import MissingCueSpec
 from mcatune.evaluation.workspace import (
     POSE_LIMIT_TOLERANCE,
     RECORD_KEYS,
@@ -75,10 +76,12 @@ def _start(fmu: Path, *names: str) -> list[float]:
 
 
 def _evaluate(fmus, trace_path, params, platform="hexapod", mapping=None, **workspace):
-    # The workspace rule alone: the false-cue rule (on by default) is checked in test_cues.
+    # The workspace rule alone: the false-cue and missing-cue rules (on by default) are
+    # checked in test_cues and test_missing_cues.
     setup = EvaluationSetup(fmus["washout"], fmus[platform], trace_path,
                             platform_mapping=mapping, workspace=WorkspaceSpec(**workspace),
-                            false_cues=FalseCueSpec(mode="off"))
+                            false_cues=FalseCueSpec(mode="off"),
+                            missing_cues=MissingCueSpec(mode="off"))
     with Evaluator(setup) as ev:
         return ev.evaluate(params), ev
 

@@ -473,10 +473,11 @@ def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: Se
     sets every optimizer starts from; ``extra``: more summary entries (``warm_start``,
     ``continued``)."""
     info = {"traces": _trace_info(config.traces), "validation": _trace_info(config.validation)}
-    spec = VectorSpec(setup, space, KEEP)
     text = config_text
     per_optimizer: dict[str, dict[str, Any]] = {}
     with executor_for(config) as executor:
+        setup, reference_note = probe_missing_reference(setup, space, executor)
+        spec = VectorSpec(setup, space, KEEP)
         for name in config.optimizers:
             budget = (Budget(int(budgets[name]), None) if budgets and name in budgets
                       else Budget(config.max_evaluations, config.max_time_s))
@@ -491,7 +492,7 @@ def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: Se
                                             best["parameters"])
         if hasattr(executor, "close_later"):  # they exit while the verdict is computed
             executor.close_later()  # (Run.execute waits for them: finish_stopping)
-    notes = _final_notes(final, best["fitness"])
+    notes = [*_final_notes(final, best["fitness"]), *([reference_note] if reference_note else [])]
     return RunSummary.model_validate({
         "name": config.name,
         "best_optimizer": best_name,
@@ -524,6 +525,30 @@ def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: Se
         },
         **{k: v for k, v in (extra or {}).items() if v is not None},
     }), re_runs
+
+
+def probe_missing_reference(setup: EvaluationSetup, space: SearchSpace, executor: Any
+                            ) -> tuple[EvaluationSetup, str | None]:
+    """Evaluate the start set once through ``executor`` before the optimizers, which makes
+    its worker find the missing-cue rule's reference (the hand-scaled baseline; every
+    worker finds it at its first evaluation). When that fails (a vendor FMU that crashes
+    or errs on the start set or the baseline's bisection), every candidate would fail
+    with it: the run then judges missing cues against ``allowed_s`` alone (``reference =
+    "none"``), and says so (the returned note, kept in the summary's notes)."""
+    rule = setup.missing_cues
+    if rule.mode == "off" or rule.reference == "none":
+        return setup, None
+    import numpy as np
+
+    x = np.array([[p.default for p in space.parameters]], dtype=float)
+    (probe,) = executor.map(VectorSpec(setup, space, KEEP), x)
+    if probe.error is None:
+        return setup, None
+    note = (f"the missing-cue rule's reference (the {rule.reference} of the start set) "
+            f"could not be evaluated ({probe.failure or 'error'}: {probe.error}); missing "
+            f"cues were judged against allowed_s = {rule.allowed_s:g} s alone")
+    return dataclasses.replace(setup, missing_cues=rule.model_copy(
+        update={"reference": "none"})), note
 
 
 def _none_if_nan(v: Any) -> Any:
