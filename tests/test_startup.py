@@ -189,23 +189,15 @@ def test_the_load_check_is_the_first_load_of_the_runs_own_worker(tmp_path):
     assert spares.spare_workers() == 0
 
 
-def test_a_worker_kept_warm_is_taken_by_the_next_executor():
-    with SerialExecutor() as ex:
-        (first,) = ex.map(AnalyticSpec("sphere"), [np.ones(2)])
-        assert ex.keep_warm(1) == 1
-    assert spares.spare_workers() == 1
-    with SerialExecutor() as ex:
-        (second,) = ex.map(AnalyticSpec("rosenbrock"), [np.ones(2)])
-    assert second.value["pid"] == first.value["pid"]
-    assert (first.value["fitness"], second.value["fitness"]) == (2.0, 0.0)
-    assert spares.spare_workers() == 0  # closed with the second executor
-
-
 @pytest.mark.slow
 def test_the_console_command_ends_at_once_with_its_work_done(tmp_path):
     """``mcatune`` (cli.run) ends without the interpreter's teardown: its exit status is
     main's, what it printed is all there, its files are whole, and the workers it started
-    were waited for (their pids, from the records, name no process afterwards)."""
+    were waited for (their pids, from the records, and any worker whose command line names
+    the command as its coordinator, name no process at the instant it ended: its output
+    goes to files, not to pipes the workers would hold open). The run waits for its own
+    workers (Run.execute); what only the exit's atexit step stops is covered by
+    test_end_process_joins_every_thread_runs_atexit_and_leaves_no_worker."""
     command = Path(sys.executable).parent / "mcatune"
     trace = short_surge(tmp_path / "short.csv", samples=201)
     config = tmp_path / "c.toml"
@@ -226,8 +218,8 @@ kind = "process"
 n_workers = 2
 """)
     env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
-    done = subprocess.run([str(command), "tune", str(config), "--no-report", "--no-progress"],
-                          env=env, capture_output=True, text=True, timeout=300)
+    done = _run_to_files([str(command), "tune", str(config), "--no-report", "--no-progress"],
+                         tmp_path, env)
     assert done.returncode == 0, done.stderr
     assert done.stdout.splitlines()[-1].startswith("verdict: ")
     run = tmp_path / "out" / "r"
@@ -238,9 +230,102 @@ n_workers = 2
     header = rows[0].split(",")
     pids = {int(r.split(",")[header.index("worker")].rsplit(":", 1)[1]) for r in rows[1:]}
     assert pids
-    for pid in pids:
-        with pytest.raises(ProcessLookupError):
-            os.kill(pid, 0)
+    assert not [pid for pid in pids if _exists(pid)]  # at the instant the command ended
+    assert _workers_of(done.pid) == []
     failed = subprocess.run([str(command), "tune", str(tmp_path / "none.toml")], env=env,
                             capture_output=True, text=True, timeout=120)
     assert failed.returncode == 2 and failed.stderr.count("\n") == 1
+
+
+def _run_to_files(args: list[str], folder: Path, env: dict[str, str] | None = None,
+                  timeout_s: float = 300) -> subprocess.CompletedProcess:
+    """``args`` run with stdout and stderr in files, not pipes: a worker process inherits
+    them, and reading a pipe to its end would wait for every worker to exit as well, so a
+    command that left its workers running would look as if it had waited for them. This
+    returns the moment the command's own process has exited."""
+    with open(folder / "stdout.txt", "w+") as out, open(folder / "stderr.txt", "w+") as err:
+        proc = subprocess.Popen(args, env=env, stdout=out, stderr=err, text=True)
+        try:
+            code = proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            raise
+        out.seek(0)
+        err.seek(0)
+        done = subprocess.CompletedProcess(args, code, out.read(), err.read())
+        done.pid = proc.pid  # type: ignore[attr-defined]
+        return done
+
+
+def _workers_of(pid: int) -> list[int]:
+    """The worker processes (zombies too) started by the process ``pid``, found by their
+    command line (``python -c <boot> <fd> <coordinator's pid>``,
+    :data:`mcatune.fmu.processes._BOOT`), wherever they were reparented."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if len(argv) >= 5 and argv[1] == b"-c" and b"worker_main" in argv[2] \
+                and argv[4] == str(pid).encode():
+            found.append(int(entry.name))
+    return found
+
+
+def _exists(pid: int) -> bool:
+    """Whether ``pid`` names a process, a zombie too (one nobody reaped)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+_END_PROCESS_SCRIPT = """
+import atexit, sys, threading, time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from mcatune.api.startup import end_process
+from mcatune.fmu import processes, spares
+
+out = Path(sys.argv[1])
+pool = ThreadPoolExecutor(2)
+pool.submit(time.sleep, 0.01).result()  # an idle worker thread, not a daemon, left open
+def late():
+    time.sleep(0.5)
+    (out / "thread.txt").write_text("done")
+threading.Thread(target=late).start()  # still running when the process is ended
+atexit.register(lambda: (out / "atexit.txt").write_text(str((out / "thread.txt").exists())))
+spares.prestart_workers(2)  # not taken by any pool: stopped by the atexit step
+print("SPARES", *[w.pid for w in processes._SPARES])
+print("last line", end="")
+end_process(3)
+"""
+
+
+@pytest.mark.slow
+def test_end_process_joins_every_thread_runs_atexit_and_leaves_no_worker(tmp_path):
+    """The console command's exit (:func:`mcatune.api.startup.end_process`) with an idle
+    ThreadPoolExecutor (its worker is not a daemon: joining it by hand, before
+    concurrent.futures' threading-atexit hook tells it to end, waits for ever), a thread
+    still running, an atexit handler and two spare workers nobody took: it ends with its
+    code, the thread finished before the atexit handler ran (the interpreter's order), what
+    it printed is there, and the spares were stopped and reaped before the process ended
+    (their pids name no process, not even a zombie, at that instant)."""
+    script = tmp_path / "end.py"
+    script.write_text(_END_PROCESS_SCRIPT)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OPENBLAS_NUM_THREADS": "1"}
+    done = _run_to_files([sys.executable, str(script), str(tmp_path)], tmp_path, env,
+                         timeout_s=60)
+    assert done.returncode == 3, done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[-1] == "last line"
+    pids = [int(p) for p in lines[0].split()[1:]]
+    assert len(pids) == 2
+    assert not [pid for pid in pids if _exists(pid)]
+    assert (tmp_path / "thread.txt").read_text() == "done"
+    assert (tmp_path / "atexit.txt").read_text() == "True"

@@ -57,7 +57,11 @@ def end_process(code: int) -> NoReturn:
     interpreter's teardown.
 
     What the teardown does that matters is done first, in its order: the threads that are
-    not daemons are joined (a record's background fsync), the atexit handlers run (the
+    not daemons are joined the way the interpreter joins them, by ``threading._shutdown``
+    (the ``threading._register_atexit`` hooks first, so that an idle
+    ``concurrent.futures.ThreadPoolExecutor`` worker is told to end instead of being waited
+    for for ever; then every non-daemon thread, also those started meanwhile: a record's
+    background fsync), the atexit handlers run (the
     workers asked to stop are waited for and reaped, their FMU folders and the temporary
     folders removed: ``weakref.finalize`` runs there too, logging is flushed), then
     stdout and stderr are flushed. What is skipped is freeing every module's objects one
@@ -69,12 +73,9 @@ def end_process(code: int) -> NoReturn:
     (:func:`mcatune.cli.run`); :func:`mcatune.cli.main` returns its code to a caller."""
     import atexit
     import sys
-    import threading
 
     try:
-        for thread in threading.enumerate():
-            if thread is not threading.main_thread() and not thread.daemon:
-                thread.join()
+        _join_threads()
         atexit._run_exitfuncs()
     finally:
         for stream in (sys.stdout, sys.stderr):
@@ -83,3 +84,26 @@ def end_process(code: int) -> NoReturn:
             except (OSError, ValueError):  # a closed pipe (| head), a closed stream
                 pass
         os._exit(code if isinstance(code, int) and 0 <= code <= 255 else 1)
+
+
+def _join_threads() -> None:
+    """Join the non-daemon threads as the interpreter's exit does (Py_FinalizeEx calls
+    ``threading._shutdown`` before the atexit handlers). It is private, so where a Python
+    lacks it (or this is not the main thread, which it would not join from) the same
+    steps by hand: the threading atexit hooks (concurrent.futures' tells its idle workers
+    to end), then each non-daemon thread until none is left."""
+    import threading
+
+    shutdown = getattr(threading, "_shutdown", None)
+    if shutdown is not None and threading.current_thread() is threading.main_thread():
+        shutdown()
+        return
+    for hook in reversed(getattr(threading, "_threading_atexits", ())):
+        hook()
+    while True:
+        left = [t for t in threading.enumerate() if t is not threading.current_thread()
+                and t is not threading.main_thread() and not t.daemon and t.is_alive()]
+        if not left:
+            return
+        for thread in left:
+            thread.join()
