@@ -697,18 +697,6 @@ class WorkerPool:
         """The pids of the live worker processes."""
         return [w.pid for w in self.workers]
 
-    def release_idle(self, n: int) -> int:
-        """Hand up to ``n`` idle workers to the spares (:mod:`mcatune.fmu.spares`), for the
-        next pool of this process to take warm (booted, modules imported) instead of
-        starting its own: e.g. the run's report re-evaluation right after its tuning. How
-        many were handed over."""
-        idle = [w for w in self.workers if not w.busy][:max(0, n)]
-        for w in idle:
-            self.workers.remove(w)
-            w.fingerprint = _fingerprint()
-            _SPARES.append(w)
-        return len(idle)
-
     def close(self) -> None:
         """Stop the workers (idempotent; also done when the pool is garbage)."""
         self._finalizer()

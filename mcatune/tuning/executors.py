@@ -83,12 +83,6 @@ class _PoolExecutor(Executor):
         rows = [np.asarray(x, dtype=float) for x in X]
         return self._pool.run(spec, rows, self.timeout, on_result)
 
-    def keep_warm(self, n: int = 1) -> int:
-        """Leave up to ``n`` idle workers running when this executor closes, for the next
-        executor of this process to take (:meth:`~mcatune.fmu.processes.WorkerPool.
-        release_idle`); how many."""
-        return self._pool.release_idle(n)
-
     def close_later(self) -> None:
         """Ask the workers to stop without waiting for them
         (:meth:`~mcatune.fmu.processes.WorkerPool.stop_later`;
