@@ -212,7 +212,14 @@ def test_a_parameter_dependent_crash_fails_exactly_those_sets(kind, request, was
 def test_a_crash_after_n_steps_fails_that_task_and_the_run_goes_on(kind, request, washout,
                                                                    faulty, trace_path,
                                                                    reference):
-    """The FMU segfaults in its process's 751st step: the 3rd evaluation of each worker."""
+    """The FMU segfaults in its process's 751st step: the 3rd evaluation of each worker.
+
+    Per worker process: at most two successes, at most one crash (it is its last task),
+    and a process that crashed had made its two successes. In the order of the rows for
+    the local executors (they send rows in order and do not retry), not for dask: it runs
+    a crashed row once more, on the other dask worker, whose process may have evaluated
+    later rows by then (its crash then comes before its successes in row order; under
+    load the scheduler also puts a row on a busy worker now and then)."""
     spec = _spec(washout, faulty("crash_after"), trace_path)
     safe = np.zeros((6, 1))
     ref = reference["fitness"][0]
@@ -226,8 +233,12 @@ def test_a_crash_after_n_steps_fails_that_task_and_the_run_goes_on(kind, request
         per_worker[_pid(r)].append(r.error)
         assert (r.error is None and r.value["fitness"] == ref) or \
             r.error == "worker crashed with SIGSEGV"
-    assert all(errors.count(None) <= 2 for errors in per_worker.values())
-    assert all(e is not None for errors in per_worker.values() for e in errors[2:])
+    for errors in per_worker.values():
+        crashes = len(errors) - errors.count(None)
+        assert crashes <= 1 and errors.count(None) == (2 if crashes else errors.count(None))
+        assert errors.count(None) <= 2
+    if kind != "dask":
+        assert all(e is not None for errors in per_worker.values() for e in errors[2:])
     if kind == "serial":
         assert [r.error is None for r in results] == [True, True, False, True, True, False]
     if started is not None:  # each crashed worker was replaced by a new one
