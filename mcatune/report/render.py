@@ -294,16 +294,22 @@ class _Helper:
         if not self.alive:
             return False
         if pngs is not None:
-            try:
-                self.conn.send(("images", pngs))
-            except OSError:
-                self.stop()
-                return False
+            # The helper says when its PDF waits for the figures (or that it failed): the
+            # figures (~1.3 MB) are sent only then, so no send waits on a stuck helper.
             message = self._recv(HELPER_TIMEOUT_S)
             if message in (None, _NOTHING):
                 return False
-            if message[0] == "pdf-written":
-                return True
+            if message[0] == "ready":
+                try:
+                    self.conn.send(("images", pngs))
+                except OSError:
+                    self.stop()
+                    return False
+                message = self._recv(HELPER_TIMEOUT_S)
+                if message in (None, _NOTHING):
+                    return False
+                if message[0] == "pdf-written":
+                    return True
         try:
             self.conn.send(("pdf", html, str(pdf_path), chosen_by))
         except OSError:
@@ -368,7 +374,7 @@ def _helper_main(conn: Connection, jobs: Sequence[FigureJob], pdf: bool = True) 
 
         while True:
             message = conn.recv()
-            if message[0] == "images":  # of a page laid out ahead that failed early
+            if message[0] == "images":  # not expected: a page laid out ahead asks for them
                 continue
             if message[0] == "layout":
                 conn.send(("pdf-written",) if _write_ahead(conn, *message[1:])
@@ -391,9 +397,9 @@ def _helper_main(conn: Connection, jobs: Sequence[FigureJob], pdf: bool = True) 
 def _write_ahead(conn: Connection, html: str, sizes: Sequence[tuple[str, tuple[int, int]]],
                  path: str, chosen_by: str | None) -> bool:
     """In the helper: lay out and write the PDF of ``html`` (figure ``i`` at ``src``
-    ``PLACEHOLDER_SRC<i>``, of ``sizes[i]``) while the parent draws, then fill in the
-    figures it sends (``("images", {key: png})``); whether the PDF was written. An
-    "exit" from the parent ends the helper."""
+    ``PLACEHOLDER_SRC<i>``, of ``sizes[i]``) while the parent draws, then say "ready" and
+    fill in the figures it sends (``("images", {key: png})``); whether the PDF was
+    written. An "exit" from the parent ends the helper."""
     import base64
 
     placeholders = {}
@@ -403,6 +409,7 @@ def _write_ahead(conn: Connection, html: str, sizes: Sequence[tuple[str, tuple[i
         html = html.replace(f'src="{PLACEHOLDER_SRC}{i}"', f'src="data:image/png;base64,{data}"')
 
     def wait_images() -> dict[str, bytes] | None:
+        conn.send(("ready",))
         message = conn.recv()
         if message[0] == "exit":
             raise SystemExit(0)
