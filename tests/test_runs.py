@@ -346,3 +346,76 @@ def test_without_optimizer_names_the_measured_default_is_chosen_and_recorded(
         .optimizers == (method,)
     tables["optimizer"] = {"names": ["montecarlo"], "max_evaluations": budget}
     assert Run.check(TuneConfig.from_tables(tables))[2].optimizers == ("montecarlo",)
+
+
+def _enveloped(trace_path: Path, out: Path, tmp_path: Path, name: str) -> TuneConfig:
+    """A short serial run whose verdict needs the baseline and the envelope confirmation
+    (the envelope: the trace's own ranges)."""
+    tables = _tables(trace_path, out, name)
+    tables["envelope"] = {"traces": [str(trace_path)]}
+    return TuneConfig.from_tables(tables, base_dir=tmp_path)
+
+
+def test_a_verdict_written_later_is_the_one_written_at_once(trace_path, tmp_path):
+    """``execute(verdict=False)`` re-runs the two sets for the summary without the
+    baseline and the envelope confirmation; ``Run.verdict`` finds them later: the same
+    level, the same lines with the same figures and the same baseline as the run of the
+    same config judged at once."""
+    out = tmp_path / "out"
+    at_once = Run.start(_enveloped(trace_path, out, tmp_path, "a")).execute(progress=False)
+    later = Run.start(_enveloped(trace_path, out, tmp_path, "b")).execute(progress=False,
+                                                                          verdict=False)
+    assert later.summary.verdict is None and later.summary.baseline is None
+    assert later.summary.best_parameters == at_once.summary.best_parameters
+    assert later.summary.per_trace == at_once.summary.per_trace  # the summary's figures
+    assert at_once.summary.baseline is not None
+    verdict = Run.open(later.directory).verdict()
+    assert verdict == at_once.summary.verdict.model_dump()
+    assert verdict["lines"]
+    assert Run.open(later.directory).summary.baseline == at_once.summary.baseline
+
+
+def test_re_runs_stand_in_only_for_their_own_setup_sets_and_baseline(trace_path, tmp_path,
+                                                                      finished):
+    """The final re-runs (:class:`ReEvaluated`) are used by a verdict only for the same
+    setup, the same two sets and, for the tuning traces, with the baseline and the
+    envelope confirmation; without them (``verdict=False``) they are the same two
+    evaluations. ``collect`` given another setup's re-runs re-evaluates its own."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from mcatune.runs.re_evaluation import re_evaluate
+    from mcatune.runs.tune import prepare
+    from mcatune.tuning.executors import SerialExecutor
+
+    cfg = _enveloped(trace_path, tmp_path / "out", tmp_path, "s")
+    setup, space = prepare(cfg)
+    defaults = space.to_params(np.array([p.default for p in space.parameters], dtype=float))
+    tuned = {**defaults, "ta_scale_y": 0.3}
+    with SerialExecutor() as ex:
+        full = re_evaluate(ex, setup, defaults, tuned, True)
+        bare = re_evaluate(ex, setup, defaults, tuned, False)
+    assert bare.baseline is None and bare.tuned.value["confirmed"] is None
+    assert full.baseline.value["baseline"] is not None
+    assert full.tuned.value["confirmed"] is not None
+    for a, b in ((bare.defaults, full.defaults), (bare.tuned, full.tuned)):
+        assert a.value["result"].fitness == b.value["result"].fitness
+    assert full.matches(setup, defaults, tuned, True) and full.matches(setup, defaults, tuned)
+    assert bare.matches(setup, defaults, tuned, False)
+    assert not bare.matches(setup, defaults, tuned, True)
+    assert not full.matches(setup, tuned, tuned, True)  # other defaults
+    assert not full.matches(setup, defaults, defaults, True)  # another tuned set
+    other = replace(setup, head_offset_m=(0.3, 0.2, 1.0))
+    assert not full.matches(other, defaults, tuned, True)
+
+    run = Run.open(finished)
+    own_setup, _, _ = run.check(run.config)
+    data = collect(run)
+    foreign_setup = replace(own_setup, head_offset_m=(0.3, 0.2, 1.0))
+    with SerialExecutor() as ex:
+        foreign = re_evaluate(ex, foreign_setup, data.default_params, data.tuned_params, True)
+    assert foreign.tuned.value["result"].fitness != data.after.fitness  # a real difference
+    given = collect(run, {"tuning": foreign})
+    assert given.after.fitness == data.after.fitness
+    assert given.before.fitness == data.before.fitness

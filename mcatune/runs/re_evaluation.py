@@ -15,6 +15,9 @@ run keeps what they return (:class:`ReEvaluated`, the full results, signals incl
 hands it to the verdict (:func:`mcatune.runs.results.collect`), which uses it only for the
 same setup and the same two parameter sets (:meth:`ReEvaluated.matches`); else it
 re-evaluates in a worker of its own, as a report of a run read back from its folder does.
+A run executed with ``verdict=False`` re-runs only the two sets (the summary's figures):
+the baseline and the confirmation are the verdict's, found when it is computed later
+(:meth:`mcatune.runs.run.Run.verdict`), from the same evaluations.
 """
 
 from __future__ import annotations
@@ -105,12 +108,15 @@ class ReEvaluated:
         return (self.defaults, self.tuned) + ((self.baseline,) if self.baseline else ())
 
     def matches(self, setup: EvaluationSetup, defaults: Mapping[str, float],
-                tuned: Mapping[str, float]) -> bool:
+                tuned: Mapping[str, float], baseline: bool | None = None) -> bool:
         """Whether these are the re-runs of ``setup`` with these two sets, every task
-        succeeded."""
+        succeeded, and (``baseline`` given) with the hand-scaled baseline and the envelope
+        confirmation or without them: re-runs made without (a run executed with
+        ``verdict=False``) do not stand in for a verdict's that needs them."""
         return (all(r.error is None for r in self.results)
                 and self.spec.setup == setup and self.spec.defaults == _items(defaults)
-                and self.spec.tuned == _items(tuned))
+                and self.spec.tuned == _items(tuned)
+                and (baseline is None or self.spec.baseline == bool(baseline)))
 
 
 def re_evaluate(executor: Any, setup: EvaluationSetup, defaults: Mapping[str, float],

@@ -374,7 +374,7 @@ def _re_evaluate(setup: EvaluationSetup, defaults: dict[str, float], tuned: dict
     tuned)}`` as the run combines them, the platform's limits and, on the tuning traces,
     the hand-scaled baseline and the tuned set's envelope certificate confirmed by
     simulation (None without ``[envelope]``), and whether they were the run's own."""
-    reused = done is not None and done.matches(setup, defaults, tuned)
+    reused = done is not None and done.matches(setup, defaults, tuned, role == "tuning")
     if done is None or not reused:
         duration_s = sum(t.load(quiet=True).duration_s for t in setup.traces)
         limit_s = REPORT_TIMEOUT_FACTOR * default_timeout_s(duration_s)

@@ -356,8 +356,9 @@ class Run:
         is under way), write the summary, then compute the verdict and add it to the
         summary (:meth:`refresh_verdict`; a failure there is a VerdictWarning, the run is
         finished all the same). ``verdict=False`` leaves it for later (:meth:`verdict`
-        computes it when asked): for batches of runs nobody reads one by one. Returns the
-        run (``run.best``, ``run.summary``)."""
+        computes it when asked): for batches of runs nobody reads one by one; such a run
+        does not find the hand-scaled baseline nor confirm the envelope certificate
+        (only the verdict uses them). Returns the run (``run.best``, ``run.summary``)."""
         if self.finished:
             raise RunError(f"run {self.name} finished ({self.summary_path}); "
                            "a finished run is never overwritten")
@@ -373,7 +374,8 @@ class Run:
                 warm_start=None if warm is None else continuation.warm_start_vectors(
                     warm, space.names),
                 extra={"warm_start": continuation.warm_start_summary(warm),
-                       "continued": continuation.summary_entry(self.directory)})
+                       "continued": continuation.summary_entry(self.directory)},
+                verdict=verdict)
             summary.write(self.summary_path)
         except OSError as exc:
             if exc.errno not in STORAGE_ERRORS:

@@ -461,7 +461,7 @@ def _trace_info(specs: Sequence[TraceSpec]) -> list[dict[str, Any]]:
 def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: SearchSpace,
             progress: bool = True, *, config_text: str,
             budgets: Mapping[str, int] | None = None, warm_start: Any = None,
-            extra: Mapping[str, Any] | None = None
+            extra: Mapping[str, Any] | None = None, verdict: bool = True
             ) -> tuple[RunSummary, dict[str, ReEvaluated]]:
     """The optimizers of a checked run whose folder exists
     (:meth:`mcatune.runs.run.Run.execute`), then the defaults and the tuned set re-run on
@@ -471,7 +471,8 @@ def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: Se
     keeps; ``budgets``: per optimizer, an evaluation budget that replaces the config's (a
     continuation, :mod:`mcatune.runs.continuation`); ``warm_start``: a (k, dim) array of
     sets every optimizer starts from; ``extra``: more summary entries (``warm_start``,
-    ``continued``)."""
+    ``continued``); ``verdict=False``: the re-runs without the baseline and the envelope
+    confirmation, which only the verdict needs (it finds them when it is computed)."""
     info = {"traces": _trace_info(config.traces), "validation": _trace_info(config.validation)}
     text = config_text
     per_optimizer: dict[str, dict[str, Any]] = {}
@@ -489,7 +490,7 @@ def execute(config: TuneConfig, run_dir: Path, setup: EvaluationSetup, space: Se
         best_name = min(ok, key=lambda n: ok[n]["fitness"])
         best = per_optimizer[best_name]
         final, re_runs = _final_evaluations(config, setup, space, executor,
-                                            best["parameters"])
+                                            best["parameters"], verdict)
         if hasattr(executor, "close_later"):  # they exit while the verdict is computed
             executor.close_later()  # (Run.execute waits for them: finish_stopping)
     notes = [*_final_notes(final, best["fitness"]), *([reference_note] if reference_note else [])]
@@ -580,7 +581,7 @@ def _figures(result: Any, labels: Sequence[str]) -> dict[str, Any]:
 
 
 def _final_evaluations(config: TuneConfig, setup: EvaluationSetup, space: SearchSpace,
-                       executor: Any, tuned: Mapping[str, float]
+                       executor: Any, tuned: Mapping[str, float], verdict: bool = True
                        ) -> tuple[dict[str, Any], dict[str, ReEvaluated]]:
     """The washout defaults (free parameters at their defaults, the others as the config
     fixes them) and the tuned set, re-run on the tuning traces and on the validation
@@ -596,7 +597,8 @@ def _final_evaluations(config: TuneConfig, setup: EvaluationSetup, space: Search
     for role, s in (("tuning", setup), ("validation", validation_setup(config, setup))):
         if s is None:
             continue
-        done = re_runs[role] = re_evaluate(executor, s, defaults, best, role == "tuning")
+        done = re_runs[role] = re_evaluate(executor, s, defaults, best,
+                                           verdict and role == "tuning")
         out[role] = {which: _figures(_kept(r), s.labels)
                      for which, r in (("defaults", done.defaults), ("tuned", done.tuned))}
     return out, re_runs
