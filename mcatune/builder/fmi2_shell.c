@@ -337,11 +337,15 @@ static int solve_loop(Instance *c) {
         if (isfinite(nrm) && nrm <= LOOP_TOL * scale) goto converged;
         theta = prev > 0.0 ? nrm / prev : 0.0;
         if (!isfinite(nrm) || theta > LOOP_SLOW) {
-            /* slow or diverging: a fresh Jacobian, at the first guess again if the kept
-             * one led here (as every solve began before chord iterations across solves) */
-            if (!fresh) memcpy(d->z, c->z0, sizeof d->z);
+            /* slow or diverging: a fresh Jacobian at the next iteration (and again while
+             * the corrections keep shrinking slowly: Newton's method then), at the first
+             * guess again if it was the kept one that led here (as every solve began before
+             * chord iterations across solves; no ratio across that restart) */
+            if (!fresh) {
+                memcpy(d->z, c->z0, sizeof d->z);
+                nrm = 0.0;
+            }
             d->jac_valid = 0;
-            nrm = 0.0;
             theta = 0.0;
         }
         prev = nrm;
