@@ -561,3 +561,45 @@ def test_a_tuning_through_workers_records_what_direct_evaluation_gives_bit_for_b
         assert list(r.indicators) == list(want)  # same columns, same order
         np.testing.assert_equal(r.indicators, want)  # bit for bit (NaN equal to NaN)
     assert read_evaluations(tmp_path / "ga")["fitness"].min() == reference.f
+
+
+@dataclass(frozen=True)
+class _ModulesSpec:
+    """A task that reports which of some modules its worker process has imported."""
+
+    names: tuple[str, ...] = ("pandas", "pyarrow")
+
+    def load(self):
+        import sys
+
+        return lambda x: {"fitness": 0.0, "imported": [n for n in self.names if n in sys.modules]}
+
+
+@pytest.mark.slow
+def test_a_tuning_worker_never_imports_pandas_and_sends_the_frames_figures():
+    """The demo's evaluations and its final re-runs in a real worker process: pandas (and
+    pyarrow, 0.38 s of CPU to import, docs/speed.md) are not in that worker's sys.modules
+    afterwards; the indicator cells it sent back are those of the DataFrame the same
+    evaluation gives here, bit for bit, and the re-run's full result reads as that frame."""
+    from mcatune.runs.re_evaluation import TUNED, ReEvaluation
+    from mcatune.runs.tune import KEEP, prepare
+    from mcatune.runs.tune_config import TuneConfig
+
+    root = Path(__file__).resolve().parents[1]
+    setup, space = prepare(TuneConfig.from_toml(root / "benchmarks/problems/demo_cmaes150.toml"))
+    rng = np.random.default_rng(2)
+    X = space.lower + rng.random((3, space.dim)) * (space.upper - space.lower)
+    full = VectorSpec(setup, space, keep=None).load()  # here, with pandas
+    params = space.to_params(X[0])
+    with SerialExecutor() as ex:
+        got = ex.map(VectorSpec(setup, space, KEEP), X)
+        (rerun,) = ex.map(ReEvaluation.of(setup, params, params, baseline=False), [[TUNED]])
+        (probe,) = ex.map(_ModulesSpec(), [[0.0]])
+    assert probe.error is None and probe.value["imported"] == []
+    for x, r in zip(X, got, strict=True):
+        here = full(x)
+        assert r.error is None and r.value["fitness"] == here.fitness
+        assert r.value["indicators"] == here.indicators.to_dict(orient="index")
+    result = rerun.value["result"]
+    assert result.fitness == full(X[0]).fitness
+    assert result.indicators.equals(full(X[0]).indicators)

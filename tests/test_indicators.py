@@ -698,3 +698,28 @@ def test_the_spec_combines_its_own_table_directly_and_any_other_by_label():
     assert spec.combine(shuffled) == pytest.approx(spec.combine(table), rel=1e-15)
     table.index.name = "renamed"  # a table's labels are its own
     assert spec.table(vehicle, felt, DT).index.name == "dof"
+
+
+def test_indicator_cells_are_the_frame_and_combine_the_same_bit_for_bit():
+    """What an evaluation computes without pandas (FitnessSpec.cells, an IndicatorTable)
+    is :func:`indicator_table`'s frame cell for cell, its dict the frame's
+    ``to_dict(orient="index")``, and the spec combines both to the same number."""
+    from mcatune.evaluation.indicators import IndicatorTable, indicator_table
+
+    rng = np.random.default_rng(3)
+    t = np.arange(2001) * 0.01
+    vehicle = np.column_stack([np.sin(t * (k + 1)) for k in range(6)]) + [0, 0, G, 0, 0, 0]
+    felt = 0.7 * vehicle + 0.05 * rng.normal(size=vehicle.shape)
+    spec = FitnessSpec(metrics=["NPC", "NAAD", "AAS", "ED"], dofs=["f_x", "f_z", "w_y"])
+    cells = spec.cells(vehicle, felt, 0.01)
+    frame = indicator_table(vehicle, felt, 0.01, spec.dofs, spec.metrics,
+                            thresholds=spec.thresholds)
+    assert isinstance(cells, IndicatorTable)
+    assert cells.to_frame().equals(frame) and cells.to_frame().index.name == "dof"
+    assert cells.to_dict() == frame.to_dict(orient="index")
+    assert spec.combine(cells) == spec.combine(frame) == spec.fitness(vehicle, felt, 0.01)
+    assert IndicatorTable.of(frame).to_frame().equals(frame)
+    other = FitnessSpec(metrics=["NPC"], dofs=["f_z"])  # a sub-table: by labels
+    assert other.combine(cells) == other.combine(frame) == frame.loc["f_z", "NPC"]
+    again = pickle.loads(pickle.dumps(cells))
+    assert np.array_equal(again.values, cells.values) and again.dofs == cells.dofs

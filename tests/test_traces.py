@@ -212,3 +212,73 @@ def test_parquet_errors_name_rows(tmp_path):
     frame.to_parquet(path)
     with pytest.raises(TraceError, match=r"bad.parquet: column 'w_y', data row 2"):
         load_trace(path)
+
+
+# --- the CSV reader without pandas (issue 26: a worker process loads its trace with it) ---
+
+
+def _pandas_columns(path: Path) -> tuple[list[str], np.ndarray]:
+    """A CSV as the pandas reader reads it (the path every CSV took before)."""
+    from mcatune.signals.traces import csv_row_label, numeric_column, read_csv_table
+
+    frame, first = read_csv_table(path)
+    names = list(frame.columns)
+    return names, np.column_stack([numeric_column(frame, c, str(path), csv_row_label(first))
+                                   for c in names])
+
+
+def test_plain_csv_reads_every_bundled_trace_bit_for_bit_as_pandas():
+    from mcatune.signals.traces import _plain_csv
+
+    paths = sorted((Path(__file__).resolve().parents[1] / "traces").glob("*.csv"))
+    assert len(paths) >= 4
+    for path in paths:
+        plain = _plain_csv(path)
+        assert plain is not None, path
+        names, cells = _pandas_columns(path)
+        assert plain[0] == names and plain[2] == 2
+        assert cells.shape == plain[1].shape
+        assert np.array_equal(cells.view(np.int64), plain[1].view(np.int64)), path
+
+
+def test_plain_csv_reads_random_full_precision_cells_exactly(tmp_path):
+    from mcatune.signals.traces import _plain_csv
+
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=(3000, 7)) * 10.0 ** rng.integers(-12, 6, size=(3000, 7))
+    path = tmp_path / "r.csv"
+    pd.DataFrame(x, columns=["time", *MOTION]).to_csv(path, index=False, float_format="%.17g")
+    names, cells, _ = _plain_csv(path)
+    assert np.array_equal(cells, x)  # every double back exactly, as written
+    assert np.array_equal(cells, _pandas_columns(path)[1])
+
+
+@pytest.mark.parametrize("body", [
+    "0,0,0,9.81,0,0,0\n\n0.1,0,0,9.81,0,0,0\n",  # a blank line inside: an error at its line
+    "0,0,0,9.81,0,0,0\n0.1,0,x,9.81,0,0,0\n",  # not a number
+    "0,0,0,9.81,0,0,0\n0.1,0,0,9.81,0,0\n",  # a field short
+    '0,0,0,9.81,0,0,0\n0.1,"0",0,9.81,0,0,0\n',  # quoted
+    "0, 0,0,9.81,0,0,0\n0.1,0,0,9.81,0,0,0\n",  # a blank in a row
+])
+def test_unusual_csv_goes_to_the_pandas_reader_with_its_messages(tmp_path, body):
+    """Anything but the plain form is read as before (pandas), errors and all."""
+    from mcatune.signals.traces import _plain_csv
+
+    path = tmp_path / "u.csv"
+    path.write_text(HEADER + "\n" + body + "0.2,0,0,9.81,0,0,0\n")
+    assert _plain_csv(path) is None
+
+
+def test_comment_lines_and_trailing_blank_lines_read_like_pandas(tmp_path):
+    from mcatune.signals.traces import _plain_csv
+
+    t = np.arange(50) * 0.01
+    rows = "\n".join(f"{float(v)!r},0.1,0.2,9.8,0.01,0.02,{float(v) / 3!r}" for v in t)
+    path = tmp_path / "c.csv"
+    path.write_text(f"# written by an old version\n# dt 0.01\n{HEADER}\n{rows}\n\n\n")
+    names, cells, first = _plain_csv(path)
+    assert first == 4 and cells.shape == (50, 7)
+    assert np.array_equal(cells, _pandas_columns(path)[1])
+    a = load_trace(path)
+    assert np.allclose(a.time_s, t, rtol=0, atol=1e-15)  # the grid, snapped
+    assert np.array_equal(a.motion[:, 5], t / 3)

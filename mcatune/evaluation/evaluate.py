@@ -46,7 +46,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from mcatune.errors import ConfigError, McatuneError
 from mcatune.evaluation.baseline import (
@@ -59,6 +58,7 @@ from mcatune.evaluation.certifier import EnvelopeCertifier
 from mcatune.evaluation.cues import FalseCueSpec, FalseCueUse, false_cues
 from mcatune.evaluation.envelope import EnvelopeCertificate, EnvelopeSpec
 from mcatune.evaluation.fitness_spec import FitnessSpec
+from mcatune.evaluation.indicators import IndicatorTable, stored_table
 from mcatune.evaluation.missing_cues import (
     MissingCue,
     MissingCueSpec,
@@ -546,9 +546,8 @@ class Evaluator:
         how, q = setup.aggregate, setup.quantile
         fidelity, value, use, cues, violation = combine_results(
             setup, list(results.values()), w, penalty)
-        first = next(iter(results.values())).indicators
-        cells = aggregate_values(np.stack([r.indicators.to_numpy(dtype=float)
-                                           for r in results.values()]), w, how, q)
+        tables = [IndicatorTable.of(stored_table(r)) for r in results.values()]
+        cells = aggregate_values(np.stack([t.values for t in tables]), w, how, q)
         timings: dict[str, float] = {}
         for r in results.values():
             for k, v in r.timings_s.items():
@@ -556,7 +555,7 @@ class Evaluator:
         return MultiTraceResult(
             parameters=all_params, results=results, weights=weights, aggregate=how,
             quantile=q, fidelity=float(fidelity), fitness=float(value),
-            indicators=pd.DataFrame(cells, index=first.index, columns=first.columns),
+            indicators=IndicatorTable(cells, tables[0].dofs, tables[0].metrics),
             workspace_use=use, timings_s=timings, omct_penalty=penalty,
             false_cue_use=cues, constraint_violation=violation, envelope=certificate,
             missing_cue_use=combine_missing([r.missing_cue_use for r in results.values()]))
@@ -584,7 +583,7 @@ class Evaluator:
             now = time.perf_counter()
             timings["perception"] = now - t2
             t2 = now
-        table = spec.table(compared[0], compared[1], replay.trace.dt_s)
+        table = spec.cells(compared[0], compared[1], replay.trace.dt_s)
         fidelity = spec.combine(table)
         t3 = time.perf_counter()
         use = measure(time_s, self.workspace_limits, setup.workspace,

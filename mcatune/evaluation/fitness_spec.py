@@ -5,10 +5,9 @@ is the config's model and its checks; the indicators module stays the arithmetic
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
-import pandas as pd
 from numpy.typing import ArrayLike
 from pydantic import (
     BaseModel,
@@ -27,12 +26,12 @@ from mcatune.evaluation.indicators import (
     DEFAULT_ED_WINDOW_S,
     METRICS,
     MODES,
+    IndicatorTable,
     check_names,
     check_weights,
     combine,
     combine_array,
     indicator_array,
-    indicator_labels,
     resolve_thresholds,
     threshold_arrays,
     weight_grid,
@@ -43,6 +42,9 @@ from mcatune.evaluation.vestibular_sets import (
     VESTIBULAR_SETS,
     vestibular_set,
 )
+
+if TYPE_CHECKING:  # pandas only where a frame is built: a worker never imports it
+    import pandas as pd
 
 COMPARISONS = ("felt", "perceived")
 """What the indicators compare (``FitnessSpec.compare``, ``[fitness] compare``): ``felt``,
@@ -168,14 +170,21 @@ class FitnessSpec(BaseModel):
     def table(self, vehicle: ArrayLike, felt: ArrayLike, dt_s: float) -> pd.DataFrame:
         """The indicator table of the selected DoFs and metrics (:func:`indicator_table`
         with this spec's names and thresholds, checked once when the spec was made)."""
+        return self.cells(vehicle, felt, dt_s).to_frame()
+
+    def cells(self, vehicle: ArrayLike, felt: ArrayLike, dt_s: float) -> IndicatorTable:
+        """:meth:`table`'s cells and labels, without pandas (an evaluation in a worker)."""
         values = indicator_array(vehicle, felt, dt_s, self.dofs, self.metrics,
                                   self.ed_window_s, self._thresholds, self._rests)
-        index, columns = indicator_labels(self.dofs, self.metrics)
-        return pd.DataFrame(values, index=index.copy(), columns=columns.copy())
+        return IndicatorTable(values, self.dofs, self.metrics)
 
-    def combine(self, table: pd.DataFrame) -> float:
+    def combine(self, table: pd.DataFrame | IndicatorTable) -> float:
         """Combine a table as this spec says (:func:`combine`; a table of exactly this
         spec's DoFs and metrics, in order, directly with the spec's weight grid)."""
+        if isinstance(table, IndicatorTable):
+            if table.dofs == self.dofs and table.metrics == self.metrics:
+                return combine_array(table.values, self._weight_grid, self.mode)
+            table = table.to_frame()
         if table.index.tolist() == list(self.dofs) \
                 and table.columns.tolist() == list(self.metrics):
             return combine_array(table.to_numpy(dtype=float), self._weight_grid, self.mode)

@@ -38,14 +38,18 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 from numpy.typing import ArrayLike
 
 from mcatune.conventions import MOTION, REST_VALUES
 from mcatune.errors import ConfigError
 from mcatune.perception import PERCEPTION_THRESHOLDS
+
+if TYPE_CHECKING:  # pandas only where a frame is built: a worker never imports it
+    import pandas as pd
 
 METRICS = ("NAAD", "AAS", "NPC", "ED")
 """The indicators, in table column order."""
@@ -511,16 +515,76 @@ def indicator_table(
     metrics = check_names(metrics, METRICS, "metric")
     th, rest = threshold_arrays(thresholds, dofs)
     values = indicator_array(vehicle, felt, dt_s, dofs, metrics, ed_window_s, th, rest)
-    index, columns = indicator_labels(dofs, metrics)
-    # copies of the kept labels: a table's index is its own (renaming it touches no other)
-    return pd.DataFrame(values, index=index.copy(), columns=columns.copy())
+    return IndicatorTable(values, dofs, metrics).to_frame()
 
 
 @functools.lru_cache(maxsize=64)
 def indicator_labels(dofs: tuple[str, ...], metrics: tuple[str, ...]) -> tuple[pd.Index, pd.Index]:
     """The row and column labels of a table, built once per selection (building a pandas
     Index costs ~20 us, copying one ~3)."""
+    import pandas as pd
+
     return pd.Index(dofs, name="dof"), pd.Index(metrics)
+
+
+@dataclass(frozen=True, eq=False)
+class IndicatorTable:
+    """An indicator table as numpy cells ``values`` (len(dofs), len(metrics)) and its labels:
+    what an evaluation computes, without pandas (a worker process never imports it: 0.38 s
+    of CPU per process, docs/speed.md). :meth:`to_frame` is the DataFrame of
+    :func:`indicator_table`, built only when someone reads the table as a frame."""
+
+    values: np.ndarray
+    dofs: tuple[str, ...]
+    metrics: tuple[str, ...]
+
+    def to_frame(self) -> pd.DataFrame:
+        """Rows the DoFs (index named ``dof``), columns the metrics."""
+        import pandas as pd
+
+        index, columns = indicator_labels(self.dofs, self.metrics)
+        # copies of the kept labels: a table's index is its own (renaming it touches no other)
+        return pd.DataFrame(self.values, index=index.copy(), columns=columns.copy())
+
+    def to_dict(self) -> dict[str, dict[str, float]]:
+        """``{dof: {metric: value}}``, the same as the frame's ``to_dict(orient="index")``."""
+        return {d: dict(zip(self.metrics, row, strict=True))
+                for d, row in zip(self.dofs, self.values.tolist(), strict=True)}
+
+    @classmethod
+    def of(cls, table: IndicatorTable | pd.DataFrame) -> IndicatorTable:
+        """A table as it is, or a DataFrame's cells and labels."""
+        if isinstance(table, IndicatorTable):
+            return table
+        return cls(table.to_numpy(dtype=float), tuple(table.index), tuple(table.columns))
+
+
+class FrameOnRead:
+    """A dataclass field that holds an :class:`IndicatorTable` (or a DataFrame) and reads as
+    a DataFrame, built on the first read and kept: an evaluation result made and pickled in
+    a worker carries numpy cells, and the coordinator's report or API reads a frame.
+    :func:`stored_table` gives what the field holds without building one."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name, self.slot = name, f"_{name}_stored"
+
+    def __get__(self, obj: Any, owner: type | None = None) -> pd.DataFrame:
+        if obj is None:  # the dataclass asks the class for a default: there is none
+            raise AttributeError(self.name)
+        value = obj.__dict__[self.slot]
+        if isinstance(value, IndicatorTable):
+            value = obj.__dict__[self.slot] = value.to_frame()
+        return value
+
+    def __set__(self, obj: Any, value: Any) -> None:
+        obj.__dict__[self.slot] = value
+
+
+def stored_table(obj: Any, name: str = "indicators") -> Any:
+    """What ``obj.<name>`` holds: an :class:`IndicatorTable` not read yet as a frame (a
+    :class:`FrameOnRead` field), else the attribute itself."""
+    stored = getattr(obj, "__dict__", {}).get(f"_{name}_stored")
+    return stored if stored is not None else getattr(obj, name)
 
 
 def delay_table(
@@ -540,6 +604,8 @@ def delay_table(
         estimated_delay_s(vehicle[:, MOTION.index(d)], felt[:, MOTION.index(d)], dt_s, window_s)
         for d in dofs
     ]
+    import pandas as pd
+
     return pd.Series(values, index=pd.Index(dofs, name="dof"), name="delay_s", dtype=float)
 
 
@@ -586,7 +652,7 @@ def combine_array(values: np.ndarray, w: np.ndarray, mode: str) -> float:
 
 
 def combine(
-    table: pd.DataFrame,
+    table: pd.DataFrame | IndicatorTable,
     metrics: Iterable[str] = ("NPC", "NAAD", "AAS"),
     dofs: Iterable[str] = MOTION,
     weights: Mapping[str, float] | None = None,
@@ -603,6 +669,8 @@ def combine(
     dofs = check_names(dofs, MOTION, "DoF")
     if mode not in MODES:
         raise ConfigError(f"unknown combination mode '{mode}' (use one of {', '.join(MODES)})")
+    if isinstance(table, IndicatorTable):
+        table = table.to_frame()
     missing = [m for m in metrics if m not in table.columns] + [
         d for d in dofs if d not in table.index
     ]

@@ -7,18 +7,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from mcatune.conventions import MOTION, POSE
 from mcatune.evaluation.cues import FalseCueUse
 from mcatune.evaluation.envelope import EnvelopeCertificate
+from mcatune.evaluation.indicators import FrameOnRead, IndicatorTable, stored_table
 from mcatune.evaluation.missing_cues import MissingCueUse
 from mcatune.evaluation.trace_specs import WASHOUT_EXTRA
 from mcatune.evaluation.workspace import (
     WorkspaceUse,
 )
+
+if TYPE_CHECKING:  # pandas only where a frame is built: a worker never imports it
+    import pandas as pd
 
 
 @dataclass
@@ -39,7 +43,8 @@ class EvaluationResult:
     actuator_length_m: np.ndarray  # (n, N)
     actuator_velocity_m_s: np.ndarray  # (n, N)
     limit_time_s: np.ndarray  # (N,) time at a limit per actuator as the platform reports it
-    indicators: pd.DataFrame  # rows DoF, columns metric
+    indicators: pd.DataFrame = FrameOnRead()  # rows DoF, columns metric
+    """Held as numpy cells until read (:class:`~mcatune.evaluation.indicators.FrameOnRead`)."""
     fidelity: float
     fitness: float
     workspace_use: WorkspaceUse
@@ -83,6 +88,8 @@ class EvaluationResult:
         """Vehicle, felt (and, with ``comparison = "perceived"``, their perceived versions
         ``perceived_vehicle_*``, ``perceived_felt_*``), commanded and actual signals as one
         table (columns prefixed)."""
+        import pandas as pd
+
         cols = {"time": self.time_s}
         for i, name in enumerate(MOTION):
             cols[f"vehicle_{name}"] = self.vehicle[:, i]
@@ -104,6 +111,8 @@ class EvaluationResult:
         """Per actuator: peak stroke fraction, time at a stroke end (from the recorded
         lengths, ``workspace_use``), peak velocity fraction, and the time at a limit the
         platform itself reports (its ``limit_time_i`` outputs, NaN when it has none)."""
+        import pandas as pd
+
         use = self.workspace_use
         n = len(use.stroke_fraction)
         reported = np.asarray(self.limit_time_s, dtype=float)
@@ -123,7 +132,7 @@ class EvaluationResult:
             out.update(self.false_cue_use.to_record())
         if self.missing_cue_use is not None:
             out.update(self.missing_cue_use.to_record())
-        for dof, row in self.indicators.iterrows():
+        for dof, row in IndicatorTable.of(stored_table(self)).to_dict().items():
             for metric, value in row.items():
                 out[f"{dof}.{metric}"] = float(value)
         return out
@@ -145,7 +154,7 @@ class MultiTraceResult:
     quantile: float
     fidelity: float
     fitness: float
-    indicators: pd.DataFrame
+    indicators: pd.DataFrame = FrameOnRead()  # numpy cells until read, as above
     workspace_use: WorkspaceUse
     timings_s: dict[str, float]
     omct_penalty: float | None = None
@@ -187,6 +196,8 @@ class MultiTraceResult:
         rows[f"({self.aggregate_name})"] = [math.nan, self.fidelity, self.fitness,
                                             u.violation, u.feasible, u.limit_time_s,
                                             u.peak_stroke_fraction, u.peak_velocity_fraction]
+        import pandas as pd
+
         return pd.DataFrame.from_dict(
             rows, orient="index",
             columns=["weight", "fidelity", "fitness", "workspace_violation", "feasible",

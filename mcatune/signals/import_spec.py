@@ -28,10 +28,9 @@ import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from mcatune.conventions import (
     ANGULAR_VELOCITY,
@@ -43,6 +42,9 @@ from mcatune.conventions import (
 )
 from mcatune.errors import TraceError
 from mcatune.signals.traces import TIME_COLUMN
+
+if TYPE_CHECKING:  # the readers' frames; a native trace is read without pandas
+    import pandas as pd
 from mcatune.signals.units import known_units, si_factor
 
 FORMATS = ("native", "csv", "jsbsim", "xplane")

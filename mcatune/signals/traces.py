@@ -24,13 +24,16 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 from numpy.typing import ArrayLike
 
 from mcatune.conventions import ANGULAR_VELOCITY, MOTION, SPECIFIC_FORCE, G
 from mcatune.errors import TraceError
+
+if TYPE_CHECKING:  # pandas only for Parquet and unusual CSV: a worker never imports it
+    import pandas as pd
 
 TIME_COLUMN = "time"
 """Name of the time column (s)."""
@@ -102,6 +105,8 @@ class Trace:
 
     def to_frame(self) -> pd.DataFrame:
         """The trace as a DataFrame with columns ``time`` + MOTION (copies)."""
+        import pandas as pd
+
         frame = pd.DataFrame(self.motion.copy(), columns=list(MOTION))
         frame.insert(0, TIME_COLUMN, self.time_s.copy())
         return frame
@@ -133,27 +138,76 @@ def load_trace(path: str | Path) -> Trace:
     where = str(path)
     if not path.is_file():
         raise TraceError(f"{where}: no such trace file")
-    if path.suffix.lower() in PARQUET_SUFFIXES:
-        frame, row_label = _read_parquet(path), (lambda i: f"data row {i + 1}")
-    else:
-        frame, first_data_line = read_csv_table(path)
+    plain = None if path.suffix.lower() in PARQUET_SUFFIXES else _plain_csv(path)
+    if plain is not None:
+        names, cells, first_data_line = plain
         row_label = csv_row_label(first_data_line)
-    missing = [c for c in (TIME_COLUMN, *MOTION) if c not in frame.columns]
+    else:
+        if path.suffix.lower() in PARQUET_SUFFIXES:
+            frame, row_label = _read_parquet(path), (lambda i: f"data row {i + 1}")
+        else:
+            frame, first_data_line = read_csv_table(path)
+            row_label = csv_row_label(first_data_line)
+        names = list(frame.columns)
+    missing = [c for c in (TIME_COLUMN, *MOTION) if c not in names]
     if missing:
-        found = [str(c) for c in frame.columns]
+        found = [str(c) for c in names]
         shown = ", ".join(found[:12]) + (f" (+{len(found) - 12} more)" if len(found) > 12 else "")
         raise TraceError(
             f"{where}: missing column(s) {', '.join(missing)}; found: {shown or 'none'} "
             "(a recording from another tool needs --mapping: docs/traces.md)"
         )
     notes: list[str] = []
-    extra = [str(c) for c in frame.columns if c not in (TIME_COLUMN, *MOTION)]
+    extra = [str(c) for c in names if c not in (TIME_COLUMN, *MOTION)]
     if extra:
         notes.append(f"ignored extra column(s): {', '.join(extra)}")
-    columns = [numeric_column(frame, c, where, row_label) for c in (TIME_COLUMN, *MOTION)]
+    if plain is not None:
+        columns = [np.ascontiguousarray(cells[:, names.index(c)]) for c in (TIME_COLUMN, *MOTION)]
+    else:
+        columns = [numeric_column(frame, c, where, row_label) for c in (TIME_COLUMN, *MOTION)]
     return validated_trace(
         columns[0], np.column_stack(columns[1:]), path.stem, where, row_label, tuple(notes)
     )
+
+
+_UNUSUAL = frozenset('"\' \t\r\x0b\x0c')
+"""Characters that send a CSV to pandas' reader (quotes, blanks inside a row, odd line ends)."""
+
+
+def _plain_csv(path: Path) -> tuple[list[str], np.ndarray, int] | None:
+    """A CSV of the plain form :func:`save_trace` writes (leading ``#`` lines allowed, one
+    header, then rows of numbers with the header's number of fields, blank lines only at
+    the end) as its column names, its cells (float) and the 1-based line of its first data
+    row; None for anything else, which :func:`read_csv_table` reads (and reports on).
+
+    Why not pandas: a worker process loads its trace too, and pandas with pyarrow costs it
+    0.38 s of CPU to import (docs/speed.md). ``numpy.loadtxt`` parses each number correctly
+    rounded; pandas' default parser gives the same doubles on every bundled trace and on
+    random ``%.17g`` cells (tests/test_traces.py)."""
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError):
+        return None
+    lines = text.replace("\r\n", "\n").split("\n")
+    n_comments = 0
+    while n_comments < len(lines) and lines[n_comments].lstrip().startswith("#"):
+        n_comments += 1
+    if n_comments >= len(lines):
+        return None
+    names = [h.strip() for h in next(csv.reader([lines[n_comments]]), [])]
+    rows = lines[n_comments + 1:]
+    while rows and rows[-1] == "":
+        rows.pop()
+    if (not names or not all(names) or len(set(names)) != len(names) or not rows
+            or any(not row for row in rows) or not _UNUSUAL.isdisjoint("".join(rows))):
+        return None
+    try:
+        cells = np.loadtxt(rows, delimiter=",", comments=None, dtype=float, ndmin=2)
+    except ValueError:
+        return None
+    if cells.shape != (len(rows), len(names)):
+        return None
+    return names, cells, n_comments + 2
 
 
 def save_trace(trace: Trace, path: str | Path) -> Path:
@@ -164,7 +218,7 @@ def save_trace(trace: Trace, path: str | Path) -> Path:
     Floats are written at full precision, so :func:`load_trace` reads back the same values.
     """
     path = Path(path)
-    frame = trace.to_frame()
+    frame = trace.to_frame()  # pandas: the writers (0.38 s to import, here only)
     if path.suffix.lower() in PARQUET_SUFFIXES:
         frame.to_parquet(path, index=False)
         return path
@@ -230,6 +284,8 @@ def read_csv_table(
         if name in seen:
             raise TraceError(f"{path}: column '{name}' appears more than once in the header")
         seen.add(name)
+    import pandas as pd
+
     options = dict(
         skiprows=n_comments, skip_blank_lines=False, encoding="utf-8-sig", sep=delimiter
     )
@@ -249,6 +305,8 @@ def read_csv_table(
 
 def _read_parquet(path: Path) -> pd.DataFrame:
     """Read a Parquet trace."""
+    import pandas as pd
+
     try:
         frame = pd.read_parquet(path)
     except Exception as exc:  # pyarrow raises several unrelated types
@@ -261,6 +319,8 @@ def numeric_column(
     frame: pd.DataFrame, name: str, where: str, row_label: Callable[[int], str]
 ) -> np.ndarray:
     """Column ``name`` as floats; a non-numeric entry is an error at its row."""
+    import pandas as pd
+
     raw = frame[name]
     if pd.api.types.is_numeric_dtype(raw):
         return raw.to_numpy(dtype=float)

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from mcatune.errors import ConfigError
+from mcatune.evaluation.indicators import IndicatorTable, stored_table
 from mcatune.fmu.processes import (
     OnResult,
     TaskResult,
@@ -153,9 +154,12 @@ class VectorSpec:
 
 
 def plain_table(value: Any) -> Any:
-    """A pandas DataFrame as ``{row: {column: float}}`` (the same as
-    ``to_dict(orient="index")``, value for value, in an eighth of the time); anything else,
-    and a frame with cells that are not numbers, as it is (a frame)."""
+    """A pandas DataFrame or an :class:`~mcatune.evaluation.indicators.IndicatorTable` as
+    ``{row: {column: float}}`` (the same as ``to_dict(orient="index")``, value for value, in
+    an eighth of the time); anything else, and a frame with cells that are not numbers, as
+    it is (a frame)."""
+    if isinstance(value, IndicatorTable):
+        return value.to_dict()
     if not (hasattr(value, "to_numpy") and hasattr(value, "columns")
             and hasattr(value, "index")):
         return value
@@ -174,7 +178,12 @@ def kept(result: Any, keep: tuple[str, ...]) -> dict[str, Any]:
     if isinstance(result, Mapping):
         found = {k: result[k] for k in keep if k in result}
     else:
-        found = {k: getattr(result, k) for k in keep if hasattr(result, k)}
+        found = {}
+        for k in keep:  # a table as held (numpy cells in a worker: no DataFrame, no pandas)
+            try:
+                found[k] = stored_table(result, k)
+            except AttributeError:
+                pass
     return {k: plain_table(v) for k, v in found.items()}
 
 

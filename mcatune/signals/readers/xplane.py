@@ -34,8 +34,6 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import pandas as pd
-
 from mcatune.conventions import AXIS_SYSTEMS
 from mcatune.errors import TraceError
 from mcatune.signals.import_spec import ChannelSpec, ImportSpec, RawTable
@@ -101,6 +99,8 @@ def read(path: Path, delimiter: str = "|") -> RawTable:
             raise TraceError(f"{path}: column '{name}' appears more than once in the header "
                              f"(line {header_line})")
         seen.add(name)
+    import pandas as pd  # only for this format's files: a worker on a native trace has none
+
     frame = pd.DataFrame(rows, columns=header, dtype=str) if rows else pd.DataFrame(
         columns=header, dtype=str)
     by_norm = {normalize(c): c for c in header}
