@@ -164,7 +164,7 @@ def time_worker(args: argparse.Namespace) -> None:
 
     trace = _trace(args.fmu_dir)
     out: dict[str, dict[str, float]] = {"cpu_ms": {}, "minor_faults": {}}
-    for name in PLATFORMS:
+    for name in args.platforms:
         with make_evaluator(_fmus(args.fmu_dir), name, trace, NEW_STEPS_S) as ev:
             for _ in range(3):
                 ev.evaluate(TUNED)
@@ -372,7 +372,7 @@ def main() -> None:
                 env["PYTHONPATH"] = path
             out = subprocess.run(
                 [sys.executable, __file__, "--time-worker", "--fmu-dir", str(fmu_dir),
-                 "--repeats", str(args.timing_repeats)],
+                 "--repeats", str(args.timing_repeats), "--platforms", *args.platforms],
                 env=env, capture_output=True, text=True, check=True).stdout
             worker = json.loads(out.strip().splitlines()[-1])
             for name, ms in worker["cpu_ms"].items():
