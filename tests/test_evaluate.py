@@ -370,12 +370,12 @@ def test_an_evaluation_runs_blas_on_one_thread_and_gives_it_back(fmus, trace_pat
     seen = []
 
     class Spy(FitnessSpec):
-        """A fitness whose table records the BLAS threads in force when it runs."""
+        """A fitness whose table (its cells) records the BLAS threads in force when it runs."""
 
-        def table(self, vehicle, felt, dt_s):
+        def cells(self, vehicle, felt, dt_s):
             seen.append([lib["num_threads"] for lib in ThreadpoolController().info()
                          if lib["user_api"] == "blas" and "numpy" in lib["filepath"]])
-            return super().table(vehicle, felt, dt_s)
+            return super().cells(vehicle, felt, dt_s)
 
     def blas_threads() -> list[int]:  # numpy's (the limit covers it)
         return [lib["num_threads"] for lib in ThreadpoolController().info()
