@@ -581,7 +581,7 @@ def test_a_tuning_worker_never_imports_pandas_and_sends_the_frames_figures():
     pyarrow, 0.38 s of CPU to import, docs/speed.md) are not in that worker's sys.modules
     afterwards; the indicator cells it sent back are those of the DataFrame the same
     evaluation gives here, bit for bit, and the re-run's full result reads as that frame."""
-    from mcatune.runs.re_evaluation import TUNED, ReEvaluation
+    from mcatune.runs.re_evaluation import BASELINE, TUNED, ReEvaluation
     from mcatune.runs.tune import KEEP, prepare
     from mcatune.runs.tune_config import TuneConfig
 
@@ -593,9 +593,11 @@ def test_a_tuning_worker_never_imports_pandas_and_sends_the_frames_figures():
     params = space.to_params(X[0])
     with SerialExecutor() as ex:
         got = ex.map(VectorSpec(setup, space, KEEP), X)
-        (rerun,) = ex.map(ReEvaluation.of(setup, params, params, baseline=False), [[TUNED]])
+        rerun, baseline = ex.map(ReEvaluation.of(setup, params, params, baseline=True),
+                                 [[TUNED], [BASELINE]])
         (probe,) = ex.map(_ModulesSpec(), [[0.0]])
     assert probe.error is None and probe.value["imported"] == []
+    assert baseline.error is None and baseline.value["baseline"] is not None
     for x, r in zip(X, got, strict=True):
         here = full(x)
         assert r.error is None and r.value["fitness"] == here.fitness
