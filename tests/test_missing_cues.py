@@ -17,10 +17,14 @@ from mcatune.conventions import MOTION, G
 from mcatune.evaluation.baseline import hand_scaled_baseline, meets_rules
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.evaluation.missing_cues import (
+    MISSING_CUE_FELT_S,
     MISSING_CUE_MIN_S,
     MissingCue,
     MissingCueSpec,
     MissingCueUse,
+    channel_episodes,
+    episodes_of,
+    judge,
     missing_cue,
 )
 from mcatune.evaluation.workspace import WORKSPACE_CONSTRAINT_OFFSET
@@ -69,6 +73,14 @@ def test_an_onset_felt_above_the_threshold_is_a_cue_and_below_it_a_miss_with_its
     near = missing_cue(T, v, 0.99 * np.where(window(2, 5), TH_W, 0.0), "w_z", TH_W)
     assert near.missed_s == pytest.approx(3.0)
     assert near.violation(0.5) == pytest.approx(2.5 * (1 + x) * 0.01)
+    # a blip above the threshold shorter than MISSING_CUE_FELT_S is not a cue: its level
+    # is what it holds for that long
+    blip = np.where(window(2.0, 2.0 + MISSING_CUE_FELT_S - 2 * DT), 3 * TH_W, 0.0)
+    blip[window(2.0, 4.0) & (blip == 0)] = 0.5 * TH_W
+    c = missing_cue(T, v, blip, "w_z", TH_W)
+    assert c.missed_s == pytest.approx(3.0) and c.felt_peak == pytest.approx(0.5 * TH_W)
+    held_long = np.where(window(2.0, 2.0 + MISSING_CUE_FELT_S), 3 * TH_W, 0.0)
+    assert missing_cue(T, v, held_long, "w_z", TH_W).missed_s == 0.0
     # felt the other way: not a cue of this motion
     against = np.where(window(2, 5), -2 * TH_W, 0.0)
     assert missing_cue(T, v, against, "w_z", TH_W).missed_s == pytest.approx(3.0)
@@ -98,14 +110,26 @@ def _cue(dof: str, missed: float, th: float = TH_W, trace_s: float = 10.0,
                       0.0, peak, 0.0)
 
 
-def test_the_allowance_is_beyond_what_the_reference_misses():
-    tuned = {"w_z": _cue("w_z", 2.4)}
-    assert MissingCueUse((tuned,), None, 0.5).violation == pytest.approx(1.9)
-    assert MissingCueUse((tuned,), ({"w_z": _cue("w_z", 2.0)},), 0.5).feasible
-    assert MissingCueUse((tuned,), ({"w_z": _cue("w_z", 1.8)},), 0.5).violation == \
-        pytest.approx(0.1)
-    with pytest.raises(ValueError):
-        MissingCueUse((tuned,), (), 0.5)
+def test_only_episodes_the_reference_feels_count_episode_by_episode():
+    # two turns: the reference feels A (2-4 s) and misses B (6-8 s); the set does the
+    # opposite. Judged per episode, A is lost (2 s) and B shared; judged by missed seconds
+    # per channel (2 s each) the swap would pass unseen.
+    v = np.where(window(2, 4), 10 * DEG, 0.0) + np.where(window(6, 8), 10 * DEG, 0.0)
+    on_a = np.where(window(2, 4), 2 * TH_W, 0.0)
+    on_b = np.where(window(6, 8), 2 * TH_W, 0.0)
+    reference = channel_episodes(T, v, on_a, "w_z", TH_W)
+    tuned = channel_episodes(T, v, on_b, "w_z", TH_W)
+    assert list(reference.felt) == [True, False] and list(tuned.felt) == [False, True]
+    c = judge(tuned, reference)
+    assert c.missed_s == pytest.approx(2.0) and c.start_s == pytest.approx(2.0)
+    assert c.shared_s == 0.0
+    both = judge(channel_episodes(T, v, np.zeros(T.size), "w_z", TH_W), reference)
+    assert both.missed_s == pytest.approx(2.0) and both.shared_s == pytest.approx(2.0)
+    assert judge(tuned).missed_s == pytest.approx(2.0)  # no reference: every miss counts
+    use = MissingCueUse(({"w_z": c},), True, 0.5)
+    assert use.violation == pytest.approx(c.violation(0.5))
+    assert use.violation > 0 and not use.feasible
+    assert MissingCueUse(({"w_z": c},), True, 2.0).feasible
 
 
 @pytest.mark.parametrize("table, message", [
@@ -128,13 +152,14 @@ def test_the_verdict_flags_a_lost_cue_and_names_one_the_defaults_miss_too():
         return {d: _cue(d, missed.get(d, 0.0), PERCEPTION_THRESHOLDS[d], 120.0,
                         3 * PERCEPTION_THRESHOLDS[d]) for d in names}
 
-    lost = missing_cue_check([("", channels(), channels(w_z=1.9))])
+    lost = missing_cue_check([("", channels(w_z=1.9))])
     assert lost.level == AMBER and "yaw (w_z) 1.9 s missed" in lost.text
     assert lost.figures["w_z_missed_s"] == pytest.approx(1.9)
-    shared = missing_cue_check([("", channels(f_z=64.0), channels(f_z=64.3))])
-    assert shared.level == GREEN and "heave (f_z) 64.3 s (reference 64 s)" in shared.text
-    assert missing_cue_check([("", channels(), channels(w_z=0.5))]).level == GREEN
-    red = missing_cue_check([("", channels(), channels(w_z=40.0))])
+    both = {**channels(), "f_z": dataclasses.replace(channels()["f_z"], shared_s=64.3)}
+    shared = missing_cue_check([("", both)])
+    assert shared.level == GREEN and "heave (f_z) 64.3 s" in shared.text
+    assert missing_cue_check([("", channels(w_z=0.5))]).level == GREEN
+    red = missing_cue_check([("", channels(w_z=40.0))])
     assert red.level == RED
 
 
@@ -173,7 +198,11 @@ def _missed_by_hand(time_s, vehicle, felt, th: float, deficit: bool = False) -> 
         while j < n and side * vehicle[j] > th:
             j += 1
         if (j - i) * dt >= MISSING_CUE_MIN_S - 1e-9:
-            p = max(0.0, max(side * f for f in felt[i:j])) / th
+            # the highest level held for MISSING_CUE_FELT_S by a window starting inside
+            w = round(MISSING_CUE_FELT_S / dt)
+            held = [min(side * f for f in felt[k:k + w]) if k + w <= n else -math.inf
+                    for k in range(i, j)]
+            p = max(0.0, max(held)) / th
             if p < 1.0:
                 total += (j - i) * dt * ((1.0 - p) if deficit else 1.0)
         i = j
@@ -214,33 +243,56 @@ def test_a_washout_that_turns_yaw_down_loses_the_turn_and_the_fitness_sees_it(fm
         elif spec.mode == "penalty":
             assert r.constraint_violation == 0.0
             assert r.fitness == pytest.approx(lost.fidelity + 0.01 * c.violation(0.5))
-        else:  # against the allowance alone: the same, the defaults missing nothing
+        else:  # every missed episode: the same, the defaults feeling the turn
             assert r.constraint_violation == pytest.approx(lost.constraint_violation)
-            assert r.missing_cue_use.references is None
+            assert not r.missing_cue_use.reference
+
+
+def _turn_and_brake(tmp_path: Path) -> Path:
+    """The turn of :func:`_turn`, and from 8 s a 1 s braking at 1 m/s^2 that the defaults'
+    surge channel renders (held at 1.2 thresholds) and the baseline's does not (0.4)."""
+    path = _turn(tmp_path)
+    from mcatune.signals.traces import load_trace
+
+    trace = load_trace(path)
+    t, motion = np.asarray(trace.time_s), np.array(trace.motion)
+    rise = np.clip((t - 8.0) / 0.15, 0, 1) * np.clip((9.0 - t) / 0.15, 0, 1)
+    motion[:, MOTION.index("f_y")] = -1.0 * rise
+    out = tmp_path / "turn_brake.csv"
+    save_trace(trace_from_arrays(t, motion, "turn_brake"), out)
+    return out
 
 
 def test_the_reference_is_the_hand_scaled_baseline_of_the_start_set(fmus, tmp_path):
     """``reference = "baseline"`` (the default): the evaluator's reference set is the
-    baseline an independent bisection finds (an evaluator with the rule off), and the
-    allowance of each channel is 0.5 s beyond what that set misses, simulated apart."""
-    path = _turn(tmp_path)
-    start = (("ra_scale_z", 0.5), ("rhpf_wn_z", 0.5), ("ta_scale_x", 0.5), ("ta_scale_y", 0.5))
+    baseline an independent bisection finds (an evaluator with the rule off); an episode
+    the baseline misses does not count against a set (the braking, shared), where the
+    defaults as reference would count it; the verdict's baseline is that bisection's."""
+    path = _turn_and_brake(tmp_path)
+    start = (("ra_scale_z", 0.5), ("rhpf_wn_z", 0.5), ("ta_scale_x", 0.5), ("ta_scale_y", 0.5),
+             ("tc_tilt_scale_y", 1.0))
     setup = EvaluationSetup(fmus["washout"], fmus["hexapod"], path, reference_defaults=start)
     with Evaluator(dataclasses.replace(setup, missing_cues=MissingCueSpec(mode="off"))) as ev:
         independent = hand_scaled_baseline(ev.evaluate, dict(start), meets_rules)
         assert independent is not None and independent.scale < 1.0  # the defaults' false yaw
         base_run = ev.evaluate(independent.parameters)
+        defaults_run = ev.evaluate(dict(start))
+    brake_ref = episodes_of(base_run)["f_y"]
+    assert list(episodes_of(defaults_run)["f_y"].felt) == [True]
+    assert list(brake_ref.felt) == [False]  # the baseline does not render the braking
+    quiet = {**independent.parameters, "ta_scale_y": 0.0, "tc_tilt_scale_y": 0.0}
     with Evaluator(setup) as ev:
-        r = ev.evaluate({"ra_scale_z": 0.1, "rhpf_wn_z": 5.0})
+        r = ev.evaluate(quiet)
         assert ev.reference_set() == independent.parameters
         # the verdict's baseline (the final re-runs) is that one, not bisected again
         again = ev.hand_baseline(dict(start))
         assert (again.scale, again.parameters, again.evaluations) == \
             (independent.scale, independent.parameters, independent.evaluations)
         assert again.result.fidelity == base_run.fidelity
-    j = MOTION.index("w_z")
-    ref_missed = _missed_by_hand(base_run.time_s, base_run.vehicle[:, j], base_run.felt[:, j],
-                                 TH_W)
-    use = r.missing_cue_use
-    assert use.allowance(0, "w_z") == pytest.approx(0.5 + ref_missed, abs=1e-9)
-    assert use.references[0]["w_z"].missed_s == pytest.approx(ref_missed, abs=1e-9)
+    surge = r.missing_cue_use.cues[0]["f_y"]
+    assert surge.missed_s == 0.0 and surge.shared_s == pytest.approx(
+        (brake_ref.spans[0, 1] - brake_ref.spans[0, 0]) * brake_ref.dt_s)
+    with Evaluator(dataclasses.replace(
+            setup, missing_cues=MissingCueSpec(reference="defaults"))) as ev:
+        strict = ev.evaluate(quiet).missing_cue_use.cues[0]["f_y"]
+    assert strict.missed_s == pytest.approx(surge.shared_s) and strict.shared_s == 0.0

@@ -78,21 +78,20 @@ def false_cue_table(use: Any) -> pd.DataFrame:
                                   ).rename_axis("dof")
 
 
-MISSING_CUE_COLUMNS = ("missed_s", "deficit_s", "n_episodes", "allowance_s",
+MISSING_CUE_COLUMNS = ("missed_s", "deficit_s", "n_episodes", "shared_s",
                        "longest_s", "vehicle_peak", "felt_peak", "threshold")
 
 
 def missing_cue_table(use: Any) -> pd.DataFrame:
-    """A ``MissingCueUse`` as a table, a row per channel (:data:`MISSING_CUE_COLUMNS`;
-    ``allowance_s`` what the objective allows, the reference's missed time included);
-    summed over the traces of a set measured on several."""
+    """A ``MissingCueUse`` as a table, a row per channel (:data:`MISSING_CUE_COLUMNS`:
+    ``missed_s`` what the set misses and the reference feels, ``shared_s`` what both
+    miss); summed over the traces of a set measured on several."""
     rows: dict[str, dict[str, float]] = {}
-    for i, trace in enumerate(use.cues if use is not None else ()):
+    for trace in (use.cues if use is not None else ()):
         for dof, c in trace.items():
             row = rows.setdefault(dof, dict.fromkeys(MISSING_CUE_COLUMNS, 0.0))
-            for col in ("missed_s", "deficit_s", "n_episodes"):
+            for col in ("missed_s", "deficit_s", "n_episodes", "shared_s"):
                 row[col] += float(getattr(c, col))
-            row["allowance_s"] += use.allowance(i, dof)
             for col in ("longest_s", "vehicle_peak", "felt_peak"):
                 row[col] = max(row[col], float(getattr(c, col)))
             row["threshold"] = float(c.threshold)

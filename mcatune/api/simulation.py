@@ -227,7 +227,7 @@ def missing_cue_record(use: Any) -> dict[str, Any] | None:
     if use is None:
         return None
     return {"allowed_s": float(use.allowed_s), "feasible": bool(use.feasible),
-            "violation": float(use.violation), "reference": use.references is not None,
+            "violation": float(use.violation), "reference": bool(use.reference),
             "channels": missing_cue_table(use).to_dict(orient="index")}
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -40,6 +40,7 @@ from mcatune.evaluation.envelope import (
     scaled_interval,
     tilt_path,
 )
+from mcatune.evaluation.missing_cues import MissingCueSpec
 from mcatune.evaluation.parameters import check_platform_parameters
 from mcatune.signals.traces import Trace, trace_from_arrays
 
@@ -529,7 +530,9 @@ class EnvelopeCertifier:
         trace, i, sign_idx, up, down = self._worst(parameters)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            with self._evaluator(self.setup, trace=trace, quiet=True) as ev:
+            # the worst case's peak alone: no missing-cue reference to find for it
+            quiet = replace(self.setup, missing_cues=MissingCueSpec(mode="off"))
+            with self._evaluator(quiet, trace=trace, quiet=True) as ev:
                 result = ev.evaluate(parameters)
         peak = simulated_fraction(self.platform, result, i, sign_idx)
         return self._certificate(up, down, peak)

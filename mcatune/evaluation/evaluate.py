@@ -60,9 +60,10 @@ from mcatune.evaluation.envelope import EnvelopeCertificate, EnvelopeSpec
 from mcatune.evaluation.fitness_spec import FitnessSpec
 from mcatune.evaluation.indicators import IndicatorTable, stored_table
 from mcatune.evaluation.missing_cues import (
-    MissingCue,
+    Episodes,
     MissingCueSpec,
     MissingCueUse,
+    channels_episodes,
     combine_missing,
     missing_cues,
 )
@@ -254,7 +255,7 @@ class _Replay:
         self.trace = trace
         self.time = np.asarray(trace.time_s, dtype=float)  # uniform: traces.py snaps it
         self.inputs = np.ascontiguousarray(trace.motion, dtype=float)
-        self.missing_reference: dict[tuple, dict[str, MissingCue]] = {}
+        self.missing_reference: dict[tuple, dict[str, Episodes]] = {}
 
 
 
@@ -409,6 +410,7 @@ class Evaluator:
         self._perceiver = None
         self._reference_set: dict[str, float] | None = None
         self._baseline_found: tuple[float, int] | None = None
+        self._reference_error: McatuneError | None = None
         self._finding_reference = False
         self._perceived_vehicle: dict[tuple[str, str], np.ndarray] = {}
         """The trace's perceived motion by (label, vestibular set), computed once (option B)."""
@@ -592,8 +594,9 @@ class Evaluator:
                       limit_flag=rec.limit_flag)
         cues = FalseCueUse((false_cues(time_s, inputs, felt, spec.thresholds),),
                            setup.false_cues.allowed_s)
-        missing = MissingCueUse((missing_cues(time_s, inputs, felt, spec.thresholds),),
-                                reference, setup.missing_cues.allowed_s)
+        missing = MissingCueUse((missing_cues(time_s, inputs, felt, spec.thresholds,
+                                              reference),),
+                                reference is not None, setup.missing_cues.allowed_s)
         value, violation = set_fitness(setup, self._with_omct(fidelity, penalty), use, cues,
                                        certificate, missing)
         t4 = time.perf_counter()
@@ -638,6 +641,8 @@ class Evaluator:
         evaluator: the hand-scaled baseline of ``reference_defaults`` (``reference =
         "baseline"``, the same bisection the verdict's baseline runs; the defaults when
         there is none), or those defaults (``"defaults"``)."""
+        if self._reference_error is not None:  # failed once: fail at once, not 10 runs later
+            raise type(self._reference_error)(str(self._reference_error))
         if self._reference_set is None:
             setup = self.setup
             chosen = self._start_set()
@@ -645,6 +650,10 @@ class Evaluator:
                 self._finding_reference = True
                 try:
                     found = self._bisect_baseline(chosen)
+                except McatuneError as exc:
+                    self._reference_error = exc
+                    raise type(exc)(f"the missing-cue rule's reference (the hand-scaled "
+                                    f"baseline of the start set): {exc}") from exc
                 finally:
                     self._finding_reference = False
                 self._baseline_found = (found.scale, found.evaluations) if found else None
@@ -679,10 +688,10 @@ class Evaluator:
         return HandBaseline(scale, params, result, scale_names(list(defaults)), count)
 
     def _missing_reference(self, replay: _Replay, thresholds: Any
-                           ) -> tuple[dict[str, MissingCue]] | None:
-        """The reference set's missing cues on ``replay`` (``[missing_cues] reference``;
-        None: no reference, or while the reference is being found), simulated once per
-        trace and thresholds."""
+                           ) -> dict[str, Episodes] | None:
+        """The reference set's episodes on ``replay`` (``[missing_cues] reference``; None:
+        no reference, or while the reference is being found), simulated once per trace
+        and thresholds."""
         spec = self.setup.missing_cues
         if spec.reference == "none" or spec.mode == "off" or self._finding_reference:
             return None
@@ -692,9 +701,9 @@ class Evaluator:
             reference = self.reference_set()
             _, rec = self._simulate(self._all_parameters(reference), replay)
             felt = felt_motion(replay.time, rec.pose, self.setup.head_offset_m)
-            cached = replay.missing_reference[key] = missing_cues(
+            cached = replay.missing_reference[key] = channels_episodes(
                 replay.time, replay.inputs, felt, thresholds)
-        return (cached,)
+        return cached
 
     def _perceiver_instance(self):
         """The vestibular FMU, loaded on first use (option B)."""

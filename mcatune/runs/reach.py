@@ -52,6 +52,7 @@ from mcatune.evaluation.cues import (
 )
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator
 from mcatune.evaluation.isolated import default_timeout_s, run_isolated
+from mcatune.evaluation.missing_cues import MissingCueSpec
 from mcatune.fmu.instance import load_model_description
 from mcatune.fmu.parameters import tunable_parameters
 from mcatune.runs.tune import prepare
@@ -60,6 +61,10 @@ from mcatune.signals.traces import trace_from_arrays
 CHANNEL_NAMES: dict[str, str] = {**FORCE_CUES, **{k: v[0] for k, v in ROTATION_CUES.items()}}
 """A washout input channel (MOTION name) -> the DoF it carries: sway, surge, heave, pitch,
 roll, yaw (docs/conventions.md)."""
+
+NO_MISSING_CUES = MissingCueSpec(mode="off")
+"""The probes' evaluations measure the workspace and the false cues alone: no missing-cue
+reference (a bisection per evaluator) is found for them."""
 
 DRIVE_SHARE = 0.5
 """A channel drives a violation when, held at rest, the violation is at most this share of
@@ -231,7 +236,7 @@ class _Ablation:
         th, params = dict(self.thresholds), dict(self.params)
         out: dict[str, dict[str, dict[str, float]]] = {}
         for label, time_s, motion, channels in self.traces:
-            one = replace(self.setup, traces=(), envelope=None)
+            one = replace(self.setup, traces=(), envelope=None, missing_cues=NO_MISSING_CUES)
             per: dict[str, dict[str, float]] = {}
             for dof in channels:
                 m = np.array(motion, dtype=float)
@@ -302,7 +307,7 @@ class _Probe:
         m = np.tile([REST_VALUES.get(dof, 0.0) for dof in MOTION], (len(self.time_s), 1))
         j = MOTION.index(self.channel)
         m[:, j] = np.asarray(self.motion)[:, j]
-        one = replace(self.setup, traces=(), envelope=None)
+        one = replace(self.setup, traces=(), envelope=None, missing_cues=NO_MISSING_CUES)
         params = dict(self.params)
         with Evaluator(one, trace=trace_from_arrays(self.time_s, m, "probe"), quiet=True) as ev:
             pose0 = ev.evaluate(params).commanded_pose

@@ -416,7 +416,11 @@ def validation_setup(config: TuneConfig, setup: EvaluationSetup) -> EvaluationSe
     if not config.validation:
         return None
     traces = tuple(_resolved(t) for t in config.validation)
-    return dataclasses.replace(setup, trace_path=traces[0].path, traces=traces)
+    rule = setup.missing_cues  # no baseline is found on validation traces: the defaults
+    if rule.reference == "baseline":
+        rule = rule.model_copy(update={"reference": "defaults"})
+    return dataclasses.replace(setup, trace_path=traces[0].path, traces=traces,
+                               missing_cues=rule)
 
 
 KEEP = ("fitness", "fidelity", "indicators", "workspace_use", "per_trace", "false_cue_use",

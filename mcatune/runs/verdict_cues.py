@@ -2,11 +2,11 @@
 the occupant feel (:mod:`mcatune.evaluation.missing_cues`, the rule the objective's
 ``[missing_cues]`` applies).
 
-Per channel and trace, the tuned set's missed time is judged against the reference's, the
-hand-scaled baseline (the objective's default reference; the defaults where the run has no
-baseline, and on validation traces, where none is found), plus
-:data:`~mcatune.evaluation.missing_cues.MISSING_CUE_ALLOWED_S` (0.5 s), whatever the run's
-``[missing_cues]`` allowance: green within it; red when the missed episodes last more than
+Per channel and trace, the episodes the tuned set misses and the reference feels (the
+reference the objective uses, ``[missing_cues] reference``: the hand-scaled baseline on the
+tuning traces and the defaults on validation traces by default) are its lost time, judged
+against :data:`~mcatune.evaluation.missing_cues.MISSING_CUE_ALLOWED_S` (0.5 s) whatever the
+run's allowance: green within it; red when the lost episodes last more than
 :data:`MISSING_CUE_RED_SHARE` of the trace with the vehicle beyond
 :data:`MISSING_CUE_RED_PEAK` thresholds (a quarter of the ride's clear motion not felt);
 amber between. Motions the reference misses as well are named in the text (the washout or
@@ -21,9 +21,9 @@ from typing import Any
 from mcatune.evaluation.cues import FORCE_CUES, ROTATION_CUES
 from mcatune.evaluation.missing_cues import (
     MISSING_CUE_ALLOWED_S,
+    MISSING_CUE_FELT_S,
     MISSING_CUE_MIN_S,
     MissingCue,
-    allowance,
     missing_cues_of,
 )
 from mcatune.runs.verdict_lines import _RANK, AMBER, GREEN, RED, Check, _motion, _pct, _s
@@ -37,14 +37,14 @@ MISSING_CUE_RED_PEAK = 2.0
 CHANNEL_NAMES: dict[str, str] = {**{dof: name for dof, (name, _) in ROTATION_CUES.items()},
                                  **FORCE_CUES}
 
-MissingRow = tuple[str, Mapping[str, MissingCue], Mapping[str, MissingCue]]
-"""One trace's missing cues: (its name, "" for a run's only trace; the reference's; the
-tuned set's), per channel."""
+MissingRow = tuple[str, Mapping[str, MissingCue]]
+"""One trace's missing cues: (its name, "" for a run's only trace; the tuned set's, judged
+against the trace's reference), per channel."""
 
 
-def missing_level(tuned: MissingCue, reference: MissingCue) -> str:
+def missing_level(tuned: MissingCue) -> str:
     """The level of one channel of one trace (module docstring)."""
-    if tuned.missed_s <= allowance(MISSING_CUE_ALLOWED_S, reference):
+    if tuned.missed_s <= MISSING_CUE_ALLOWED_S:
         return GREEN
     if (tuned.share > MISSING_CUE_RED_SHARE
             and tuned.vehicle_peak > MISSING_CUE_RED_PEAK * tuned.threshold):
@@ -59,37 +59,37 @@ def _episode_text(c: MissingCue) -> str:
         text += (f" ({c.n_episodes} episode{'s' if c.n_episodes > 1 else ''}, "
                  f"{_pct(c.share)} of the trace; the longest {_s(c.longest_s)} "
                  f"from {c.start_s:.1f} s, the vehicle at up to {_motion(c.dof, c.vehicle_peak)}, "
-                 f"felt at most {_motion(c.dof, c.felt_peak)})")
+                 f"felt at most {_motion(c.dof, c.felt_peak)} for {_s(MISSING_CUE_FELT_S)})")
     return text
 
 
 def missing_cue_check(rows: Sequence[MissingRow], reference: str = "the defaults") -> Check:
-    """The ``missing_cues`` line of the traces ``rows`` against ``reference`` (what the
-    rows' reference figures are of): the flagged channels first (worst trace each), then
-    the motions the reference misses as well."""
+    """The ``missing_cues`` line of the traces ``rows``, judged against ``reference`` (what
+    the rows were judged against, in words): the flagged channels first (worst trace
+    each), then the motions the reference misses as well."""
     level = GREEN
     flagged: list[str] = []
     shared: list[str] = []
     figures: dict[str, float] = {}
     for dof, name in CHANNEL_NAMES.items():
-        cues = [(label, after[dof], before[dof]) for label, before, after in rows]
-        label, worst, base = max(cues, key=lambda c: (_RANK[missing_level(c[1], c[2])],
-                                                       c[1].missed_s - c[2].missed_s))
+        cues = [(label, after[dof]) for label, after in rows]
+        label, worst = max(cues, key=lambda c: (_RANK[missing_level(c[1])], c[1].missed_s))
         figures[f"{dof}_missed_s"] = sum(c[1].missed_s for c in cues)
-        figures[f"{dof}_reference_missed_s"] = sum(c[2].missed_s for c in cues)
+        figures[f"{dof}_shared_s"] = sum(c[1].shared_s for c in cues)
         where = f" on {label}" if len(rows) > 1 else ""
-        line_level = missing_level(worst, base)
+        line_level = missing_level(worst)
         if line_level != GREEN:
             level = max(level, line_level, key=_RANK.__getitem__)
-            flagged.append(f"{name} ({dof}){where} {_episode_text(worst)} (reference "
-                           f"{_s(base.missed_s)})")
-        elif worst.missed_s > MISSING_CUE_ALLOWED_S:
-            shared.append(f"{name} ({dof}){where} {_s(worst.missed_s)} (reference "
-                          f"{_s(base.missed_s)})")
-    th = sorted({_motion(dof, rows[0][2][dof].threshold) for dof in CHANNEL_NAMES})
+            flagged.append(f"{name} ({dof}){where} {_episode_text(worst)}")
+        both = max(cues, key=lambda c: c[1].shared_s)
+        if both[1].shared_s > MISSING_CUE_ALLOWED_S:
+            at = f" on {both[0]}" if len(rows) > 1 else ""
+            shared.append(f"{name} ({dof}){at} {_s(both[1].shared_s)}")
+    th = sorted({_motion(dof, rows[0][1][dof].threshold) for dof in CHANNEL_NAMES})
     head = (f"vehicle motion beyond {' / '.join(th)} for {_s(MISSING_CUE_MIN_S)} or more "
-            f"that the tuned set never lets the occupant feel, against {reference}'s missed "
-            f"time + {_s(MISSING_CUE_ALLOWED_S)}: ")
+            f"that {reference} lets the occupant feel and the tuned set does not (felt: "
+            f"beyond the threshold for {_s(MISSING_CUE_FELT_S)}), "
+            f"{_s(MISSING_CUE_ALLOWED_S)} allowed per axis and trace: ")
     text = head + ("; ".join(flagged) if flagged else "no cue lost")
     if shared:
         text += ("; missed by the reference as well (the washout's structure or what "
@@ -99,23 +99,29 @@ def missing_cue_check(rows: Sequence[MissingRow], reference: str = "the defaults
 
 def missing_cue_rows(d: Any) -> tuple[list[MissingRow], str]:
     """Every trace's missing cues of a collected run (tuning, then validation traces),
-    each against its reference (module docstring), and what that reference is."""
+    each judged against the reference the objective uses for it (module docstring), and
+    that reference in words."""
     th = d.config.fitness.thresholds
-    base = getattr(d, "baseline", None)
+    how = d.config.missing_cues.reference
+    base = getattr(d, "baseline", None) if how == "baseline" else None
     rows = getattr(d, "per_trace", None) or []
-    label = ("the hand-scaled baseline" if base is not None else "the defaults")
 
-    def reference(t: Any, role: str, defaults: Any) -> Any:
+    def reference(label: str | None, role: str, defaults: Any) -> Any:
+        if how == "none":
+            return None
         if base is None or role != "tuning":
             return defaults
         results = getattr(base.result, "results", None)
-        return results[t.label] if results is not None else base.result
+        return results[label] if results is not None else base.result
 
+    words = {"none": "a reference that feels every motion",
+             "defaults": "the defaults"}.get(how, "the hand-scaled baseline" if base is not None
+                                             else "the defaults (no baseline)")
+    if how == "baseline" and base is not None and any(t.role != "tuning" for t in rows):
+        words += " (the defaults on validation traces)"
     if len(rows) > 1:
-        if base is not None and any(t.role != "tuning" for t in rows):
-            label += " (the defaults on validation traces)"
-        return [(f"{t.label} ({t.role})", missing_cues_of(reference(t, t.role, t.before), th),
-                 missing_cues_of(t.after, th)) for t in rows], label
-    one = rows[0] if rows else None
-    return [("", missing_cues_of(reference(one, "tuning", d.before), th),
-             missing_cues_of(d.after, th))], label
+        return [(f"{t.label} ({t.role})",
+                 missing_cues_of(t.after, th, reference(t.label, t.role, t.before)))
+                for t in rows], words
+    label = rows[0].label if rows else None
+    return [("", missing_cues_of(d.after, th, reference(label, "tuning", d.before)))], words
