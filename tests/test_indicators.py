@@ -3,6 +3,7 @@ thresholds, the ED "no clear delay" rule and the combination."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import pickle
 
@@ -19,6 +20,8 @@ from mcatune.evaluation.indicators import (
     METRICS,
     NPC_CAP,
     ZERO_ATOL,
+    FrameOnRead,
+    IndicatorTable,
     aas,
     combine,
     delay_table,
@@ -33,6 +36,7 @@ from mcatune.evaluation.indicators import (
     pearson,
     perceptibility,
     resolve_thresholds,
+    stored_table,
 )
 from mcatune.perception import PERCEPTION_THRESHOLDS
 
@@ -723,3 +727,31 @@ def test_indicator_cells_are_the_frame_and_combine_the_same_bit_for_bit():
     assert other.combine(cells) == other.combine(frame) == frame.loc["f_z", "NPC"]
     again = pickle.loads(pickle.dumps(cells))
     assert np.array_equal(again.values, cells.values) and again.dofs == cells.dofs
+
+
+@dataclasses.dataclass
+class _Held:
+    """A result-like dataclass with a FrameOnRead field between two plain ones."""
+
+    before: int
+    indicators: object = FrameOnRead()
+    after: float = 0.0
+
+
+def test_a_frame_on_read_field_holds_the_cells_until_it_is_read():
+    """The field keeps the numpy cells (what a worker pickles: no pandas object in it), reads
+    as their DataFrame, built once, and is a required field like any other."""
+    cells = IndicatorTable(np.array([[1.0, 1.5], [2.0, 1.25]]), ("f_x", "w_z"), ("NPC", "AAS"))
+    held = _Held(1, cells, 2.0)
+    assert stored_table(held) is cells
+    blob = pickle.dumps(held)
+    assert b"pandas" not in blob
+    frame = held.indicators
+    assert frame.equals(cells.to_frame()) and held.indicators is frame  # built once
+    assert stored_table(held) is frame and stored_table(held, "before") == 1
+    again = pickle.loads(blob)
+    assert isinstance(stored_table(again), IndicatorTable)
+    assert again.indicators.equals(frame)
+    with pytest.raises(TypeError):
+        _Held(1)  # no default: the cells are required
+    assert not hasattr(_Held.__new__(_Held), "indicators")

@@ -571,7 +571,10 @@ class FrameOnRead:
     def __get__(self, obj: Any, owner: type | None = None) -> pd.DataFrame:
         if obj is None:  # the dataclass asks the class for a default: there is none
             raise AttributeError(self.name)
-        value = obj.__dict__[self.slot]
+        try:
+            value = obj.__dict__[self.slot]
+        except KeyError:  # not set yet
+            raise AttributeError(self.name) from None
         if isinstance(value, IndicatorTable):
             value = obj.__dict__[self.slot] = value.to_frame()
         return value
