@@ -296,3 +296,35 @@ def test_the_reference_is_the_hand_scaled_baseline_of_the_start_set(fmus, tmp_pa
             setup, missing_cues=MissingCueSpec(reference="defaults"))) as ev:
         strict = ev.evaluate(quiet).missing_cue_use.cues[0]["f_y"]
     assert strict.missed_s == pytest.approx(surge.shared_s) and strict.shared_s == 0.0
+
+
+def test_a_reference_that_errs_leaves_the_candidates_judged_without_it(fmus, tmp_path):
+    """A vendor platform that errs (fmi2Error) while the commanded surge exceeds 2 cm:
+    the start set (ta_scale_y 0.5: 3.9 cm on this trace) and so the reference fail, a set
+    with little surge (0.4 cm) does not. The set is evaluated, judged against every missed episode, and says why; the
+    reference is not tried again for the next set."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from faulty_fmu import build_faulty_fmu
+
+    from mcatune.errors import FmuError
+
+    platform = build_faulty_fmu(tmp_path / "err.fmu", kind="error", input_name="cmd_y",
+                                input_above=0.02, source=Path(fmus["hexapod"]))
+    path = _turn_and_brake(tmp_path)
+    start = (("ta_scale_y", 0.5), ("ra_scale_z", 0.5))
+    setup = EvaluationSetup(fmus["washout"], platform, path, reference_defaults=start)
+    with Evaluator(setup) as ev:
+        with pytest.raises(FmuError):
+            ev.evaluate({"ta_scale_y": 0.5})  # the start set itself errs
+        r = ev.evaluate({"ta_scale_y": 0.05})
+        assert ev.reference_set() is None
+        again = ev.evaluate({"ta_scale_y": 0.04})
+    use = r.missing_cue_use
+    assert not use.reference and "failed" in use.note and "every missed episode" in use.note
+    assert again.missing_cue_use.note == use.note
+    strict = MissingCueSpec(reference="none")
+    with Evaluator(dataclasses.replace(setup, missing_cues=strict)) as ev:
+        plain = ev.evaluate({"ta_scale_y": 0.05})
+    assert plain.missing_cue_use.violation == use.violation and plain.missing_cue_use.note == ""

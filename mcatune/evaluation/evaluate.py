@@ -568,7 +568,6 @@ class Evaluator:
         setup = self.setup
         time_s, inputs = replay.time, replay.inputs
         spec = fitness or setup.fitness
-        reference = self._missing_reference(replay, spec.thresholds)  # before: own FMU run
         t0 = time.perf_counter()
         washout_record, rec = self._simulate(all_params, replay)
         t1 = time.perf_counter()
@@ -594,9 +593,14 @@ class Evaluator:
                       limit_flag=rec.limit_flag)
         cues = FalseCueUse((false_cues(time_s, inputs, felt, spec.thresholds),),
                            setup.false_cues.allowed_s)
+        # after this set's own run (its records are arrays of their own): a reference found
+        # now, on a worker's first set, runs the FMUs after it, so a set that fails, fails
+        # as itself
+        reference = self._missing_reference(replay, spec.thresholds)
         missing = MissingCueUse((missing_cues(time_s, inputs, felt, spec.thresholds,
                                               reference),),
-                                reference is not None, setup.missing_cues.allowed_s)
+                                reference is not None, setup.missing_cues.allowed_s,
+                                self.missing_reference_note())
         value, violation = set_fitness(setup, self._with_omct(fidelity, penalty), use, cues,
                                        certificate, missing)
         t4 = time.perf_counter()
@@ -636,13 +640,15 @@ class Evaluator:
                                 WASHOUT_INPUTS, self._wrec, self._platform_parameters,
                                 self._engine)
 
-    def reference_set(self) -> dict[str, float]:
+    def reference_set(self) -> dict[str, float] | None:
         """The missing-cue rule's reference set (full parameters), found once per
         evaluator: the hand-scaled baseline of ``reference_defaults`` (``reference =
         "baseline"``, the same bisection the verdict's baseline runs; the defaults when
-        there is none), or those defaults (``"defaults"``)."""
-        if self._reference_error is not None:  # failed once: fail at once, not 10 runs later
-            raise type(self._reference_error)(str(self._reference_error))
+        there is none), or those defaults (``"defaults"``). None when evaluating it failed
+        (an FMU error, kept: not tried again): then every missed episode counts, and each
+        result says why (``MissingCueUse.note``)."""
+        if self._reference_error is not None:
+            return None
         if self._reference_set is None:
             setup = self.setup
             chosen = self._start_set()
@@ -652,8 +658,7 @@ class Evaluator:
                     found = self._bisect_baseline(chosen)
                 except McatuneError as exc:
                     self._reference_error = exc
-                    raise type(exc)(f"the missing-cue rule's reference (the hand-scaled "
-                                    f"baseline of the start set): {exc}") from exc
+                    return None
                 finally:
                     self._finding_reference = False
                 self._baseline_found = (found.scale, found.evaluations) if found else None
@@ -681,6 +686,8 @@ class Evaluator:
                 or dict(defaults) != self._start_set()):
             return self._bisect_baseline(defaults)
         params = self.reference_set()
+        if params is None:  # its bisection failed: the verdict's fails the same way
+            return self._bisect_baseline(defaults)
         if self._baseline_found is None:
             return None
         scale, count = self._baseline_found
@@ -699,11 +706,26 @@ class Evaluator:
         cached = replay.missing_reference.get(key)
         if cached is None:
             reference = self.reference_set()
-            _, rec = self._simulate(self._all_parameters(reference), replay)
+            if reference is None:
+                return None
+            try:
+                _, rec = self._simulate(self._all_parameters(reference), replay)
+            except McatuneError as exc:
+                self._reference_error = exc
+                return None
             felt = felt_motion(replay.time, rec.pose, self.setup.head_offset_m)
             cached = replay.missing_reference[key] = channels_episodes(
                 replay.time, replay.inputs, felt, thresholds)
         return cached
+
+    def missing_reference_note(self) -> str:
+        """Why this evaluator judges missing cues without the reference it was given ("":
+        it does not)."""
+        if self._reference_error is None:
+            return ""
+        return (f"the missing-cue rule's reference (the {self.setup.missing_cues.reference} "
+                f"of the start set) failed ({self._reference_error}): every missed episode "
+                "counts")
 
     def _perceiver_instance(self):
         """The vestibular FMU, loaded on first use (option B)."""

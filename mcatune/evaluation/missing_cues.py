@@ -297,6 +297,8 @@ class MissingCueUse:
     cues: tuple[Mapping[str, MissingCue], ...]  # one mapping per trace
     reference: bool = False
     allowed_s: float = MISSING_CUE_ALLOWED_S
+    note: str = ""
+    """Why a reference the rule asks for is missing ("": it is not)."""
     violation: float = field(init=False)
 
     def __post_init__(self) -> None:
@@ -325,4 +327,5 @@ def combine_missing(uses: Sequence[MissingCueUse | None]) -> MissingCueUse | Non
     if not uses or any(u is None for u in uses):
         return None
     return MissingCueUse(tuple(c for u in uses for c in u.cues),
-                         all(u.reference for u in uses), uses[0].allowed_s)
+                         all(u.reference for u in uses), uses[0].allowed_s,
+                         next((u.note for u in uses if u.note), ""))

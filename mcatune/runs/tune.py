@@ -537,9 +537,10 @@ def probe_missing_reference(setup: EvaluationSetup, space: SearchSpace, executor
     """Evaluate the start set once through ``executor`` before the optimizers, which makes
     its worker find the missing-cue rule's reference (the hand-scaled baseline; every
     worker finds it at its first evaluation). When that fails (a vendor FMU that crashes
-    or errs on the start set or the baseline's bisection), every candidate would fail
-    with it: the run then judges missing cues against ``allowed_s`` alone (``reference =
-    "none"``), and says so (the returned note, kept in the summary's notes)."""
+    on the start set or in the baseline's bisection, which would crash every worker's first
+    candidate; or errs there, when each worker judges without it), the run judges missing
+    cues against every missed episode (``reference = "none"``) and says so (the returned
+    note, kept in the summary's notes)."""
     rule = setup.missing_cues
     if rule.mode == "off" or rule.reference == "none":
         return setup, None
@@ -547,11 +548,13 @@ def probe_missing_reference(setup: EvaluationSetup, space: SearchSpace, executor
 
     x = np.array([[p.default for p in space.parameters]], dtype=float)
     (probe,) = executor.map(VectorSpec(setup, space, KEEP), x)
-    if probe.error is None:
+    use = probe.value.get("missing_cue_use") if probe.error is None else None
+    if probe.error is None and not (use is not None and use.note):
         return setup, None
-    note = (f"the missing-cue rule's reference (the {rule.reference} of the start set) "
-            f"could not be evaluated ({probe.failure or 'error'}: {probe.error}); missing "
-            f"cues were judged against allowed_s = {rule.allowed_s:g} s alone")
+    why = use.note if use is not None and use.note else (
+        f"the missing-cue rule's reference (the {rule.reference} of the start set) could "
+        f"not be evaluated ({probe.failure or 'error'}: {probe.error})")
+    note = f"{why}; missing cues were judged against every missed episode"
     return dataclasses.replace(setup, missing_cues=rule.model_copy(
         update={"reference": "none"})), note
 
