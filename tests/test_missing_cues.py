@@ -126,10 +126,10 @@ def test_only_episodes_the_reference_feels_count_episode_by_episode():
     both = judge(channel_episodes(T, v, np.zeros(T.size), "w_z", TH_W), reference)
     assert both.missed_s == pytest.approx(2.0) and both.shared_s == pytest.approx(2.0)
     assert judge(tuned).missed_s == pytest.approx(2.0)  # no reference: every miss counts
-    use = MissingCueUse(({"w_z": c},), True, 0.5)
+    use = MissingCueUse(({"w_z": c},), 0.5, reference=True)
     assert use.violation == pytest.approx(c.violation(0.5))
     assert use.violation > 0 and not use.feasible
-    assert MissingCueUse(({"w_z": c},), True, 2.0).feasible
+    assert MissingCueUse(({"w_z": c},), 2.0, reference=True).feasible
 
 
 @pytest.mark.parametrize("table, message", [
@@ -301,8 +301,8 @@ def test_the_reference_is_the_hand_scaled_baseline_of_the_start_set(fmus, tmp_pa
 def test_a_reference_that_errs_leaves_the_candidates_judged_without_it(fmus, tmp_path):
     """A vendor platform that errs (fmi2Error) while the commanded surge exceeds 2 cm:
     the start set (ta_scale_y 0.5: 3.9 cm on this trace) and so the reference fail, a set
-    with little surge (0.4 cm) does not. The set is evaluated, judged against every missed episode, and says why; the
-    reference is not tried again for the next set."""
+    with little surge (0.4 cm) does not. The set is evaluated, judged against every missed
+    episode, and says why; the reference is not tried again for the next set."""
     import sys
 
     sys.path.insert(0, str(Path(__file__).parent))

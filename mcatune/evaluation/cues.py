@@ -69,9 +69,10 @@ FALSE_CUE_MODES = ("constraint", "penalty", "off")
 DEFAULT_FALSE_CUE_WEIGHT = 1.0
 
 
-class FalseCueSpec(BaseModel):
-    """How false cues enter the objective: the ``[false_cues]`` table of a run config (the
-    same model is the config's field; module docstring)."""
+class CueRuleSpec(BaseModel):
+    """A cue rule's table in a run config: its mode, allowance and penalty weight (the
+    false cues' :class:`FalseCueSpec`, the missing cues'
+    :class:`mcatune.evaluation.missing_cues.MissingCueSpec`)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
@@ -82,9 +83,14 @@ class FalseCueSpec(BaseModel):
     weight: float = Field(DEFAULT_FALSE_CUE_WEIGHT, ge=0.0, le=1e6, allow_inf_nan=False,
                           description="a number >= 0 (penalty mode)")
 
-    def fitness_term(self, use: FalseCueUse) -> tuple[float, float]:
+    def fitness_term(self, use: CueUse) -> tuple[float, float]:
         """(penalty added to the objective, constraint violation) of ``use``."""
         return rule_terms(self.mode, self.weight, use.violation)
+
+
+class FalseCueSpec(CueRuleSpec):
+    """How false cues enter the objective: the ``[false_cues]`` table of a run config (the
+    same model is the config's field; module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -220,11 +226,14 @@ set's figures, then the flagged time per channel (summed over the traces)."""
 
 
 @dataclass(frozen=True)
-class FalseCueUse:
-    """The false cues of one evaluation, or of one set over several traces, against an
-    allowance per channel and trace (small: no time signals)."""
+class CueUse:
+    """A cue rule's figures of one evaluation, or of one set over several traces: per
+    trace and channel a cue with ``duration_s`` and ``violation(allowed_s)``, against an
+    allowance per channel and trace (small: no time signals). The false cues'
+    (:class:`FalseCueUse`) and the missing cues'
+    (:class:`mcatune.evaluation.missing_cues.MissingCueUse`)."""
 
-    cues: tuple[Mapping[str, FalseCue], ...]  # one mapping per trace
+    cues: tuple[Mapping[str, Any], ...]  # one mapping per trace
     allowed_s: float = FALSE_CUE_ALLOWED_S
     violation: float = field(init=False)
 
@@ -237,8 +246,15 @@ class FalseCueUse:
         return self.violation == 0.0
 
     def time_s(self, dof: str) -> float:
-        """The flagged time of one channel, summed over the traces."""
+        """The flagged (or missed) time of one channel, summed over the traces."""
         return float(sum(trace[dof].duration_s for trace in self.cues))
+
+
+@dataclass(frozen=True)
+class FalseCueUse(CueUse):
+    """The false cues of one evaluation, or of one set over several traces."""
+
+    cues: tuple[Mapping[str, FalseCue], ...]  # one mapping per trace
 
     @property
     def worst_s(self) -> float:

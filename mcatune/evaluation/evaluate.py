@@ -48,12 +48,6 @@ from typing import Any
 import numpy as np
 
 from mcatune.errors import ConfigError, McatuneError
-from mcatune.evaluation.baseline import (
-    HandBaseline,
-    hand_scaled_baseline,
-    meets_rules,
-    scale_names,
-)
 from mcatune.evaluation.certifier import EnvelopeCertifier
 from mcatune.evaluation.cues import FalseCueSpec, FalseCueUse, false_cues
 from mcatune.evaluation.envelope import EnvelopeCertificate, EnvelopeSpec
@@ -63,11 +57,11 @@ from mcatune.evaluation.missing_cues import (
     Episodes,
     MissingCueSpec,
     MissingCueUse,
-    channels_episodes,
     combine_missing,
     missing_cues,
 )
 from mcatune.evaluation.parameters import check_platform_parameters, declared_range
+from mcatune.evaluation.reference import MissingCueReference
 from mcatune.evaluation.results import EvaluationResult, MultiTraceResult
 from mcatune.evaluation.trace_specs import (
     DEFAULT_AGGREGATE,
@@ -342,7 +336,7 @@ def combine_results(setup: EvaluationSetup, results: Sequence[EvaluationResult],
     return fidelity, float(value), use, cues, violation
 
 
-class Evaluator:
+class Evaluator(MissingCueReference):
     """Holds one instance of each FMU for the life of a process; call it per candidate.
 
     Every trace of the setup is loaded once (``trace``: use this one instead, a
@@ -408,10 +402,7 @@ class Evaluator:
                 raise ConfigError(f"[frequency] OMCT in the fitness needs the washout's linear "
                                   f"model, and {setup.washout_fmu.name} has none: {exc}") from exc
         self._perceiver = None
-        self._reference_set: dict[str, float] | None = None
-        self._baseline_found: tuple[float, int] | None = None
-        self._reference_error: McatuneError | None = None
-        self._finding_reference = False
+        self._init_reference()
         self._perceived_vehicle: dict[tuple[str, str], np.ndarray] = {}
         """The trace's perceived motion by (label, vestibular set), computed once (option B)."""
         if setup.fitness.compare == "perceived":
@@ -598,9 +589,9 @@ class Evaluator:
         # as itself
         reference = self._missing_reference(replay, spec.thresholds)
         missing = MissingCueUse((missing_cues(time_s, inputs, felt, spec.thresholds,
-                                              reference),),
-                                reference is not None, setup.missing_cues.allowed_s,
-                                self.missing_reference_note())
+                                              reference),), setup.missing_cues.allowed_s,
+                                reference=reference is not None,
+                                note=self.missing_reference_note())
         value, violation = set_fitness(setup, self._with_omct(fidelity, penalty), use, cues,
                                        certificate, missing)
         t4 = time.perf_counter()
@@ -639,93 +630,6 @@ class Evaluator:
         return self.binding.run(self.washout, self.platform, replay.time, replay.inputs,
                                 WASHOUT_INPUTS, self._wrec, self._platform_parameters,
                                 self._engine)
-
-    def reference_set(self) -> dict[str, float] | None:
-        """The missing-cue rule's reference set (full parameters), found once per
-        evaluator: the hand-scaled baseline of ``reference_defaults`` (``reference =
-        "baseline"``, the same bisection the verdict's baseline runs; the defaults when
-        there is none), or those defaults (``"defaults"``). None when evaluating it failed
-        (an FMU error, kept: not tried again): then every missed episode counts, and each
-        result says why (``MissingCueUse.note``)."""
-        if self._reference_error is not None:
-            return None
-        if self._reference_set is None:
-            setup = self.setup
-            chosen = self._start_set()
-            if setup.missing_cues.reference == "baseline":
-                self._finding_reference = True
-                try:
-                    found = self._bisect_baseline(chosen)
-                except McatuneError as exc:
-                    self._reference_error = exc
-                    return None
-                finally:
-                    self._finding_reference = False
-                self._baseline_found = (found.scale, found.evaluations) if found else None
-                if found is not None:
-                    chosen = found.parameters
-            self._reference_set = chosen
-        return dict(self._reference_set)
-
-    def _start_set(self) -> dict[str, float]:
-        setup = self.setup
-        return dict(setup.fixed_parameters if setup.reference_defaults is None
-                    else setup.reference_defaults)
-
-    def _bisect_baseline(self, defaults: Mapping[str, float]) -> HandBaseline | None:
-        return hand_scaled_baseline(
-            self.evaluate if len(self._replays) == 1 else self.evaluate_traces,
-            dict(defaults), meets_rules)
-
-    def hand_baseline(self, defaults: Mapping[str, float]) -> HandBaseline | None:
-        """The hand-scaled baseline of ``defaults`` (:mod:`mcatune.evaluation.baseline`);
-        when they are the missing-cue rule's start set, the one its reference found (the
-        same bisection, not run twice: its set evaluated once more, with the rule's
-        reference, as any other)."""
-        if (self.setup.missing_cues.reference != "baseline"
-                or dict(defaults) != self._start_set()):
-            return self._bisect_baseline(defaults)
-        params = self.reference_set()
-        if params is None:  # its bisection failed: the verdict's fails the same way
-            return self._bisect_baseline(defaults)
-        if self._baseline_found is None:
-            return None
-        scale, count = self._baseline_found
-        result = (self.evaluate if len(self._replays) == 1 else self.evaluate_traces)(params)
-        return HandBaseline(scale, params, result, scale_names(list(defaults)), count)
-
-    def _missing_reference(self, replay: _Replay, thresholds: Any
-                           ) -> dict[str, Episodes] | None:
-        """The reference set's episodes on ``replay`` (``[missing_cues] reference``; None:
-        no reference, or while the reference is being found), simulated once per trace
-        and thresholds."""
-        spec = self.setup.missing_cues
-        if spec.reference == "none" or spec.mode == "off" or self._finding_reference:
-            return None
-        key = tuple(sorted((thresholds or {}).items()))
-        cached = replay.missing_reference.get(key)
-        if cached is None:
-            reference = self.reference_set()
-            if reference is None:
-                return None
-            try:
-                _, rec = self._simulate(self._all_parameters(reference), replay)
-            except McatuneError as exc:
-                self._reference_error = exc
-                return None
-            felt = felt_motion(replay.time, rec.pose, self.setup.head_offset_m)
-            cached = replay.missing_reference[key] = channels_episodes(
-                replay.time, replay.inputs, felt, thresholds)
-        return cached
-
-    def missing_reference_note(self) -> str:
-        """Why this evaluator judges missing cues without the reference it was given ("":
-        it does not)."""
-        if self._reference_error is None:
-            return ""
-        return (f"the missing-cue rule's reference (the {self.setup.missing_cues.reference} "
-                f"of the start set) failed ({self._reference_error}): every missed episode "
-                "counts")
 
     def _perceiver_instance(self):
         """The vestibular FMU, loaded on first use (option B)."""

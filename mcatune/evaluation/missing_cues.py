@@ -46,19 +46,20 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from mcatune.conventions import MOTION, REST_VALUES
 from mcatune.evaluation.cues import (
     CUE_CHANNELS,
     FALSE_CUE_ALLOWED_S,
+    CueRuleSpec,
+    CueUse,
     cue_thresholds,
 )
-from mcatune.evaluation.workspace import rule_terms
 
 MISSING_CUE_MIN_S = 0.5
 """The shortest episode that can be missed (s): shorter motions are felt at or below the
@@ -81,25 +82,13 @@ verdict's green limit and the objective's default allowance)."""
 REFERENCES = ("baseline", "defaults", "none")
 
 
-class MissingCueSpec(BaseModel):
+class MissingCueSpec(CueRuleSpec):
     """How missing cues enter the objective: the ``[missing_cues]`` table of a run config
-    (module docstring)."""
+    (module docstring): a cue rule's mode, allowance and weight, and the reference."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
-
-    mode: Literal["constraint", "penalty", "off"] = Field(
-        "constraint", description='"constraint" (default), "penalty" or "off"')
-    allowed_s: float = Field(MISSING_CUE_ALLOWED_S, ge=0.0, le=1e6, allow_inf_nan=False,
-                             description="a number of seconds >= 0")
-    weight: float = Field(1.0, ge=0.0, le=1e6, allow_inf_nan=False,
-                          description="a number >= 0 (penalty mode)")
     reference: Literal["baseline", "defaults", "none"] = Field(
-        "baseline", description='"baseline" (default: what the hand-scaled baseline misses '
-                                'is allowed too), "defaults" or "none"')
-
-    def fitness_term(self, use: MissingCueUse) -> tuple[float, float]:
-        """(penalty added to the objective, constraint violation) of ``use``."""
-        return rule_terms(self.mode, self.weight, use.violation)
+        "baseline", description='"baseline" (default: the episodes the hand-scaled baseline '
+                                'feels), "defaults" or "none" (every episode)')
 
 
 @dataclass(frozen=True)
@@ -126,6 +115,11 @@ class MissingCue:
     vehicle_peak: float = 0.0
     felt_peak: float = 0.0
     shared_s: float = 0.0
+
+    @property
+    def duration_s(self) -> float:
+        """The missed time (what :class:`~mcatune.evaluation.cues.CueUse` sums)."""
+        return self.missed_s
 
     @property
     def share(self) -> float:
@@ -289,29 +283,16 @@ figures, then the missed time per channel (summed over the traces)."""
 
 
 @dataclass(frozen=True)
-class MissingCueUse:
+class MissingCueUse(CueUse):
     """The missing cues of one evaluation, or of one set over several traces, each judged
     against its reference and each trace against ``allowed_s`` per channel; ``reference``
     whether they were judged against a reference set."""
 
     cues: tuple[Mapping[str, MissingCue], ...]  # one mapping per trace
-    reference: bool = False
     allowed_s: float = MISSING_CUE_ALLOWED_S
+    reference: bool = False
     note: str = ""
     """Why a reference the rule asks for is missing ("": it is not)."""
-    violation: float = field(init=False)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "violation", float(sum(
-            c.violation(self.allowed_s) for trace in self.cues for c in trace.values())))
-
-    @property
-    def feasible(self) -> bool:
-        return self.violation == 0.0
-
-    def time_s(self, dof: str) -> float:
-        """The missed time of one channel, summed over the traces."""
-        return float(sum(trace[dof].missed_s for trace in self.cues))
 
     def to_record(self) -> dict[str, float]:
         """Flat float columns for the records (:data:`RECORD_KEYS`)."""
@@ -326,6 +307,6 @@ def combine_missing(uses: Sequence[MissingCueUse | None]) -> MissingCueUse | Non
     """One set's missing cues over several traces."""
     if not uses or any(u is None for u in uses):
         return None
-    return MissingCueUse(tuple(c for u in uses for c in u.cues),
-                         all(u.reference for u in uses), uses[0].allowed_s,
-                         next((u.note for u in uses if u.note), ""))
+    return MissingCueUse(tuple(c for u in uses for c in u.cues), uses[0].allowed_s,
+                         reference=all(u.reference for u in uses),
+                         note=next((u.note for u in uses if u.note), ""))
