@@ -328,3 +328,35 @@ def test_a_reference_that_errs_leaves_the_candidates_judged_without_it(fmus, tmp
     with Evaluator(dataclasses.replace(setup, missing_cues=strict)) as ev:
         plain = ev.evaluate({"ta_scale_y": 0.05})
     assert plain.missing_cue_use.violation == use.violation and plain.missing_cue_use.note == ""
+
+
+@pytest.mark.slow
+def test_simulate_of_a_multi_trace_run_judges_with_the_runs_reference(fmus, tmp_path):
+    """A run over the turn and the GT lap finds one baseline for both (the lap's small
+    scale); ``mt.simulate(run=...)`` replays each trace on its own, and must judge missing
+    cues against that run's baseline, not one found on the turn alone (which feels the
+    turn where the run's does not): its combined fitness is the run's evaluator's."""
+    import mcatune as mt
+    from mcatune.runs.run import tune
+    from mcatune.runs.tune import prepare
+
+    lap = Path(__file__).resolve().parents[1] / "traces" / "lap_gt_car.csv"
+    data = {
+        "run": {"name": "two", "output_dir": str(tmp_path / "runs"), "seed": 2},
+        "trace": {"files": [{"path": str(_turn(tmp_path)), "label": "turn"},
+                            {"path": str(lap), "label": "lap"}]},
+        "washout": {"fmu": str(fmus["washout"])},
+        "platform": {"fmu": str(fmus["hexapod"])},
+        "search": {"free": ["ra_scale_z", "rhpf_wn_z"]},
+        "optimizer": {"names": ["montecarlo"], "max_evaluations": 2},
+        "execution": {"kind": "serial"},
+    }
+    cfg = TuneConfig.from_tables(data, base_dir=tmp_path)
+    run = tune(cfg, progress=False)
+    assert run.summary.baseline is not None
+    quiet = {"ra_scale_z": 0.1, "rhpf_wn_z": 5.0}  # loses the turn
+    sim = mt.simulate(run=run.directory, values=quiet)
+    setup, _ = prepare(run.config)
+    with Evaluator(setup) as ev:
+        expected = ev.evaluate_traces(sim.parameters)
+    assert sim.combined.fitness == pytest.approx(expected.fitness, rel=1e-12)

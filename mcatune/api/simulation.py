@@ -25,6 +25,7 @@ from mcatune.api.evaluation import Evaluation, false_cue_table, missing_cue_tabl
 from mcatune.api.runs import ConfigLike, load_config
 from mcatune.delivery.parameter_sets import load_parameter_file, run_best_set
 from mcatune.errors import ConfigError, RunError
+from mcatune.evaluation.baseline import scaled
 from mcatune.evaluation.evaluate import EvaluationSetup, Evaluator, combine_traces
 from mcatune.evaluation.isolated import simulate_isolated
 from mcatune.files import WriteError, write_whole
@@ -231,6 +232,21 @@ def missing_cue_record(use: Any) -> dict[str, Any] | None:
             "channels": missing_cue_table(use).to_dict(orient="index")}
 
 
+def _run_reference(run: str | Path | Run | None, begin: tuple[tuple[str, float], ...]
+                   ) -> tuple[tuple[str, float], ...] | None:
+    """The missing-cue reference a run used: its hand-scaled baseline (the summary's scale,
+    found over all its tuning traces, which a replay trace by trace would not find again);
+    None without a run or a recorded baseline."""
+    if run is None:
+        return None
+    summary = (run if isinstance(run, Run) else Run.open(run)).summary
+    base = summary.baseline if summary is not None else None
+    if not base or "scale" not in base:
+        return None
+    return tuple(sorted(scaled(dict(begin), base.get("scaled", ()), float(base["scale"]))
+                        .items()))
+
+
 def _write(out: Path, res: Any, setup: EvaluationSetup) -> None:
     """The three files of ``out``, each whole (:func:`mcatune.files.write_whole`): a full
     disk keeps any previous file and is one line naming the file and ``--out``."""
@@ -296,8 +312,9 @@ def simulate(params: str | Path | Mapping[str, float] | None = None,
     changed = {k: float(v) for k, v in (values or {}).items()}
     setup, space = prepare(cfg.replace(free=(), bounds={}, values={**dict(cfg.values),
                                                                    **changed}))
-    setup = dataclasses.replace(setup, reference_defaults=start_set(
-        search_space(start, setup.washout_fmu)))
+    begin = start_set(search_space(start, setup.washout_fmu))
+    setup = dataclasses.replace(setup, reference_defaults=begin,
+                                reference_parameters=_run_reference(run, begin))
     chosen = space.to_params(np.zeros(0))
     targets = _targets(cfg, setup, not trace, label)
     several = len(targets) > 1

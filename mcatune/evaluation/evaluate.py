@@ -128,6 +128,9 @@ class EvaluationSetup:
     values (None: ``fixed_parameters``; ``mcatune simulate``, which fixes every value of
     the set it replays, gives its config's here). The missing-cue rule's reference is that
     baseline (``[missing_cues] reference``)."""
+    reference_parameters: tuple[tuple[str, float], ...] | None = None
+    """That reference set itself where it is known (``mcatune simulate --run``: the run's
+    own baseline, found over all its tuning traces; None: found by bisection here)."""
     envelope: EnvelopeSpec | None = None
     """The vehicle's envelope (``[envelope]``, every channel's range resolved; None: no
     certificate): each set's worst case over it joins the workspace rule

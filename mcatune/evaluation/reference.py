@@ -42,7 +42,9 @@ class MissingCueReference:
         if self._reference_set is None:
             setup = self.setup
             chosen = self._start_set()
-            if setup.missing_cues.reference == "baseline":
+            if setup.missing_cues.reference == "baseline" and setup.reference_parameters:
+                chosen = dict(setup.reference_parameters)
+            elif setup.missing_cues.reference == "baseline":
                 self._finding_reference = True
                 try:
                     found = self._bisect_baseline(chosen)
@@ -73,6 +75,7 @@ class MissingCueReference:
         same bisection, not run twice: its set evaluated once more, with the rule's
         reference, as any other)."""
         if (self.setup.missing_cues.reference != "baseline"
+                or self.setup.reference_parameters is not None
                 or dict(defaults) != self._start_set()):
             return self._bisect_baseline(defaults)
         params = self.reference_set()
