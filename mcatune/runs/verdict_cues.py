@@ -119,9 +119,25 @@ def missing_cue_rows(d: Any) -> tuple[list[MissingRow], str]:
                                              else "the defaults (no baseline)")
     if how == "baseline" and base is not None and any(t.role != "tuning" for t in rows):
         words += " (the defaults on validation traces)"
+    notes: list[str] = []
+
+    def judged(after: Any, label: str | None, role: str, defaults: Any) -> Mapping[str, Any]:
+        """The tuned set's cues as its evaluation judged them (the objective's reference,
+        the very figures; a run whose reference failed is judged as its objective was),
+        else (the rule off in the objective) judged here against the reference."""
+        use = getattr(after, "missing_cue_use", None)
+        if d.config.missing_cues.mode != "off" and use is not None and len(use.cues) == 1:
+            if use.note:
+                notes.append(use.note)
+            return use.cues[0]
+        return missing_cues_of(after, th, reference(label, role, defaults))
+
     if len(rows) > 1:
-        return [(f"{t.label} ({t.role})",
-                 missing_cues_of(t.after, th, reference(t.label, t.role, t.before)))
-                for t in rows], words
-    label = rows[0].label if rows else None
-    return [("", missing_cues_of(d.after, th, reference(label, "tuning", d.before)))], words
+        out = [(f"{t.label} ({t.role})", judged(t.after, t.label, t.role, t.before))
+               for t in rows]
+    else:
+        label = rows[0].label if rows else None
+        out = [("", judged(d.after, label, "tuning", d.before))]
+    if notes:
+        words = f"no reference ({notes[0]})"
+    return out, words
